@@ -1,0 +1,1 @@
+"""USV fleet emulator: shared contract (keys, messages, scenarios, vessel model) and user tools."""

@@ -1,0 +1,76 @@
+"""Planar poses and the docking geometry shared by the world (capture) and the agents (reference).
+
+A pose is (x, y, ψ): position in m and heading in rad of a frame, expressed in its parent frame.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from fleet.model import body_to_world, wrap_angle
+
+
+class Pose(NamedTuple):
+    x: float
+    y: float
+    psi: float
+
+
+def compose(a_W: Pose, b_A: Pose) -> Pose:
+    """Pose of frame B in W, from frame A in W and frame B in A."""
+    dx, dy = body_to_world(b_A.x, b_A.y, a_W.psi)
+    return Pose(a_W.x + dx, a_W.y + dy, wrap_angle(a_W.psi + b_A.psi))
+
+
+def relative(a_W: Pose, b_W: Pose) -> Pose:
+    """Pose of frame B expressed in frame A (both given in W)."""
+    c, s = math.cos(a_W.psi), math.sin(a_W.psi)
+    dx, dy = b_W.x - a_W.x, b_W.y - a_W.y
+    return Pose(c * dx + s * dy, -s * dx + c * dy, wrap_angle(b_W.psi - a_W.psi))
+
+
+class DockingGeometry(NamedTuple):
+    """The port (where the docking vessel's centre latches) and the line's origin, both in W."""
+
+    port_W: Pose
+    origin_W: Pose
+
+
+def docking_geometry(
+    host_W: Pose,
+    host_port_H: tuple[float, float, float],
+    approach_P: tuple[float, float],
+    host_ahead: bool = True,
+) -> DockingGeometry:
+    """Port and line origin from the host's pose.
+
+    host_port_H: port in the host frame H; approach_P: origin offset from the port in the port
+    frame P (P has the host's heading). For a host that lies behind the docking vessel along the
+    line, the x components are mirrored so the vessel latches onto the host's bow instead.
+    """
+    sign = 1.0 if host_ahead else -1.0
+    port_W = compose(host_W, Pose(sign * host_port_H[0], host_port_H[1], host_port_H[2]))
+    origin_W = compose(port_W, Pose(sign * approach_P[0], approach_P[1], 0.0))
+    return DockingGeometry(port_W, origin_W)
+
+
+def hull_corners(pose_W: Pose, length: float, width: float) -> list[tuple[float, float]]:
+    """Corners (m, in W) of a rectangular hull of length × width centred on the pose."""
+    pts = []
+    for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
+        dx, dy = body_to_world(sx * length / 2, sy * width / 2, pose_W.psi)
+        pts.append((pose_W.x + dx, pose_W.y + dy))
+    return pts
+
+
+def hulls_overlap(a_W: Pose, b_W: Pose, length: float, width: float) -> bool:
+    """Whether two rectangular hulls intersect (separating-axis test)."""
+    ca, cb = hull_corners(a_W, length, width), hull_corners(b_W, length, width)
+    for psi in (a_W.psi, a_W.psi + math.pi / 2, b_W.psi, b_W.psi + math.pi / 2):
+        ax, ay = math.cos(psi), math.sin(psi)
+        pa = [ax * x + ay * y for x, y in ca]
+        pb = [ax * x + ay * y for x, y in cb]
+        if max(pa) <= min(pb) or max(pb) <= min(pa):
+            return False
+    return True

@@ -1,0 +1,264 @@
+"""The wire contract: Zenoh key space and msgpack messages (DESIGN.md, "Key space").
+
+This is the only module that builds key strings or touches msgpack. Every payload is a msgpack map
+with a schema version ``v``; decoding is strict (unknown or missing field, wrong type, non-finite
+number, out-of-range value → :class:`ProtocolError`), so a process can count and drop it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Literal
+
+import msgpack
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+SCHEMA_VERSION = 1
+ROOT = "fleet"
+
+Phase = Literal[
+    "forming",  # PDE + APF guidance towards the line
+    "formed",  # in its slot, holding station, waiting for its turn
+    "approach",  # going to the origin of its docking line
+    "docking",  # tracking the docking line (an attempt)
+    "returning",  # attempt failed: back to the line's origin
+    "docked",  # latched to its host
+    "abandoned",  # max_attempts exhausted
+]
+EventKind = Literal[
+    "run_started",
+    "attempt_started",
+    "attempt_failed",
+    "latched",
+    "docking_abandoned",
+    "formation_reached",
+    "collision",
+    "near_miss",
+    "late_cmd",
+    "vessel_lost",
+    "bad_message",
+    "disturbance",
+    "mission_complete",
+    "run_finished",
+]
+
+Tick = Annotated[int, Field(ge=0)]
+Time = Annotated[float, Field(ge=0.0)]
+VesselId = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
+Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
+DetailValue = str | bool | int | float | list[float] | list[str] | None
+
+
+class ProtocolError(ValueError):
+    """A payload that is not a valid message of the expected type."""
+
+
+class Message(BaseModel):
+    """Base of every wire message: strict, immutable, finite numbers only."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+    msg_name: ClassVar[str]
+    v: Literal[1] = SCHEMA_VERSION
+
+
+class Clock(Message):
+    msg_name: ClassVar[str] = "clock"
+    tick: Tick
+    t: Time
+    mode: Literal["lockstep", "realtime"]
+
+
+class Neighbour(BaseModel):
+    """Relative pose of another vessel, expressed in the receiving vessel's body frame B."""
+
+    model_config = Message.model_config
+    id: VesselId
+    dx: float  # m, forward in B
+    dy: float  # m, to port (left) in B
+    dpsi: float  # rad, its heading minus ours, wrapped
+
+
+class InboxEntry(BaseModel):
+    """What a neighbour announced over the emulated radio (as of ``tick``)."""
+
+    model_config = Message.model_config
+    id: VesselId
+    tick: Tick
+    phase: Phase
+    attempt: Annotated[int, Field(ge=0)]
+    docked_to: VesselId | None
+
+
+class Obs(Message):
+    msg_name: ClassVar[str] = "obs"
+    tick: Tick
+    t: Time
+    nav: Vec6  # [x, y, ψ] in W (m, rad), [u, v, r] in B (m/s, rad/s), as sensed
+    neighbours: list[Neighbour]
+    inbox: list[InboxEntry]
+    latched_to: VesselId | None  # the latch's contact sensor: what this vessel is latched to
+
+
+class Cmd(Message):
+    msg_name: ClassVar[str] = "cmd"
+    tick: Tick
+    thrust: Vec4  # N, [f1, f2, f3, f4]
+    phase: Phase
+    attempt: Annotated[int, Field(ge=0)]
+    docked_to: VesselId | None
+
+
+class Status(Message):
+    msg_name: ClassVar[str] = "status"
+    tick: Tick
+    phase: Phase
+    attempt: Annotated[int, Field(ge=0)]
+    solve_ms: Annotated[float, Field(ge=0.0)]
+    solver_ok: bool
+    cost: float
+    ref: Vec3  # [x, y, ψ] in W, the reference at this tick
+    pred: list[Vec2]  # predicted positions in W over the horizon
+    formation_error: Annotated[float, Field(ge=0.0)]  # m, distance to its slot (0 when not forming)
+
+
+class Truth(Message):
+    msg_name: ClassVar[str] = "truth"
+    tick: Tick
+    t: Time
+    state: Vec6  # true X
+    thrust: Vec4  # N, as applied
+    tau_d: Vec3  # disturbance [X, Y, N] in B
+    latched_to: VesselId | None
+
+
+class Event(Message):
+    msg_name: ClassVar[str] = "event"
+    tick: Tick
+    t: Time
+    kind: EventKind
+    vessel: VesselId | None
+    detail: dict[str, DetailValue]
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    m.msg_name: m for m in (Clock, Obs, Cmd, Status, Truth, Event)
+}
+
+
+def encode(msg: Message) -> bytes:
+    """Message → msgpack bytes (a map with ``v``)."""
+    return msgpack.packb(msg.model_dump(), use_bin_type=True)
+
+
+def decode(payload: bytes, msg_type: type[Message]) -> Message:
+    """Strictly decode msgpack bytes into ``msg_type``; raise :class:`ProtocolError` otherwise."""
+    try:
+        data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise ProtocolError(f"not msgpack: {exc}") from None
+    if not isinstance(data, dict):
+        raise ProtocolError(f"expected a map, got {type(data).__name__}")
+    if data.get("v") != SCHEMA_VERSION:
+        raise ProtocolError(f"schema version {data.get('v')!r}, expected {SCHEMA_VERSION}")
+    try:
+        return msg_type.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "payload"
+        raise ProtocolError(f"{msg_type.msg_name}.{where}: {first['msg']}") from None
+
+
+def unpack_any(payload: bytes) -> Any:
+    """Plain msgpack → Python (for tools that show payloads as they are)."""
+    return msgpack.unpackb(payload, raw=False, strict_map_key=False)
+
+
+def json_schema(msg_type: type[Message]) -> dict[str, Any]:
+    """JSON Schema of a message type, as recorded in MCAP."""
+    return msg_type.model_json_schema()
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions of one run: ``fleet/<run>/...``."""
+
+    run: str
+
+    @property
+    def prefix(self) -> str:
+        return f"{ROOT}/{self.run}"
+
+    @property
+    def all(self) -> str:
+        return f"{self.prefix}/**"
+
+    @property
+    def clock(self) -> str:
+        return f"{self.prefix}/clock"
+
+    @property
+    def events(self) -> str:
+        return f"{self.prefix}/events"
+
+    def usv(self, vessel: str, leaf: str) -> str:
+        return f"{self.prefix}/usv/{vessel}/{leaf}"
+
+    def obs(self, vessel: str) -> str:
+        return self.usv(vessel, "obs")
+
+    def cmd(self, vessel: str) -> str:
+        return self.usv(vessel, "cmd")
+
+    def status(self, vessel: str) -> str:
+        return self.usv(vessel, "status")
+
+    def truth(self, vessel: str) -> str:
+        return self.usv(vessel, "truth")
+
+    @property
+    def alive_world(self) -> str:
+        return f"{self.prefix}/alive/world"
+
+    def alive_usv(self, vessel: str) -> str:
+        return f"{self.prefix}/alive/usv/{vessel}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{self.prefix}/alive/**"
+
+
+@dataclass(frozen=True)
+class KeyInfo:
+    """What a concrete key names: its run, message type and vessel (if any)."""
+
+    run: str
+    msg_type: type[Message]
+    vessel: str | None
+
+
+def parse_key(key: str) -> KeyInfo | None:
+    """Classify a data key of the key space; None for keys outside it (or liveliness keys)."""
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return None
+    run = parts[1]
+    if len(parts) == 3 and parts[2] == "clock":
+        return KeyInfo(run, Clock, None)
+    if len(parts) == 3 and parts[2] == "events":
+        return KeyInfo(run, Event, None)
+    if len(parts) == 5 and parts[2] == "usv" and parts[4] in ("obs", "cmd", "status", "truth"):
+        return KeyInfo(run, MESSAGE_TYPES[parts[4]], parts[3])
+    return None
+
+
+def parse_alive_key(key: str) -> tuple[str, str, str | None] | None:
+    """``fleet/<run>/alive/world`` → (run, "world", None); ``.../alive/usv/<id>`` → (run, "usv", id)."""
+    parts = key.split("/")
+    if len(parts) == 4 and parts[0] == ROOT and parts[2] == "alive" and parts[3] == "world":
+        return parts[1], "world", None
+    if len(parts) == 5 and parts[0] == ROOT and parts[2] == "alive" and parts[3] == "usv":
+        return parts[1], "usv", parts[4]
+    return None

@@ -1,0 +1,328 @@
+"""Scenario files (TOML): typed, validated once, immutable (DESIGN.md, "Scenario files").
+
+Every table except ``[[vessel]]`` may be left out and then takes the paper's value or the default
+documented here. Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` with
+one line that names the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from fleet.model import VesselParams
+
+Pos = Annotated[float, Field(gt=0.0)]
+NonNeg = Annotated[float, Field(ge=0.0)]
+Vec2 = Annotated[tuple[float, float], Field()]
+Vec3 = Annotated[tuple[float, float, float], Field()]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run; the message is one line naming the key."""
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class SimConfig(_Table):
+    dt_control: Pos = 0.2  # s, control period T of the paper
+    dt_physics: Pos = 0.02  # s, RK4 sub-step of the world; must divide dt_control
+    t_max: Pos = 600.0  # s, the run stops here at the latest
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    cmd_timeout: Pos = 5.0  # s of wall time the world waits for a command in lockstep
+    realtime_scale: Pos = 1.0  # realtime mode: simulated seconds per wall second
+    startup_timeout: Pos = 60.0  # s of wall time to wait for every agent to come alive
+
+    @model_validator(mode="after")
+    def _physics_divides_control(self) -> "SimConfig":
+        ratio = self.dt_control / self.dt_physics
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError("sim.dt_physics must divide sim.dt_control")
+        return self
+
+    @property
+    def substeps(self) -> int:
+        return round(self.dt_control / self.dt_physics)
+
+
+class ModelConfig(_Table):
+    a: Pos = VesselParams.a
+    b: Pos = VesselParams.b
+    m11: Pos = VesselParams.m11
+    m22: Pos = VesselParams.m22
+    m33: Pos = VesselParams.m33
+    Xu: Pos = VesselParams.Xu
+    Yv: Pos = VesselParams.Yv
+    Nr: Pos = VesselParams.Nr
+    thrust_max: Pos = VesselParams.thrust_max
+
+    def params(self) -> VesselParams:
+        return VesselParams(**self.model_dump())
+
+
+class ControllerConfig(_Table):
+    Np: Annotated[int, Field(ge=1, le=100)] = 10  # prediction horizon (steps)
+    Nc: Annotated[int, Field(ge=1, le=100)] = 9  # control horizon; inputs after Nc are held
+    Q: tuple[NonNeg, NonNeg, NonNeg] = (50.0, 50.0, 10.0)  # weights on [x, y, ψ] error
+    R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
+    solver: Literal["ipopt", "sqp"] = "sqp"
+    ilc: bool = True
+    predict_substeps: Annotated[int, Field(ge=1, le=20)] = 1  # RK4 steps per T in the prediction
+
+    @model_validator(mode="after")
+    def _nc_within_np(self) -> "ControllerConfig":
+        if self.Nc > self.Np:
+            raise ValueError("controller.Nc must not exceed controller.Np")
+        return self
+
+
+class FormationConfig(_Table):
+    start: Vec2 = (0.0, 2.0)  # w^d(0) in W, m
+    end: Vec2 = (10.0, 2.0)  # w^d(1) in W, m
+    k: Pos = 0.07  # PDE gain of eq. 18
+    gain_scaling: Literal["paper", "fleet_size"] = "fleet_size"
+    apf: bool = True
+    safe_distance: Pos = 1.0  # m, centre distance below which a near miss is counted
+    Q_star: Pos = 1.5  # m, repulsion range (eq. 19–21)
+    delta: Pos = 1.0  # repulsion gain
+    beta: NonNeg = 0.08  # velocity gain of the repulsion (eq. 23)
+    gamma: NonNeg = 0.08  # velocity gain of the rotating field (eq. 23)
+    k_d: NonNeg = 1.0  # gain of the rotating field (eq. 22); not given by the paper
+    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 45.0  # not given by the paper
+    max_speed: Pos = 0.6  # m/s, bound on the guidance velocity
+    tolerance: Pos = 0.1  # m, slot error below which a vessel counts as formed
+    lookahead: Pos = 1.0  # s, the guidance velocity is turned into a reference this far ahead
+
+
+class CaptureEnvelope(_Table):
+    position: Pos = 0.02  # m, distance of the vessel from the port
+    heading_deg: Pos = 2.0  # deg, heading difference to the port
+    speed: Pos = 0.05  # m/s, speed relative to the host
+
+
+class DockingConfig(_Table):
+    order: tuple[str, ...] | None = None  # docking vessels, first to last; the anchor is the host of the first
+    port: Vec3 | None = None  # a fixed dock [x, y, ψ] in W
+    host_port: Vec3 = (-0.9, 0.0, 0.0)  # where a docking vessel's centre latches, in the host's frame B
+    # (for a host lying behind the docking vessel, x of host_port and approach is mirrored)
+    approach: Vec2 = (-2.0, 1.0)  # the line's origin, from the port, in the port's frame
+    duration: Pos = 40.0  # s from origin to port
+    settle: NonNeg = 5.0  # s the reference holds at the port before the attempt ends
+    return_duration: Pos = 15.0  # s to go back to the origin after a failed attempt
+    approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin
+    capture: CaptureEnvelope = CaptureEnvelope()
+    max_attempts: Annotated[int, Field(ge=1, le=50)] = 3
+    repeat_after_capture: bool = False  # fixed dock: release and run every attempt (the paper's Fig. 10–15)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> "DockingConfig":
+        if (self.order is None) == (self.port is None):
+            raise ValueError("docking needs exactly one of docking.order or docking.port")
+        return self
+
+
+class PredictionModel(_Table):
+    """The agent's own model: the true model with these overrides, plus an output offset."""
+
+    a: Pos | None = None
+    b: Pos | None = None
+    m11: Pos | None = None
+    m22: Pos | None = None
+    m33: Pos | None = None
+    Xu: Pos | None = None
+    Yv: Pos | None = None
+    Nr: Pos | None = None
+    output_offset: Vec3 = (0.0, 0.0, 0.0)  # added to the predicted output [x, y, ψ]
+
+    def params(self, true: VesselParams) -> VesselParams:
+        overrides = {k: v for k, v in self.model_dump(exclude={"output_offset"}).items() if v is not None}
+        return true.with_overrides(**overrides)
+
+
+class VesselConfig(_Table):
+    id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
+    pose: Vec3  # [x, y, ψ] in W at t = 0, m and rad
+    prediction_model: PredictionModel = PredictionModel()
+
+
+class SensingConfig(_Table):
+    range: Pos = 30.0  # m, neighbours further away are not sensed
+    noise_position: NonNeg = 0.0  # m, std of relative-position noise
+    noise_heading: NonNeg = 0.0  # rad, std of relative-heading noise
+
+
+class RadioConfig(_Table):
+    range: Pos = 1000.0  # m
+    loss: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.0  # probability a message is dropped
+    delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0
+
+
+class Disturbance(_Table):
+    """A disturbance; optional ``vessels``, time window and ``attempt`` limit where it acts.
+
+    With ``attempt`` set, it acts in that attempt and the later ones, and ``start``/``stop`` are
+    measured from the start of each such attempt; otherwise from t = 0.
+    """
+
+    kind: Literal["force", "current", "displacement", "sensor_noise", "sensor_bias"]
+    frame: Literal["body", "world"] = "body"
+    value: tuple[float, ...]
+    vessels: tuple[str, ...] | None = None
+    start: NonNeg = 0.0
+    stop: NonNeg | None = None
+    attempt: Annotated[int, Field(ge=1)] | None = None
+
+    @model_validator(mode="after")
+    def _value_shape(self) -> "Disturbance":
+        n = {"force": 3, "current": 2, "displacement": 3, "sensor_noise": 3, "sensor_bias": 3}[self.kind]
+        if len(self.value) != n:
+            raise ValueError(f"disturbance.value of kind {self.kind!r} needs {n} numbers")
+        if self.kind == "sensor_noise" and min(self.value) < 0:
+            raise ValueError("disturbance.value of sensor_noise is a standard deviation (≥ 0)")
+        if self.stop is not None and self.stop <= self.start:
+            raise ValueError("disturbance.stop must be after disturbance.start")
+        return self
+
+    def applies_to(self, vessel: str) -> bool:
+        return self.vessels is None or vessel in self.vessels
+
+
+class Scenario(_Table):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-.]+$")]
+    description: str = ""
+    seed: int = 1
+    sim: SimConfig = SimConfig()
+    model: ModelConfig = ModelConfig()
+    controller: ControllerConfig = ControllerConfig()
+    formation: FormationConfig = FormationConfig()
+    docking: DockingConfig | None = None
+    sensing: SensingConfig = SensingConfig()
+    radio: RadioConfig = RadioConfig()
+    vessel: tuple[VesselConfig, ...] = Field(min_length=1)
+    disturbance: tuple[Disturbance, ...] = ()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Scenario":
+        ids = [v.id for v in self.vessel]
+        if len(set(ids)) != len(ids):
+            raise ValueError("vessel.id must be unique")
+        for d in self.disturbance:
+            for v in d.vessels or ():
+                if v not in ids:
+                    raise ValueError(f"disturbance.vessels names unknown vessel {v!r}")
+        if self.docking is not None:
+            if self.docking.port is not None and len(ids) != 1:
+                raise ValueError("docking.port (a fixed dock) needs exactly one vessel")
+            order = self.docking.order or ()
+            for v in order:
+                if v not in ids:
+                    raise ValueError(f"docking.order names unknown vessel {v!r}")
+            if len(set(order)) != len(order):
+                raise ValueError("docking.order names a vessel twice")
+            if order and self.host_of(order[0]) is None:
+                raise ValueError(f"docking.order: {order[0]!r} has no line neighbour outside the order to dock onto")
+        if self.docking is None or self.docking.order is not None:
+            if len(ids) < 2:
+                raise ValueError("a formation needs at least two vessels")
+        return self
+
+    @property
+    def ids(self) -> list[str]:
+        return [v.id for v in self.vessel]
+
+    @property
+    def kind(self) -> Literal["formation", "dock", "mission"]:
+        if self.docking is None:
+            return "formation"
+        return "dock" if self.docking.port is not None else "mission"
+
+    def vessel_config(self, vessel: str) -> VesselConfig:
+        return next(v for v in self.vessel if v.id == vessel)
+
+    def host_of(self, vessel: str) -> str | None:
+        """The vessel that ``vessel`` docks onto in a mission (None if it does not dock).
+
+        The first of ``docking.order`` docks onto its line neighbour that is not in the order
+        (the anchor); every later one docks onto the one before it in the order.
+        """
+        d = self.docking
+        if d is None or d.order is None or vessel not in d.order:
+            return None
+        i = d.order.index(vessel)
+        if i > 0:
+            return d.order[i - 1]
+        line = self.ids
+        j = line.index(vessel)
+        free = [line[k] for k in (j + 1, j - 1) if 0 <= k < len(line) and line[k] not in d.order]
+        return free[0] if free else None
+
+    def host_is_ahead(self, vessel: str) -> bool:
+        """True when the host lies further along the line (higher α) than ``vessel``."""
+        host = self.host_of(vessel)
+        return host is not None and self.ids.index(host) > self.ids.index(vessel)
+
+    def formation_order(self) -> list[str]:
+        """Vessels in line order α = 0 … 1: the order of the ``[[vessel]]`` tables."""
+        return self.ids
+
+    def slot(self, vessel: str) -> tuple[float, float]:
+        """w^d(α_i) in W (m) of a vessel: the straight line from formation.start to formation.end."""
+        ids = self.formation_order()
+        n = len(ids) - 1
+        alpha = ids.index(vessel) / n
+        (x0, y0), (x1, y1) = self.formation.start, self.formation.end
+        return x0 + alpha * (x1 - x0), y0 + alpha * (y1 - y0)
+
+    @property
+    def line_heading(self) -> float:
+        (x0, y0), (x1, y1) = self.formation.start, self.formation.end
+        return math.atan2(y1 - y0, x1 - x0)
+
+
+def _format_error(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"])
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        return f"unknown key {loc!r}"
+    return f"{loc}: {msg}" if loc else msg
+
+
+def parse_scenario(text: str, source: str = "<string>") -> Scenario:
+    """Parse and validate TOML text."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML: {exc}") from None
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {_format_error(exc)}") from None
+
+
+def builtin_names() -> list[str]:
+    files = resources.files("fleet").joinpath("scenarios")
+    return sorted(p.name.removesuffix(".toml") for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def builtin_text(name: str) -> str:
+    return resources.files("fleet").joinpath("scenarios", f"{name}.toml").read_text()
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a TOML file by path."""
+    if name_or_path in builtin_names():
+        return parse_scenario(builtin_text(name_or_path), name_or_path)
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ScenarioError(
+            f"no scenario {name_or_path!r}: not a file and not one of {', '.join(builtin_names())}"
+        )
+    return parse_scenario(path.read_text(), str(path))

@@ -1,0 +1,59 @@
+"""Zenoh session configuration: loopback peers by default, endpoints or a router when asked.
+
+Local runs use a peer that listens on one loopback TCP port with multicast scouting off, so
+nothing leaks onto a network and no router is needed; the others connect to it.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from dataclasses import dataclass, field
+
+import zenoh
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    """How a process joins the fleet's Zenoh network."""
+
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    mode: str = "peer"  # "peer" | "client" | "router"
+    config_file: str | None = None  # a full Zenoh JSON5 config (TLS, auth, access control)
+    extra: dict[str, str] = field(default_factory=dict)  # JSON5 values by config path
+
+    def config(self) -> zenoh.Config:
+        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if self.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        elif not self.config_file:
+            conf.insert_json5("listen/endpoints", "[]")
+        for path, value in self.extra.items():
+            conf.insert_json5(path, value)
+        return conf
+
+
+def open_session(settings: ZenohSettings) -> zenoh.Session:
+    """Open a Zenoh session; raise RuntimeError with one line naming the cause on failure."""
+    try:
+        return zenoh.open(settings.config())
+    except Exception as exc:  # zenoh raises ZError with a multi-line message
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RuntimeError(f"cannot open Zenoh session ({settings.mode}, connect={list(settings.connect)}, "
+                           f"listen={list(settings.listen)}): {first}") from None

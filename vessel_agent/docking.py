@@ -1,0 +1,106 @@
+"""Docking: reference segments and the state machine of one vessel (paper §4, Fig. 16).
+
+formed → (line formed, host ready) → approach → (settled at the origin) → docking, attempt k →
+latched → docked; or not captured by the end of the attempt → returning → docking, attempt k+1;
+``max_attempts`` exhausted → abandoned. Pure: the caller passes what it observed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from fleet.geometry import Pose
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A straight reference from ``start`` to ``end`` (poses in W) in ``duration`` s, then held."""
+
+    start: Pose
+    end: Pose
+    duration: float
+
+    def at(self, t: float) -> np.ndarray:
+        """[x, y, ψ] reference at time t (s) since the segment began; ψ is the end heading."""
+        s = min(max(t / self.duration, 0.0), 1.0) if self.duration > 0 else 1.0
+        return np.array([self.start.x + s * (self.end.x - self.start.x),
+                         self.start.y + s * (self.end.y - self.start.y), self.end.psi])
+
+
+def segment_at_speed(start: Pose, end: Pose, speed: float) -> Segment:
+    """A segment sailed at ``speed`` (m/s); at least one control period long."""
+    return Segment(start, end, max(math.hypot(end.x - start.x, end.y - start.y) / speed, 1e-9))
+
+
+@dataclass(frozen=True)
+class DockingState:
+    phase: str  # a protocol Phase
+    attempt: int  # 0 before the first attempt
+    since_tick: int  # tick at which the phase began
+
+
+@dataclass(frozen=True)
+class DockingRules:
+    dt: float  # s, control period
+    attempt_ticks: int  # ticks in one attempt: (duration + settle) / dt
+    max_attempts: int
+    repeat_after_capture: bool  # run every attempt even after a capture (fixed-dock rehearsal)
+    min_hold_ticks: int = 10  # ticks the vessel must stay settled at the origin before an attempt
+    max_hold_ticks: int = 150  # then it starts anyway
+
+
+@dataclass(frozen=True)
+class Observed:
+    """What the vessel knows this tick, as the machine needs it."""
+
+    tick: int
+    line_formed: bool  # every vessel announced it is in its slot
+    host_ready: bool  # the host is the anchor holding station, or has docked
+    settled_ticks: int  # consecutive ticks settled at the target of the current segment
+    latched: bool  # the latch's contact sensor
+
+
+def step_docking(s: DockingState, o: Observed, r: DockingRules) -> tuple[DockingState, list[str]]:
+    """One transition of the docking state machine; returns the new state and event kinds."""
+    in_phase = o.tick - s.since_tick
+
+    def to(phase: str, attempt: int | None = None) -> DockingState:
+        return DockingState(phase, s.attempt if attempt is None else attempt, o.tick)
+
+    def hold_done() -> bool:
+        return (o.settled_ticks >= r.min_hold_ticks) or in_phase >= r.max_hold_ticks
+
+    if s.phase in ("forming", "formed"):
+        if o.line_formed and o.host_ready:
+            return to("approach"), []
+        return s, []
+    if s.phase == "approach" and hold_done():
+        return to("docking", 1), ["attempt_started"]
+    if s.phase == "docking":
+        if o.latched and not r.repeat_after_capture:
+            return to("docked"), []
+        if in_phase >= r.attempt_ticks:
+            events = [] if o.latched else ["attempt_failed"]
+            if s.attempt >= r.max_attempts:
+                if o.latched:
+                    return to("docked"), events
+                return to("abandoned"), events + ["docking_abandoned"]
+            return to("returning"), events
+        return s, []
+    if s.phase == "returning" and hold_done():
+        return to("docking", s.attempt + 1), ["attempt_started"]
+    return s, []
+
+
+def start_state(kind: str) -> DockingState:
+    """Initial state: a fixed-dock run starts its first attempt at once; a mission forms first."""
+    if kind == "dock":
+        return DockingState("docking", 1, 0)
+    return DockingState("forming", 0, 0)
+
+
+def mark_formed(s: DockingState, tick: int) -> DockingState:
+    return replace(s, phase="formed", since_tick=tick) if s.phase == "forming" else s

@@ -1,0 +1,300 @@
+"""The world: sole owner of true state and of the simulation clock (no I/O, no wall clock).
+
+Per tick n the shell calls :meth:`World.observe` (observations at nT), hands the commands it got to
+:meth:`World.command`, publishes :meth:`World.truth`, then :meth:`World.advance` integrates
+[nT, (n+1)T] and decides contact (latching, collisions, near misses).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
+from fleet.model import wrap_angle
+from fleet.protocol import Clock, Cmd, Event, InboxEntry, Neighbour, Obs, Truth
+from fleet.scenario import Scenario
+from world import disturbances as dist
+from world.physics import Member, heading_error, integrate_unit, member_state, speed_W
+
+FIXED_DOCK = "dock"
+CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
+
+
+@dataclass
+class VesselTruth:
+    state: list[float]
+    thrust: list[float] = field(default_factory=lambda: [0.0] * 4)
+    tau_d: list[float] = field(default_factory=lambda: [0.0] * 3)
+    phase: str = "forming"
+    attempt: int = 0
+    attempt_start: float | None = None
+    latched_to: str | None = None
+    offset_H: Pose | None = None  # pose in the host's frame while latched
+
+
+class World:
+    def __init__(self, scenario: Scenario) -> None:
+        self.sc = sc = scenario
+        self.p = sc.model.params()
+        self.dt = sc.sim.dt_control
+        self.rng = np.random.default_rng(sc.seed)
+        self.v: dict[str, VesselTruth] = {
+            c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
+        self.outbox: list[tuple[int, str, str, InboxEntry]] = []  # (deliver tick, from, to, entry)
+        self.inbox: dict[str, dict[str, InboxEntry]] = {i: {} for i in self.v}
+        self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
+        self.close_pairs: set[tuple[str, str]] = set()
+        self.touching_pairs: set[tuple[str, str]] = set()
+        self.formation_reached = False
+        self.tick = 0
+
+    @property
+    def t(self) -> float:
+        return self.tick * self.dt
+
+    def clock(self) -> Clock:
+        return Clock(tick=self.tick, t=self.t, mode=self.sc.sim.mode)
+
+    # -- sensing -------------------------------------------------------------------------------
+    def observe(self) -> dict[str, Obs]:
+        """Each vessel's observation at this tick: navigation, relative sensing, radio inbox."""
+        s = self.sc.sensing
+        poses = {i: Pose(*vt.state[:3]) for i, vt in self.v.items()}
+        out = {}
+        for i, vt in self.v.items():
+            nav = list(vt.state)
+            for k, d in enumerate(self.sc.disturbance):
+                if d.kind in ("sensor_bias", "sensor_noise") and d.applies_to(i) and self._active(d, vt):
+                    if d.kind == "sensor_bias":
+                        nav[:3] = [a + b for a, b in zip(nav[:3], d.value)]
+                    else:
+                        nav[:3] = [a + float(self.rng.normal(0.0, sd)) if sd > 0 else a
+                                   for a, sd in zip(nav[:3], d.value)]
+            nav[2] = wrap_angle(nav[2])
+            neighbours = []
+            for j, pj in poses.items():
+                if j == i:
+                    continue
+                rel = relative(poses[i], pj)
+                if math.hypot(rel.x, rel.y) > s.range:
+                    continue
+                noise = [float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0
+                         for sd in (s.noise_position, s.noise_position, s.noise_heading)]
+                neighbours.append(Neighbour(id=j, dx=rel.x + noise[0], dy=rel.y + noise[1],
+                                            dpsi=wrap_angle(rel.psi + noise[2])))
+            out[i] = Obs(tick=self.tick, t=self.t, nav=nav, neighbours=neighbours,
+                         inbox=list(self.inbox[i].values()), latched_to=vt.latched_to)
+        return out
+
+    # -- commands and the radio ----------------------------------------------------------------
+    def command(self, cmds: dict[str, Cmd | None]) -> list[Event]:
+        """Apply this tick's commands (None: hold the last one) and pass announcements to the radio."""
+        events = []
+        fmax = self.p.thrust_max
+        for i, cmd in cmds.items():
+            vt = self.v[i]
+            if cmd is None:
+                continue
+            vt.thrust = [min(max(f, -fmax), fmax) for f in cmd.thrust]
+            if cmd.phase == "docking" and (cmd.attempt != vt.attempt or vt.phase != "docking"):
+                vt.attempt_start = self.t
+            if vt.phase == "docking" and cmd.phase == "returning" and vt.latched_to == FIXED_DOCK:
+                vt.latched_to, vt.offset_H = None, None  # rehearsal: the dock releases the vessel
+            vt.phase, vt.attempt = cmd.phase, cmd.attempt
+            self._announce(i, InboxEntry(id=i, tick=self.tick, phase=cmd.phase, attempt=cmd.attempt,
+                                         docked_to=cmd.docked_to))
+        self._deliver()
+        return events
+
+    def _announce(self, sender: str, entry: InboxEntry) -> None:
+        r = self.sc.radio
+        ps = self.v[sender].state
+        for j, vt in self.v.items():
+            if j == sender:
+                continue
+            if math.hypot(vt.state[0] - ps[0], vt.state[1] - ps[1]) > r.range:
+                continue
+            if r.loss > 0 and self.rng.random() < r.loss:
+                continue
+            self.outbox.append((self.tick + r.delay_ticks, sender, j, entry))
+
+    def _deliver(self) -> None:
+        keep = []
+        for due, sender, to, entry in self.outbox:
+            if due <= self.tick:
+                self.inbox[to][sender] = entry
+            else:
+                keep.append((due, sender, to, entry))
+        self.outbox = keep
+
+    # -- truth and integration -----------------------------------------------------------------
+    def _active(self, d, vt: VesselTruth) -> bool:
+        return dist.active(d, dist.local_time(d, self.t, vt.attempt, vt.attempt_start))
+
+    def _update_disturbances(self) -> list[Event]:
+        events = []
+        for i, vt in self.v.items():
+            tau = [0.0, 0.0, 0.0]
+            for k, d in enumerate(self.sc.disturbance):
+                if not d.applies_to(i) or not self._active(d, vt):
+                    continue
+                if d.kind in ("force", "current"):
+                    tau = [a + b for a, b in zip(tau, dist.body_disturbance(d, vt.state[2], self.p))]
+                elif d.kind == "displacement" and (k, i, vt.attempt) not in self.fired:
+                    self.fired.add((k, i, vt.attempt))
+                    dx, dy, dpsi = d.value
+                    if d.frame == "body":
+                        c, s = math.cos(vt.state[2]), math.sin(vt.state[2])
+                        dx, dy = c * dx - s * dy, s * dx + c * dy
+                    root = self._root(i)
+                    for m in self._members(root):  # a latched unit moves as one
+                        st = self.v[m.vessel].state
+                        st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
+                    events.append(self._event("disturbance", i, {"kind": "displacement",
+                                                                  "value": [dx, dy, dpsi]}))
+            vt.tau_d = tau
+        return events
+
+    def truth(self) -> tuple[dict[str, Truth], list[Event]]:
+        """True state at this tick with the thrust and disturbance applied over [nT, (n+1)T]."""
+        events = self._update_disturbances()
+        return {i: Truth(tick=self.tick, t=self.t, state=list(vt.state), thrust=list(vt.thrust),
+                         tau_d=list(vt.tau_d), latched_to=vt.latched_to)
+                for i, vt in self.v.items()}, events
+
+    def _root(self, i: str) -> str:
+        while self.v[i].latched_to not in (None, FIXED_DOCK):
+            i = self.v[i].latched_to
+        return i
+
+    def _members(self, root: str) -> list[Member]:
+        """Every vessel of a unit with its pose in the root's frame (the root first)."""
+        out = [Member(root, Pose(0.0, 0.0, 0.0))]
+        frontier = [(root, Pose(0.0, 0.0, 0.0))]
+        while frontier:
+            host, host_R = frontier.pop()
+            for j, vt in self.v.items():
+                if vt.latched_to == host:
+                    o = compose(host_R, vt.offset_H)
+                    out.append(Member(j, o))
+                    frontier.append((j, o))
+        return out
+
+    def advance(self) -> list[Event]:
+        """Integrate [nT, (n+1)T], then decide latching and contacts at (n+1)T."""
+        sub = self.sc.sim.substeps
+        thrusts = {i: vt.thrust for i, vt in self.v.items()}
+        taus = {i: vt.tau_d for i, vt in self.v.items()}
+        for i, vt in self.v.items():
+            if vt.latched_to == FIXED_DOCK:
+                continue  # moored: held at the port
+            if self._root(i) != i:
+                continue
+            members = self._members(i)
+            root_state = integrate_unit(self.p, vt.state, members, thrusts, taus, self.dt, sub)
+            vt.state = root_state
+            for m in members[1:]:
+                self.v[m.vessel].state = member_state(root_state, m)
+        self.tick += 1
+        return self._latching() + self._contacts()
+
+    # -- contact -------------------------------------------------------------------------------
+    def port_of(self, i: str) -> Pose | None:
+        """True pose of the port that vessel i docks onto, or None."""
+        d = self.sc.docking
+        if d is None:
+            return None
+        if d.port is not None:
+            return Pose(*d.port)
+        host = self.sc.host_of(i)
+        if host is None:
+            return None
+        return docking_geometry(Pose(*self.v[host].state[:3]), d.host_port, d.approach,
+                                self.sc.host_is_ahead(i)).port_W
+
+    def _latching(self) -> list[Event]:
+        events = []
+        env = self.sc.docking.capture if self.sc.docking else None
+        for i, vt in self.v.items():
+            if vt.phase != "docking" or vt.latched_to is not None:
+                continue
+            port = self.port_of(i)
+            if port is None:
+                continue
+            host = FIXED_DOCK if self.sc.docking.port is not None else self.sc.host_of(i)
+            dpos = math.hypot(vt.state[0] - port.x, vt.state[1] - port.y)
+            dpsi = heading_error(vt.state[2], port.psi)
+            vx, vy = speed_W(vt.state)
+            if host != FIXED_DOCK:
+                hx, hy = speed_W(self.v[host].state)
+                vx, vy = vx - hx, vy - hy
+            speed = math.hypot(vx, vy)
+            if dpos <= env.position and math.degrees(dpsi) <= env.heading_deg and speed <= env.speed:
+                vt.latched_to = host
+                if host == FIXED_DOCK:
+                    vt.state = [port.x, port.y, port.psi, 0.0, 0.0, 0.0]
+                else:
+                    vt.offset_H = relative(Pose(*self.v[host].state[:3]), port)
+                    root = self._root(host)
+                    for m in self._members(root)[1:]:
+                        self.v[m.vessel].state = member_state(self.v[root].state, m)
+                events.append(self._event("latched", i, {
+                    "to": host, "attempt": vt.attempt, "position_error": dpos,
+                    "heading_error_deg": math.degrees(dpsi), "speed": speed}))
+        return events
+
+    def _same_unit(self, a: str, b: str) -> bool:
+        return self._root(a) == self._root(b)
+
+    def _contacts(self) -> list[Event]:
+        events = []
+        safe = self.sc.formation.safe_distance
+        length, width = self.p.b - 2 * CONTACT_MARGIN, self.p.a - 2 * CONTACT_MARGIN
+        for a, b in itertools.combinations(sorted(self.v), 2):
+            sa, sb = self.v[a].state, self.v[b].state
+            dist_ab = math.hypot(sa[0] - sb[0], sa[1] - sb[1])
+            pair = (a, b)
+            docking_pair = self.sc.host_of(a) == b or self.sc.host_of(b) == a
+            if self._same_unit(a, b):
+                self.close_pairs.discard(pair)
+                self.touching_pairs.discard(pair)
+                continue
+            if hulls_overlap(Pose(*sa[:3]), Pose(*sb[:3]), length, width):
+                if pair not in self.touching_pairs:
+                    events.append(self._event("collision", a, {"other": b, "distance": dist_ab}))
+                self.touching_pairs.add(pair)
+            else:
+                self.touching_pairs.discard(pair)
+            if dist_ab < safe and not docking_pair:
+                if pair not in self.close_pairs:
+                    events.append(self._event("near_miss", a, {"other": b, "distance": dist_ab}))
+                self.close_pairs.add(pair)
+            else:
+                self.close_pairs.discard(pair)
+        if not self.formation_reached and self.sc.kind != "dock":
+            tol = self.sc.formation.tolerance
+            if all(math.hypot(vt.state[0] - self.sc.slot(i)[0], vt.state[1] - self.sc.slot(i)[1]) < tol
+                   for i, vt in self.v.items()):
+                self.formation_reached = True
+                events.append(self._event("formation_reached", None, {"tolerance": tol}))
+        return events
+
+    # -- the run's end -------------------------------------------------------------------------
+    def finished(self) -> tuple[bool, bool]:
+        """(the run is over, the mission succeeded)."""
+        sc = self.sc
+        if sc.kind == "formation":
+            return self.t >= sc.sim.t_max - 1e-9, self.formation_reached
+        dockers = [i for i in sc.ids if sc.kind == "dock" or sc.host_of(i) is not None]
+        done = all(self.v[i].phase in ("docked", "abandoned") for i in dockers)
+        ok = all(self.v[i].phase == "docked" for i in dockers)
+        if done or self.t >= sc.sim.t_max - 1e-9:
+            return True, done and ok
+        return False, False
+
+    def _event(self, kind: str, vessel: str | None, detail: dict) -> Event:
+        return Event(tick=self.tick, t=self.t, kind=kind, vessel=vessel, detail=detail)
