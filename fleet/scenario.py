@@ -94,9 +94,12 @@ class FormationConfig(_Table):
     delta: Pos = 1.0  # repulsion gain
     beta: NonNeg = 0.08  # velocity gain of the repulsion (eq. 23)
     gamma: NonNeg = 0.08  # velocity gain of the rotating field (eq. 23)
-    k_d: NonNeg = 1.0  # gain of the rotating field (eq. 22); not given by the paper
-    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 45.0  # not given by the paper
-    max_speed: Pos = 0.6  # m/s, bound on the guidance velocity
+    # Not given by the paper: with k_d = 5 the rotating field (γ·k_d = 0.4 m/s) can turn a vessel
+    # that the bounded formation term drives straight at another; θ_d = 30° keeps most of it repulsive.
+    k_d: NonNeg = 5.0  # gain of the rotating field (eq. 22)
+    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 30.0
+    max_speed: Pos = 0.5  # m/s, bound on the formation (PDE) part of the guidance velocity
+    vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
     tolerance: Pos = 0.1  # m, slot error below which a vessel counts as formed
     lookahead: Pos = 1.0  # s, the guidance velocity is turned into a reference this far ahead
 
@@ -148,8 +151,30 @@ class PredictionModel(_Table):
 
 class VesselConfig(_Table):
     id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
-    pose: Vec3  # [x, y, ψ] in W at t = 0, m and rad
+    pose: Vec3 | None = None  # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
     prediction_model: PredictionModel = PredictionModel()
+
+
+class StartConfig(_Table):
+    """Seeded random start poses for vessels without a ``pose``."""
+
+    box: tuple[float, float, float, float] = (0.0, 4.0, 10.0, 12.0)  # [x_min, y_min, x_max, y_max] in W, m
+    min_separation: Pos = 1.5  # m between any two start positions
+
+    def draw(self, n: int, seed: int) -> list[tuple[float, float, float]]:
+        """n poses, uniformly in the box and at least min_separation apart (rejection sampling)."""
+        import random
+
+        rng = random.Random(seed)
+        x0, y0, x1, y1 = self.box
+        poses: list[tuple[float, float, float]] = []
+        for _ in range(10_000):
+            if len(poses) == n:
+                return poses
+            x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
+            if all(math.hypot(x - p[0], y - p[1]) >= self.min_separation for p in poses):
+                poses.append((x, y, rng.uniform(-math.pi, math.pi)))
+        raise ValueError(f"start.box is too small for {n} vessels {self.min_separation:g} m apart")
 
 
 class SensingConfig(_Table):
@@ -203,6 +228,7 @@ class Scenario(_Table):
     controller: ControllerConfig = ControllerConfig()
     formation: FormationConfig = FormationConfig()
     docking: DockingConfig | None = None
+    start: StartConfig = StartConfig()
     sensing: SensingConfig = SensingConfig()
     radio: RadioConfig = RadioConfig()
     vessel: tuple[VesselConfig, ...] = Field(min_length=1)
@@ -213,6 +239,10 @@ class Scenario(_Table):
         ids = [v.id for v in self.vessel]
         if len(set(ids)) != len(ids):
             raise ValueError("vessel.id must be unique")
+        if any(v.pose is None for v in self.vessel):
+            drawn = iter(self.start.draw(sum(v.pose is None for v in self.vessel), self.seed))
+            object.__setattr__(self, "vessel", tuple(
+                v if v.pose is not None else v.model_copy(update={"pose": next(drawn)}) for v in self.vessel))
         for d in self.disturbance:
             for v in d.vessels or ():
                 if v not in ids:
@@ -316,13 +346,18 @@ def builtin_text(name: str) -> str:
     return resources.files("fleet").joinpath("scenarios", f"{name}.toml").read_text()
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A built-in scenario by name, or a TOML file by path."""
+def scenario_source(name_or_path: str) -> tuple[str, str]:
+    """(TOML text, source label) of a built-in scenario by name, or of a TOML file by path."""
     if name_or_path in builtin_names():
-        return parse_scenario(builtin_text(name_or_path), name_or_path)
+        return builtin_text(name_or_path), name_or_path
     path = Path(name_or_path)
     if not path.is_file():
         raise ScenarioError(
             f"no scenario {name_or_path!r}: not a file and not one of {', '.join(builtin_names())}"
         )
-    return parse_scenario(path.read_text(), str(path))
+    return path.read_text(), str(path)
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name, or a TOML file by path, validated."""
+    return parse_scenario(*scenario_source(name_or_path))

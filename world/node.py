@@ -173,7 +173,7 @@ class WorldNode:
                          self.stop_requested.is_set())
 
 
-def main(scenario: Scenario, run: str, out: Path, settings, progress=None,
+def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings, progress=None,
          on_ready: Callable[[], None] | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``."""
     import signal
@@ -185,7 +185,7 @@ def main(scenario: Scenario, run: str, out: Path, settings, progress=None,
 
     keys = Keys(run)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with open_session(settings) as session, Recorder(out, run, scenario_toml(scenario),
+    with open_session(settings) as session, Recorder(out, run, scenario_text,
                                                      scenario.sim.dt_control) as rec:
         presence = ZenohPresence(session, keys)
         bus = ZenohBus(session)
@@ -207,7 +207,3 @@ def main(scenario: Scenario, run: str, out: Path, settings, progress=None,
             bus.close()
             presence.close()
 
-
-def scenario_toml(scenario: Scenario) -> str:
-    """The scenario as recorded in the log's metadata (its validated content, as JSON)."""
-    return scenario.model_dump_json()

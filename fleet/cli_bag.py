@@ -1,0 +1,209 @@
+"""``fleet bag``: inspect, replay, plot and export recorded runs (like ``ros2 bag``).
+
+Mounted by :mod:`fleet.cli` as ``app.add_typer(bag_app, name="bag")``. Every failure is one line on
+stderr naming the cause, exit status 2.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from pathlib import Path
+from typing import Annotated, NoReturn, Optional
+
+import typer
+import zenoh
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from fleet import logs
+from fleet.plot import plot_log
+from fleet.protocol import Keys
+from fleet.transport import ZenohSettings, open_session
+
+bag_app = typer.Typer(
+    help="Inspect, replay, plot and export recorded runs (MCAP logs written by the world).",
+    no_args_is_help=True,
+)
+
+LogPath = Annotated[Path, typer.Argument(help="An MCAP log, e.g. runs/<run>.mcap.", show_default=False)]
+
+
+def _fail(message: str) -> NoReturn:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code=2)
+
+
+def _checked(path: Path) -> logs.LogContents:
+    try:
+        return logs.read_log(path)
+    except logs.LogError as exc:
+        _fail(str(exc))
+
+
+@bag_app.command()
+def info(
+    path: LogPath,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON instead of tables.")] = False,
+) -> None:
+    """Summarise a log: run, scenario, time span, channels, what happened to each vessel.
+
+    A log whose world was killed is still summarised up to its last complete message and marked
+    truncated.
+    """
+    try:
+        summary = logs.log_info(path)
+    except logs.LogError as exc:
+        _fail(str(exc))
+    if as_json:
+        typer.echo(json.dumps(summary.to_dict(), indent=2, default=str))
+        return
+    console = Console()
+    overview = Table.grid(padding=(0, 2))
+    overview.add_column(style="bold")
+    overview.add_column()
+    span = "—" if summary.start_s is None else f"{summary.start_s:.3f} s … {summary.end_s:.3f} s"
+    for label, value in (
+        ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
+        ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
+        ("mission complete", "yes" if summary.mission_complete else "no"),
+        ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
+    ):
+        overview.add_row(label, value)
+    console.print(overview)
+
+    channels = Table(title="Channels", title_justify="left")
+    for column in ("topic", "encoding", "schema"):
+        channels.add_column(column)
+    channels.add_column("messages", justify="right")
+    for c in summary.channels:
+        channels.add_row(c.topic, c.message_encoding, c.schema_name or "—", str(c.count))
+    console.print(channels)
+
+    if summary.vessels:
+        vessels = Table(title="Vessels", title_justify="left")
+        for column in ("vessel", "attempts", "failed", "latched", "abandoned", "collisions", "near misses", "lost"):
+            vessels.add_column(column, justify="left" if column in ("vessel", "latched") else "right")
+        for v in summary.vessels:
+            latched = "—"
+            if v.latched_t is not None:
+                latched = f"to {v.latched_to or '?'}, attempt {v.latched_attempt or '?'}, t = {v.latched_t:.1f} s"
+            vessels.add_row(v.vessel, str(v.attempts_started), str(v.attempts_failed), latched,
+                            "yes" if v.docking_abandoned else "no", str(v.collisions), str(v.near_misses),
+                            "yes" if v.lost else "no")
+        console.print(vessels)
+    if summary.event_counts:
+        console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
+
+
+def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float) -> bool:
+    """True once some subscriber matches ``key_expr`` (Zenoh matching status), within the timeout."""
+    matched = threading.Event()
+
+    def on_matching(status: zenoh.MatchingStatus) -> None:
+        if status.matching:
+            matched.set()
+
+    publisher = session.declare_publisher(key_expr)
+    listener = publisher.declare_matching_listener(on_matching)
+    try:
+        if publisher.matching_status.matching:
+            matched.set()
+        return matched.wait(timeout_s)
+    finally:
+        listener.undeclare()
+        publisher.undeclare()
+
+
+@bag_app.command()
+def play(
+    path: LogPath,
+    rate: Annotated[float, typer.Option("--rate", "-r", help="Playback speed: 2 = twice as fast; 0 = as fast as possible.")] = 1.0,
+    loop: Annotated[bool, typer.Option("--loop", help="Start again at the end, until Ctrl-C.")] = False,
+    start: Annotated[float, typer.Option("--start", help="Seconds after the log's first message to start at.")] = 0.0,
+    topic: Annotated[Optional[list[str]], typer.Option("--topic", "-t", metavar="KEYEXPR", help="Replay only keys matching this Zenoh key expression, e.g. 'fleet/*/usv/A/**' (repeatable).")] = None,
+    connect: Annotated[Optional[list[str]], typer.Option("--connect", "-e", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")] = None,
+    listen: Annotated[Optional[list[str]], typer.Option("--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")] = None,
+    wait: Annotated[float, typer.Option("--wait", help="Seconds to wait for a subscriber before replaying.")] = 5.0,
+) -> None:
+    """Replay a log's recorded messages onto Zenoh with the recorded timing.
+
+    The msgpack payloads are published on their original keys (fleet/<run>/...); the Foxglove
+    visualisation channels are not. Multicast scouting is off: give --connect or --listen.
+    """
+    if not rate >= 0 or math.isnan(rate):
+        _fail(f"--rate must be >= 0, got {rate}")
+    if not start >= 0:
+        _fail(f"--start must be >= 0, got {start}")
+    contents = _checked(path)
+    try:
+        total = len(logs.replayable(contents, start, topic))
+    except logs.LogError as exc:
+        _fail(f"--topic: {exc}")
+    if total == 0:
+        _fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
+    if not connect and not listen:
+        typer.echo("warning: no --connect or --listen endpoint: nothing outside this process can receive", err=True)
+    try:
+        session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
+    except RuntimeError as exc:
+        _fail(str(exc))
+    sent = 0
+    with session:
+        run = (contents.scenario_metadata or {}).get("run")
+        if run and wait > 0 and not _wait_for_subscriber(session, Keys(run).all, wait):
+            typer.echo(f"warning: no subscriber on {Keys(run).all} after {wait:g} s; replaying anyway", err=True)
+        columns = (TextColumn("[bold]replaying[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
+            task = progress.add_task("replay", total=total)
+
+            def advance(done: int, per_pass: int) -> None:
+                nonlocal sent
+                sent += 1
+                progress.update(task, completed=done, total=per_pass)
+
+            try:
+                logs.play(contents, session.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
+            except KeyboardInterrupt:
+                progress.stop()
+                typer.echo(f"interrupted after {sent} messages", err=True)
+                raise typer.Exit(code=130) from None
+    typer.echo(f"replayed {sent} messages", err=True)
+
+
+def _default_out(path: Path, what: str) -> Path:
+    return path.with_name(f"{path.stem}-{what}")
+
+
+@bag_app.command()
+def plot(
+    path: LogPath,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
+) -> None:
+    """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
+    try:
+        written = plot_log(path, out or _default_out(path, "plots"))
+    except logs.LogError as exc:
+        _fail(str(exc))
+    if not written:
+        _fail(f"{path}: no truth or status messages to plot")
+    for p in written:
+        typer.echo(str(p))
+
+
+@bag_app.command()
+def export(
+    path: LogPath,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Directory for the CSV files [default: <log>-csv next to the log].")] = None,
+) -> None:
+    """Export a log to CSV: one file per message type per vessel (truth_A.csv, …) and events.csv."""
+    try:
+        written = logs.export_csv(path, out or _default_out(path, "csv"))
+    except logs.LogError as exc:
+        _fail(str(exc))
+    if not written:
+        _fail(f"{path}: no decodable message to export")
+    for p in written:
+        typer.echo(str(p))

@@ -1,0 +1,237 @@
+"""Foxglove visualisation messages: well-known schemas and pure builders (DESIGN.md, "Recording").
+
+Foxglove cannot decode msgpack, so the recorder adds channels in ``json`` encoding with Foxglove's
+well-known schema names; a log then opens in Foxglove as it is. The JSON Schemas below follow the
+ones Foxglove publishes (github.com/foxglove/foxglove-sdk, ``schemas/jsonschema``): same titles,
+field names, types and required fields (the recent optional ``message_id``/``lineage`` are left out).
+
+Frames: ``world`` is the world frame W (x east, y north, z up, m); ``usv_<id>`` is vessel ``<id>``'s
+body frame B. Timestamps are ``{sec, nsec}`` of simulation time.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from fleet.protocol import Event, Status, Truth
+
+WORLD_FRAME = "world"
+FRAMES_TOPIC = "/viz/frames"
+EVENTS_TOPIC = "/viz/events"
+DOCK_TOPIC = "/viz/dock"
+
+SCENE_UPDATE = "foxglove.SceneUpdate"
+FRAME_TRANSFORMS = "foxglove.FrameTransforms"
+LOG = "foxglove.Log"
+
+HULL_HEIGHT_M = 0.2  # m, drawn height of the hull box
+# foxglove.LogLevel
+UNKNOWN, DEBUG, INFO, WARNING, ERROR, FATAL = range(6)
+# Events that mean something went wrong; every other kind is INFO.
+EVENT_LEVEL: dict[str, int] = {
+    "collision": ERROR,
+    "vessel_lost": ERROR,
+    "bad_message": WARNING,
+    "near_miss": WARNING,
+    "late_cmd": WARNING,
+    "docking_abandoned": WARNING,
+}
+
+_HULL_COLOUR = {"r": 0.15, "g": 0.45, "b": 0.9, "a": 0.9}
+_LATCHED_COLOUR = {"r": 0.1, "g": 0.75, "b": 0.3, "a": 0.9}
+_REF_COLOUR = {"r": 1.0, "g": 0.55, "b": 0.0, "a": 0.9}
+_PRED_COLOUR = {"r": 0.9, "g": 0.2, "b": 0.6, "a": 0.9}
+_DOCK_COLOUR = {"r": 0.4, "g": 0.4, "b": 0.4, "a": 0.9}
+_WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
+
+
+def hull_topic(vessel: str) -> str:
+    return f"/viz/usv/{vessel}/hull"
+
+
+def plan_topic(vessel: str) -> str:
+    return f"/viz/usv/{vessel}/plan"
+
+
+def body_frame(vessel: str) -> str:
+    return f"usv_{vessel}"
+
+
+# ---------------------------------------------------------------------------------------------
+# JSON Schemas (as published by Foxglove)
+
+
+def _obj(title: str, properties: dict[str, Any], required: list[str] | None = None) -> dict[str, Any]:
+    schema: dict[str, Any] = {"title": title, "type": "object", "properties": properties}
+    schema["required"] = list(properties) if required is None else required
+    return schema
+
+
+def _enum(title: str, names: list[str]) -> dict[str, Any]:
+    return {"title": title, "oneOf": [{"title": n, "const": i} for i, n in enumerate(names)]}
+
+
+_NUM = {"type": "number"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+_UINT = {"type": "integer", "minimum": 0}
+_NSEC = {"type": "integer", "minimum": 0, "maximum": 999_999_999}
+TIME = {"type": "object", "title": "time", "properties": {"sec": _UINT, "nsec": _NSEC}}
+DURATION = {"type": "object", "title": "duration", "properties": {"sec": {"type": "integer"}, "nsec": _NSEC}}
+VECTOR3 = _obj("foxglove.Vector3", {"x": _NUM, "y": _NUM, "z": _NUM})
+POINT3 = _obj("foxglove.Point3", {"x": _NUM, "y": _NUM, "z": _NUM})
+QUATERNION = _obj("foxglove.Quaternion", {"x": _NUM, "y": _NUM, "z": _NUM, "w": _NUM})
+POSE = _obj("foxglove.Pose", {"position": VECTOR3, "orientation": QUATERNION})
+COLOR = _obj("foxglove.Color", {"r": _NUM, "g": _NUM, "b": _NUM, "a": _NUM})
+KEY_VALUE = _obj("foxglove.KeyValuePair", {"key": _STR, "value": _STR})
+
+
+def _array(items: dict[str, Any]) -> dict[str, Any]:
+    return {"type": "array", "items": items}
+
+
+PRIMITIVES: dict[str, dict[str, Any]] = {
+    "arrows": _obj("foxglove.ArrowPrimitive", {
+        "pose": POSE, "shaft_length": _NUM, "shaft_diameter": _NUM, "head_length": _NUM,
+        "head_diameter": _NUM, "color": COLOR}),
+    "cubes": _obj("foxglove.CubePrimitive", {"pose": POSE, "size": VECTOR3, "color": COLOR}),
+    "spheres": _obj("foxglove.SpherePrimitive", {"pose": POSE, "size": VECTOR3, "color": COLOR}),
+    "cylinders": _obj("foxglove.CylinderPrimitive", {
+        "pose": POSE, "size": VECTOR3, "bottom_scale": _NUM, "top_scale": _NUM, "color": COLOR}),
+    "lines": _obj("foxglove.LinePrimitive", {
+        "type": _enum("foxglove.LineType", ["LINE_STRIP", "LINE_LOOP", "LINE_LIST"]),
+        "pose": POSE, "thickness": _NUM, "scale_invariant": _BOOL, "points": _array(POINT3),
+        "color": COLOR, "colors": _array(COLOR), "indices": _array(_UINT)}),
+    "triangles": _obj("foxglove.TriangleListPrimitive", {
+        "pose": POSE, "points": _array(POINT3), "color": COLOR, "colors": _array(COLOR),
+        "indices": _array(_UINT)}),
+    "texts": _obj("foxglove.TextPrimitive", {
+        "pose": POSE, "billboard": _BOOL, "font_size": _NUM, "scale_invariant": _BOOL,
+        "color": COLOR, "text": _STR}),
+    "models": _obj("foxglove.ModelPrimitive", {
+        "pose": POSE, "scale": VECTOR3, "color": COLOR, "override_color": _BOOL, "url": _STR,
+        "media_type": _STR, "data": {"type": "string", "contentEncoding": "base64"}}),
+}
+SCENE_ENTITY = _obj("foxglove.SceneEntity", {
+    "timestamp": TIME, "frame_id": _STR, "id": _STR, "lifetime": DURATION, "frame_locked": _BOOL,
+    "metadata": _array(KEY_VALUE), **{name: _array(p) for name, p in PRIMITIVES.items()}})
+SCENE_ENTITY_DELETION = _obj("foxglove.SceneEntityDeletion", {
+    "timestamp": TIME, "type": _enum("foxglove.SceneEntityDeletionType", ["MATCHING_ID", "ALL"]),
+    "id": _STR})
+FRAME_TRANSFORM = _obj("foxglove.FrameTransform", {
+    "timestamp": TIME, "parent_frame_id": _STR, "child_frame_id": _STR, "translation": VECTOR3,
+    "rotation": QUATERNION})
+
+SCHEMAS: dict[str, dict[str, Any]] = {
+    SCENE_UPDATE: _obj(SCENE_UPDATE, {
+        "deletions": _array(SCENE_ENTITY_DELETION), "entities": _array(SCENE_ENTITY)}),
+    FRAME_TRANSFORMS: _obj(FRAME_TRANSFORMS, {"transforms": _array(FRAME_TRANSFORM)}),
+    LOG: _obj(LOG, {
+        "timestamp": TIME,
+        "level": _enum("foxglove.LogLevel", ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]),
+        "message": _STR, "name": _STR, "file": _STR, "line": _UINT}),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Builders: message → dict (pure)
+
+
+def stamp(t_ns: int) -> dict[str, int]:
+    """Integer nanoseconds → Foxglove ``{sec, nsec}``."""
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def seconds_to_ns(t_s: float) -> int:
+    return round(t_s * 1e9)
+
+
+def yaw_quaternion(psi: float) -> dict[str, float]:
+    """Rotation by ψ (rad) about z as a unit quaternion."""
+    return {"x": 0.0, "y": 0.0, "z": math.sin(psi / 2), "w": math.cos(psi / 2)}
+
+
+def _pose(x: float, y: float, z: float, psi: float) -> dict[str, Any]:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": yaw_quaternion(psi)}
+
+
+def _entity(t_ns: int, entity_id: str, metadata: dict[str, str], **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    entity: dict[str, Any] = {
+        "timestamp": stamp(t_ns), "frame_id": WORLD_FRAME, "id": entity_id,
+        "lifetime": {"sec": 0, "nsec": 0},  # until replaced by the next update of the same id
+        "frame_locked": False, "metadata": [{"key": k, "value": v} for k, v in metadata.items()],
+    }
+    for name in PRIMITIVES:
+        entity[name] = primitives.get(name, [])
+    return entity
+
+
+def _line_strip(points_W: list[tuple[float, float]], z: float, thickness_m: float, colour: dict[str, float]) -> dict[str, Any]:
+    return {
+        "type": 0, "pose": _pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness_m, "scale_invariant": False,
+        "points": [{"x": x, "y": y, "z": z} for x, y in points_W], "color": colour, "colors": [],
+        "indices": [],
+    }
+
+
+def _label(x: float, y: float, z: float, text: str) -> dict[str, Any]:
+    return {"pose": _pose(x, y, z, 0.0), "billboard": True, "font_size": 14.0, "scale_invariant": True,
+            "color": _WHITE, "text": text}
+
+
+def hull_scene(vessel: str, truth: Truth, length_m: float, width_m: float, t_ns: int) -> dict[str, Any]:
+    """SceneUpdate: the hull of ``vessel`` as a box length × width × 0.2 m at its true pose in W.
+
+    A latched vessel is drawn in another colour.
+    """
+    x, y, psi = truth.state[0], truth.state[1], truth.state[2]
+    colour = _LATCHED_COLOUR if truth.latched_to is not None else _HULL_COLOUR
+    cube = {"pose": _pose(x, y, HULL_HEIGHT_M / 2, psi),
+            "size": {"x": length_m, "y": width_m, "z": HULL_HEIGHT_M}, "color": colour}
+    meta = {"latched_to": truth.latched_to or ""}
+    entity = _entity(t_ns, body_frame(vessel), meta, cubes=[cube],
+                     texts=[_label(x, y, HULL_HEIGHT_M + 0.15, vessel)])
+    return {"deletions": [], "entities": [entity]}
+
+
+def vessel_transform(vessel: str, truth: Truth, t_ns: int) -> dict[str, Any]:
+    """FrameTransforms: world → usv_<id> (the body frame B at the true pose)."""
+    x, y, psi = truth.state[0], truth.state[1], truth.state[2]
+    transform = {"timestamp": stamp(t_ns), "parent_frame_id": WORLD_FRAME, "child_frame_id": body_frame(vessel),
+                 "translation": {"x": x, "y": y, "z": 0.0}, "rotation": yaw_quaternion(psi)}
+    return {"transforms": [transform]}
+
+
+def plan_scene(vessel: str, status: Status, t_ns: int) -> dict[str, Any]:
+    """SceneUpdate: the reference pose (arrow) and the predicted path (line strip) of ``vessel``."""
+    x_ref, y_ref, psi_ref = status.ref
+    arrow = {"pose": _pose(x_ref, y_ref, 0.05, psi_ref), "shaft_length": 0.3, "shaft_diameter": 0.03,
+             "head_length": 0.1, "head_diameter": 0.08, "color": _REF_COLOUR}
+    lines = [_line_strip([(p[0], p[1]) for p in status.pred], 0.05, 0.02, _PRED_COLOUR)] if status.pred else []
+    meta = {"phase": status.phase, "attempt": str(status.attempt), "solver_ok": str(status.solver_ok).lower()}
+    entity = _entity(t_ns, f"plan_{vessel}", meta, arrows=[arrow], lines=lines)
+    return {"deletions": [], "entities": [entity]}
+
+
+def dock_scene(port_W: tuple[float, float, float], origin_W: tuple[float, float], length_m: float,
+               width_m: float, t_ns: int) -> dict[str, Any]:
+    """SceneUpdate: a fixed dock — the port pose as a flat outline box and the docking line to it."""
+    x, y, psi = port_W
+    port = {"pose": _pose(x, y, 0.01, psi), "size": {"x": length_m, "y": width_m, "z": 0.02}, "color": _DOCK_COLOUR}
+    line = _line_strip([origin_W, (x, y)], 0.01, 0.015, _DOCK_COLOUR)
+    entity = _entity(t_ns, "dock", {}, cubes=[port], lines=[line], texts=[_label(x, y, 0.2, "port")])
+    return {"deletions": [], "entities": [entity]}
+
+
+def event_log(event: Event, t_ns: int) -> dict[str, Any]:
+    """foxglove.Log of an event; the level follows :data:`EVENT_LEVEL` (INFO otherwise)."""
+    who = f" {event.vessel}" if event.vessel is not None else ""
+    detail = " ".join(f"{k}={v}" for k, v in event.detail.items())
+    return {
+        "timestamp": stamp(t_ns), "level": EVENT_LEVEL.get(event.kind, INFO),
+        "message": f"{event.kind}{who}" + (f": {detail}" if detail else ""),
+        "name": body_frame(event.vessel) if event.vessel is not None else "world",
+        "file": "", "line": 0,
+    }

@@ -1,0 +1,197 @@
+"""The paper's figures from a recorded run (``fleet bag plot``), rendered with matplotlib's Agg canvas.
+
+Figures, each made only when the log holds its data:
+
+- ``trajectories.png`` — true paths in W with hull rectangles every few seconds, the formation line
+  (or, for a fixed dock, the docking line), start ○ and end □ markers (paper Fig. 7, 16);
+- ``distances.png`` — pairwise centre distances against formation.safe_distance (Fig. 8);
+- ``velocities.png`` — u, v, r against time per vessel (Fig. 9);
+- ``tracking_<id>.png`` — per docking vessel, errors x, y, ψ (truth pose − status.ref, paired by
+  tick) while in phase ``docking``, against time since the attempt started, one line per attempt
+  (Fig. 10–15).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
+
+from fleet.logs import LogContents, read_log
+from fleet.model import body_to_world, wrap_angle
+from fleet.protocol import Status, Truth
+from fleet.scenario import Scenario
+
+HULL_EVERY_S = 5.0  # s between drawn hull rectangles
+DPI = 120
+
+
+@dataclass
+class _Track:
+    """True trajectory of one vessel, by tick."""
+
+    tick: list[int] = field(default_factory=list)
+    t_s: list[float] = field(default_factory=list)
+    state: list[list[float]] = field(default_factory=list)  # [x, y, ψ, u, v, r]
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.asarray(self.t_s), np.asarray(self.state).reshape(-1, 6)
+
+
+def _tracks(contents: LogContents) -> dict[str, _Track]:
+    tracks: dict[str, _Track] = defaultdict(_Track)
+    seen: set[tuple[str, int]] = set()
+    for _, info, msg in contents.decoded(Truth):
+        assert isinstance(msg, Truth) and info.vessel is not None
+        if (info.vessel, msg.tick) in seen:
+            continue
+        seen.add((info.vessel, msg.tick))
+        track = tracks[info.vessel]
+        track.tick.append(msg.tick)
+        track.t_s.append(msg.t)
+        track.state.append(msg.state)
+    return dict(sorted(tracks.items()))
+
+
+def _hull_outline(x: float, y: float, psi: float, length_m: float, width_m: float) -> np.ndarray:
+    corners_B = [(length_m / 2, width_m / 2), (-length_m / 2, width_m / 2),
+                 (-length_m / 2, -width_m / 2), (length_m / 2, -width_m / 2)]
+    return np.array([(x + dx, y + dy) for dx, dy in (body_to_world(cx, cy, psi) for cx, cy in corners_B)])
+
+
+def _figure(rows: int, height_in: float) -> tuple[Figure, Any]:
+    """A figure rendered by the Agg canvas (no pyplot, no global backend switch)."""
+    fig = Figure(figsize=(8, height_in))
+    return fig, fig.subplots(rows, 1, sharex=True) if rows > 1 else fig.subplots()
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Path) -> Path:
+    length_m, width_m = (scenario.model.b, scenario.model.a) if scenario else (0.9, 0.45)
+    fig, ax = _figure(1, 6)
+    if scenario is not None and scenario.kind == "dock":
+        assert scenario.docking is not None and scenario.docking.port is not None
+        x, y, psi = scenario.docking.port
+        dx, dy = body_to_world(*scenario.docking.approach, psi)
+        ax.plot([x + dx, x], [y + dy, y], "k--", lw=1, label="docking line")
+        ax.add_patch(Polygon(_hull_outline(x, y, psi, length_m, width_m), closed=True, fill=False,
+                             ec="k", ls=":", label="port"))
+    elif scenario is not None:
+        (x0, y0), (x1, y1) = scenario.formation.start, scenario.formation.end
+        ax.plot([x0, x1], [y0, y1], "k--", lw=1, label="formation line")
+    for (vessel, track), colour in zip(tracks.items(), itertools.cycle(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])):
+        t_s, X = track.arrays()
+        ax.plot(X[:, 0], X[:, 1], color=colour, lw=1.2, label=vessel)
+        next_hull_s = -math.inf
+        for t, (x, y, psi) in zip(t_s, X[:, :3]):
+            if t >= next_hull_s:
+                ax.add_patch(Polygon(_hull_outline(x, y, psi, length_m, width_m), closed=True, fill=False,
+                                     ec=colour, lw=0.6, alpha=0.6))
+                next_hull_s = t + HULL_EVERY_S
+        ax.plot(X[0, 0], X[0, 1], "o", color=colour, mfc="none", ms=8)
+        ax.plot(X[-1, 0], X[-1, 1], "s", color=colour, ms=6)
+    ax.plot([], [], "ko", mfc="none", label="start")
+    ax.plot([], [], "ks", label="end")
+    ax.set(title="Trajectories (hull every %g s)" % HULL_EVERY_S, xlabel="x [m]", ylabel="y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    return _save(fig, out / "trajectories.png")
+
+
+def _distances(tracks: dict[str, _Track], scenario: Scenario | None, out: Path) -> Path:
+    fig, ax = _figure(1, 4.5)
+    by_tick = {v: dict(zip(tr.tick, zip(tr.t_s, tr.state))) for v, tr in tracks.items()}
+    for a, b in itertools.combinations(tracks, 2):
+        common = sorted(set(by_tick[a]) & set(by_tick[b]))
+        t_s = [by_tick[a][n][0] for n in common]
+        d_m = [math.dist(by_tick[a][n][1][:2], by_tick[b][n][1][:2]) for n in common]
+        ax.plot(t_s, d_m, lw=1.2, label=f"{a}–{b}")
+    if scenario is not None:
+        ax.axhline(scenario.formation.safe_distance, color="r", ls="--", lw=1, label="safe distance")
+    ax.set(title="Pairwise centre distances", xlabel="t [s]", ylabel="distance [m]")
+    ax.set_ylim(bottom=0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small", ncol=2)
+    return _save(fig, out / "distances.png")
+
+
+def _velocities(tracks: dict[str, _Track], out: Path) -> Path:
+    fig, axes = _figure(3, 7)
+    for vessel, track in tracks.items():
+        t_s, X = track.arrays()
+        for ax, column in zip(axes, (3, 4, 5)):
+            ax.plot(t_s, X[:, column], lw=1.2, label=vessel)
+    for ax, label in zip(axes, ("u (surge) [m/s]", "v (sway) [m/s]", "r (yaw rate) [rad/s]")):
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title("Body-frame velocities")
+    axes[0].legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, out / "velocities.png")
+
+
+def _tracking_errors(contents: LogContents, tracks: dict[str, _Track]) -> dict[str, dict[int, np.ndarray]]:
+    """Per vessel, per attempt: rows [t since attempt start (s), e_x (m), e_y (m), e_ψ (rad)]."""
+    truth_by_tick = {v: dict(zip(tr.tick, zip(tr.t_s, tr.state))) for v, tr in tracks.items()}
+    rows: dict[str, dict[int, list[tuple[float, float, float, float]]]] = defaultdict(lambda: defaultdict(list))
+    start_s: dict[tuple[str, int], float] = {}
+    seen: set[tuple[str, int]] = set()
+    for _, info, msg in contents.decoded(Status):
+        assert isinstance(msg, Status) and info.vessel is not None
+        truth = truth_by_tick.get(info.vessel, {}).get(msg.tick)
+        if msg.phase != "docking" or truth is None or (info.vessel, msg.tick) in seen:
+            continue
+        seen.add((info.vessel, msg.tick))
+        t_s, (x, y, psi, *_) = truth
+        t0 = start_s.setdefault((info.vessel, msg.attempt), t_s)
+        x_ref, y_ref, psi_ref = msg.ref
+        rows[info.vessel][msg.attempt].append((t_s - t0, x - x_ref, y - y_ref, wrap_angle(psi - psi_ref)))
+    return {v: {k: np.asarray(r) for k, r in sorted(att.items())} for v, att in sorted(rows.items())}
+
+
+def _tracking(vessel: str, attempts: dict[int, np.ndarray], out: Path) -> Path:
+    fig, axes = _figure(3, 7)
+    scale = (100.0, 100.0, 180.0 / math.pi)  # m → cm, rad → deg
+    for attempt, e in attempts.items():
+        for ax, column, k in zip(axes, (1, 2, 3), scale):
+            ax.plot(e[:, 0], e[:, column] * k, lw=1.2, label=f"attempt {attempt}")
+    for ax, label in zip(axes, ("x error [cm]", "y error [cm]", "ψ error [deg]")):
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title(f"{vessel}: docking tracking error (truth − reference) per attempt")
+    axes[0].legend(loc="best", fontsize="small")
+    axes[-1].set_xlabel("time since the attempt started [s]")
+    return _save(fig, out / f"tracking_{vessel}.png")
+
+
+def plot_log(path: Path | str, outdir: Path | str) -> list[Path]:
+    """Write the figures the log has data for into ``outdir``; return their paths."""
+    contents = read_log(path)
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    scenario = contents.scenario()
+    tracks = _tracks(contents)
+    written: list[Path] = []
+    if tracks:
+        written.append(_trajectories(tracks, scenario, outdir))
+        written.append(_velocities(tracks, outdir))
+    if len(tracks) >= 2:
+        written.append(_distances(tracks, scenario, outdir))
+    for vessel, attempts in _tracking_errors(contents, tracks).items():
+        written.append(_tracking(vessel, attempts, outdir))
+    return written

@@ -1,0 +1,56 @@
+"""Human-readable run summaries (rich tables) for ``fleet run``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from fleet.scenario import Scenario
+from fleet.summary import Summary
+
+
+def _mm(v: float) -> str:
+    return f"{v * 1e3:.1f}"
+
+
+def print_summary(console: Console, sc: Scenario, s: Summary, log: Path) -> None:
+    console.print(f"[bold]{sc.name}[/bold] ({s.kind}), {s.duration:.1f} s simulated — "
+                  f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}")
+    if s.attempts:
+        t = Table(title="Docking attempts (errors over the steady part of the line, after the first 5 s)")
+        for col in ("vessel", "try", "start s", "|x| mm", "|y| mm", "|ψ| °", "port mm",
+                    "captured", "solve ms", "p99 ms"):
+            t.add_column(col, justify="right")
+        for a in s.attempts:
+            t.add_row(a.vessel, str(a.attempt), f"{a.start:.1f}", _mm(a.max_err_x), _mm(a.max_err_y),
+                      f"{a.max_err_psi_deg:.3f}", _mm(a.port_error), "yes" if a.captured else "no",
+                      f"{a.solve_ms_median:.2f}", f"{a.solve_ms_p99:.2f}")
+        console.print(t)
+    if s.kind != "dock":
+        t = Table(title="Formation")
+        t.add_column("figure")
+        t.add_column("value", justify="right")
+        ttf = "not reached" if s.time_to_formation is None else f"{s.time_to_formation:.1f} s"
+        t.add_row(f"time to formation (all within {sc.formation.tolerance:g} m of their slots)", ttf)
+        if s.min_distance is not None:
+            pair = "–".join(s.min_distance_pair)
+            t.add_row(f"minimum centre distance (safe {sc.formation.safe_distance:g} m)",
+                      f"{s.min_distance:.3f} m ({pair})")
+        t.add_row("near misses", str(s.near_misses))
+        t.add_row("collisions", str(s.collisions))
+        console.print(t)
+    if s.kind == "mission":
+        t = Table(title="Mission timeline")
+        for col in ("vessel", "phases (start–end s)", "attempts", "outcome"):
+            t.add_column(col)
+        for tl in s.timeline:
+            phases = ", ".join(f"{p.phase}{p.attempt if p.phase in ('docking', 'returning') else ''} "
+                               f"{p.start:.0f}–{p.end:.0f}" for p in tl.phases)
+            t.add_row(tl.vessel, phases, str(tl.attempts), tl.outcome)
+        console.print(t)
+    extra = {k: v for k, v in s.events.items() if k in ("late_cmd", "bad_message", "vessel_lost")}
+    if extra:
+        console.print("[yellow]" + ", ".join(f"{k}: {v}" for k, v in extra.items()) + "[/yellow]")
+    console.print(f"log: {log}")

@@ -1,0 +1,225 @@
+"""The run summary, computed from the recorded messages alone (pure: messages in, figures out).
+
+Per docking attempt: the largest |x|, |y|, |ψ| tracking errors (true pose minus the reference the
+agent tracked) over the steady part of the line — from 5 s after the attempt starts until the line's
+end enters the prediction horizon (duration − Np·T) — the distance from the port when the attempt
+ends (or at the latch), whether it was captured, and the median and p99 solve times. For formations:
+time to formation, the closest pair, near misses and collisions. For missions: a timeline of phases.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections import defaultdict
+from dataclasses import asdict, dataclass, field
+from typing import Iterable
+
+import numpy as np
+
+from fleet.geometry import Pose, docking_geometry
+from fleet.model import wrap_angle
+from fleet.protocol import Event, Status, Truth, decode, parse_key
+from fleet.scenario import Scenario
+
+SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
+
+
+@dataclass
+class AttemptRow:
+    vessel: str
+    attempt: int
+    start: float  # s, simulation time
+    max_err_x: float  # m
+    max_err_y: float  # m
+    max_err_psi_deg: float
+    port_error: float  # m, at the end of the attempt or at the latch
+    captured: bool
+    solve_ms_median: float
+    solve_ms_p99: float
+
+
+@dataclass
+class Phase:
+    phase: str
+    attempt: int
+    start: float
+    end: float
+
+
+@dataclass
+class VesselTimeline:
+    vessel: str
+    phases: list[Phase]
+    attempts: int
+    outcome: str  # "docked to X", "abandoned", "holding", ...
+
+
+@dataclass
+class Summary:
+    scenario: str
+    kind: str
+    duration: float
+    ok: bool
+    attempts: list[AttemptRow] = field(default_factory=list)
+    time_to_formation: float | None = None
+    min_distance: float | None = None
+    min_distance_pair: tuple[str, str] | None = None
+    near_misses: int = 0
+    collisions: int = 0
+    late_cmds: int = 0
+    bad_messages: int = 0
+    timeline: list[VesselTimeline] = field(default_factory=list)
+    events: dict[str, int] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]]) -> Summary:
+    """Build the summary of a run from its (key, payload) messages."""
+    truth: dict[str, dict[int, Truth]] = defaultdict(dict)
+    status: dict[str, dict[int, Status]] = defaultdict(dict)
+    events: list[Event] = []
+    for key, payload in messages:
+        info = parse_key(key)
+        if info is None:
+            continue
+        try:
+            msg = decode(payload, info.msg_type)
+        except ValueError:
+            continue  # malformed messages are counted as bad_message events by the world
+        if isinstance(msg, Truth):
+            truth[info.vessel][msg.tick] = msg
+        elif isinstance(msg, Status):
+            status[info.vessel][msg.tick] = msg
+        elif isinstance(msg, Event):
+            events.append(msg)
+    dt = scenario.sim.dt_control
+    last_tick = max((max(t) for t in truth.values() if t), default=0)
+    counts: dict[str, int] = defaultdict(int)
+    for e in events:
+        counts[e.kind] += 1
+    s = Summary(scenario=scenario.name, kind=scenario.kind, duration=last_tick * dt,
+                ok=_ok(scenario, events), events=dict(counts), near_misses=counts["near_miss"],
+                collisions=counts["collision"], late_cmds=counts["late_cmd"],
+                bad_messages=counts["bad_message"])
+    if scenario.kind != "dock":
+        _formation_figures(scenario, truth, status, events, s)
+    if scenario.docking is not None:
+        s.attempts = _attempt_rows(scenario, truth, status, events)
+        s.timeline = _timeline(scenario, status, events, last_tick * dt)
+    return s
+
+
+def _ok(sc: Scenario, events: list[Event]) -> bool:
+    finished = [e for e in events if e.kind == "run_finished"]
+    return bool(finished) and bool(finished[-1].detail.get("ok"))
+
+
+def _line_formed_at(sc: Scenario, status) -> float | None:
+    """First time every vessel announced it was in its slot (its phase left "forming")."""
+    ticks = sorted(set().union(*(status[v].keys() for v in sc.ids if v in status)))
+    for tick in ticks:
+        if all(v in status and tick in status[v] and status[v][tick].phase != "forming" for v in sc.ids):
+            return tick * sc.sim.dt_control
+    return None
+
+
+def _formation_figures(sc: Scenario, truth, status, events: list[Event], s: Summary) -> None:
+    reached = [e.t for e in events if e.kind == "formation_reached"]
+    # A mission leaves the line as soon as it is formed: then the vessels' own announcement counts.
+    s.time_to_formation = reached[0] if reached else (_line_formed_at(sc, status) if sc.kind == "mission" else None)
+    best = (math.inf, None)
+    ids = sorted(truth)
+    for tick in sorted(truth[ids[0]]) if ids else []:
+        for a, b in itertools.combinations(ids, 2):
+            ta, tb = truth[a].get(tick), truth[b].get(tick)
+            if ta is None or tb is None or (ta.latched_to == b or tb.latched_to == a):
+                continue
+            if sc.host_of(a) == b or sc.host_of(b) == a:
+                continue  # a docking vessel must come close to its host
+            d = math.hypot(ta.state[0] - tb.state[0], ta.state[1] - tb.state[1])
+            if d < best[0]:
+                best = (d, (a, b))
+    if best[1] is not None:
+        s.min_distance, s.min_distance_pair = best
+
+
+def _port(sc: Scenario, vessel: str, truth, tick: int) -> Pose | None:
+    d = sc.docking
+    if d.port is not None:
+        return Pose(*d.port)
+    host = sc.host_of(vessel)
+    ht = truth.get(host, {}).get(tick)
+    if ht is None:
+        return None
+    return docking_geometry(Pose(*ht.state[:3]), d.host_port, d.approach, sc.host_is_ahead(vessel)).port_W
+
+
+def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
+    d, dt = sc.docking, sc.sim.dt_control
+    steady_end = d.duration - sc.controller.Np * dt
+    latches = {(e.vessel, int(e.detail["attempt"])): e for e in events if e.kind == "latched"}
+    rows = []
+    for v in sorted(status):
+        by_attempt: dict[int, list[Status]] = defaultdict(list)
+        for tick in sorted(status[v]):
+            st = status[v][tick]
+            if st.phase == "docking":
+                by_attempt[st.attempt].append(st)
+        for k, sts in sorted(by_attempt.items()):
+            t0 = sts[0].tick * dt
+            errs, solve = [], []
+            for st in sts:
+                solve.append(st.solve_ms)
+                tr = truth[v].get(st.tick)
+                if tr is None:
+                    continue
+                t_att = st.tick * dt - t0
+                if SETTLE_START <= t_att <= steady_end + 1e-9:
+                    errs.append([tr.state[0] - st.ref[0], tr.state[1] - st.ref[1],
+                                 wrap_angle(tr.state[2] - st.ref[2])])
+            latch = latches.get((v, k))
+            end_tick = round(latch.t / dt) if latch is not None else sts[-1].tick
+            tr_end = truth[v].get(end_tick)
+            port = _port(sc, v, truth, end_tick)
+            if latch is not None:
+                port_err = float(latch.detail["position_error"])
+            elif tr_end is not None and port is not None:
+                port_err = math.hypot(tr_end.state[0] - port.x, tr_end.state[1] - port.y)
+            else:
+                port_err = math.nan
+            e = np.abs(np.array(errs)) if errs else np.full((1, 3), math.nan)
+            rows.append(AttemptRow(
+                vessel=v, attempt=k, start=t0, max_err_x=float(e[:, 0].max()),
+                max_err_y=float(e[:, 1].max()), max_err_psi_deg=float(np.degrees(e[:, 2].max())),
+                port_error=port_err, captured=latch is not None,
+                solve_ms_median=float(np.median(solve)), solve_ms_p99=float(np.percentile(solve, 99))))
+    return rows
+
+
+def _timeline(sc: Scenario, status, events: list[Event], t_end: float) -> list[VesselTimeline]:
+    dt = sc.sim.dt_control
+    out = []
+    for v in sc.ids:
+        phases: list[Phase] = []
+        for tick in sorted(status.get(v, {})):
+            st = status[v][tick]
+            t = tick * dt
+            if not phases or (phases[-1].phase, phases[-1].attempt) != (st.phase, st.attempt):
+                if phases:
+                    phases[-1].end = t
+                phases.append(Phase(st.phase, st.attempt, t, t_end))
+        last = phases[-1].phase if phases else "silent"
+        latched = [e for e in events if e.kind == "latched" and e.vessel == v]
+        if last == "docked" and latched:
+            outcome = f"docked to {latched[-1].detail['to']} (attempt {latched[-1].detail['attempt']})"
+        elif last == "abandoned":
+            outcome = "docking abandoned"
+        elif sc.kind == "mission" and sc.host_of(v) is None:
+            outcome = "anchor: held station"
+        else:
+            outcome = last
+        out.append(VesselTimeline(v, phases, max((p.attempt for p in phases), default=0), outcome))
+    return out
