@@ -62,6 +62,7 @@ def run(
     port: Annotated[Optional[int], typer.Option(help="Loopback TCP port of the world's Zenoh router (default 7447, or a free one).")] = None,
     solver: SolverOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
+    run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time>).")] = None,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
@@ -76,7 +77,9 @@ def run(
     sc, _ = _load(scenario, solver)
     if port is not None and not 0 < port < 65536:
         fail(f"--port {port}: not a TCP port")
-    rid = launch.run_id(sc)
+    rid = run_name or launch.run_id(sc)
+    if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum():
+        fail(f"--run {rid!r}: use letters, digits, '-', '_' and '.' only")
     path = runs_dir / f"{rid}.mcap"
     spec = launch.Launch(scenario, sc, rid, path, launch.pick_endpoint(port))
     err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",

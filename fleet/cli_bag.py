@@ -7,7 +7,6 @@ stderr naming the cause, exit status 2.
 from __future__ import annotations
 
 import json
-import math
 import threading
 from pathlib import Path
 from typing import Annotated, NoReturn, Optional
@@ -50,8 +49,7 @@ def info(
 ) -> None:
     """Summarise a log: run, scenario, time span, channels, what happened to each vessel.
 
-    A log whose world was killed is still summarised up to its last complete message and marked
-    truncated.
+    A killed world's log is summarised up to its last complete message and marked truncated.
     """
     try:
         summary = logs.log_info(path)
@@ -62,8 +60,8 @@ def info(
         return
     console = Console()
     overview = Table.grid(padding=(0, 2))
-    overview.add_column(style="bold")
-    overview.add_column()
+    overview.add_column(style="bold", no_wrap=True)
+    overview.add_column(overflow="fold")
     span = "—" if summary.start_s is None else f"{summary.start_s:.3f} s … {summary.end_s:.3f} s"
     for label, value in (
         ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
@@ -84,15 +82,17 @@ def info(
 
     if summary.vessels:
         vessels = Table(title="Vessels", title_justify="left")
-        for column in ("vessel", "attempts", "failed", "latched", "abandoned", "collisions", "near misses", "lost"):
-            vessels.add_column(column, justify="left" if column in ("vessel", "latched") else "right")
+        vessels.add_column("vessel")
+        for column in ("attempts", "failed", "latched", "abandoned", "collisions", "near misses"):
+            vessels.add_column(column, justify="left" if column == "latched" else "right")
         for v in summary.vessels:
             latched = "—"
             if v.latched_t is not None:
-                latched = f"to {v.latched_to or '?'}, attempt {v.latched_attempt or '?'}, t = {v.latched_t:.1f} s"
-            vessels.add_row(v.vessel, str(v.attempts_started), str(v.attempts_failed), latched,
-                            "yes" if v.docking_abandoned else "no", str(v.collisions), str(v.near_misses),
-                            "yes" if v.lost else "no")
+                latched = f"to {v.latched_to or '?'} #{v.latched_attempt or '?'} t={v.latched_t:.1f}s"
+                latched += f" (×{v.latches})" if v.latches > 1 else ""
+            vessels.add_row(v.vessel + (" [red](lost)[/]" if v.lost else ""), str(v.attempts_started),
+                            str(v.attempts_failed), latched, "yes" if v.docking_abandoned else "no",
+                            str(v.collisions), str(v.near_misses))
         console.print(vessels)
     if summary.event_counts:
         console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
@@ -120,20 +120,29 @@ def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float
 @bag_app.command()
 def play(
     path: LogPath,
-    rate: Annotated[float, typer.Option("--rate", "-r", help="Playback speed: 2 = twice as fast; 0 = as fast as possible.")] = 1.0,
+    rate: Annotated[float, typer.Option(
+        "--rate", "-r", help="Playback speed: 2 = twice as fast; 0 = as fast as possible.")] = 1.0,
     loop: Annotated[bool, typer.Option("--loop", help="Start again at the end, until Ctrl-C.")] = False,
-    start: Annotated[float, typer.Option("--start", help="Seconds after the log's first message to start at.")] = 0.0,
-    topic: Annotated[Optional[list[str]], typer.Option("--topic", "-t", metavar="KEYEXPR", help="Replay only keys matching this Zenoh key expression, e.g. 'fleet/*/usv/A/**' (repeatable).")] = None,
-    connect: Annotated[Optional[list[str]], typer.Option("--connect", "-e", metavar="ENDPOINT", help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")] = None,
-    listen: Annotated[Optional[list[str]], typer.Option("--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")] = None,
-    wait: Annotated[float, typer.Option("--wait", help="Seconds to wait for a subscriber before replaying.")] = 5.0,
+    start: Annotated[float, typer.Option(
+        "--start", help="Seconds after the log's first message to start at.")] = 0.0,
+    topic: Annotated[Optional[list[str]], typer.Option(
+        "--topic", "-t", metavar="KEYEXPR",
+        help="Replay only keys matching this Zenoh key expression, e.g. 'fleet/*/usv/A/**' (repeatable).")] = None,
+    connect: Annotated[Optional[list[str]], typer.Option(
+        "--connect", "-e", metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).")] = None,
+    listen: Annotated[Optional[list[str]], typer.Option(
+        "--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")] = None,
+    wait: Annotated[float, typer.Option(
+        "--wait", help="Seconds to wait for a subscriber on the run's keys before replaying.")] = 5.0,
 ) -> None:
     """Replay a log's recorded messages onto Zenoh with the recorded timing.
 
-    The msgpack payloads are published on their original keys (fleet/<run>/...); the Foxglove
-    visualisation channels are not. Multicast scouting is off: give --connect or --listen.
+    The msgpack payloads go out on their original keys (fleet/<run>/...), not the viz channels.
+
+    Multicast scouting is off: give --connect or --listen to reach the subscribers.
     """
-    if not rate >= 0 or math.isnan(rate):
+    if not rate >= 0:  # also NaN
         _fail(f"--rate must be >= 0, got {rate}")
     if not start >= 0:
         _fail(f"--start must be >= 0, got {start}")
@@ -151,25 +160,25 @@ def play(
     except RuntimeError as exc:
         _fail(str(exc))
     sent = 0
-    with session:
-        run = (contents.scenario_metadata or {}).get("run")
-        if run and wait > 0 and not _wait_for_subscriber(session, Keys(run).all, wait):
-            typer.echo(f"warning: no subscriber on {Keys(run).all} after {wait:g} s; replaying anyway", err=True)
-        columns = (TextColumn("[bold]replaying[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-        with Progress(*columns, console=Console(stderr=True), transient=False) as progress:
-            task = progress.add_task("replay", total=total)
 
-            def advance(done: int, per_pass: int) -> None:
-                nonlocal sent
-                sent += 1
-                progress.update(task, completed=done, total=per_pass)
+    def advance(done: int, per_pass: int) -> None:
+        nonlocal sent
+        sent += 1
+        progress.update(task, completed=done, total=per_pass)
 
-            try:
+    columns = (TextColumn("[bold]replaying[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    progress = Progress(*columns, console=Console(stderr=True))
+    task = progress.add_task("replay", total=total)
+    try:
+        with session:
+            run = (contents.scenario_metadata or {}).get("run")
+            if run and wait > 0 and not _wait_for_subscriber(session, Keys(run).all, wait):
+                typer.echo(f"warning: no subscriber on {Keys(run).all} after {wait:g} s; replaying anyway", err=True)
+            with progress:
                 logs.play(contents, session.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
-            except KeyboardInterrupt:
-                progress.stop()
-                typer.echo(f"interrupted after {sent} messages", err=True)
-                raise typer.Exit(code=130) from None
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted after {sent} messages", err=True)
+        raise typer.Exit(code=130) from None
     typer.echo(f"replayed {sent} messages", err=True)
 
 
@@ -180,7 +189,8 @@ def _default_out(path: Path, what: str) -> Path:
 @bag_app.command()
 def plot(
     path: LogPath,
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
 ) -> None:
     """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
     try:
@@ -196,7 +206,8 @@ def plot(
 @bag_app.command()
 def export(
     path: LogPath,
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Directory for the CSV files [default: <log>-csv next to the log].")] = None,
+    out: Annotated[Optional[Path], typer.Option(
+        "--out", "-o", help="Directory for the CSV files [default: <log>-csv next to the log].")] = None,
 ) -> None:
     """Export a log to CSV: one file per message type per vessel (truth_A.csv, …) and events.csv."""
     try:

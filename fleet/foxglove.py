@@ -168,7 +168,8 @@ def _entity(t_ns: int, entity_id: str, metadata: dict[str, str], **primitives: l
     return entity
 
 
-def _line_strip(points_W: list[tuple[float, float]], z: float, thickness_m: float, colour: dict[str, float]) -> dict[str, Any]:
+def _line_strip(points_W: list[tuple[float, float]], z: float, thickness_m: float,
+                colour: dict[str, float]) -> dict[str, Any]:
     return {
         "type": 0, "pose": _pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness_m, "scale_invariant": False,
         "points": [{"x": x, "y": y, "z": z} for x, y in points_W], "color": colour, "colors": [],

@@ -17,7 +17,7 @@ import json
 import struct
 import time
 from collections import Counter, defaultdict
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
@@ -31,7 +31,6 @@ from fleet.protocol import MESSAGE_TYPES, Event, KeyInfo, Message, ProtocolError
 from fleet.scenario import Scenario, ScenarioError, parse_scenario
 
 _MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
-_NS = 1e-9
 
 
 class LogError(ValueError):
@@ -52,7 +51,7 @@ class RecordedMessage:
 
     @property
     def log_time_s(self) -> float:
-        return self.log_time_ns * _NS
+        return self.log_time_ns / 1e9
 
 
 @dataclass(frozen=True)
@@ -208,9 +207,10 @@ class VesselOutcome:
     vessel: str
     attempts_started: int = 0
     attempts_failed: int = 0
-    latched_to: str | None = None
+    latched_to: str | None = None  # of the first latch
     latched_attempt: int | None = None
     latched_t: float | None = None  # s
+    latches: int = 0  # more than one when a fixed dock releases the vessel after each capture
     docking_abandoned: bool = False
     collisions: int = 0
     near_misses: int = 0
@@ -238,15 +238,15 @@ class LogInfo:
     def duration_s(self) -> float:
         if self.start_s is None or self.end_s is None:
             return 0.0
-        return self.end_s - self.start_s
+        return round(self.end_s - self.start_s, 9)  # ns resolution
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "path": str(self.path), "run": self.run, "scenario": self.scenario_name,
             "start_s": self.start_s, "end_s": self.end_s, "duration_s": self.duration_s,
             "messages": self.message_count,
-            "channels": [c.__dict__ for c in self.channels],
-            "vessels": [v.__dict__ for v in self.vessels],
+            "channels": [asdict(c) for c in self.channels],
+            "vessels": [asdict(v) for v in self.vessels],
             "events": self.event_counts, "mission_complete": self.mission_complete,
             "truncated": self.truncated, "truncation_note": self.truncation_note,
         }
@@ -286,7 +286,10 @@ def _outcomes(contents: LogContents, scenario: Scenario | None) -> tuple[list[Ve
             o.attempts_started += 1
         elif ev.kind == "attempt_failed":
             o.attempts_failed += 1
-        elif ev.kind == "latched" and o.latched_t is None:
+        elif ev.kind == "latched":
+            o.latches += 1
+            if o.latched_t is not None:
+                continue
             attempt = ev.detail.get("attempt")
             o.latched_to = _detail_str(ev, "to")
             o.latched_attempt = attempt if isinstance(attempt, int) else o.attempts_started or None
@@ -317,14 +320,14 @@ def log_info(path: Path | str) -> LogInfo:
         if contents.last_complete_ns is None:
             note = f"no complete message; {contents.damage}"
         else:
-            note = (f"last complete message at t = {contents.last_complete_ns * _NS:.3f} s; anything after it "
+            note = (f"last complete message at t = {contents.last_complete_ns / 1e9:.3f} s; anything after it "
                     f"was lost ({contents.damage})")
     return LogInfo(
         path=contents.path,
         run=meta.get("run"),
         scenario_name=meta.get("name"),
-        start_s=min(times) * _NS if times else None,
-        end_s=max(times) * _NS if times else None,
+        start_s=min(times) / 1e9 if times else None,
+        end_s=max(times) / 1e9 if times else None,
         message_count=len(contents.messages),
         channels=contents.channels,
         vessels=vessels,
@@ -487,7 +490,7 @@ def play(
         wall0 = clock()
         for i, msg in enumerate(wire, 1):
             if paced:
-                delay = (msg.log_time_ns - t0_ns) * _NS / rate - (clock() - wall0)
+                delay = (msg.log_time_ns - t0_ns) / 1e9 / rate - (clock() - wall0)
                 if delay > 0:
                     sleep(delay)
             session_put(msg.topic, msg.data)

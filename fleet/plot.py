@@ -2,7 +2,7 @@
 
 Figures, each made only when the log holds its data:
 
-- ``trajectories.png`` — true paths in W with hull rectangles every few seconds, the formation line
+- ``trajectories.png`` — true paths in W with hull rectangles every few seconds (≥ 5 s), the formation line
   (or, for a fixed dock, the docking line), start ○ and end □ markers (paper Fig. 7, 16);
 - ``distances.png`` — pairwise centre distances against formation.safe_distance (Fig. 8);
 - ``velocities.png`` — u, v, r against time per vessel (Fig. 9);
@@ -30,7 +30,8 @@ from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import Status, Truth
 from fleet.scenario import Scenario
 
-HULL_EVERY_S = 5.0  # s between drawn hull rectangles
+HULL_EVERY_S = 5.0  # s between drawn hull rectangles, at least
+HULLS_PER_TRACK = 12  # at most about this many per vessel on long runs
 DPI = 120
 
 
@@ -92,7 +93,10 @@ def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Pat
     elif scenario is not None:
         (x0, y0), (x1, y1) = scenario.formation.start, scenario.formation.end
         ax.plot([x0, x1], [y0, y1], "k--", lw=1, label="formation line")
-    for (vessel, track), colour in zip(tracks.items(), itertools.cycle(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])):
+    duration_s = max(tr.t_s[-1] - tr.t_s[0] for tr in tracks.values())
+    hull_every_s = max(HULL_EVERY_S, math.ceil(duration_s / HULLS_PER_TRACK))
+    colours = itertools.cycle(matplotlib.rcParams["axes.prop_cycle"].by_key()["color"])
+    for (vessel, track), colour in zip(tracks.items(), colours):
         t_s, X = track.arrays()
         ax.plot(X[:, 0], X[:, 1], color=colour, lw=1.2, label=vessel)
         next_hull_s = -math.inf
@@ -100,12 +104,12 @@ def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Pat
             if t >= next_hull_s:
                 ax.add_patch(Polygon(_hull_outline(x, y, psi, length_m, width_m), closed=True, fill=False,
                                      ec=colour, lw=0.6, alpha=0.6))
-                next_hull_s = t + HULL_EVERY_S
+                next_hull_s = t + hull_every_s
         ax.plot(X[0, 0], X[0, 1], "o", color=colour, mfc="none", ms=8)
         ax.plot(X[-1, 0], X[-1, 1], "s", color=colour, ms=6)
     ax.plot([], [], "ko", mfc="none", label="start")
     ax.plot([], [], "ks", label="end")
-    ax.set(title="Trajectories (hull every %g s)" % HULL_EVERY_S, xlabel="x [m]", ylabel="y [m]")
+    ax.set(title=f"Trajectories (hull every {hull_every_s:g} s)", xlabel="x [m]", ylabel="y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
@@ -113,13 +117,23 @@ def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Pat
 
 
 def _distances(tracks: dict[str, _Track], scenario: Scenario | None, out: Path) -> Path:
+    """Every pair's centre distance; with more than 6 vessels the pairs are grey and the closest
+    pair at each instant is drawn bold."""
     fig, ax = _figure(1, 4.5)
     by_tick = {v: dict(zip(tr.tick, zip(tr.t_s, tr.state))) for v, tr in tracks.items()}
+    many = len(tracks) > 6
+    closest: dict[int, tuple[float, float]] = {}  # tick → (t, smallest distance)
     for a, b in itertools.combinations(tracks, 2):
         common = sorted(set(by_tick[a]) & set(by_tick[b]))
         t_s = [by_tick[a][n][0] for n in common]
         d_m = [math.dist(by_tick[a][n][1][:2], by_tick[b][n][1][:2]) for n in common]
-        ax.plot(t_s, d_m, lw=1.2, label=f"{a}–{b}")
+        for n, t, d in zip(common, t_s, d_m):
+            if n not in closest or d < closest[n][1]:
+                closest[n] = (t, d)
+        ax.plot(t_s, d_m, lw=0.6 if many else 1.2, color="0.7" if many else None, label=None if many else f"{a}–{b}")
+    if many:
+        t_s, d_m = zip(*(closest[n] for n in sorted(closest)))
+        ax.plot(t_s, d_m, color="k", lw=1.6, label="closest pair")
     if scenario is not None:
         ax.axhline(scenario.formation.safe_distance, color="r", ls="--", lw=1, label="safe distance")
     ax.set(title="Pairwise centre distances", xlabel="t [s]", ylabel="distance [m]")
@@ -144,8 +158,14 @@ def _velocities(tracks: dict[str, _Track], out: Path) -> Path:
     return _save(fig, out / "velocities.png")
 
 
+def tracking_errors(contents: LogContents) -> dict[str, dict[int, np.ndarray]]:
+    """Docking tracking errors: per vessel, per attempt, rows [t since the attempt started (s),
+    e_x (m), e_y (m), e_ψ (rad)] with e = truth pose − status.ref in W, paired by tick, for the
+    ticks whose status phase is ``docking``."""
+    return _tracking_errors(contents, _tracks(contents))
+
+
 def _tracking_errors(contents: LogContents, tracks: dict[str, _Track]) -> dict[str, dict[int, np.ndarray]]:
-    """Per vessel, per attempt: rows [t since attempt start (s), e_x (m), e_y (m), e_ψ (rad)]."""
     truth_by_tick = {v: dict(zip(tr.tick, zip(tr.t_s, tr.state))) for v, tr in tracks.items()}
     rows: dict[str, dict[int, list[tuple[float, float, float, float]]]] = defaultdict(lambda: defaultdict(list))
     start_s: dict[tuple[str, int], float] = {}

@@ -75,6 +75,10 @@ class ControllerConfig(_Table):
     solver: Literal["ipopt", "sqp"] = "sqp"
     ilc: bool = True
     predict_substeps: Annotated[int, Field(ge=1, le=20)] = 1  # RK4 steps per T in the prediction
+    # Beyond the paper: keep predicted positions formation.safe_distance + separation_margin from
+    # the other vessels while forming (a soft constraint in the NMPC).
+    separation: bool = False
+    separation_margin: NonNeg = 0.1  # m
 
     @model_validator(mode="after")
     def _nc_within_np(self) -> "ControllerConfig":

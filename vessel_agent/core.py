@@ -51,7 +51,8 @@ class Agent:
         self.problem = TrackingProblem(
             params=cfg.prediction_model.params(sc.model.params()), dt=sc.sim.dt_control, Np=c.Np,
             Nc=c.Nc, Q=c.Q, R=c.R, output_offset=cfg.prediction_model.output_offset,
-            predict_substeps=c.predict_substeps)
+            predict_substeps=c.predict_substeps,
+            separation=sc.formation.safe_distance + c.separation_margin if c.separation else 0.0)
         self.mpc = Ilmpc(self.problem, c.solver)
         self.dt = sc.sim.dt_control
         ids = sc.ids
@@ -150,7 +151,7 @@ class Agent:
             self._enter(prev, nav, geometry)
 
         y_ref, ilc_window = self._reference(tick, nav, v_form, geometry)
-        sol = self.mpc.solve(nav, y_ref[1:], ilc_window)
+        sol = self.mpc.solve(nav, y_ref[1:], ilc_window, self._obstacles(me, others))
         self._track_settling(nav, y_ref[0])
 
         cmd = Cmd(tick=tick, thrust=[float(f) for f in sol.thrust], phase=self.state.phase,
@@ -163,6 +164,13 @@ class Agent:
         detail = {"attempt": self.state.attempt, "phase": self.state.phase}
         return AgentOutput(cmd, status, [Event(tick=tick, t=obs.t, kind=k, vessel=self.id, detail=detail)
                                          for k in events])
+
+    def _obstacles(self, me: np.ndarray, others: dict[str, Pose]) -> np.ndarray | None:
+        """Other vessels to keep clear of, nearest first (not while docking: the host must be reached)."""
+        if self.state.phase not in ("forming", "formed"):
+            return None
+        pts = sorted((np.array([p.x, p.y]) for p in others.values()), key=lambda q: float(np.linalg.norm(q - me)))
+        return np.array(pts) if pts else None
 
     def _docked_to(self, obs: Obs) -> str | None:
         return obs.latched_to if self.state.phase == "docked" else None

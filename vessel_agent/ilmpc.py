@@ -28,6 +28,11 @@ class TrackingProblem:
     R: tuple[float, float, float, float] = (0.01, 0.01, 0.01, 0.01)
     output_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # prediction-model output error
     predict_substeps: int = 1
+    # Beyond the paper: keep predicted positions at least `separation` m from up to `max_obstacles`
+    # other vessels (soft constraint, slack weighted by `separation_weight`); 0 disables it.
+    separation: float = 0.0
+    max_obstacles: int = 3
+    separation_weight: float = 1e4
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,9 @@ class Ilmpc:
         x0 = ca.SX.sym("x0", nx)
         y_ref = ca.SX.sym("y_ref", 3, pb.Np)  # y_ref(n+1) … y_ref(n+Np)
         e_ilc = ca.SX.sym("e_ilc", 3, pb.Np)  # e_k(n+1) … e_k(n+Np)
+        n_obs = pb.max_obstacles if pb.separation > 0 else 0
+        obstacles = ca.SX.sym("obstacles", 2, n_obs)  # other vessels' positions in W, held over the horizon
+        slack = ca.SX.sym("slack", n_obs * pb.Np)
         zero_tau = [0.0, 0.0, 0.0]
         h = pb.dt / pb.predict_substeps
 
@@ -76,12 +84,20 @@ class Ilmpc:
             cost += ca.mtimes([err.T, Qm, err])
         for i in range(pb.Nc):
             cost += ca.mtimes([U[:, i].T, Rm, U[:, i]])
+        separation = []
+        for i in range(pb.Np):
+            for j in range(n_obs):
+                d = X[0:2, i + 1] - obstacles[:, j]
+                s_ij = slack[i * n_obs + j]
+                separation.append(ca.dot(d, d) + s_ij - pb.separation**2)  # ≥ 0
+                cost += pb.separation_weight * s_ij**2
 
-        w = ca.vertcat(ca.vec(X), ca.vec(U))
-        p = ca.vertcat(x0, ca.vec(y_ref), ca.vec(e_ilc))
-        nlp = {"x": w, "f": cost, "g": ca.vertcat(*gaps), "p": p}
-        self._n_w = w.shape[0]
-        self._n_g = nx * (pb.Np + 1)
+        w = ca.vertcat(ca.vec(X), ca.vec(U), slack)
+        p = ca.vertcat(x0, ca.vec(y_ref), ca.vec(e_ilc), ca.vec(obstacles))
+        nlp = {"x": w, "f": cost, "g": ca.vertcat(*gaps, *separation), "p": p}
+        self._n_obs = n_obs
+        self._n_gap = nx * (pb.Np + 1)
+        self._n_sep = len(separation)
         if solver == "ipopt":
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                     "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 200}
@@ -96,22 +112,34 @@ class Ilmpc:
         else:
             raise ValueError(f"unknown solver {solver!r}: expected 'ipopt' or 'sqp'")
         fmax = pb.params.thrust_max
-        self._lbw = np.concatenate([np.full(nx * (pb.Np + 1), -np.inf), np.full(nu * pb.Nc, -fmax)])
-        self._ubw = np.concatenate([np.full(nx * (pb.Np + 1), np.inf), np.full(nu * pb.Nc, fmax)])
+        self._lbw = np.concatenate([np.full(nx * (pb.Np + 1), -np.inf), np.full(nu * pb.Nc, -fmax),
+                                    np.zeros(n_obs * pb.Np)])
+        self._ubw = np.concatenate([np.full(nx * (pb.Np + 1), np.inf), np.full(nu * pb.Nc, fmax),
+                                    np.full(n_obs * pb.Np, np.inf)])
+        self._lbg = np.concatenate([np.zeros(self._n_gap), np.zeros(self._n_sep)])
+        self._ubg = np.concatenate([np.zeros(self._n_gap), np.full(self._n_sep, np.inf)])
         self._w0: np.ndarray | None = None
         self._lam_g0: np.ndarray | None = None
 
-    def solve(self, x0: np.ndarray, y_ref: np.ndarray, e_ilc: np.ndarray | None = None) -> Solution:
+    def solve(self, x0: np.ndarray, y_ref: np.ndarray, e_ilc: np.ndarray | None = None,
+              obstacles_W: np.ndarray | None = None) -> Solution:
         """One receding-horizon step.
 
         x0: (6,) measured state; y_ref: (Np, 3) reference outputs at n+1 … n+Np in W;
-        e_ilc: (Np, 3) ILC error memory at n+1 … n+Np (None → plain MPC, e = 0).
+        e_ilc: (Np, 3) ILC error memory at n+1 … n+Np (None → plain MPC, e = 0);
+        obstacles_W: (k, 2) positions of other vessels to keep `separation` from (nearest first;
+        ignored when the problem has no separation constraint).
         """
         pb = self.problem
         e = np.zeros((pb.Np, 3)) if e_ilc is None else e_ilc
-        p = np.concatenate([x0, y_ref.reshape(-1), e.reshape(-1)])  # column-major vec of (3, Np)
+        obs = np.tile(x0[:2] + 1e3, (self._n_obs, 1))  # unused slots: far away
+        if self._n_obs and obstacles_W is not None and len(obstacles_W):
+            k = min(len(obstacles_W), self._n_obs)
+            obs[:k] = np.asarray(obstacles_W)[:k]
+        # CasADi vec() is column-major: a (3, Np) matrix is the rows of (Np, 3) concatenated.
+        p = np.concatenate([x0, y_ref.reshape(-1), e.reshape(-1), obs.reshape(-1)])
         w0 = self._warm_start(x0)
-        args = {"x0": w0, "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": 0.0, "ubg": 0.0}
+        args = {"x0": w0, "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": self._lbg, "ubg": self._ubg}
         if self._lam_g0 is not None:
             args["lam_g0"] = self._lam_g0
         t0 = time.perf_counter()
@@ -122,7 +150,7 @@ class Ilmpc:
         self._w0, self._lam_g0 = w, np.asarray(sol["lam_g"]).ravel()
         n_x = 6 * (pb.Np + 1)
         X = w[:n_x].reshape(pb.Np + 1, 6)
-        U = w[n_x:].reshape(pb.Nc, 4)
+        U = w[n_x:n_x + 4 * pb.Nc].reshape(pb.Nc, 4)
         return Solution(thrust=np.clip(U[0], -pb.params.thrust_max, pb.params.thrust_max), pred=X,
                         cost=float(sol["f"]), ok=ok, solve_ms=solve_ms)
 
@@ -130,15 +158,16 @@ class Ilmpc:
         """The previous solution shifted by one step; the measured state at the first node."""
         pb = self.problem
         n_x = 6 * (pb.Np + 1)
+        slack = np.zeros(self._n_obs * pb.Np)
         if self._w0 is None:
             X = np.tile(x0, pb.Np + 1)
-            return np.concatenate([X, np.zeros(4 * pb.Nc)])
+            return np.concatenate([X, np.zeros(4 * pb.Nc), slack])
         X = self._w0[:n_x].reshape(pb.Np + 1, 6)
-        U = self._w0[n_x:].reshape(pb.Nc, 4)
+        U = self._w0[n_x:n_x + 4 * pb.Nc].reshape(pb.Nc, 4)
         X = np.vstack([X[1:], X[-1:]])
         X[0] = x0
         U = np.vstack([U[1:], U[-1:]])
-        return np.concatenate([X.ravel(), U.ravel()])
+        return np.concatenate([X.ravel(), U.ravel(), slack])
 
 
 @dataclass

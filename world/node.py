@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Callable, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import Cmd, Event, Keys, ProtocolError, decode, encode, parse_key
+from fleet.protocol import Cmd, Event, Keys, ProtocolError, decode, encode, parse_key, payload_tick
 from fleet.scenario import Scenario
 from world.core import World
 
@@ -62,6 +62,8 @@ class WorldNode:
         self.late_cmds = 0
         self.lost: set[str] = set()
         self.stop_requested = threading.Event()
+        self._last_payload: bytes | None = None
+        self._last_seen = threading.Event()
         bus.subscribe(self.keys.all, self._on_any)
         for v in scenario.ids:
             bus.subscribe(self.keys.cmd(v), self._on_cmd)
@@ -69,6 +71,8 @@ class WorldNode:
     # -- inbound ---------------------------------------------------------------------------------
     def _on_any(self, key: str, payload: bytes) -> None:
         self._inbound.put((key, payload, self.world.tick))
+        if payload == self._last_payload:
+            self._last_seen.set()
 
     def _on_cmd(self, key: str, payload: bytes) -> None:
         info = parse_key(key)
@@ -96,6 +100,7 @@ class WorldNode:
             except queue.Empty:
                 return
             if self.sink is not None:
+                tick = payload_tick(payload) or tick  # stamped messages: their own tick
                 self.sink.record(key, payload, tick * dt_ns)
 
     # -- outbound --------------------------------------------------------------------------------
@@ -166,8 +171,13 @@ class WorldNode:
                 break
         if sc.kind == "mission" and mission_ok:
             self.publish_event(Event(tick=w.tick, t=w.t, kind="mission_complete", vessel=None, detail={}))
-        self.publish_event(Event(tick=w.tick, t=w.t, kind="run_finished", vessel=None,
-                                 detail={"ok": mission_ok, "interrupted": self.stop_requested.is_set()}))
+        final = encode(Event(tick=w.tick, t=w.t, kind="run_finished", vessel=None,
+                             detail={"ok": mission_ok, "interrupted": self.stop_requested.is_set()}))
+        self._last_payload = final
+        self.bus.put(self.keys.events, final)
+        # Our own messages come back through the subscription in order: once the last one is
+        # back, everything published before it has been handed to the recorder.
+        self._last_seen.wait(timeout=5.0)
         self._drain()
         return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, sorted(self.lost),
                          self.stop_requested.is_set())

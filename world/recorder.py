@@ -9,7 +9,7 @@ line per event, and the fixed dock once at t = 0.
 
 Crash safety: the mcap ``Writer`` keeps the chunk in progress in memory. Whenever the log time has
 advanced by ``flush_every_s`` since the last flush, :meth:`Recorder.record` calls ``Writer.flush()``
-(public since mcap 1.5), which finishes the chunk, writes it with its message indexes and flushes the
+(mcap >= 1.5), which finishes the chunk, writes it with its message indexes and flushes the
 file object to the OS. A killed process therefore loses only the messages logged after the last
 flush — less than ``flush_every_s`` of simulated time; what is on disk is a valid MCAP prefix that
 :func:`fleet.logs.read_log` reads (no fsync: an OS crash or power loss may lose more). A clean
@@ -88,18 +88,24 @@ class Recorder:
         self._closed = False
         self.viz_skipped = 0  # recorded messages that could not be decoded for visualisation
 
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(path, "wb")
-        self._writer = Writer(self._file, compression=CompressionType.ZSTD)
-        self._writer.start(profile="", library=LIBRARY)
-        self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
-        docking = scenario.docking
-        if docking is not None and docking.port is not None:
-            x, y, psi = docking.port
-            dx_W, dy_W = body_to_world(docking.approach[0], docking.approach[1], psi)
-            dock = foxglove.dock_scene(docking.port, (x + dx_W, y + dy_W), self._hull_length_m,
-                                       self._hull_width_m, 0)
-            self._write_viz(foxglove.DOCK_TOPIC, foxglove.SCENE_UPDATE, dock, 0)
-        self._writer.flush()  # header, metadata and dock are on disk from the start
+        try:
+            self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+            self._writer.start(profile="", library=LIBRARY)
+            self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
+            docking = scenario.docking
+            if docking is not None and docking.port is not None:
+                x, y, psi = docking.port
+                dx_W, dy_W = body_to_world(docking.approach[0], docking.approach[1], psi)
+                dock = foxglove.dock_scene(docking.port, (x + dx_W, y + dy_W), self._hull_length_m,
+                                           self._hull_width_m, 0)
+                self._write_viz(foxglove.DOCK_TOPIC, foxglove.SCENE_UPDATE, dock, 0)
+            self._writer.flush()  # header, metadata and dock are on disk from the start
+        except BaseException:
+            self._file.close()
+            raise
 
     # -- recording -------------------------------------------------------------------------
 

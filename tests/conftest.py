@@ -1,0 +1,29 @@
+"""Shared fixtures: in-process runs of built-in scenarios, cached per session (they are deterministic)."""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+from fleet.inprocess import MemorySink, run_inprocess
+from fleet.scenario import Scenario, load_scenario
+from fleet.summary import Summary, summarise
+
+
+@functools.cache
+def _run(name: str) -> tuple[Scenario, tuple[tuple[str, bytes, int], ...]]:
+    sc = load_scenario(name)
+    sink = MemorySink()
+    run_inprocess(sc, sink=sink)
+    return sc, tuple(sink.messages)
+
+
+@pytest.fixture(scope="session")
+def inprocess_run():
+    """name → (scenario, messages as (key, payload, log_time_ns))."""
+    return _run
+
+
+def summary_of(sc: Scenario, messages) -> Summary:
+    return summarise(sc, ((k, p) for k, p, _ in messages))

@@ -1,0 +1,184 @@
+"""Real multi-process runs over Zenoh on loopback: world and agents as separate OS processes.
+
+Each test uses its own free port (multicast scouting off), so tests can run in parallel. They wait
+on events — a session that connects, received samples, process exit — never on fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from fleet.logs import read_log
+from fleet.protocol import Clock, Event, Keys, Truth, decode
+from fleet.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from tests.conftest import summary_of
+
+pytestmark = pytest.mark.slow
+FLEET = [sys.executable, "-m", "fleet"]
+
+
+def _connect(endpoint: str, world: subprocess.Popen, timeout: float = 30.0):
+    """A client session to the world's router, once it accepts connections."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert world.poll() is None, "the world exited before accepting connections"
+        try:
+            return open_session(ZenohSettings(connect=(endpoint,), mode="client"))
+        except RuntimeError:
+            continue  # the router is not listening yet: the failed attempt itself took time
+    raise TimeoutError(f"no router at {endpoint}")
+
+
+class Tap:
+    """An independent subscriber on fleet/<run>/** that keeps every sample."""
+
+    def __init__(self, session, run: str) -> None:
+        self.samples: list[tuple[str, bytes]] = []
+        self.lock = threading.Lock()
+        self.first_clock = threading.Event()
+        self.finished = threading.Event()
+        keys = Keys(run)
+        self._sub = session.declare_subscriber(keys.all, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        with self.lock:
+            self.samples.append((key, payload))
+        if key.endswith("/clock"):
+            self.first_clock.set()
+        if key.endswith("/events"):
+            try:
+                if decode(payload, Event).kind == "run_finished":
+                    self.finished.set()
+            except ValueError:
+                pass
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def _world_and_agents(scenario: str, run: str, out: Path, endpoint: str, vessels: list[str]):
+    world = subprocess.Popen([*FLEET, "world", scenario, "--run", run, "--out", str(out),
+                              "--listen", endpoint, "--quiet"])
+    return world, lambda: [subprocess.Popen([*FLEET, "agent", scenario, v, "--run", run, "--connect", endpoint])
+                           for v in vessels]
+
+
+def _truth_payloads(messages) -> list[tuple[str, bytes]]:
+    return [(k, p) for k, p in messages if k.startswith("fleet/") and k.endswith("/truth")]
+
+
+def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process(tmp_path, inprocess_run):
+    run, endpoint = "mp-dock", loopback_endpoint(free_port())
+    out = tmp_path / "run.mcap"
+    world, start_agents = _world_and_agents("paper-docking-mismatch", run, out, endpoint, ["A"])
+    session = _connect(endpoint, world)
+    try:
+        tap = Tap(session, run)
+        agents = start_agents()
+        assert tap.first_clock.wait(60), "the run did not start"
+        session.put(Keys(run).cmd("A"), b"\xc1 not msgpack")  # a malformed command mid-run
+        assert tap.finished.wait(120), "the run did not finish"
+        assert world.wait(60) == 0
+        assert all(a.wait(60) == 0 for a in agents)
+    finally:
+        tap.close()
+        session.close()
+    log = read_log(out)
+    assert not log.truncated
+    recorded = Counter((m.topic, m.data) for m in log.messages if m.message_encoding == "msgpack")
+    seen = Counter(tap.samples)
+    missing = seen - recorded
+    assert not missing, f"{sum(missing.values())} messages seen on Zenoh are not in the MCAP"
+    assert sum(seen.values()) > 4000
+    sc, baseline = inprocess_run("paper-docking-mismatch")
+    mp = [(m.topic, m.data) for m in log.messages]
+    summary = summary_of(sc, [(k, p, 0) for k, p in mp])
+    assert summary.events.get("bad_message") == 1
+    # the garbage changed nothing: the true trajectory equals the in-process run's, bit for bit
+    ours = [(k.replace(run, "local"), p) for k, p in _truth_payloads(mp)]
+    assert ours == _truth_payloads([(k, p) for k, p, _ in baseline])
+    assert [a.captured for a in summary.attempts] == [False, True, True]
+
+
+def test_fleet_run_prints_the_attempt_table_as_json(tmp_path):
+    port = free_port()
+    proc = subprocess.run([*FLEET, "run", "paper-docking-current", "--json", "--port", str(port),
+                           "--runs", str(tmp_path), "--run", "json-run"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["ok"] and summary["scenario"] == "paper-docking-current"
+    rows = summary["attempts"]
+    assert [r["captured"] for r in rows] == [False, True, True]
+    assert rows[0]["max_err_y"] > 5 * rows[1]["max_err_y"]
+    assert all(r["solve_ms_p99"] >= r["solve_ms_median"] > 0 for r in rows)
+    assert (tmp_path / "json-run.mcap").is_file()
+
+
+def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path):
+    port = free_port()
+    endpoint = loopback_endpoint(port)
+    launcher = subprocess.Popen([*FLEET, "run", "paper-mission", "--port", str(port), "--runs", str(tmp_path),
+                                 "--run", "interrupted", "--no-progress"], start_new_session=True,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    reached = threading.Event()
+    session = None
+    try:
+        deadline = time.monotonic() + 60
+        while session is None and time.monotonic() < deadline:
+            try:
+                session = open_session(ZenohSettings(connect=(endpoint,), mode="client"))
+            except RuntimeError:
+                assert launcher.poll() is None, launcher.communicate()
+        assert session is not None
+
+        def on_clock(sample) -> None:
+            if decode(sample.payload.to_bytes(), Clock).tick >= 100:
+                reached.set()
+
+        sub = session.declare_subscriber(Keys("interrupted").clock, on_clock)
+        assert reached.wait(120), "the mission did not reach tick 100"
+        os.killpg(launcher.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
+        launcher.wait(60)
+        sub.undeclare()
+    finally:
+        if session is not None:
+            session.close()
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+    assert launcher.returncode != 0  # the mission did not complete
+    log = read_log(tmp_path / "interrupted.mcap")
+    assert not log.truncated
+    finished = [ev for _, _, ev in log.decoded(Event) if ev.kind == "run_finished"]
+    assert finished and finished[0].detail["interrupted"] is True
+    assert finished[0].tick >= 100
+    # no process of the fleet is left
+    ps = subprocess.run(["pgrep", "-f", "--", "--run interrupted"], capture_output=True, text=True)
+    assert ps.stdout.strip() == ""
+
+
+def test_default_mission_completes_with_retries_and_is_repeatable(tmp_path):
+    """`fleet run` (the paper's mission): three latches, at least one retry, no collisions."""
+    truths = []
+    for i in range(2):
+        proc = subprocess.run([*FLEET, "run", "--json", "--port", str(free_port()), "--runs", str(tmp_path),
+                               "--run", f"mission-{i}"], capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        s = json.loads(proc.stdout)
+        assert s["events"]["latched"] == 3 and s["events"]["mission_complete"] == 1
+        assert s["events"].get("attempt_failed", 0) >= 1
+        assert s["collisions"] == 0
+        log = read_log(tmp_path / f"mission-{i}.mcap")
+        truths.append([(m.topic.replace(f"mission-{i}", "run"), m.data) for m, _, _ in log.decoded(Truth)])
+    assert truths[0] == truths[1]

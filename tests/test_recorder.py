@@ -1,0 +1,358 @@
+"""The world's MCAP recorder: round trip, Foxglove channels, flushing, truncated logs.
+
+Logs are built from protocol messages (``encode``), so no world needs to run. The helpers at the
+top are shared with test_bag.py and test_mcap_independent.py.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+from collections import defaultdict
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from fleet import foxglove
+from fleet.logs import LogError, log_info, read_log
+from fleet.protocol import (
+    Clock, Cmd, Event, Keys, Message, Obs, Status, Truth, encode, json_schema, parse_key,
+)
+from world.recorder import Recorder, schema_name
+
+RUN = "test-run"
+T = 0.2  # s, control period
+NS = 1_000_000_000
+
+MISSION_TOML = textwrap.dedent("""\
+    name = "synthetic-mission"
+    [sim]
+    dt_control = 0.2
+    [docking]
+    order = ["C", "B", "A"]
+    [[vessel]]
+    id = "A"
+    pose = [0.0, 0.0, 0.0]
+    [[vessel]]
+    id = "B"
+    pose = [3.0, 4.0, 0.0]
+    [[vessel]]
+    id = "C"
+    pose = [6.0, 0.0, 0.0]
+    [[vessel]]
+    id = "D"
+    pose = [9.0, 4.0, 0.0]
+    """)
+
+DOCK_TOML = textwrap.dedent("""\
+    name = "synthetic-dock"
+    [docking]
+    port = [2.0, 0.0, 0.0]
+    [[vessel]]
+    id = "A"
+    pose = [0.0, 1.0, 0.0]
+    """)
+
+Record = tuple[str, bytes, int]  # key, payload, log time (ns)
+
+# C docks on D: attempt 1 over ticks 10–29 (fails), attempt 2 over ticks 40–59 (latches at tick 60).
+ATTEMPTS = {1: range(10, 30), 2: range(40, 60)}
+LATERAL_ERROR_M = {1: 0.05, 2: 0.01}  # y error of C while docking, per attempt
+
+
+def _attempt_of(tick: int) -> int | None:
+    return next((k for k, ticks in ATTEMPTS.items() if tick in ticks), None)
+
+
+def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C", "D")) -> list[Record]:
+    """A synthetic mission: every tick a clock and each vessel's obs, cmd, status and truth; C makes
+    two docking attempts on D and latches; a near miss, a collision, a bad payload, an unknown key."""
+    keys = Keys(RUN)
+    out: list[Record] = []
+
+    def add(key: str, msg: Message | bytes, t_s: float) -> None:
+        out.append((key, msg if isinstance(msg, bytes) else encode(msg), round(t_s * NS)))
+
+    def event(tick: int, kind: str, vessel: str | None, **detail: object) -> None:
+        add(keys.events, Event(tick=tick, t=tick * T, kind=kind, vessel=vessel, detail=detail), tick * T)
+
+    event(0, "run_started", None)
+    for n in range(ticks):
+        t = n * T
+        add(keys.clock, Clock(tick=n, t=t, mode="lockstep"), t)
+        for i, v in enumerate(vessels):
+            x, y, psi = 3.0 * i + 0.05 * t, 2.0 + math.sin(0.1 * t + i), 0.02 * t
+            attempt = _attempt_of(n) if v == "C" else None
+            phase = "docking" if attempt else "forming"
+            latched = "D" if v == "C" and n >= 60 else None
+            ref = [x, y - (LATERAL_ERROR_M[attempt] if attempt else 0.0), psi]
+            add(keys.obs(v), Obs(tick=n, t=t, nav=[x, y, psi, 0.05, 0.0, 0.02], neighbours=[], inbox=[],
+                                 latched_to=latched), t)
+            add(keys.cmd(v), Cmd(tick=n, thrust=[0.3, 0.3, 0.0, 0.0], phase=phase, attempt=attempt or 0,
+                                 docked_to=latched), t)
+            add(keys.status(v), Status(tick=n, phase=phase, attempt=attempt or 0, solve_ms=2.5, solver_ok=True,
+                                       cost=1.0, ref=ref, pred=[[x + 0.01 * k, y] for k in range(10)],
+                                       formation_error=0.1), t)
+            add(keys.truth(v), Truth(tick=n, t=t, state=[x, y, psi, 0.05, 0.0, 0.02], thrust=[0.3, 0.3, 0.0, 0.0],
+                                     tau_d=[0.0, 0.0, 0.0], latched_to=latched), t)
+        if n == 10:
+            event(n, "attempt_started", "C", attempt=1)
+        if n == 20:
+            event(n, "near_miss", "B", other="C", distance=0.9)
+            add(keys.truth("B"), b"\xc1 not msgpack", t)  # a bad payload is recorded as it came
+        if n == 25:
+            event(n, "collision", "A", other="B")
+        if n == 30:
+            event(n, "attempt_failed", "C", attempt=1)
+        if n == 40:
+            event(n, "attempt_started", "C", attempt=2)
+        if n == 50:
+            add(f"fleet/{RUN}/debug/note", b"\x81\xa1v\x01", t)  # outside the key space
+        if n == 60:
+            event(n, "latched", "C", to="D", attempt=2)
+    event(ticks - 1, "mission_complete", None)
+    return out
+
+
+def write_log(path: Path, records: list[Record], toml: str = MISSION_TOML, flush_every_s: float = 1.0) -> Path:
+    with Recorder(path, RUN, toml, T, flush_every_s=flush_every_s) as recorder:
+        for key, payload, t_ns in records:
+            recorder.record(key, payload, t_ns)
+    return path
+
+
+def wire(records_or_contents: object) -> list[tuple[str, bytes, int]]:
+    """(topic, payload, log time) of the msgpack channels of a LogContents."""
+    return [(m.topic, m.data, m.log_time_ns) for m in records_or_contents.messages  # type: ignore[attr-defined]
+            if m.message_encoding == "msgpack"]
+
+
+@pytest.fixture
+def mission_log(tmp_path: Path) -> tuple[Path, list[Record]]:
+    records = mission_records()
+    return write_log(tmp_path / "mission.mcap", records), records
+
+
+# -- round trip ------------------------------------------------------------------------------
+
+
+def test_round_trip_every_message_with_channel_schema_encoding_and_time(mission_log):
+    path, records = mission_log
+    contents = read_log(path)
+    assert not contents.truncated and contents.damage is None
+    assert wire(contents) == records
+    sequences: dict[str, list[int]] = defaultdict(list)
+    for m in contents.messages:
+        assert m.publish_time_ns == m.log_time_ns
+        sequences[m.topic].append(m.sequence)
+        info = parse_key(m.topic)
+        if m.message_encoding == "json":
+            assert m.topic.startswith("/viz/") and m.schema_name.startswith("foxglove.")
+        elif info is None:
+            assert m.message_encoding == "msgpack" and m.schema_name == ""
+        else:
+            assert m.message_encoding == "msgpack" and m.schema_name == schema_name(info.msg_type)
+    assert all(seq == list(range(1, len(seq) + 1)) for seq in sequences.values())
+    for msg_type in (Clock, Obs, Cmd, Status, Truth, Event):
+        encoding, data = contents.schemas[schema_name(msg_type)]
+        assert encoding == "jsonschema" and json.loads(data) == json_schema(msg_type)
+    assert contents.metadata["scenario"] == {"run": RUN, "name": "synthetic-mission", "toml": MISSION_TOML}
+
+
+def test_finished_log_has_summary_and_index_readable_by_mcap_seeking_reader(mission_log):
+    path, records = mission_log
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None and summary.chunk_indexes
+        topics = {c.id: c.topic for c in summary.channels.values()}
+        key_space_count = sum(n for cid, n in summary.statistics.channel_message_counts.items()
+                              if not topics[cid].startswith("/viz/"))
+        assert key_space_count == len(records)
+        got = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in reader.iter_messages(log_time_order=False)
+               if ch.message_encoding == "msgpack"]
+    assert got == records
+
+
+def test_key_outside_the_key_space_gets_a_schemaless_channel(mission_log):
+    path, _ = mission_log
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    (channel,) = [c for c in summary.channels.values() if c.topic == f"fleet/{RUN}/debug/note"]
+    assert channel.schema_id == 0 and channel.message_encoding == "msgpack"
+
+
+def test_record_after_close_raises(tmp_path):
+    recorder = Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T)
+    recorder.close()
+    recorder.close()  # idempotent
+    with pytest.raises(RuntimeError, match="closed"):
+        recorder.record(Keys(RUN).clock, encode(Clock(tick=0, t=0.0, mode="lockstep")), 0)
+
+
+# -- Foxglove channels -----------------------------------------------------------------------
+
+
+def test_foxglove_schemas_are_valid_json_schemas_with_the_well_known_names():
+    assert set(foxglove.SCHEMAS) == {"foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log"}
+    for name, schema in foxglove.SCHEMAS.items():
+        jsonschema.Draft7Validator.check_schema(schema)
+        assert schema["title"] == name
+    entity = foxglove.SCHEMAS["foxglove.SceneUpdate"]["properties"]["entities"]["items"]
+    assert entity["required"] == ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", "arrows",
+                                  "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"]
+
+
+def _viz(contents, topic):
+    return [json.loads(m.data) for m in contents.messages if m.topic == topic]
+
+
+def test_viz_channels_validate_against_the_foxglove_schemas(mission_log):
+    path, records = mission_log
+    contents = read_log(path)
+    viz = [m for m in contents.messages if m.message_encoding == "json"]
+    assert viz
+    validators = {}
+    for name in {m.schema_name for m in viz}:
+        encoding, data = contents.schemas[name]
+        assert encoding == "jsonschema" and json.loads(data) == foxglove.SCHEMAS[name]
+        validators[name] = jsonschema.Draft7Validator(json.loads(data))
+    for m in viz:
+        validators[m.schema_name].validate(json.loads(m.data))
+
+    valid_truths = sum(1 for k, p, _ in records if k.endswith("/truth") and p[:1] != b"\xc1")
+    statuses = sum(1 for k, _, _ in records if k.endswith("/status"))
+    events = sum(1 for k, _, _ in records if k.endswith("/events"))
+    hulls = [m for m in viz if m.topic.endswith("/hull")]
+    assert len(hulls) == valid_truths
+    assert len(_viz(contents, foxglove.FRAMES_TOPIC)) == valid_truths
+    assert sum(1 for m in viz if m.topic.endswith("/plan")) == statuses
+    assert len(_viz(contents, foxglove.EVENTS_TOPIC)) == events
+    assert _viz(contents, foxglove.DOCK_TOPIC) == []  # a mission has no fixed dock
+
+
+def test_hull_box_size_pose_and_latched_colour(mission_log):
+    path, _ = mission_log
+    contents = read_log(path)
+    c_hulls = _viz(contents, foxglove.hull_topic("C"))
+    before, after = c_hulls[59]["entities"][0], c_hulls[60]["entities"][0]
+    cube = before["cubes"][0]
+    assert cube["size"] == {"x": 0.9, "y": 0.45, "z": 0.2}  # b × a × 0.2 of the default [model]
+    assert before["frame_id"] == "world" and before["id"] == "usv_C"
+    assert before["timestamp"] == {"sec": 11, "nsec": 800_000_000}
+    assert cube["color"] != after["cubes"][0]["color"]  # latched from tick 60 on
+    frames = [f["transforms"][0] for f in _viz(contents, foxglove.FRAMES_TOPIC)]
+    assert {f["child_frame_id"] for f in frames} == {"usv_A", "usv_B", "usv_C", "usv_D"}
+    q = frames[-1]["rotation"]
+    assert math.isclose(q["z"] ** 2 + q["w"] ** 2, 1.0)
+
+
+def test_event_log_levels(mission_log):
+    path, _ = mission_log
+    logs = _viz(read_log(path), foxglove.EVENTS_TOPIC)
+    levels = {log["message"].split()[0].rstrip(":"): log["level"] for log in logs}
+    assert levels["collision"] == foxglove.ERROR
+    assert levels["near_miss"] == foxglove.WARNING
+    assert levels["attempt_started"] == levels["latched"] == levels["mission_complete"] == foxglove.INFO
+
+
+def test_fixed_dock_is_drawn_once_with_its_docking_line(tmp_path):
+    records = [r for r in mission_records(ticks=5, vessels=("A",)) if "/usv/A/" in r[0]]
+    contents = read_log(write_log(tmp_path / "dock.mcap", records, DOCK_TOML))
+    (dock,) = _viz(contents, foxglove.DOCK_TOPIC)
+    jsonschema.validate(dock, foxglove.SCHEMAS["foxglove.SceneUpdate"])
+    line = dock["entities"][0]["lines"][0]["points"]
+    # the paper's docking line: from the origin (0, 1) to the port (2, 0)
+    assert [(p["x"], p["y"]) for p in line] == [pytest.approx((0.0, 1.0)), pytest.approx((2.0, 0.0))]
+
+
+# -- flushing and kills ----------------------------------------------------------------------
+
+
+def test_a_copy_taken_mid_run_holds_everything_up_to_one_flush_period_before(tmp_path):
+    records = mission_records(ticks=60)
+    path = tmp_path / "live.mcap"
+    recorder = Recorder(path, RUN, MISSION_TOML, T, flush_every_s=1.0)
+    checked = 0
+    for i, (key, payload, t_ns) in enumerate(records):
+        recorder.record(key, payload, t_ns)
+        if i % 97 == 0 and t_ns > 0:
+            copy = tmp_path / f"copy{i}.mcap"
+            shutil.copyfile(path, copy)  # what a kill right now would leave on disk
+            contents = read_log(copy)
+            assert contents.truncated
+            assert contents.last_complete_ns is not None and contents.last_complete_ns > t_ns - 1 * NS
+            assert wire(contents) == records[: len(wire(contents))]  # a prefix, nothing garbled
+            assert all(r in wire(contents) for r in records[: i + 1] if r[2] <= t_ns - 1 * NS)
+            checked += 1
+    recorder.close()
+    assert checked > 5
+
+
+def test_sigkill_loses_at_most_one_flush_period(tmp_path):
+    path = tmp_path / "killed.mcap"
+    script = textwrap.dedent(f"""
+        import os, signal, sys
+        sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
+        from pathlib import Path
+        from tests.test_recorder import MISSION_TOML, RUN, T, mission_records
+        from world.recorder import Recorder
+        records = mission_records(ticks=50)
+        recorder = Recorder(Path({str(path)!r}), RUN, MISSION_TOML, T, flush_every_s=1.0)
+        for key, payload, t_ns in records:
+            recorder.record(key, payload, t_ns)
+        print(records[-1][2], flush=True)
+        os.kill(os.getpid(), signal.SIGKILL)
+        """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    last_recorded_ns = int(proc.stdout)
+    info = log_info(path)
+    assert info.truncated and info.run == RUN and info.scenario_name == "synthetic-mission"
+    assert info.end_s is not None and info.end_s > last_recorded_ns / NS - 1.0
+    assert "anything after it was lost" in info.truncation_note
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.001, 0.01, 0.1, 0.33, 0.5, 0.77, 0.99])
+def test_truncated_log_info_does_not_crash_and_says_truncated(mission_log, tmp_path, fraction):
+    path, records = mission_log
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * fraction)])
+    info = log_info(cut)
+    assert info.truncated and info.truncation_note
+    assert info.message_count <= len(records) * 2
+    if info.message_count:
+        assert f"t = {info.end_s:.3f} s" in info.truncation_note
+
+
+def test_truncation_keeps_more_as_the_cut_moves_later(mission_log, tmp_path):
+    path, _ = mission_log
+    data = path.read_bytes()
+    counts = []
+    for end in (len(data) // 4, len(data) // 2, len(data) - 200, len(data) - 1):
+        cut = tmp_path / f"cut{end}.mcap"
+        cut.write_bytes(data[:end])
+        counts.append(log_info(cut).message_count)
+    assert counts == sorted(counts) and counts[0] > 0
+    assert not log_info(path).truncated
+
+
+def test_a_file_that_is_not_mcap_is_a_clear_error(tmp_path):
+    bogus = tmp_path / "bogus.mcap"
+    bogus.write_text("hello, this is not a log\n")
+    with pytest.raises(LogError, match="not an MCAP file"):
+        read_log(bogus)
+    with pytest.raises(LogError, match="no such file"):
+        read_log(tmp_path / "missing.mcap")
+    os.mkdir(tmp_path / "dir.mcap")
+    with pytest.raises(LogError, match="not a file"):
+        read_log(tmp_path / "dir.mcap")
