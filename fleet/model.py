@@ -91,7 +91,8 @@ def steady_surge_speed(F: Sequence[float], p: VesselParams) -> float:
 
 def wrap_angle(angle: float) -> float:
     """Angle (rad) wrapped to [−π, π)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    wrapped = (angle + math.pi) % (2 * math.pi) - math.pi
+    return wrapped if wrapped < math.pi else -math.pi  # rounding can land exactly on +π
 
 
 def world_to_body(dx_W: float, dy_W: float, psi: float) -> tuple[float, float]:

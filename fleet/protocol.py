@@ -158,10 +158,10 @@ def decode(payload: bytes, msg_type: type[Message]) -> Message:
     try:
         data = msgpack.unpackb(payload, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack raises several unrelated types
-        raise ProtocolError(f"not msgpack: {exc}") from None
+        raise ProtocolError(f"not msgpack: {exc or type(exc).__name__}") from None
     if not isinstance(data, dict):
         raise ProtocolError(f"expected a map, got {type(data).__name__}")
-    if data.get("v") != SCHEMA_VERSION:
+    if type(data.get("v")) is not int or data["v"] != SCHEMA_VERSION:
         raise ProtocolError(f"schema version {data.get('v')!r}, expected {SCHEMA_VERSION}")
     try:
         return msg_type.model_validate(data)

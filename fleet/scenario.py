@@ -28,7 +28,16 @@ class ScenarioError(ValueError):
 
 
 class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    # Strict: a quoted number or a 1 for true is an error, not a conversion. TOML arrays arrive as
+    # lists; they become tuples before validation (the only conversion allowed).
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _arrays_as_tuples(cls, data):
+        if isinstance(data, dict):
+            return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return data
 
 
 class SimConfig(_Table):
@@ -42,6 +51,8 @@ class SimConfig(_Table):
 
     @model_validator(mode="after")
     def _physics_divides_control(self) -> "SimConfig":
+        if self.dt_physics > self.dt_control:
+            raise ValueError("sim.dt_physics must not exceed sim.dt_control")
         ratio = self.dt_control / self.dt_physics
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError("sim.dt_physics must divide sim.dt_control")
@@ -174,10 +185,12 @@ class StartConfig(_Table):
         poses: list[tuple[float, float, float]] = []
         for _ in range(10_000):
             if len(poses) == n:
-                return poses
+                break
             x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
             if all(math.hypot(x - p[0], y - p[1]) >= self.min_separation for p in poses):
                 poses.append((x, y, rng.uniform(-math.pi, math.pi)))
+        if len(poses) == n:
+            return poses
         raise ValueError(f"start.box is too small for {n} vessels {self.min_separation:g} m apart")
 
 

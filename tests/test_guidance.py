@@ -196,7 +196,7 @@ def test_follower_velocity_adds_apf_terms():
 
 @pytest.mark.parametrize("gain_scaling", ["paper", "fleet_size"])
 def test_leader_pulls_back_to_its_slot_with_the_follower_gain(gain_scaling):
-    law = make_law(15, gain_scaling=gain_scaling, max_speed=1e9)
+    law = make_law(15, gain_scaling=gain_scaling, max_speed=1e9, vessel_speed=1e9)
     v_W = formation_velocity(law, role="leader", rel_others_W=[], slot_error_W=(0.1, -0.05))
     np.testing.assert_allclose(v_W, law.gain * np.array([0.1, -0.05]), rtol=1e-12)
     pushed = formation_velocity(law, role="leader", rel_others_W=[(0.5, 0.0)], slot_error_W=(0.0, 0.0))
@@ -217,21 +217,27 @@ def test_formation_velocity_refuses_missing_inputs(kwargs, match):
 
 
 def test_velocity_is_bounded_and_keeps_direction():
+    """The formation term is bounded by max_speed first, the sum with avoidance by vessel_speed."""
     rng = np.random.default_rng(7)
-    law = make_law(7, max_speed=0.6)
-    free = replace(law, max_speed=1e12)
+    law = make_law(7, max_speed=0.6, vessel_speed=1.0)
+    free = replace(law, max_speed=1e12, vessel_speed=1e12, apf=False)
     for _ in range(300):
         r = rng.normal(scale=3.0, size=(7, 2))
         kw = dict(rel_left_W=r[0], rel_right_W=r[1], slot_rel_left_W=r[2], slot_rel_right_W=r[3],
                   rel_others_W=[r[4] / 3, r[5] / 3], slot_error_W=r[6])
         for role in ("leader", "follower"):
+            base_W = formation_velocity(free, role=role, **kw)
+            formation_W = formation_velocity(replace(law, apf=False), role=role, **kw)
+            speed = np.linalg.norm(base_W)
+            expected_W = base_W if speed <= law.max_speed else base_W / speed * law.max_speed
+            np.testing.assert_allclose(formation_W, expected_W, rtol=1e-9)
+            F_W = repulsion(law, kw["rel_others_W"])
+            total_W = expected_W + law.beta * F_W + law.gamma * rotating_field(law, F_W)
+            if np.linalg.norm(total_W) > law.vessel_speed:
+                total_W = total_W / np.linalg.norm(total_W) * law.vessel_speed
             v_W = formation_velocity(law, role=role, **kw)
-            u_W = formation_velocity(free, role=role, **kw)
-            assert np.linalg.norm(v_W) <= law.max_speed * (1 + 1e-12)
-            if np.linalg.norm(u_W) > law.max_speed:
-                np.testing.assert_allclose(v_W, u_W / np.linalg.norm(u_W) * law.max_speed, rtol=1e-9)
-            else:
-                np.testing.assert_allclose(v_W, u_W, rtol=1e-12)
+            assert np.linalg.norm(v_W) <= law.vessel_speed * (1 + 1e-12)
+            np.testing.assert_allclose(v_W, total_W, rtol=1e-9, atol=1e-15)
 
 
 # --- stability of the explicit update ---------------------------------------------------------------

@@ -214,7 +214,5 @@ def test_wrap_angle_range_and_equivalence():
         np.testing.assert_allclose([math.cos(w), math.sin(w)], [math.cos(a), math.sin(a)], atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: fleet/model.py:94 wrap_angle returns +π for angles just below −π "
-                                      "((x + π) % 2π rounds to 2π), outside the documented [−π, π)")
 def test_wrap_angle_never_returns_plus_pi():
     assert wrap_angle(math.nextafter(-math.pi, -math.inf)) < math.pi  # the float just below −π

@@ -149,7 +149,6 @@ def test_protocol_error_is_a_value_error():
         decode(b"\xc1", Clock)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: decode accepts v=true / v=1.0 as schema version 1 (True == 1 == 1.0)")
 @pytest.mark.parametrize("v", [True, 1.0], ids=["bool", "float"])
 def test_decode_rejects_a_schema_version_of_the_wrong_type(v):
     with pytest.raises(ProtocolError, match="schema version"):

@@ -103,7 +103,7 @@ ERRORS = [
     ("unknown-table", TWO + "[weather]\nwind = 1.0\n", r"unknown key 'weather'"),
     ("wrong-type-int", TWO + '[controller]\nNp = "ten"\n', r"controller\.Np: .*valid integer"),
     ("wrong-type-float", TWO + '[sim]\nt_max = "long"\n', r"sim\.t_max: .*valid number"),
-    ("fractional-int", TWO + "[controller]\nNp = 10.5\n", r"controller\.Np: .*fractional"),
+    ("fractional-int", TWO + "[controller]\nNp = 10.5\n", r"controller\.Np: .*valid integer"),
     ("wrong-literal", TWO + '[sim]\nmode = "fast"\n', r"sim\.mode: Input should be 'lockstep' or 'realtime'"),
     ("wrong-tuple-length", TWO + "[formation]\nstart = [0.0, 1.0, 2.0]\n", r"formation\.start: "),
     ("Np-zero", TWO + "[controller]\nNp = 0\n", r"controller\.Np: .*greater than or equal to 1"),
@@ -153,11 +153,13 @@ def test_parse_scenario_error_is_one_line_naming_the_key(text, match):
     assert msg.startswith("case.toml: ")
 
 
-@pytest.mark.xfail(strict=True, reason="bug: scenario tables validate in pydantic lax mode; a quoted number "
-                                      "(dt_control = \"0.2\") is coerced instead of rejected as a wrong type")
-def test_parse_scenario_rejects_a_string_for_a_float():
-    with pytest.raises(ScenarioError, match=r"sim\.dt_control"):
-        parse_scenario(TWO + '[sim]\ndt_control = "0.2"\n')
+@pytest.mark.parametrize("table, line", [
+    ("sim", 'dt_control = "0.2"'), ("formation", 'apf = "yes"'), ("formation", "apf = 1"), (None, "seed = true"),
+])
+def test_parse_scenario_rejects_wrong_types_instead_of_converting(table, line):
+    text = (f"{line}\n" + TWO) if table is None else (TWO + f"[{table}]\n{line}\n")
+    with pytest.raises(ScenarioError, match=line.split(" ")[0]):
+        parse_scenario(text)
 
 
 def test_scenario_is_immutable():

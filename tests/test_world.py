@@ -183,8 +183,6 @@ def test_attempt_limited_displacement_fires_once_per_attempt_at_its_start_time()
     np.testing.assert_allclose(ys[-1], 1.2, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: world/core.py:147 keys fired displacements by (index, vessel, "
-                                      "vessel attempt) even without `attempt`, so it fires again in every new attempt")
 def test_displacement_without_attempt_fires_once_at_its_start():
     # timed from t = 0 (no `attempt`): "added once to the true pose at start"
     sc = scenario({"A": (0.0, 0.0, 0.0), "B": (3.0, 0.0, 0.0)}, '[docking]\norder = ["B"]', (
@@ -291,8 +289,6 @@ def test_mission_latch_makes_a_rigid_unit():
     np.testing.assert_allclose(w.v["B"].state, member_state(w.v["A"].state, Member("B", Pose(*offset))), atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="bug: world/core.py:154-156 turns every member of a latched unit about its own "
-                                      "centre for a displacement with dψ ≠ 0, so the unit is not rigid in that tick's truth")
 def test_rotating_displacement_keeps_a_latched_unit_rigid():
     w = World(mission_pair(0.0, (
         '[[disturbance]]\nkind = "displacement"\nvalue = [0.0, 0.0, 0.1]\nstart = 0.3\nvessels = ["B"]\n')))

@@ -144,20 +144,27 @@ class World:
                     continue
                 if d.kind in ("force", "current"):
                     tau = [a + b for a, b in zip(tau, dist.body_disturbance(d, vt.state[2], self.p))]
-                elif d.kind == "displacement" and (k, i, vt.attempt) not in self.fired:
-                    self.fired.add((k, i, vt.attempt))
+                elif d.kind == "displacement" and (k, i, self._occurrence(d, vt)) not in self.fired:
+                    self.fired.add((k, i, self._occurrence(d, vt)))
                     dx, dy, dpsi = d.value
                     if d.frame == "body":
                         c, s = math.cos(vt.state[2]), math.sin(vt.state[2])
                         dx, dy = c * dx - s * dy, s * dx + c * dy
+                    # A latched unit moves as one: shift its root, then place the members again.
                     root = self._root(i)
-                    for m in self._members(root):  # a latched unit moves as one
-                        st = self.v[m.vessel].state
-                        st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
+                    st = self.v[root].state
+                    st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
+                    for m in self._members(root)[1:]:
+                        self.v[m.vessel].state = member_state(st, m)
                     events.append(self._event("disturbance", i, {"kind": "displacement",
                                                                   "value": [dx, dy, dpsi]}))
             vt.tau_d = tau
         return events
+
+    @staticmethod
+    def _occurrence(d, vt: VesselTruth) -> int:
+        """Which firing of a displacement this is: once per attempt if attempt-limited, else once."""
+        return vt.attempt if d.attempt is not None else 0
 
     def truth(self) -> tuple[dict[str, Truth], list[Event]]:
         """True state at this tick with the thrust and disturbance applied over [nT, (n+1)T]."""
