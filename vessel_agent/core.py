@@ -140,11 +140,13 @@ class Agent:
 
         geometry = self._geometry(others) if self.docks else None
         prev = self.state
-        if self.docks and (geometry is not None or self.state.phase == "docking"):
+        host_abandoned = self.host in announced and announced[self.host].phase == "abandoned"
+        if self.docks and (geometry is not None or self.state.phase == "docking" or host_abandoned):
             self.state, new_events = step_docking(
                 self.state,
                 Observed(tick, self.line_formed, host_ready or sc.kind == "dock",
-                         self.settled_ticks, obs.latched_to is not None),
+                         self.settled_ticks, obs.latched_to is not None,
+                         host_abandoned=host_abandoned),
                 self.rules)
             events += new_events
         if self.state != prev:

@@ -61,6 +61,7 @@ class Observed:
     host_ready: bool  # the host is the anchor holding station, or has docked
     settled_ticks: int  # consecutive ticks settled at the target of the current segment
     latched: bool  # the latch's contact sensor
+    host_abandoned: bool = False  # the host announced it gave up docking: nothing to dock onto
 
 
 def step_docking(s: DockingState, o: Observed, r: DockingRules) -> tuple[DockingState, list[str]]:
@@ -74,6 +75,8 @@ def step_docking(s: DockingState, o: Observed, r: DockingRules) -> tuple[Docking
         return (o.settled_ticks >= r.min_hold_ticks) or in_phase >= r.max_hold_ticks
 
     if s.phase in ("forming", "formed"):
+        if o.host_abandoned:
+            return to("abandoned"), ["docking_abandoned"]
         if o.line_formed and o.host_ready:
             return to("approach"), []
         return s, []
