@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -27,7 +28,7 @@ RunOpt = Annotated[str, typer.Option("--run", help="Run id: the <run> of the key
 
 
 def fail(message: str, code: int = 2) -> None:
-    err.print(f"[red]error:[/red] {message}", highlight=False)
+    err.print(f"[red]error:[/red] {message}", highlight=False, soft_wrap=True, markup=True)
     raise typer.Exit(code)
 
 
@@ -81,6 +82,8 @@ def run(
     if not rid.replace("-", "").replace("_", "").replace(".", "").isalnum():
         fail(f"--run {rid!r}: use letters, digits, '-', '_' and '.' only")
     path = runs_dir / f"{rid}.mcap"
+    if path.exists():
+        fail(f"{path} exists: choose another --run or move the old log away")
     spec = launch.Launch(scenario, sc, rid, path, launch.pick_endpoint(port))
     err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
               highlight=False)
@@ -89,6 +92,8 @@ def run(
     if not path.exists():
         fail(f"the world exited with status {code} and wrote no log", 1)
     contents = read_log(path)
+    if code != 0 and not any(m.topic.endswith("/truth") for m in contents.messages):
+        fail(f"the world exited with status {code} before the run started (log {path})", 1)
     summary = summarise(sc, ((m.topic, m.data) for m in contents.messages))
     if as_json:
         print(json.dumps(summary.to_dict(), default=_json_default))
@@ -154,7 +159,7 @@ def agent_cmd(
     run_name: RunOpt = "manual",
     connect: Endpoints = None,
     listen: Endpoints = None,
-    mode: Annotated[str, typer.Option(help="Zenoh mode of this process: peer or client.")] = "peer",
+    mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",
     zenoh_config: Annotated[Optional[Path], typer.Option(help="Zenoh JSON5 config file (TLS, authentication, access control).")] = None,
     solver: SolverOpt = None,
 ) -> None:
@@ -165,6 +170,9 @@ def agent_cmd(
     if vessel not in sc.ids:
         fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
     settings = _settings(connect or ["tcp/127.0.0.1:7447"], listen, mode, zenoh_config)
+    # The world may still be starting: keep trying to reach it for as long as it waits for agents.
+    settings = dataclasses.replace(settings, extra={
+        "connect/timeout_ms": str(round(sc.sim.startup_timeout * 1000)), "connect/exit_on_failure": "true"})
     try:
         code = agent_main(sc, run_name, vessel, settings)
     except RuntimeError as exc:
@@ -184,9 +192,25 @@ def _mount() -> None:
 _mount()
 
 
-def main() -> None:  # pragma: no cover - console entry point
-    app()
+def main() -> None:
+    """Console entry point: usage errors are one line on stderr and exit 2."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.Abort:
+        sys.exit(130)
+    except Exception as exc:
+        # Usage errors of the command-line parser carry format_message() and exit_code.
+        if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
+            raise
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            out.print(ctx.get_help(), highlight=False)
+            sys.exit(2)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        err.print(f"[red]error:[/red] {exc.format_message()}{hint}", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+if __name__ == "__main__":
+    main()

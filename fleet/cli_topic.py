@@ -36,7 +36,9 @@ Connect = Annotated[list[str] | None, typer.Option(
     help=f"Zenoh endpoint to connect to (repeatable). Default {DEFAULT_CONNECT} unless --listen is given.")]
 Listen = Annotated[list[str] | None, typer.Option(
     "--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")]
-ModeOpt = Annotated[Mode, typer.Option("--mode", help="Zenoh session mode.")]
+ModeOpt = Annotated[Mode | None, typer.Option(
+    "--mode", help="Zenoh session mode (default: client when connecting, which sees every process "
+                   "through the world's router; peer when only listening).")]
 Timeout = Annotated[float, typer.Option(
     "--timeout", min=0.1, metavar="S", help="Give up if nothing arrives within S seconds.")]
 Run = Annotated[str | None, typer.Option("--run", help="Only this run id (default: every run).")]
@@ -48,8 +50,10 @@ def _fail(message: str) -> NoReturn:
 
 
 @contextmanager
-def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode) -> Iterator[zenoh.Session]:
+def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None) -> Iterator[zenoh.Session]:
     endpoints = tuple(connect or ([] if listen else [DEFAULT_CONNECT]))
+    if mode is None:
+        mode = Mode.client if endpoints else Mode.peer
     settings = ZenohSettings(
         connect=endpoints, listen=tuple(listen or ()), mode=mode.value,
         extra={"connect/timeout_ms": str(CONNECT_TIMEOUT_MS), "connect/exit_on_failure": "true"}
@@ -84,7 +88,7 @@ def list_(
     run: Run = None,
     duration: Annotated[float, typer.Option(
         "--duration", "-d", min=0.1, metavar="S", help="Listen for S seconds.")] = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = Mode.peer,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
 ) -> None:
     """Listen for a while and list every key with its type, rate, bandwidth and publishers.
 
@@ -116,7 +120,7 @@ def echo(
     count: Annotated[int | None, typer.Option(
         "--count", "-n", min=1, metavar="N", help="Exit after N messages.")] = None,
     timeout: Timeout = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = Mode.peer,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
 ) -> None:
     """Print each message on KEY_EXPR as one JSON line: {"key", "type", "msg"}.
 
@@ -149,7 +153,7 @@ def hz(
     duration: Annotated[float | None, typer.Option(
         "--duration", "-d", min=0.1, metavar="S", help="Stop after S seconds (default: at Ctrl-C).")] = None,
     timeout: Timeout = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = Mode.peer,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
 ) -> None:
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
     with _session(connect, listen, mode) as session:
@@ -172,7 +176,7 @@ def ps(
     run: Run = None,
     timeout: Annotated[float, typer.Option(
         "--timeout", min=0.1, metavar="S", help="Wait at most S seconds for every live process to report.")] = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = Mode.peer,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
 ) -> None:
     """Show the live fleet: each world and vessel agent, its phase, attempt, tick and lag.
 

@@ -7,6 +7,7 @@ the world still closes its MCAP file.
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import threading
@@ -115,6 +116,14 @@ def supervise(launch: Launch, world: subprocess.Popen, agents: list[subprocess.P
                 while world.poll() is None:
                     with watcher.lock:
                         bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
+                    crashed = [(v, a.returncode) for v, a in zip(launch.scenario.ids, agents)
+                               if a.poll() not in (None, 0)]
+                    if crashed:
+                        v, rc = crashed[0]
+                        console.print(f"agent {v} exited with status {rc}: stopping the world")
+                        world.send_signal(signal.SIGINT)
+                        _interrupt(world)
+                        break
                     time.sleep(0.1)  # display refresh only
         finally:
             for s in subs:

@@ -197,7 +197,7 @@ def test_cli_nothing_reachable_is_one_line_and_exit_1(args):
     endpoint = loopback_endpoint(free_port())  # nobody listens there
     result = runner.invoke(app, [*args, "--connect", endpoint])
     assert result.exit_code == 1
-    assert result.stderr.strip().splitlines() == [f"no Zenoh peer reachable at {endpoint} (peer mode)"]
+    assert result.stderr.strip().splitlines() == [f"no Zenoh peer reachable at {endpoint} (client mode)"]
 
 
 @pytest.mark.parametrize(("args", "message"), [

@@ -101,6 +101,7 @@ def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process
     missing = seen - recorded
     assert not missing, f"{sum(missing.values())} messages seen on Zenoh are not in the MCAP"
     assert sum(seen.values()) > 4000
+    assert {k.rsplit("/", 1)[1] for k, _ in tap.samples} == {"clock", "obs", "cmd", "status", "truth", "events"}
     sc, baseline = inprocess_run("paper-docking-mismatch")
     mp = [(m.topic, m.data) for m in log.messages]
     summary = summary_of(sc, [(k, p, 0) for k, p in mp])
