@@ -88,7 +88,7 @@ def test_thrust_stays_within_bounds_far_from_the_reference():
 
 def test_ilc_memory_sums_attempts_and_holds_the_last_step():
     m = IlcMemory(3)
-    for k in range(2):
+    for _ in range(2):
         for n in range(3):
             m.record(n, np.array([n + 1.0, 0.0, 0.0]))
         m.finish_attempt()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 
 from fleet.scenario import load_scenario, parse_scenario
 from fleet.studies import run_summary

@@ -183,3 +183,87 @@ def test_default_mission_completes_with_retries_and_is_repeatable(tmp_path):
         log = read_log(tmp_path / f"mission-{i}.mcap")
         truths.append([(m.topic.replace(f"mission-{i}", "run"), m.data) for m, _, _ in log.decoded(Truth)])
     assert truths[0] == truths[1]
+
+
+def test_formation_over_zenoh_equals_the_in_process_run(tmp_path, inprocess_run):
+    proc = subprocess.run([*FLEET, "run", "paper-formation", "--json", "--port", str(free_port()),
+                           "--runs", str(tmp_path), "--run", "formation"], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    s = json.loads(proc.stdout)
+    assert s["min_distance"] >= 1.0 and s["collisions"] == 0 and s["time_to_formation"] < 40
+    log = read_log(tmp_path / "formation.mcap")
+    _, baseline = inprocess_run("paper-formation")
+
+    def without_run(messages):  # fleet/<run>/usv/A/truth → usv/A/truth
+        return [(k.split("/", 2)[2], p) for k, p in messages]
+
+    assert without_run((m.topic, m.data) for m, _, _ in log.decoded(Truth)) == \
+        without_run(_truth_payloads([(k, p) for k, p, _ in baseline]))
+    # an independent MCAP reader (Foxglove's TypeScript one) agrees with our counts and CRCs
+    from tests.test_mcap_independent import _verify
+
+    verified = _verify(tmp_path / "formation.mcap")
+    assert verified.returncode == 0, verified.stderr
+    assert json.loads(verified.stdout)["messages"] == len(log.messages)
+
+
+def _scenario_file(tmp_path: Path, name: str, sim: str) -> str:
+    from fleet.scenario import builtin_text
+
+    text = builtin_text("paper-docking-mismatch").replace("[sim]\nt_max = 300.0", f"[sim]\n{sim}")
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace('name = "paper-docking-mismatch"', f'name = "{name}"'))
+    return str(path)
+
+
+def test_a_stalled_agent_is_late_and_a_killed_agent_is_lost(tmp_path):
+    scenario = _scenario_file(tmp_path, "stall", "t_max = 300.0\ncmd_timeout = 0.5")
+    run, endpoint = "stall", loopback_endpoint(free_port())
+    world, start_agents = _world_and_agents(scenario, run, tmp_path / "stall.mcap", endpoint, ["A"])
+    session = _connect(endpoint, world)
+    late, lost = threading.Event(), threading.Event()
+
+    def on_event(sample) -> None:
+        kind = decode(sample.payload.to_bytes(), Event).kind
+        (late if kind == "late_cmd" else lost if kind == "vessel_lost" else threading.Event()).set()
+
+    sub = session.declare_subscriber(Keys(run).events, on_event)
+    try:
+        tap = Tap(session, run)
+        (agent,) = start_agents()
+        assert tap.first_clock.wait(60)
+        agent.send_signal(signal.SIGSTOP)  # the agent stops answering
+        assert late.wait(30), "no late_cmd while the agent was stopped"
+        agent.send_signal(signal.SIGCONT)
+        agent.kill()  # its liveliness token goes with it
+        assert lost.wait(60), "no vessel_lost after the agent was killed"
+        assert tap.finished.wait(60), "the world did not end the run without its only vessel"
+        assert world.wait(60) == 0
+    finally:
+        sub.undeclare()
+        tap.close()
+        session.close()
+    log = read_log(tmp_path / "stall.mcap")
+    kinds = Counter(ev.kind for _, _, ev in log.decoded(Event))
+    assert kinds["late_cmd"] >= 1 and kinds["vessel_lost"] == 1
+    finished = [ev for _, _, ev in log.decoded(Event) if ev.kind == "run_finished"]
+    assert finished[0].detail["ok"] is False
+    thrust_after_loss = [tr.thrust for _, _, tr in log.decoded(Truth)][-1]
+    assert thrust_after_loss == [0.0, 0.0, 0.0, 0.0]  # a lost vessel drifts with its thrusters off
+
+
+def test_realtime_mode_paces_ticks_to_the_wall_clock(tmp_path):
+    scenario = _scenario_file(tmp_path, "realtime", 't_max = 8.0\nmode = "realtime"\nrealtime_scale = 4.0')
+    t0 = time.monotonic()
+    proc = subprocess.run([*FLEET, "run", scenario, "--json", "--port", str(free_port()), "--runs", str(tmp_path),
+                           "--run", "rt"], capture_output=True, text=True, timeout=300)
+    elapsed = time.monotonic() - t0
+    assert proc.returncode == 1  # 8 s is too short to dock: the goal is not met, the run still ends
+    s = json.loads(proc.stdout)
+    assert abs(s["duration"] - 8.0) < 0.5
+    assert elapsed >= 8.0 / 4.0  # 8 simulated seconds at 4x cannot take less than 2 s
+    log = read_log(tmp_path / "rt.mcap")
+    clocks = [c for _, _, c in log.decoded(Clock)]
+    assert clocks and all(c.mode == "realtime" for c in clocks)
+    assert len([1 for _, _, c in log.decoded(Truth) if any(c.thrust)]) > 10  # commands were applied

@@ -427,9 +427,14 @@ def test_unit_of_two_reaches_the_single_vessel_surge_speed():
     np.testing.assert_allclose(state[4:], 0.0, atol=1e-12)
 
 
-def test_commands_are_clamped_to_the_thrust_bound():
+def test_commands_beyond_the_thrust_bound_are_rejected_and_the_last_one_held():
     w = World(scenario({"A": (0.0, 0.0, 0.0), "B": (5.0, 0.0, 0.0)}))
-    _, truth, _ = step(w, {"A": cmd(0, thrust=(10.0, -10.0, 3.0, -6.5))})
-    assert truth["A"].thrust == [6.0, -6.0, 3.0, -6.0]
+    _, truth, _ = step(w, {"A": cmd(0, thrust=(6.0 * (1 + 1e-7), -6.0, 3.0, 0.0))})
+    assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]  # within solver tolerance: saturated
+    events = w.command({"A": cmd(1, thrust=(10.0, -10.0, 3.0, -6.5))})
+    assert [e.kind for e in events] == ["bad_message"] and "cmd.thrust" in events[0].detail["reason"]
+    truth, _ = w.truth()
+    assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]
+    w.advance()
     _, truth, _ = step(w, {"A": None})  # None holds the last command
-    assert truth["A"].thrust == [6.0, -6.0, 3.0, -6.0]
+    assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]

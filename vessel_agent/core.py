@@ -115,7 +115,7 @@ class Agent:
 
     # -- one control period --------------------------------------------------------------------
     def step(self, obs: Obs) -> AgentOutput:
-        tick, dt, sc = obs.tick, self.dt, self.sc
+        tick, sc = obs.tick, self.sc
         nav = np.asarray(obs.nav)
         me = nav[:2]
         others = self._neighbours_W(obs)
@@ -213,7 +213,7 @@ class Agent:
             y_ref = np.array([self.segment.at(t + i * dt) for i in steps])
         elif phase in ("docked", "abandoned") and self.hold is not None:
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
-        elif phase in ("forming", "formed") and not (self.line_formed and self.docks_in_mission):
+        elif phase in ("forming", "formed") and not (self.line_formed and self.sc.kind == "mission"):
             y_ref = np.array([[nav[0] + v_form[0] * i * dt, nav[1] + v_form[1] * i * dt, heading]
                               for i in steps])
         else:  # the line is formed: hold the station reached
@@ -221,10 +221,6 @@ class Agent:
                 self.hold = Pose(nav[0], nav[1], heading)
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
         return _unwrap(y_ref, nav[2]), None
-
-    @property
-    def docks_in_mission(self) -> bool:
-        return self.sc.kind == "mission"
 
     def _track_settling(self, nav: np.ndarray, ref_now: np.ndarray) -> None:
         """Count consecutive ticks at the end of the current segment, nearly still."""

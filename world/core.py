@@ -34,6 +34,7 @@ class VesselTruth:
     attempt_start: float | None = None
     latched_to: str | None = None
     offset_H: Pose | None = None  # pose in the host's frame while latched
+    lost: bool = False  # its agent is gone: the vessel drifts with its thrusters off
 
 
 class World:
@@ -67,7 +68,7 @@ class World:
         out = {}
         for i, vt in self.v.items():
             nav = list(vt.state)
-            for k, d in enumerate(self.sc.disturbance):
+            for d in self.sc.disturbance:
                 if d.kind in ("sensor_bias", "sensor_noise") and d.applies_to(i) and self._active(d, vt):
                     if d.kind == "sensor_bias":
                         nav[:3] = [a + b for a, b in zip(nav[:3], d.value)]
@@ -90,14 +91,28 @@ class World:
                          inbox=list(self.inbox[i].values()), latched_to=vt.latched_to)
         return out
 
+    def lose(self, vessel: str) -> Event:
+        """The vessel's agent is gone: thrusters off from now on."""
+        vt = self.v[vessel]
+        vt.lost, vt.thrust = True, [0.0] * 4
+        return self._event("vessel_lost", vessel, {"reason": "liveliness token gone"})
+
     # -- commands and the radio ----------------------------------------------------------------
     def command(self, cmds: dict[str, Cmd | None]) -> list[Event]:
-        """Apply this tick's commands (None: hold the last one) and pass announcements to the radio."""
+        """Apply this tick's commands (None: hold the last one) and pass announcements to the radio.
+
+        A command asking more than a thruster can give is rejected as a ``bad_message`` and the last
+        command is held (within 1e-6 relative, it is saturated: solvers meet bounds to tolerance).
+        """
         events = []
         fmax = self.p.thrust_max
         for i, cmd in cmds.items():
             vt = self.v[i]
-            if cmd is None:
+            if cmd is None or vt.lost:
+                continue
+            if max(abs(f) for f in cmd.thrust) > fmax * (1 + 1e-6):
+                events.append(self._event("bad_message", i, {
+                    "key": "cmd", "reason": f"cmd.thrust beyond ±{fmax:g} N: {list(cmd.thrust)}"}))
                 continue
             vt.thrust = [min(max(f, -fmax), fmax) for f in cmd.thrust]
             if cmd.phase == "docking" and (cmd.attempt != vt.attempt or vt.phase != "docking"):
@@ -297,8 +312,8 @@ class World:
         if sc.kind == "formation":
             return self.t >= sc.sim.t_max - 1e-9, self.formation_reached
         dockers = [i for i in sc.ids if sc.kind == "dock" or sc.host_of(i) is not None]
-        done = all(self.v[i].phase in ("docked", "abandoned") for i in dockers)
-        ok = all(self.v[i].phase == "docked" for i in dockers)
+        done = all(self.v[i].phase in ("docked", "abandoned") or self.v[i].lost for i in dockers)
+        ok = all(self.v[i].phase == "docked" and not self.v[i].lost for i in dockers)
         if done or self.t >= sc.sim.t_max - 1e-9:
             return True, done and ok
         return False, False

@@ -60,7 +60,6 @@ class WorldNode:
         self._inbound: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
         self.bad_messages = 0
         self.late_cmds = 0
-        self.lost: set[str] = set()
         self.stop_requested = threading.Event()
         self._last_payload: bytes | None = None
         self._last_seen = threading.Event()
@@ -107,18 +106,25 @@ class WorldNode:
     def publish_event(self, ev: Event) -> None:
         self.bus.put(self.keys.events, encode(ev))
 
+    @property
+    def lost(self) -> list[str]:
+        return [v for v, vt in self.world.v.items() if vt.lost]
+
+    def _check_presence(self) -> None:
+        """An agent whose liveliness token is gone is lost."""
+        alive = self.presence.alive()
+        for v in self.sc.ids:
+            if v not in alive and not self.world.v[v].lost:
+                self.publish_event(self.world.lose(v))
+
     def _wait_for_cmds(self, tick: int) -> dict[str, Cmd | None]:
         """Lockstep: wait (bounded) until every live agent has answered for this tick."""
         deadline = time.monotonic() + self.sc.sim.cmd_timeout
         with self._cond:
             while True:
-                alive = self.presence.alive()
-                for v in self.sc.ids:
-                    if v not in alive and v not in self.lost:
-                        self.lost.add(v)
-                        self.publish_event(Event(tick=tick, t=self.world.t, kind="vessel_lost", vessel=v,
-                                                 detail={"reason": "liveliness token gone"}))
-                waiting = [v for v in self.sc.ids if v not in self.lost
+                self._check_presence()
+                lost = self.lost
+                waiting = [v for v in self.sc.ids if v not in lost
                            and (v not in self._cmds or self._cmds[v].tick != tick)]
                 remaining = deadline - time.monotonic()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
@@ -129,7 +135,7 @@ class WorldNode:
                 c = self._cmds.get(v)
                 out[v] = c if c is not None and c.tick == tick else None
         for v in waiting:
-            if v not in self.lost:
+            if v not in self.lost:  # lost while we waited: not late
                 self.late_cmds += 1
                 self.publish_event(Event(tick=tick, t=self.world.t, kind="late_cmd", vessel=v,
                                          detail={"timeout_s": self.sc.sim.cmd_timeout}))
@@ -154,6 +160,7 @@ class WorldNode:
                 self.bus.put(k.obs(v), encode(obs))
             if realtime:
                 time.sleep(max(0.0, t_wall0 + (w.tick + 1) * period - time.monotonic()))
+                self._check_presence()
                 cmds = self._latest_cmds()
             else:
                 cmds = self._wait_for_cmds(w.tick)
@@ -179,7 +186,7 @@ class WorldNode:
         # back, everything published before it has been handed to the recorder.
         self._last_seen.wait(timeout=5.0)
         self._drain()
-        return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, sorted(self.lost),
+        return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, self.lost,
                          self.stop_requested.is_set())
 
 
