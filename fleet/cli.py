@@ -123,7 +123,7 @@ def world_cmd(
     run_name: RunOpt = "manual",
     out_path: Annotated[Optional[Path], typer.Option("--out", help="MCAP file to write (default runs/<run>.mcap).")] = None,
     connect: Endpoints = None,
-    listen: Endpoints = None,
+    listen: Annotated[Optional[list[str]], typer.Option(help="Zenoh endpoint to listen on (repeatable; default tcp/127.0.0.1:7447 unless --connect or --zenoh-config gives endpoints).")] = None,
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: router, peer or client.")] = "router",
     zenoh_config: Annotated[Optional[Path], typer.Option(help="Zenoh JSON5 config file (TLS, authentication, access control).")] = None,
     solver: SolverOpt = None,
@@ -135,7 +135,8 @@ def world_cmd(
     from world.node import main as world_main
 
     sc, text = _load(scenario, solver)
-    settings = _settings(connect, listen or (["tcp/127.0.0.1:7447"] if not connect else None), mode, zenoh_config)
+    default_listen = ["tcp/127.0.0.1:7447"] if not connect and zenoh_config is None else None
+    settings = _settings(connect, listen or default_listen, mode, zenoh_config)
     path = out_path or Path("runs") / f"{run_name}.mcap"
     try:  # typer.Exit is a RuntimeError: nothing below raises it
         if quiet:
@@ -157,7 +158,7 @@ def agent_cmd(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
     vessel: Annotated[str, typer.Argument(help="Vessel id in the scenario, e.g. A.")],
     run_name: RunOpt = "manual",
-    connect: Endpoints = None,
+    connect: Annotated[Optional[list[str]], typer.Option(help="Zenoh endpoint of the world (repeatable; default tcp/127.0.0.1:7447 unless --zenoh-config gives endpoints).")] = None,
     listen: Endpoints = None,
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",
     zenoh_config: Annotated[Optional[Path], typer.Option(help="Zenoh JSON5 config file (TLS, authentication, access control).")] = None,
@@ -169,7 +170,8 @@ def agent_cmd(
     sc, _ = _load(scenario, solver)
     if vessel not in sc.ids:
         fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
-    settings = _settings(connect or ["tcp/127.0.0.1:7447"], listen, mode, zenoh_config)
+    default_connect = ["tcp/127.0.0.1:7447"] if zenoh_config is None else None
+    settings = _settings(connect or default_connect, listen, mode, zenoh_config)
     # The world may still be starting: keep trying to reach it for as long as it waits for agents.
     settings = dataclasses.replace(settings, extra={
         "connect/timeout_ms": str(round(sc.sim.startup_timeout * 1000)), "connect/exit_on_failure": "true"})
@@ -182,11 +184,13 @@ def agent_cmd(
 
 def _mount() -> None:
     from fleet.cli_bag import bag_app
+    from fleet.cli_secure import secure
     from fleet.cli_topic import ps, topic_app
 
     app.add_typer(bag_app, name="bag", help="Work with MCAP logs: info, play, plot, export.")
     app.add_typer(topic_app, name="topic", help="Inspect live Zenoh topics: list, echo, hz.")
     app.command("ps")(ps)
+    app.command("secure")(secure)
 
 
 _mount()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from enum import Enum
 from typing import Annotated, Any, NoReturn
 
@@ -42,6 +43,10 @@ ModeOpt = Annotated[Mode | None, typer.Option(
 Timeout = Annotated[float, typer.Option(
     "--timeout", min=0.1, metavar="S", help="Give up if nothing arrives within S seconds.")]
 Run = Annotated[str | None, typer.Option("--run", help="Only this run id (default: every run).")]
+ZenohConfig = Annotated[Path | None, typer.Option(
+    "--zenoh-config", metavar="FILE", exists=True, dir_okay=False,
+    help="Zenoh JSON5 config (TLS, user/password, e.g. from `fleet secure`); its endpoints are used "
+         "unless --connect/--listen are given.")]
 
 
 def _fail(message: str) -> NoReturn:
@@ -50,12 +55,14 @@ def _fail(message: str) -> NoReturn:
 
 
 @contextmanager
-def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None) -> Iterator[zenoh.Session]:
-    endpoints = tuple(connect or ([] if listen else [DEFAULT_CONNECT]))
+def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None,
+             config: Path | None = None) -> Iterator[zenoh.Session]:
+    endpoints = tuple(connect or ([] if listen or config else [DEFAULT_CONNECT]))
     if mode is None:
-        mode = Mode.client if endpoints else Mode.peer
+        mode = Mode.client if endpoints or config else Mode.peer
     settings = ZenohSettings(
         connect=endpoints, listen=tuple(listen or ()), mode=mode.value,
+        config_file=str(config) if config else None,
         extra={"connect/timeout_ms": str(CONNECT_TIMEOUT_MS), "connect/exit_on_failure": "true"}
         if endpoints else {},
     )
@@ -63,7 +70,8 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
         session = open_session(settings)
     except RuntimeError as exc:
         if "Unable to connect" in str(exc):
-            _fail(f"no Zenoh peer reachable at {', '.join(endpoints)} ({mode.value} mode)")
+            where = ", ".join(endpoints) or f"the endpoints of {config}"
+            _fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)")
         _fail(str(exc).split(" at /")[0])  # drop the Rust source location
     with session:
         yield session
@@ -88,13 +96,13 @@ def list_(
     run: Run = None,
     duration: Annotated[float, typer.Option(
         "--duration", "-d", min=0.1, metavar="S", help="Listen for S seconds.")] = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Listen for a while and list every key with its type, rate, bandwidth and publishers.
 
     Publishers marked (inferred) are named from the key space: Zenoh carries no source by default.
     """
-    with _session(connect, listen, mode) as session:
+    with _session(connect, listen, mode, zenoh_config) as session:
         topics = live.list_topics(session, duration, run)
     if not topics:
         _fail(f"no fleet messages on {live.subscription_scope(run)} within {duration:g} s")
@@ -120,7 +128,7 @@ def echo(
     count: Annotated[int | None, typer.Option(
         "--count", "-n", min=1, metavar="N", help="Exit after N messages.")] = None,
     timeout: Timeout = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Print each message on KEY_EXPR as one JSON line: {"key", "type", "msg"}.
 
@@ -130,7 +138,7 @@ def echo(
     if field is not None and info is not None and field.split(".")[0] not in info.msg_type.model_fields:
         raise typer.BadParameter(f"{info.msg_type.msg_name} has no field {field.split('.')[0]!r}",
                                  param_hint="--field")
-    with _session(connect, listen, mode) as session:
+    with _session(connect, listen, mode, zenoh_config) as session:
         try:
             n = live.echo(session, key_expr, _print_json, once=once, field=field, count=count,
                           first_timeout_s=timeout)
@@ -153,10 +161,10 @@ def hz(
     duration: Annotated[float | None, typer.Option(
         "--duration", "-d", min=0.1, metavar="S", help="Stop after S seconds (default: at Ctrl-C).")] = None,
     timeout: Timeout = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
-    with _session(connect, listen, mode) as session:
+    with _session(connect, listen, mode, zenoh_config) as session:
         try:
             stats = live.measure_rate(session, key_expr, window, duration_s=duration,
                                       first_timeout_s=timeout, on_update=_print_rate)
@@ -176,14 +184,14 @@ def ps(
     run: Run = None,
     timeout: Annotated[float, typer.Option(
         "--timeout", min=0.1, metavar="S", help="Wait at most S seconds for every live process to report.")] = 3.0,
-    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None,
+    connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Show the live fleet: each world and vessel agent, its phase, attempt, tick and lag.
 
     Lag is the world's tick minus the vessel's latest status tick. Alive means its Zenoh
     liveliness token is present.
     """
-    with _session(connect, listen, mode) as session:
+    with _session(connect, listen, mode, zenoh_config) as session:
         view = live.live_fleet(session, run, timeout)
     if view.empty:
         _fail(f"no fleet processes alive and no fleet messages on {live.subscription_scope(run)} "

@@ -191,6 +191,14 @@ def test_cli_ps(fleet_endpoint):
     assert ["usv/A", RUN, "yes", "docking", "2", "97", "3"] in rows
 
 
+def test_cli_ps_takes_its_endpoints_from_a_zenoh_config_file(fleet_endpoint, tmp_path):
+    config = tmp_path / "observer.json5"
+    config.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [fleet_endpoint]}}))
+    result = runner.invoke(app, ["ps", "--zenoh-config", str(config)])
+    assert result.exit_code == 0, result.output
+    assert ["usv/A", RUN, "yes", "docking", "2", "97", "3"] in [line.split() for line in result.stdout.splitlines()]
+
+
 @pytest.mark.parametrize("args", [["topic", "list"], ["topic", "echo", "fleet/**"],
                                   ["topic", "hz", "fleet/**"], ["ps"]])
 def test_cli_nothing_reachable_is_one_line_and_exit_1(args):

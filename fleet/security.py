@@ -1,0 +1,192 @@
+"""Zenoh user/password authentication and access control for a run on several hosts.
+
+The world's session is the Zenoh router and every agent and tool is its client, so every message
+between processes crosses the router: that is where an identity is checked (``transport/auth/usrpwd``)
+and where each message is allowed or dropped (``access_control``, default "deny"). This module turns
+a scenario and a run id into the router's configuration and one client configuration per vessel
+(``vessel-<id>``) and for a read-only ``observer``, so that a vessel can publish only its own keys.
+Everything here is pure — dicts and file contents — except :func:`write_configs`.
+
+What zenoh 1.10 does with these rules (checked by tests/test_security.py and by hand):
+
+- Rules act on the router's links to *other* processes, never on its own session: the world
+  publishes observations and records everything without a rule of its own. A vessel may receive a
+  message only through an ``egress`` rule on its link, and its own messages enter only through
+  ``ingress`` rules.
+- A client's declared publisher (the agents declare one per key) puts nothing on the wire until
+  the router has told it of a matching subscriber, and that ``declare_subscriber`` is itself an
+  egress message under the rules, checked with the subscriber's own key expression (the world's
+  recorder: ``fleet/<run>/**``). Denied, the agent's commands vanish in its own process.
+- ``key_exprs`` match by inclusion: a declaration wider than what a rule allows (a vessel
+  subscribing to ``fleet/<run>/**``, a put on ``usv/*/cmd``) is dropped, not narrowed.
+- Liveliness: an agent's token needs ``liveliness_token`` (ingress). A liveliness subscriber needs
+  ``declare_liveliness_subscriber`` (ingress) and a liveliness query ``liveliness_query`` (ingress);
+  both are answered with ``liveliness_token`` messages (egress), not ``reply``.
+- A wrong password, an unknown user or no credentials at all: the router closes the link during
+  the handshake, so a client's ``zenoh.open`` fails.
+- ``dictionary_file`` is resolved against the router's working directory, not the config file's,
+  so it is written as an absolute path.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import secrets
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from fleet.protocol import Keys
+from fleet.scenario import Scenario
+
+WORLD_USER = "world"
+OBSERVER_USER = "observer"
+ROUTER_FILE = "world.json5"
+USERS_FILE = "users.txt"
+ENDPOINT = re.compile(r"^tcp/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
+
+Flow = Literal["ingress", "egress"]  # as seen by the router: from the client / towards the client
+ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+
+
+@dataclass(frozen=True)
+class Grant:
+    """One allow rule: ``messages`` of ``user`` on ``key_exprs``, in the directions ``flows``."""
+
+    user: str
+    name: str
+    flows: tuple[Flow, ...]
+    messages: tuple[str, ...]
+    key_exprs: tuple[str, ...]
+
+    @property
+    def rule_id(self) -> str:
+        return f"{self.user}/{self.name}"
+
+
+def vessel_user(vessel: str) -> str:
+    return f"vessel-{vessel}"
+
+
+def client_file(user: str) -> str:
+    """File name of a client configuration, e.g. ``vessel-A.json5``."""
+    return f"{user}.json5"
+
+
+def users(scenario: Scenario) -> list[str]:
+    return [WORLD_USER, *(vessel_user(v) for v in scenario.ids), OBSERVER_USER]
+
+
+def new_passwords(scenario: Scenario) -> dict[str, str]:
+    """A fresh random password per user (URL-safe, so never a ':' that would break the dictionary)."""
+    return {u: secrets.token_urlsafe(24) for u in users(scenario)}
+
+
+def check_endpoint(endpoint: str) -> str:
+    """``tcp/HOST:PORT`` or ValueError (zenoh's own parser accepts ``tcp/host`` and port 99999)."""
+    m = ENDPOINT.match(endpoint)
+    if m is None or not 0 < int(m["port"]) < 65536:
+        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT, e.g. tcp/192.168.1.10:7447")
+    return endpoint
+
+
+def grants(scenario: Scenario, run: str) -> list[Grant]:
+    """What each user may do on the run's keys; everything else is denied."""
+    k = Keys(run)
+    out = [Grant(WORLD_USER, "all", ("ingress", "egress"), ALL_MESSAGES, (k.all,))]
+    for v in scenario.ids:
+        u = vessel_user(v)
+        out += [
+            Grant(u, "publish", ("ingress",), ("put",), (k.cmd(v), k.status(v), k.events)),
+            Grant(u, "alive", ("ingress",), ("liveliness_token",), (k.alive_usv(v),)),
+            Grant(u, "subscribe", ("ingress",), ("declare_subscriber",), (k.obs(v), k.events)),
+            Grant(u, "receive", ("egress",), ("put",), (k.obs(v), k.events)),
+            # A client's declared publisher sends only once it has heard of a matching subscriber,
+            # and the world records through one subscriber on fleet/<run>/**: without this, the
+            # agent's commands are dropped inside its own process. It reveals key names, no data.
+            Grant(u, "hear-subscribers", ("egress",), ("declare_subscriber",), (k.all,)),
+        ]
+    out += [
+        Grant(OBSERVER_USER, "subscribe", ("ingress",),
+              ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"), (k.all,)),
+        Grant(OBSERVER_USER, "receive", ("egress",), ("put", "liveliness_token"), (k.all,)),
+    ]
+    return out
+
+
+def access_control(scenario: Scenario, run: str) -> dict[str, Any]:
+    """The router's ``access_control`` block: one subject per user, one policy per subject."""
+    gs = grants(scenario, run)
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": [{"id": g.rule_id, "permission": "allow", "flows": list(g.flows), "messages": list(g.messages),
+                   "key_exprs": list(g.key_exprs)} for g in gs],
+        "subjects": [{"id": u, "usernames": [u]} for u in users(scenario)],
+        "policies": [{"id": u, "subjects": [u], "rules": [g.rule_id for g in gs if g.user == u]}
+                     for u in users(scenario)],
+    }
+
+
+def router_config(scenario: Scenario, run: str, endpoint: str, passwords: dict[str, str],
+                  dictionary_file: str) -> dict[str, Any]:
+    """The world's Zenoh configuration: a router listening on ``endpoint``, checking every client."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [endpoint]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": WORLD_USER, "password": passwords[WORLD_USER],
+                                          "dictionary_file": dictionary_file}}},
+        "access_control": access_control(scenario, run),
+    }
+
+
+def client_config(endpoint: str, user: str, password: str) -> dict[str, Any]:
+    """A client of the world's router, authenticated as ``user``."""
+    return {
+        "mode": "client",
+        "connect": {"endpoints": [endpoint]},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+    }
+
+
+def users_file(passwords: dict[str, str]) -> str:
+    """The router's dictionary: one ``user:password`` a line."""
+    return "".join(f"{u}:{p}\n" for u, p in passwords.items())
+
+
+def config_files(scenario: Scenario, run: str, endpoint: str, passwords: dict[str, str],
+                 dictionary_file: str) -> dict[str, str]:
+    """File name → contents of every file a secured run needs (JSON is valid JSON5)."""
+    files = {USERS_FILE: users_file(passwords),
+             ROUTER_FILE: _json(router_config(scenario, run, endpoint, passwords, dictionary_file))}
+    for u in users(scenario)[1:]:
+        files[client_file(u)] = _json(client_config(endpoint, u, passwords[u]))
+    return files
+
+
+def write_configs(scenario: Scenario, run: str, out: Path, endpoint: str) -> dict[str, Path]:
+    """Write every file into ``out`` (mode 0600, folder 0700) with fresh passwords; never overwrite.
+
+    Raises FileExistsError naming the first file already there, before writing anything.
+    """
+    out = out.resolve()
+    files = config_files(scenario, run, check_endpoint(endpoint), new_passwords(scenario),
+                         str(out / USERS_FILE))
+    for name in files:
+        if (out / name).exists():
+            raise FileExistsError(f"{out / name} exists: choose another --out or remove the old files")
+    out.mkdir(mode=0o700, parents=True, exist_ok=True)
+    for name, text in files.items():
+        fd = os.open(out / name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+    return {name: out / name for name in files}
+
+
+def _json(config: dict[str, Any]) -> str:
+    return json.dumps(config, indent=2) + "\n"
