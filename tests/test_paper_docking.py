@@ -72,7 +72,7 @@ def test_combined_step_in_attempt_three_is_visible_and_recovered_within_5_s(inpr
     assert np.all(after[recovered[0]:] < 0.01)
 
 
-def test_disturbance_acts_on_the_true_vessel_only(inprocess_run):
+def test_the_calibrated_current_pushes_sideways_in_the_body_frame(inprocess_run):
     sc, messages = inprocess_run("paper-docking-current")
     tau = [decode(p, Truth).tau_d for k, p, _ in messages if parse_key(k) and k.endswith("/truth")]
     np.testing.assert_allclose(tau[0][:2], [0.0, -4.1], atol=1e-12)  # body-frame sway force at ψ = 0
