@@ -19,7 +19,8 @@ from fleet.transport import ZenohSettings
 app = typer.Typer(
     help="Zenoh-distributed USV fleet emulator: PDE formation and iterative-learning docking.",
     no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
-out = Console()
+# Tables are read in terminals and in logs: never narrower than the attempt table needs.
+out = Console(width=max(Console().width, 100))
 err = Console(stderr=True)
 
 Endpoints = Annotated[Optional[list[str]], typer.Option(help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable).")]
@@ -86,7 +87,7 @@ def run(
         fail(f"{path} exists: choose another --run or move the old log away")
     spec = launch.Launch(scenario, sc, rid, path, launch.pick_endpoint(port))
     err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
-              highlight=False)
+              highlight=False, soft_wrap=True)
     world, agents = launch.spawn(spec, solver)
     code = launch.supervise(spec, world, agents, progress and not as_json)
     if not path.exists():

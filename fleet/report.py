@@ -22,7 +22,7 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path) -> None
         t = Table(title="Docking attempts (errors over the steady part of the line, after the first 5 s)")
         for col in ("vessel", "try", "start s", "|x| mm", "|y| mm", "|ψ| °", "port mm",
                     "captured", "solve ms", "p99 ms"):
-            t.add_column(col, justify="right")
+            t.add_column(col, justify="right", no_wrap=True, overflow="fold")
         for a in s.attempts:
             t.add_row(a.vessel, str(a.attempt), f"{a.start:.1f}", _mm(a.max_err_x), _mm(a.max_err_y),
                       f"{a.max_err_psi_deg:.3f}", _mm(a.port_error), "yes" if a.captured else "no",
