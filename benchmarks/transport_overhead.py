@@ -49,9 +49,8 @@ def main(name: str, repeat: int) -> None:
     per_tick: dict[str, list[float]] = {"in-process": [], "zenoh, processes": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeat):
-            for label, run in (("in-process", lambda: in_process(name, Path(tmp), i)),
-                               ("zenoh, processes", lambda: over_zenoh(name, Path(tmp), i))):
-                elapsed, ticks = run()
+            for label, run in (("in-process", in_process), ("zenoh, processes", over_zenoh)):
+                elapsed, ticks = run(name, Path(tmp), i)
                 per_tick[label].append(elapsed / ticks * 1e3)
     print(f"{name}: wall time per tick (ms), {repeat} runs each, interleaved")
     for label, values in per_tick.items():

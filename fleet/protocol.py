@@ -179,7 +179,7 @@ def unpack_any(payload: bytes) -> Any:
 def payload_tick(payload: bytes) -> int | None:
     """The ``tick`` of a payload, without validating the rest (None if it has none)."""
     try:
-        data = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        data = unpack_any(payload)
     except Exception:  # msgpack raises several unrelated types
         return None
     tick = data.get("tick") if isinstance(data, dict) else None

@@ -116,7 +116,6 @@ class FormationConfig(_Table):
     max_speed: Pos = 0.5  # m/s, bound on the formation (PDE) part of the guidance velocity
     vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
     tolerance: Pos = 0.1  # m, slot error below which a vessel counts as formed
-    lookahead: Pos = 1.0  # s, the guidance velocity is turned into a reference this far ahead
 
 
 class CaptureEnvelope(_Table):

@@ -17,9 +17,9 @@ from vessel_agent.docking import (
     step_docking,
 )
 
-RULES = DockingRules(dt=0.2, attempt_ticks=225, max_attempts=3, repeat_after_capture=False,
+RULES = DockingRules(attempt_ticks=225, max_attempts=3, repeat_after_capture=False,
                      min_hold_ticks=10, max_hold_ticks=150)
-REHEARSAL = DockingRules(dt=0.2, attempt_ticks=225, max_attempts=3, repeat_after_capture=True,
+REHEARSAL = DockingRules(attempt_ticks=225, max_attempts=3, repeat_after_capture=True,
                          min_hold_ticks=10, max_hold_ticks=150)
 
 

@@ -64,7 +64,7 @@ class Agent:
         d = sc.docking
         if d is not None:
             attempt_ticks = round((d.duration + d.settle) / self.dt)
-            self.rules = DockingRules(self.dt, attempt_ticks, d.max_attempts, d.repeat_after_capture)
+            self.rules = DockingRules(attempt_ticks, d.max_attempts, d.repeat_after_capture)
             self.ilc = IlcMemory(attempt_ticks + 1)
         self.state = start_state(sc.kind) if self.docks else DockingState("forming", 0, 0)
         self.segment: Segment | None = None
@@ -154,7 +154,7 @@ class Agent:
 
         y_ref, ilc_window = self._reference(tick, nav, v_form, geometry)
         sol = self.mpc.solve(nav, y_ref[1:], ilc_window, self._obstacles(me, others))
-        self._track_settling(nav, y_ref[0])
+        self._track_settling(nav)
 
         cmd = Cmd(tick=tick, thrust=[float(f) for f in sol.thrust], phase=self.state.phase,
                   attempt=self.state.attempt, docked_to=self._docked_to(obs))
@@ -222,7 +222,7 @@ class Agent:
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
         return _unwrap(y_ref, nav[2]), None
 
-    def _track_settling(self, nav: np.ndarray, ref_now: np.ndarray) -> None:
+    def _track_settling(self, nav: np.ndarray) -> None:
         """Count consecutive ticks at the end of the current segment, nearly still."""
         seg = self.segment
         if seg is None or self.state.phase not in ("approach", "returning"):

@@ -44,7 +44,6 @@ class DockingState:
 
 @dataclass(frozen=True)
 class DockingRules:
-    dt: float  # s, control period
     attempt_ticks: int  # ticks in one attempt: (duration + settle) / dt
     max_attempts: int
     repeat_after_capture: bool  # run every attempt even after a capture (fixed-dock rehearsal)

@@ -86,7 +86,6 @@ class Recorder:
         self._channels: dict[str, _Channel] = {}
         self._schema_ids: dict[str, int] = {}
         self._closed = False
-        self.viz_skipped = 0  # recorded messages that could not be decoded for visualisation
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -189,8 +188,7 @@ class Recorder:
         try:
             msg = decode(payload, channel.msg_type)
         except ProtocolError:
-            self.viz_skipped += 1  # recorded as it came; the world counts it as bad_message
-            return
+            return  # recorded as it came; the world counts it as bad_message
         vessel = channel.vessel
         if isinstance(msg, Truth) and vessel is not None:
             t_ns = foxglove.seconds_to_ns(msg.t)
