@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from fleet.studies import random_formation_study
+from fleet.run.studies import random_formation_study
 
 SEPARATION = "[controller]\nseparation = true"
 

@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from fleet.inprocess import run_inprocess
+from fleet.run.inprocess import run_inprocess
 from fleet.scenario import builtin_text, load_scenario
-from fleet.transport import free_port
+from fleet.net.transport import free_port
 from world.recorder import Recorder
 
 

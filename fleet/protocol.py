@@ -1,8 +1,9 @@
-"""The wire contract: Zenoh key space and msgpack messages (DESIGN.md, "Key space").
+"""The wire contract: Zenoh key space, msgpack messages, run ids (docs/design.md, "Key space").
 
 This is the only module that builds key strings or touches msgpack. Every payload is a msgpack map
 with a schema version ``v``; decoding is strict (unknown or missing field, wrong type, non-finite
-number, out-of-range value → :class:`ProtocolError`), so a process can count and drop it.
+number, out-of-range value → :class:`ProtocolError`), so a process can count and drop it. It also
+holds the names the recording contract shares between the recorder and the log readers.
 """
 
 from __future__ import annotations
@@ -10,11 +11,22 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
+import re
+
 import msgpack
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 SCHEMA_VERSION = 1
 ROOT = "fleet"
+# A vessel id or run id is one key chunk: no key-expression characters (``*``, ``$``, ``?``, ``#``)
+# and no ``/``, so that neither can widen or change the key space it is put into.
+ID_PATTERN = r"^[A-Za-z0-9_\-]+$"
+RUN_ID = re.compile(r"^[A-Za-z0-9_\-.]{1,96}$")
+MAX_ID_LENGTH = 32
+# What a vessel moored to a fixed dock is latched to; reserved, so no vessel may be called so.
+FIXED_DOCK = "dock"
+# The recording contract: the MCAP metadata record holding the scenario, and the schema names.
+SCENARIO_METADATA = "scenario"  # {run, name, toml}
 
 Phase = Literal[
     "forming",  # PDE + APF guidance towards the line
@@ -42,9 +54,14 @@ EventKind = Literal[
     "run_finished",
 ]
 
+# Who may report what: an agent speaks only of its own docking and of what it received; every
+# other kind is decided by the world. See :func:`trusted_event`.
+AGENT_EVENTS = frozenset({"attempt_started", "attempt_failed", "docking_abandoned", "bad_message"})
+WORLD_EVENTS = frozenset(EventKind.__args__) - {"attempt_started", "attempt_failed", "docking_abandoned"}
+
 Tick = Annotated[int, Field(ge=0)]
 Time = Annotated[float, Field(ge=0.0)]
-VesselId = Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
+VesselId = Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
@@ -54,6 +71,14 @@ DetailValue = str | bool | int | float | list[float] | list[str] | None
 
 class ProtocolError(ValueError):
     """A payload that is not a valid message of the expected type."""
+
+
+def check_run_id(run: str) -> str:
+    """The run id if it is one key chunk of letters, digits, ``-``, ``_`` and ``.``; else ValueError."""
+    if not isinstance(run, str) or not RUN_ID.match(run) or run in (".", ".."):
+        raise ValueError(f"run id {run!r}: use 1 to 96 letters, digits, '-', '_' and '.' "
+                         "(no key-expression characters)")
+    return run
 
 
 class Message(BaseModel):
@@ -121,7 +146,9 @@ class Status(Message):
     cost: float
     ref: Vec3  # [x, y, ψ] in W, the reference at this tick
     pred: list[Vec2]  # predicted positions in W over the horizon
-    formation_error: Annotated[float, Field(ge=0.0)]  # m, distance to its slot (0 when not forming)
+    # m, distance to its slot relative to its neighbours; 0 when not forming, None when a neighbour
+    # it needs is out of sensing range
+    formation_error: Annotated[float, Field(ge=0.0)] | None
 
 
 class Truth(Message):
@@ -191,11 +218,26 @@ def json_schema(msg_type: type[Message]) -> dict[str, Any]:
     return msg_type.model_json_schema()
 
 
+def schema_name(msg_type: type[Message]) -> str:
+    """MCAP schema name of a message type: ``clock`` → ``fleet.Clock``."""
+    return f"fleet.{msg_type.__name__}"
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key expressions of one run: ``fleet/<run>/...``."""
 
     run: str
+
+    def __post_init__(self) -> None:
+        check_run_id(self.run)
+
+    @classmethod
+    def every_run(cls) -> "Keys":
+        """Key expressions matching every run (``fleet/*/...``), for tools that watch them all."""
+        keys = object.__new__(cls)
+        object.__setattr__(keys, "run", "*")
+        return keys
 
     @property
     def prefix(self) -> str:
@@ -211,7 +253,12 @@ class Keys:
 
     @property
     def events(self) -> str:
+        """The world's events; only the world publishes here."""
         return f"{self.prefix}/events"
+
+    def vessel_events(self, vessel: str) -> str:
+        """A vessel agent's own events (attempts, bad observations)."""
+        return self.usv(vessel, "events")
 
     def usv(self, vessel: str, leaf: str) -> str:
         return f"{self.prefix}/usv/{vessel}/{leaf}"
@@ -240,6 +287,10 @@ class Keys:
         return f"{self.prefix}/alive/**"
 
 
+VESSEL_LEAVES: dict[str, type[Message]] = {"obs": Obs, "cmd": Cmd, "status": Status, "truth": Truth,
+                                           "events": Event}
+
+
 @dataclass(frozen=True)
 class KeyInfo:
     """What a concrete key names: its run, message type and vessel (if any)."""
@@ -259,9 +310,17 @@ def parse_key(key: str) -> KeyInfo | None:
         return KeyInfo(run, Clock, None)
     if len(parts) == 3 and parts[2] == "events":
         return KeyInfo(run, Event, None)
-    if len(parts) == 5 and parts[2] == "usv" and parts[4] in ("obs", "cmd", "status", "truth"):
-        return KeyInfo(run, MESSAGE_TYPES[parts[4]], parts[3])
+    if len(parts) == 5 and parts[2] == "usv" and parts[4] in VESSEL_LEAVES:
+        return KeyInfo(run, VESSEL_LEAVES[parts[4]], parts[3])
     return None
+
+
+def trusted_event(info: KeyInfo, event: Event) -> bool:
+    """Whether an event came from the process entitled to it: the world on ``fleet/<run>/events``,
+    a vessel's agent on its own ``usv/<id>/events`` about itself."""
+    if info.vessel is None:
+        return event.kind in WORLD_EVENTS
+    return event.kind in AGENT_EVENTS and event.vessel == info.vessel
 
 
 def parse_alive_key(key: str) -> tuple[str, str, str | None] | None:

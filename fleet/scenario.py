@@ -1,4 +1,4 @@
-"""Scenario files (TOML): typed, validated once, immutable (DESIGN.md, "Scenario files").
+"""Scenario files (TOML): typed, validated once, immutable (docs/design.md, "Scenarios").
 
 Every table except ``[[vessel]]`` may be left out and then takes the paper's value or the default
 documented here. Unknown keys, wrong types and out-of-range values raise :class:`ScenarioError` with
@@ -16,8 +16,19 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from fleet.model import VesselParams
+from fleet.protocol import FIXED_DOCK, ID_PATTERN, MAX_ID_LENGTH
 
 Pos = Annotated[float, Field(gt=0.0)]
+# Physical ranges: wide enough for any surface vessel from a model boat to a ship, narrow enough
+# that the numbers stay finite (a mass of 1e-300 kg would turn the run into NaNs).
+Length = Annotated[float, Field(ge=0.01, le=500.0)]  # m
+Mass = Annotated[float, Field(ge=1e-3, le=1e9)]  # kg, or kg·m² for the yaw inertia
+Damping = Annotated[float, Field(ge=0.0, le=1e9)]  # N·s/m, or N·m·s/rad
+Thrust = Annotated[float, Field(gt=0.0, le=1e7)]  # N
+Seconds = Annotated[float, Field(gt=0.0, le=1e6)]
+Coordinate = Annotated[float, Field(ge=-1e6, le=1e6)]  # m, rad, N or m/s: a finite, bounded input
+MAX_TICKS = 10_000_000  # t_max / dt_control: a run longer than this is a typo
+RK4_STABLE = 2.5  # λ·h below RK4's real-axis stability limit (≈ 2.785), with a margin
 NonNeg = Annotated[float, Field(ge=0.0)]
 Vec2 = Annotated[tuple[float, float], Field()]
 Vec3 = Annotated[tuple[float, float, float], Field()]
@@ -41,13 +52,13 @@ class _Table(BaseModel):
 
 
 class SimConfig(_Table):
-    dt_control: Pos = 0.2  # s, control period T of the paper
-    dt_physics: Pos = 0.02  # s, RK4 sub-step of the world; must divide dt_control
-    t_max: Pos = 600.0  # s, the run stops here at the latest
+    dt_control: Annotated[float, Field(ge=1e-3, le=10.0)] = 0.2  # s, control period T of the paper
+    dt_physics: Annotated[float, Field(ge=1e-4, le=10.0)] = 0.02  # s, RK4 sub-step of the world; divides dt_control
+    t_max: Seconds = 600.0  # s, the run stops here at the latest
     mode: Literal["lockstep", "realtime"] = "lockstep"
-    cmd_timeout: Pos = 5.0  # s of wall time the world waits for a command in lockstep
-    realtime_scale: Pos = 1.0  # realtime mode: simulated seconds per wall second
-    startup_timeout: Pos = 60.0  # s of wall time to wait for every agent to come alive
+    cmd_timeout: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0  # s of wall time the world waits for a command
+    realtime_scale: Annotated[float, Field(gt=0.0, le=1000.0)] = 1.0  # realtime: simulated s per wall s
+    startup_timeout: Annotated[float, Field(gt=0.0, le=3600.0)] = 60.0  # s of wall time for every agent to come alive
 
     @model_validator(mode="after")
     def _physics_divides_control(self) -> "SimConfig":
@@ -56,6 +67,8 @@ class SimConfig(_Table):
         ratio = self.dt_control / self.dt_physics
         if abs(ratio - round(ratio)) > 1e-9:
             raise ValueError("sim.dt_physics must divide sim.dt_control")
+        if self.t_max / self.dt_control > MAX_TICKS:
+            raise ValueError(f"sim.t_max is more than {MAX_TICKS} control periods")
         return self
 
     @property
@@ -64,15 +77,15 @@ class SimConfig(_Table):
 
 
 class ModelConfig(_Table):
-    a: Pos = VesselParams.a
-    b: Pos = VesselParams.b
-    m11: Pos = VesselParams.m11
-    m22: Pos = VesselParams.m22
-    m33: Pos = VesselParams.m33
-    Xu: Pos = VesselParams.Xu
-    Yv: Pos = VesselParams.Yv
-    Nr: Pos = VesselParams.Nr
-    thrust_max: Pos = VesselParams.thrust_max
+    a: Length = VesselParams.a
+    b: Length = VesselParams.b
+    m11: Mass = VesselParams.m11
+    m22: Mass = VesselParams.m22
+    m33: Mass = VesselParams.m33
+    Xu: Damping = VesselParams.Xu
+    Yv: Damping = VesselParams.Yv
+    Nr: Damping = VesselParams.Nr
+    thrust_max: Thrust = VesselParams.thrust_max
 
     def params(self) -> VesselParams:
         return VesselParams(**self.model_dump())
@@ -135,6 +148,8 @@ class DockingConfig(_Table):
     return_duration: Pos = 15.0  # s to go back to the origin after a failed attempt
     approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin
     capture: CaptureEnvelope = CaptureEnvelope()
+    hold_min: NonNeg = 2.0  # s settled at the line's origin before an attempt starts
+    hold_max: Pos = 30.0  # s at most waiting to settle there; then the attempt starts anyway
     max_attempts: Annotated[int, Field(ge=1, le=50)] = 3
     repeat_after_capture: bool = False  # fixed dock: release and run every attempt (the paper's Fig. 10–15)
 
@@ -148,14 +163,14 @@ class DockingConfig(_Table):
 class PredictionModel(_Table):
     """The agent's own model: the true model with these overrides, plus an output offset."""
 
-    a: Pos | None = None
-    b: Pos | None = None
-    m11: Pos | None = None
-    m22: Pos | None = None
-    m33: Pos | None = None
-    Xu: Pos | None = None
-    Yv: Pos | None = None
-    Nr: Pos | None = None
+    a: Length | None = None
+    b: Length | None = None
+    m11: Mass | None = None
+    m22: Mass | None = None
+    m33: Mass | None = None
+    Xu: Damping | None = None
+    Yv: Damping | None = None
+    Nr: Damping | None = None
     output_offset: Vec3 = (0.0, 0.0, 0.0)  # added to the predicted output [x, y, ψ]
 
     def params(self, true: VesselParams) -> VesselParams:
@@ -164,9 +179,15 @@ class PredictionModel(_Table):
 
 
 class VesselConfig(_Table):
-    id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
-    pose: Vec3 | None = None  # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
+    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
+    pose: tuple[Coordinate, Coordinate, Coordinate] | None = None  # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
     prediction_model: PredictionModel = PredictionModel()
+
+    @model_validator(mode="after")
+    def _not_reserved(self) -> "VesselConfig":
+        if self.id == FIXED_DOCK:
+            raise ValueError(f"vessel.id {FIXED_DOCK!r} is reserved for the fixed dock")
+        return self
 
 
 class StartConfig(_Table):
@@ -214,7 +235,7 @@ class Disturbance(_Table):
 
     kind: Literal["force", "current", "displacement", "sensor_noise", "sensor_bias"]
     frame: Literal["body", "world"] = "body"
-    value: tuple[float, ...]
+    value: tuple[Coordinate, ...]
     vessels: tuple[str, ...] | None = None
     start: NonNeg = 0.0
     stop: NonNeg | None = None
@@ -238,7 +259,7 @@ class Disturbance(_Table):
 class Scenario(_Table):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-.]+$")]
     description: str = ""
-    seed: int = 1
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 1
     sim: SimConfig = SimConfig()
     model: ModelConfig = ModelConfig()
     controller: ControllerConfig = ControllerConfig()
@@ -277,7 +298,20 @@ class Scenario(_Table):
         if self.docking is None or self.docking.order is not None:
             if len(ids) < 2:
                 raise ValueError("a formation needs at least two vessels")
+        self._check_integrable()
         return self
+
+    def _check_integrable(self) -> None:
+        """RK4 must be stable for the stiffest mode (damping / mass) of every model at its step."""
+        true = self.model.params()
+        models = [("model", true, self.sim.dt_physics)] + [
+            (f"vessel {v.id!r} prediction_model", v.prediction_model.params(true),
+             self.sim.dt_control / self.controller.predict_substeps) for v in self.vessel]
+        for where, p, h in models:
+            rate = max(p.Xu / p.m11, p.Yv / p.m22, p.Nr / p.m33)  # 1/s
+            if rate * h > RK4_STABLE:
+                raise ValueError(f"{where}: damping/mass = {rate:.3g} 1/s is too stiff for a step of {h:g} s "
+                                 "(reduce the step or check the masses)")
 
     @property
     def ids(self) -> list[str]:
@@ -371,7 +405,12 @@ def scenario_source(name_or_path: str) -> tuple[str, str]:
         raise ScenarioError(
             f"no scenario {name_or_path!r}: not a file and not one of {', '.join(builtin_names())}"
         )
-    return path.read_text(), str(path)
+    try:
+        return path.read_bytes().decode("utf-8"), str(path)
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {exc.start}); a scenario is TOML") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read: {exc.strerror or exc}") from None
 
 
 def load_scenario(name_or_path: str) -> Scenario:

@@ -6,9 +6,9 @@ import functools
 
 import pytest
 
-from fleet.inprocess import MemorySink, run_inprocess
+from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import Scenario, load_scenario
-from fleet.summary import Summary, summarise
+from fleet.logs.outcome import Summary, summarise
 
 
 @functools.cache

@@ -12,11 +12,11 @@ import pytest
 import zenoh
 from typer.testing import CliRunner
 
-from fleet.cli_bag import bag_app
+from fleet.cli.bag import bag_app
 from fleet.logs import LogError, export_csv, log_info, play, read_log, topic_filter
-from fleet.plot import plot_log, tracking_errors
+from fleet.logs.plot import plot_log, tracking_errors
 from fleet.protocol import Keys
-from fleet.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.test_recorder import (
     DOCK_TOML, LATERAL_ERROR_M, NS, RUN, mission_records, write_log,
 )
@@ -69,8 +69,9 @@ def test_export_writes_flat_csv_per_type_and_vessel(mission, tmp_path):
     path, _ = mission
     written = export_csv(path, tmp_path / "csv")
     names = {p.name for p in written}
-    assert {"truth_A.csv", "status_C.csv", "cmd_D.csv", "obs_B.csv", "clock.csv", "events.csv"} <= names
-    assert len(names) == 4 * 4 + 2
+    assert {"truth_A.csv", "status_C.csv", "cmd_D.csv", "obs_B.csv", "clock.csv", "events.csv",
+            "events_C.csv"} <= names
+    assert len(names) == 4 * 4 + 3  # C's own events are on its own key
 
     truth = _rows(tmp_path / "csv" / "truth_C.csv")
     assert len(truth) == 100
@@ -88,9 +89,10 @@ def test_export_writes_flat_csv_per_type_and_vessel(mission, tmp_path):
     assert float(docking[0]["ref_y"]) == pytest.approx(float(truth[10]["state_y"]) - LATERAL_ERROR_M[1])
 
     events = _rows(tmp_path / "csv" / "events.csv")
-    assert [e["kind"] for e in events] == ["run_started", "attempt_started", "near_miss", "collision",
-                                           "attempt_failed", "attempt_started", "latched", "mission_complete"]
-    assert json.loads(events[6]["detail"]) == {"to": "D", "attempt": 2}
+    assert [e["kind"] for e in events] == ["run_started", "near_miss", "collision", "latched", "mission_complete"]
+    assert json.loads(events[3]["detail"]) == {"to": "D", "attempt": 2}
+    assert [e["kind"] for e in _rows(tmp_path / "csv" / "events_C.csv")] == [
+        "attempt_started", "attempt_failed", "attempt_started"]
 
 
 # -- plots -----------------------------------------------------------------------------------
@@ -222,6 +224,7 @@ def _wait_matched(session: zenoh.Session, key_expr: str) -> None:
     publisher.undeclare()
 
 
+@pytest.mark.slow
 def test_play_onto_zenoh_delivers_every_message_in_order(mission, zenoh_pair):
     path, records = mission
     listener, talker, _ = zenoh_pair
@@ -302,6 +305,7 @@ def test_cli_export_and_plot(mission, tmp_path):
     assert (path.parent / "mission-plots" / "trajectories.png").is_file()
 
 
+@pytest.mark.slow
 def test_cli_play_onto_zenoh(mission):
     path, records = mission
     endpoint = loopback_endpoint(free_port())
@@ -341,8 +345,8 @@ def test_cli_play_ctrl_c_is_one_line_and_closes_the_session(mission, monkeypatch
             progress(i + 1, 10)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("fleet.cli_bag.open_session", tracking_open)
-    monkeypatch.setattr("fleet.cli_bag.logs.play", interrupted_play)
+    monkeypatch.setattr("fleet.cli.bag.open_session", tracking_open)
+    monkeypatch.setattr("fleet.cli.bag.logs.play", interrupted_play)
     endpoint = loopback_endpoint(free_port())
     result = runner.invoke(bag_app, ["play", str(path), "--listen", endpoint, "--wait", "0"])
     assert result.exit_code == 130, result.output

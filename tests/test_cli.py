@@ -1,29 +1,49 @@
-"""The `fleet` command itself: help, scenario list, and one-line errors that launch nothing."""
+"""The `fleet` command itself: help, scenario list, and one-line errors that launch nothing.
+
+The command's entry point runs in this process (nothing here gets as far as starting a process).
+"""
 
 from __future__ import annotations
 
-import subprocess
 import sys
+from dataclasses import dataclass
 
 import pytest
 
+from fleet.cli import main
 from fleet.scenario import builtin_names
 
-FLEET = [sys.executable, "-m", "fleet"]
+
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
 
 
-def _fleet(*args: str, cwd=None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*FLEET, *args], capture_output=True, text=True, timeout=60, cwd=cwd,
-                          env={"COLUMNS": "200", "PATH": "/usr/bin:/bin"})
+@pytest.fixture
+def _fleet(capsys, monkeypatch):
+    def invoke(*args: str, cwd=None) -> Result:
+        monkeypatch.setattr(sys, "argv", ["fleet", *args])
+        monkeypatch.setenv("COLUMNS", "200")
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_:
+            main()
+        out, err = capsys.readouterr()
+        return Result(exit_.value.code, out, err)
+
+    return invoke
 
 
-def test_help_lists_every_verb():
+def test_help_lists_every_verb(_fleet):
     out = _fleet("--help").stdout
     for verb in ("run", "scenarios", "world", "agent", "topic", "ps", "bag"):
         assert verb in out
 
 
-def test_scenarios_lists_the_built_ins():
+def test_scenarios_lists_the_built_ins(_fleet):
     out = _fleet("scenarios").stdout
     assert all(name in out for name in builtin_names())
 
@@ -34,7 +54,7 @@ def test_scenarios_lists_the_built_ins():
     ('name = "x"\n[sim]\nt_max = "300"\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n', "sim.t_max: "),
     ('name = "x"\n[controller]\nNp = 0\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n', "controller.Np: "),
 ])
-def test_a_bad_scenario_is_one_line_exit_2_and_launches_nothing(tmp_path, toml, message):
+def test_a_bad_scenario_is_one_line_exit_2_and_launches_nothing(_fleet, tmp_path, toml, message):
     path = tmp_path / "bad.toml"
     path.write_text(toml)
     proc = _fleet("run", str(path), "--runs", str(tmp_path / "runs"), cwd=tmp_path)
@@ -52,15 +72,78 @@ def test_a_bad_scenario_is_one_line_exit_2_and_launches_nothing(tmp_path, toml, 
     (("run", "--bogus"), "No such option"),
     (("bag", "info", "/no/such.mcap"), "no such file"),
 ])
-def test_wrong_arguments_are_one_line_and_exit_2(args, message):
+def test_wrong_arguments_are_one_line_and_exit_2(_fleet, args, message):
     proc = _fleet(*args)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
 
 
-def test_an_existing_log_is_never_overwritten(tmp_path):
+def test_an_existing_log_is_never_overwritten(_fleet, tmp_path):
     (tmp_path / "taken.mcap").write_bytes(b"an earlier run")
     proc = _fleet("run", "paper-docking-mismatch", "--runs", str(tmp_path), "--run", "taken")
     assert proc.returncode == 2 and "exists" in proc.stderr
     assert (tmp_path / "taken.mcap").read_bytes() == b"an earlier run"
+
+
+@pytest.mark.parametrize("verb", [("world", "paper-mission"), ("agent", "paper-mission", "A"), ("run",),
+                                  ("ps",), ("topic", "list"), ("secure", "paper-mission", "--endpoint",
+                                                                 "tcp/127.0.0.1:7447")])
+@pytest.mark.parametrize("run", ["a/*", "**", "", "a b", "x" * 97])
+def test_every_verb_that_takes_a_run_id_checks_it(_fleet, tmp_path, verb, run):
+    extra = ("--out", str(tmp_path)) if verb[0] == "secure" else ()
+    proc = _fleet(*verb, "--run", run, *extra, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "run id" in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize("content, message", [
+    (b"\x89PNG\r\n\x1a\n\x00\xff\xfe", "not a UTF-8 text file"),
+    (b'name = "x"\nseed = -1\n[[vessel]]\nid = "A"\n[[vessel]]\nid = "B"\n', "seed:"),
+    (b'name = "x"\n[model]\nm11 = 1e-300\n[[vessel]]\nid = "A"\n[[vessel]]\nid = "B"\n', "model.m11:"),
+    (b'name = "x"\n[model]\nm33 = 0.001\n[[vessel]]\nid = "A"\n[[vessel]]\nid = "B"\n', "too stiff"),
+    (b'name = "x"\n[[vessel]]\nid = "dock"\n[[vessel]]\nid = "B"\n', "reserved for the fixed dock"),
+])
+def test_hostile_scenario_files_are_one_line_and_exit_2(_fleet, tmp_path, content, message):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content)
+    proc = _fleet("run", str(path), "--runs", str(tmp_path / "runs"))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def test_more_vessels_than_the_machine_holds_are_refused(_fleet, tmp_path):
+    text = 'name = "big"\n' + "".join(f'[[vessel]]\nid = "V{i}"\n' for i in range(6))
+    (tmp_path / "big.toml").write_text(text.replace('name = "big"\n', 'name = "big"\n[start]\nbox = [0, 0, 40, 40]\n'))
+    proc = _fleet("run", str(tmp_path / "big.toml"), "--max-vessels", "4", "--runs", str(tmp_path / "runs"))
+    assert proc.returncode == 2 and "more than the 4 processes" in proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_an_unwritable_log_folder_is_refused_before_anything_starts(_fleet, tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    proc = _fleet("run", "paper-docking-mismatch", "--runs", str(tmp_path / "file" / "runs"))
+    assert proc.returncode == 2 and "--runs" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_a_busy_port_is_refused_before_anything_starts(_fleet, tmp_path):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        proc = _fleet("run", "paper-docking-mismatch", "--port", str(port), "--runs", str(tmp_path / "runs"))
+    assert proc.returncode == 2 and f"--port {port}: another process is listening" in proc.stderr
+
+
+def test_default_run_ids_are_unique_within_the_same_second():
+    from fleet.protocol import check_run_id
+    from fleet.run.launch import run_id
+    from fleet.scenario import load_scenario
+
+    sc = load_scenario("paper-mission")
+    ids = {run_id(sc) for _ in range(200)}
+    assert len(ids) == 200 and all(check_run_id(i) for i in ids)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fleet.protocol import Truth, decode, parse_key
-from fleet.studies import random_formation, random_formation_study, run_summary, straight_line
+from fleet.run.studies import random_formation, random_formation_study, run_summary, straight_line
 from tests.conftest import summary_of
 
 
@@ -62,6 +62,7 @@ def test_with_apf_c_swerves_around_b(inprocess_run):
     assert turn_deg.max() > 30.0
 
 
+@pytest.mark.slow
 def test_twenty_random_starts_never_collide():
     outcomes = random_formation_study(range(1, 21))
     assert [o.collisions for o in outcomes] == [0] * 20
@@ -70,6 +71,7 @@ def test_twenty_random_starts_never_collide():
     assert kept >= 15  # measured: 18 of 20 with the paper's gains (benchmarks/formation_study.py)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [17, 18])
 def test_separation_constraint_keeps_what_the_paper_gains_lose(seed):
     plain, _ = run_summary(random_formation(seed))
@@ -78,6 +80,7 @@ def test_separation_constraint_keeps_what_the_paper_gains_lose(seed):
     assert guarded.min_distance >= 1.0 and guarded.collisions == 0
 
 
+@pytest.mark.slow
 def test_sixteen_vessels_converge_without_oscillation():
     sc = straight_line(16, t_max=120.0)
     s, messages = run_summary(sc)

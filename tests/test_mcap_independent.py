@@ -20,6 +20,9 @@ from tests.test_recorder import mission_records, write_log
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "mcap-verify"
 
 
+pytestmark = pytest.mark.slow  # runs Node.js
+
+
 def _verify(path: Path) -> subprocess.CompletedProcess[str]:
     node = shutil.which("node")
     if node is None:

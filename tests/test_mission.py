@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import pytest
+
 from pathlib import Path
 
 
 from fleet.scenario import load_scenario, parse_scenario
-from fleet.studies import run_summary
+from fleet.run.studies import run_summary
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -15,6 +17,7 @@ def _outcomes(summary) -> dict[str, str]:
     return {tl.vessel: tl.outcome for tl in summary.timeline}
 
 
+@pytest.mark.slow
 def test_six_vessels_dock_five_times_from_a_scenario_file():
     sc = load_scenario(str(EXAMPLES / "six-vessel-mission.toml"))
     s, _ = run_summary(sc)
@@ -28,6 +31,7 @@ def test_six_vessels_dock_five_times_from_a_scenario_file():
     assert latch_t["E"] < latch_t["D"] < latch_t["C"] < latch_t["B"] < latch_t["A"]
 
 
+@pytest.mark.slow
 def test_reversed_order_docks_onto_the_hosts_bow():
     text = (EXAMPLES / "reversed-mission.toml").read_text()
     sc = parse_scenario(text.replace('order = ["B", "C", "D", "E", "F"]', 'order = ["B", "C"]'), "reversed")
@@ -36,6 +40,7 @@ def test_reversed_order_docks_onto_the_hosts_bow():
     assert _outcomes(s)["B"].startswith("docked to A") and _outcomes(s)["C"].startswith("docked to B")
 
 
+@pytest.mark.slow
 def test_exhausted_attempts_abandon_the_mission_and_its_dependants():
     sc = load_scenario("paper-mission").model_copy(update={
         "docking": load_scenario("paper-mission").docking.model_copy(update={"max_attempts": 1})})

@@ -20,7 +20,7 @@ import pytest
 
 from fleet.logs import read_log
 from fleet.protocol import Clock, Event, Keys, Truth, decode
-from fleet.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
 
 pytestmark = pytest.mark.slow

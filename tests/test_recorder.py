@@ -21,12 +21,14 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
-from fleet import foxglove
+from world import foxglove
 from fleet.logs import LogError, log_info, read_log
 from fleet.protocol import (
+    AGENT_EVENTS,
     Clock, Cmd, Event, Keys, Message, Obs, Status, Truth, encode, json_schema, parse_key,
 )
-from world.recorder import Recorder, schema_name
+from fleet.protocol import schema_name
+from world.recorder import Recorder
 
 RUN = "test-run"
 T = 0.2  # s, control period
@@ -82,7 +84,9 @@ def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C",
         out.append((key, msg if isinstance(msg, bytes) else encode(msg), round(t_s * NS)))
 
     def event(tick: int, kind: str, vessel: str | None, **detail: object) -> None:
-        add(keys.events, Event(tick=tick, t=tick * T, kind=kind, vessel=vessel, detail=detail), tick * T)
+        """On the key of the process that reports it: the agent's own, or the world's."""
+        key = keys.vessel_events(vessel) if kind in AGENT_EVENTS else keys.events
+        add(key, Event(tick=tick, t=tick * T, kind=kind, vessel=vessel, detail=detail), tick * T)
 
     event(0, "run_started", None)
     for n in range(ticks):
@@ -297,6 +301,7 @@ def test_a_copy_taken_mid_run_holds_everything_up_to_one_flush_period_before(tmp
     assert checked > 5
 
 
+@pytest.mark.slow  # a subprocess killed with SIGKILL
 def test_sigkill_loses_at_most_one_flush_period(tmp_path):
     path = tmp_path / "killed.mcap"
     script = textwrap.dedent(f"""

@@ -23,8 +23,8 @@ import zenoh
 from fleet.logs import read_log
 from fleet.protocol import Cmd, Event, Keys
 from fleet.scenario import load_scenario
-from fleet.security import OBSERVER_USER, USERS_FILE, vessel_user
-from fleet.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.security import OBSERVER_USER, USERS_FILE, vessel_user
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
 from tests.test_multiprocess import Tap
 

@@ -12,7 +12,8 @@ from fleet.geometry import Pose, relative
 from fleet.model import VesselParams, steady_surge_speed, world_to_body
 from fleet.protocol import Cmd, Event, Obs, Truth
 from fleet.scenario import parse_scenario
-from world.core import FIXED_DOCK, World
+from fleet.protocol import FIXED_DOCK
+from world.core import World
 from world.physics import Member, integrate_unit, member_state, member_wrench_R, unit_params
 
 P = VesselParams()
@@ -36,11 +37,20 @@ def cmd(tick: int, phase: str = "forming", attempt: int = 0, thrust=(0.0, 0.0, 0
 
 
 def step(w: World, cmds: dict[str, Cmd | None]) -> tuple[dict[str, Obs], dict[str, Truth], list[Event]]:
-    """One tick as the shell runs it: observe, command, truth, advance."""
-    obs = w.observe()
-    events = w.command(cmds)
-    truth, ev = w.truth()
-    return obs, truth, events + ev + w.advance()
+    """One tick as the shell runs it: the observations of tick n, then World.step with the commands."""
+    obs = w.observations()
+    result = w.step(cmds)
+    return obs, result.truths, result.events
+
+
+def test_getters_change_nothing():
+    w = World(scenario({"A": (0.0, 0.0, 0.0), "B": (3.0, 0.0, 0.0)}, "[sensing]\nnoise_position = 0.1",
+                       '[[disturbance]]\nkind = "displacement"\nvalue = [1.0, 0.0, 0.0]\n'))
+    first = (w.observations(), w.clock(), w.finished())
+    assert (w.observations(), w.clock(), w.finished()) == first  # the noise is drawn once per tick
+    assert w.tick == 0 and w.v["A"].state[0] == 0.0  # the displacement fires in step, not in a getter
+    _, truth, events = step(w, {})
+    assert truth["A"].state[0] == 1.0 and "disturbance" in kinds(events) and w.tick == 1
 
 
 def kinds(events: list[Event]) -> list[str]:
@@ -52,7 +62,7 @@ def kinds(events: list[Event]) -> list[str]:
 def test_neighbours_are_in_the_receivers_body_frame():
     # A heads north (π/2); B lies 3 m north of it in W, so straight ahead of A, heading east
     w = World(scenario({"A": (1.0, 1.0, math.pi / 2), "B": (1.0, 4.0, 0.0), "C": (0.0, 1.0, math.pi)}))
-    obs = w.observe()
+    obs = w.observations()
     seen = {n.id: (n.dx, n.dy, n.dpsi) for n in obs["A"].neighbours}
     np.testing.assert_allclose(seen["B"], (3.0, 0.0, -math.pi / 2), atol=1e-12)
     np.testing.assert_allclose(seen["C"], (0.0, 1.0, math.pi / 2), atol=1e-12)  # 1 m west = to port
@@ -64,18 +74,18 @@ def test_neighbours_are_in_the_receivers_body_frame():
 def test_sensing_range_excludes_far_vessels(sensing_range, seen):
     w = World(scenario({"A": (0.0, 0.0, 0.0), "B": (3.0, 0.0, 0.0), "C": (0.0, -6.0, 0.0)},
                        f"[sensing]\nrange = {sensing_range}"))
-    assert {n.id for n in w.observe()["A"].neighbours} == seen
+    assert {n.id for n in w.observations()["A"].neighbours} == seen
 
 
 def test_nav_is_the_true_state_without_sensor_disturbances():
     w = World(scenario({"A": (1.0, 2.0, 0.5), "B": (5.0, 2.0, 0.0)}))
-    assert w.observe()["A"].nav == [1.0, 2.0, 0.5, 0.0, 0.0, 0.0]
+    assert w.observations()["A"].nav == [1.0, 2.0, 0.5, 0.0, 0.0, 0.0]
 
 
 def test_sensor_bias_shifts_nav_only():
     w = World(scenario({"A": (1.0, 2.0, 3.1), "B": (5.0, 2.0, 0.0)}, disturbances=(
         '[[disturbance]]\nkind = "sensor_bias"\nvalue = [0.1, -0.2, 0.1]\nvessels = ["A"]\n')))
-    obs = w.observe()
+    obs = w.observations()
     np.testing.assert_allclose(obs["A"].nav, [1.1, 1.8, 3.2 - 2 * math.pi, 0.0, 0.0, 0.0], atol=1e-12)  # wrapped
     assert obs["B"].nav == [5.0, 2.0, 0.0, 0.0, 0.0, 0.0]
     _, truth, _ = step(w, {})
@@ -105,7 +115,7 @@ def test_radio_loss_drops_announcements(loss, low, high):
     delivered = 0
     for tick in range(300):
         step(w, {"A": cmd(tick, "formed")})
-        entry = w.observe()["B"].inbox
+        entry = w.observations()["B"].inbox
         delivered += bool(entry) and entry[0].tick == tick
     assert low <= delivered <= high  # 0.9: binomial(300, 0.1), mean 30, sd 5.2
 
@@ -113,7 +123,7 @@ def test_radio_loss_drops_announcements(loss, low, high):
 def test_radio_range():
     w = World(scenario({"A": (0.0, 0.0, 0.0), "B": (4.0, 0.0, 0.0), "C": (1.0, 0.0, 0.0)}, "[radio]\nrange = 2.0"))
     step(w, {"A": cmd(0, "formed")})
-    obs = w.observe()
+    obs = w.observations()
     assert obs["B"].inbox == []
     assert [e.id for e in obs["C"].inbox] == ["A"]
 
@@ -231,7 +241,7 @@ def test_latching_onto_a_fixed_port(pose, latches):
     if latches:
         assert events[0].vessel == "A" and events[0].detail["to"] == "dock"
         assert truth["A"].state == [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # moored at the port
-        assert w.observe()["A"].latched_to == "dock"
+        assert w.observations()["A"].latched_to == "dock"
 
 
 @pytest.mark.parametrize("u, latches", [(0.03, True), (0.2, False)])
@@ -431,10 +441,10 @@ def test_commands_beyond_the_thrust_bound_are_rejected_and_the_last_one_held():
     w = World(scenario({"A": (0.0, 0.0, 0.0), "B": (5.0, 0.0, 0.0)}))
     _, truth, _ = step(w, {"A": cmd(0, thrust=(6.0 * (1 + 1e-7), -6.0, 3.0, 0.0))})
     assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]  # within solver tolerance: saturated
-    events = w.command({"A": cmd(1, thrust=(10.0, -10.0, 3.0, -6.5))})
+    too_much = cmd(1, thrust=(10.0, -10.0, 3.0, -6.5))
+    assert "cmd.thrust" in w.command_error("A", too_much)
+    _, truth, events = step(w, {"A": too_much})
     assert [e.kind for e in events] == ["bad_message"] and "cmd.thrust" in events[0].detail["reason"]
-    truth, _ = w.truth()
     assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]
-    w.advance()
     _, truth, _ = step(w, {"A": None})  # None holds the last command
     assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]

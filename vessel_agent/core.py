@@ -1,8 +1,16 @@
 """One vessel's brain: observation in, thruster command and status out (no I/O, no clock).
 
 It knows only what it receives: its own navigation state, its neighbours' relative poses in its
-body frame, what they announced over the radio, and its latch sensor. From that it runs the
-formation guidance (eq. 16–23), the docking state machine and the ILMPC (eq. 26–30).
+body frame, what they announced over the radio, and its latch sensor. :meth:`Agent.step` reads
+top to bottom as the pipeline of one control period:
+
+1. **perceive** — neighbours' poses in W, announcements, the docking geometry from the host's pose;
+2. **guide** — the formation velocity of eq. 16–23 and the distance from the slot;
+3. **decide** — the phase: formed, readiness (line formed, host ready or abandoned), docking machine;
+4. **reference** — what to track over the horizon in this phase;
+5. **learn** — during an attempt, store this step's tracking error in the ILC memory (eq. 29);
+6. **solve** — the ILMPC (eq. 26–30);
+7. **report** — command, status and events.
 """
 
 from __future__ import annotations
@@ -12,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fleet.geometry import Pose, compose, docking_geometry
+from fleet.geometry import DockingGeometry, Pose, compose, docking_geometry
 from fleet.model import body_to_world, wrap_angle
-from fleet.protocol import Cmd, Event, Obs, Status
+from fleet.protocol import Cmd, Event, InboxEntry, Obs, Status
 from fleet.scenario import Scenario
 from vessel_agent import guidance
 from vessel_agent.docking import (
@@ -23,11 +31,12 @@ from vessel_agent.docking import (
     Observed,
     Segment,
     mark_formed,
+    readiness,
     segment_at_speed,
     start_state,
     step_docking,
 )
-from vessel_agent.ilmpc import IlcMemory, Ilmpc, TrackingProblem
+from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem
 
 SETTLED_POSITION = 0.02  # m from the segment's end
 SETTLED_SPEED = 0.02  # m/s
@@ -38,6 +47,46 @@ class AgentOutput:
     cmd: Cmd
     status: Status
     events: list[Event]
+
+
+@dataclass(frozen=True)
+class Perception:
+    """What the vessel knows this tick, in W."""
+
+    tick: int
+    t: float
+    nav: np.ndarray  # (6,) [x, y, ψ] in W, [u, v, r] in B, as sensed
+    others_W: dict[str, Pose]  # sensed neighbours
+    announced: dict[str, InboxEntry]  # the latest announcement of each vessel heard over the radio
+    latched_to: str | None  # the latch's contact sensor
+    geometry: DockingGeometry | None  # port and line origin, if this vessel docks and sees its host
+
+    @property
+    def me_W(self) -> np.ndarray:
+        return self.nav[:2]
+
+
+@dataclass(frozen=True)
+class Guidance:
+    velocity_W: np.ndarray  # (2,) m/s, eq. 23 (zero outside the formation phases)
+    slot_error: float | None  # m from the slot relative to the neighbours; None: a neighbour unseen
+
+
+@dataclass(frozen=True)
+class Reference:
+    y_W: np.ndarray  # (Np + 1, 3) [x, y, ψ] at ticks n … n+Np, headings unwrapped near ours
+    ilc_window_W: np.ndarray | None  # (Np, 3) ILC memory at n+1 … n+Np, or None
+
+
+@dataclass
+class DockingRole:
+    """The docking part of an agent: only vessels that dock have one."""
+
+    host: str | None  # the vessel it docks onto; None for a fixed dock
+    host_ahead: bool  # the host lies further along the line
+    host_is_anchor: bool  # the host does not dock itself: it holds station
+    rules: DockingRules
+    ilc: IlcMemory  # e_k(n) of eq. 29, in the port frame
 
 
 class Agent:
@@ -59,50 +108,70 @@ class Agent:
         self.index = ids.index(vessel)
         self.law = guidance.FormationLaw.from_config(sc.formation, len(ids) - 1) if len(ids) > 1 else None
         self.role = "leader" if self.index in (0, len(ids) - 1) else "follower"
-        self.host = sc.host_of(vessel) if sc.kind == "mission" else None
-        self.docks = sc.kind == "dock" or self.host is not None
-        d = sc.docking
-        if d is not None:
-            attempt_ticks = round((d.duration + d.settle) / self.dt)
-            self.rules = DockingRules(attempt_ticks, d.max_attempts, d.repeat_after_capture)
-            self.ilc = IlcMemory(attempt_ticks + 1)
-        self.state = start_state(sc.kind) if self.docks else DockingState("forming", 0, 0)
-        self.segment: Segment | None = None
+        self.docking = self._docking_role(sc, vessel)
+        self.state = start_state(sc.kind) if self.docking else DockingState("forming", 0, 0)
+        self.segment: Segment | None = None  # the approach or return leg being sailed
         self.hold: Pose | None = None  # station held once the line is formed or after latching
         self.settled_ticks = 0
         self.line_formed = False
 
-    # -- what the vessel perceives ------------------------------------------------------------
-    def _neighbours_W(self, obs: Obs) -> dict[str, Pose]:
-        """Neighbours' poses in W, from their body-frame relative poses and our own navigation."""
-        x, y, psi = obs.nav[0], obs.nav[1], obs.nav[2]
-        me = Pose(x, y, psi)
-        return {n.id: compose(me, Pose(n.dx, n.dy, n.dpsi)) for n in obs.neighbours}
+    @staticmethod
+    def _docking_role(sc: Scenario, vessel: str) -> DockingRole | None:
+        d = sc.docking
+        host = sc.host_of(vessel) if sc.kind == "mission" else None
+        if d is None or (sc.kind == "mission" and host is None):
+            return None
+        rules = DockingRules.from_config(d, sc.sim.dt_control)
+        return DockingRole(host=host, host_ahead=sc.host_is_ahead(vessel),
+                           host_is_anchor=host is not None and sc.host_of(host) is None, rules=rules,
+                           ilc=IlcMemory(rules.attempt_ticks + 1))
 
-    def _geometry(self, others: dict[str, Pose]):
-        d = self.sc.docking
-        if self.sc.kind == "dock":
-            port = Pose(*d.port)
-            return docking_geometry(port, (0.0, 0.0, 0.0), d.approach)
-        host = others.get(self.host)
+    # -- one control period --------------------------------------------------------------------
+    def step(self, obs: Obs) -> AgentOutput:
+        seen = self._perceive(obs)
+        guided = self._guide(seen)
+        events = self._decide(seen, guided)
+        ref = self._reference(seen, guided)
+        self._learn(seen)
+        sol = self.mpc.solve(seen.nav, ref.y_W[1:], ref.ilc_window_W, self._obstacles(seen))
+        self._track_settling(seen.nav)
+        return self._report(seen, guided, ref, sol, events)
+
+    # 1. perceive -----------------------------------------------------------------------------
+    def _perceive(self, obs: Obs) -> Perception:
+        nav = np.asarray(obs.nav)
+        me = Pose(obs.nav[0], obs.nav[1], obs.nav[2])
+        others = {n.id: compose(me, Pose(n.dx, n.dy, n.dpsi)) for n in obs.neighbours}
+        return Perception(obs.tick, obs.t, nav, others, {e.id: e for e in obs.inbox}, obs.latched_to,
+                          self._geometry(others))
+
+    def _geometry(self, others: dict[str, Pose]) -> DockingGeometry | None:
+        d, role = self.sc.docking, self.docking
+        if role is None:
+            return None
+        if role.host is None:  # a fixed dock: the port is where the scenario puts it
+            return docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
+        host = others.get(role.host)
         if host is None:
             return None
-        return docking_geometry(host, d.host_port, d.approach, self.sc.host_is_ahead(self.id))
+        return docking_geometry(host, d.host_port, d.approach, role.host_ahead)
 
-    # -- guidance ------------------------------------------------------------------------------
-    def _formation_velocity(self, me: np.ndarray, others: dict[str, Pose]) -> tuple[np.ndarray, float]:
-        sc, ids, i = self.sc, self.sc.ids, self.index
+    # 2. guide --------------------------------------------------------------------------------
+    def _guide(self, seen: Perception) -> Guidance:
+        if self.state.phase not in ("forming", "formed"):
+            return Guidance(np.zeros(2), 0.0)
+        sc, ids, i, me = self.sc, self.sc.ids, self.index, seen.me_W
         slot = np.array(sc.slot(self.id))
-        rel_others = [np.array([p.x, p.y]) - me for p in others.values()]
+        rel_others = [np.array([p.x, p.y]) - me for p in seen.others_W.values()]
         if self.role == "leader":
             err = slot - me
             v = guidance.formation_velocity(self.law, role="leader", rel_others_W=rel_others, slot_error_W=err)
-            return v, float(np.linalg.norm(err))
-        left, right = others.get(ids[i - 1]), others.get(ids[i + 1])
+            return Guidance(v, float(np.linalg.norm(err)))
+        left, right = seen.others_W.get(ids[i - 1]), seen.others_W.get(ids[i + 1])
         if left is None or right is None:  # a neighbour out of sensing range: only avoid others
             v = guidance.formation_velocity(self.law, role="leader", rel_others_W=rel_others,
                                             slot_error_W=np.zeros(2))
-            return v, math.inf
+            return Guidance(v, None)
         rl, rr = np.array([left.x, left.y]) - me, np.array([right.x, right.y]) - me
         sl = np.array(sc.slot(ids[i - 1])) - slot
         sr = np.array(sc.slot(ids[i + 1])) - slot
@@ -110,81 +179,38 @@ class Agent:
                                         rel_left_W=rl, rel_right_W=rr, slot_rel_left_W=sl,
                                         slot_rel_right_W=sr)
         # Distance from the slot relative to the neighbours: (w_i − mean of neighbours) − (same for w^d).
-        err = (rl + rr) / 2 - (sl + sr) / 2
-        return v, float(np.linalg.norm(err))
+        return Guidance(v, float(np.linalg.norm((rl + rr) / 2 - (sl + sr) / 2)))
 
-    # -- one control period --------------------------------------------------------------------
-    def step(self, obs: Obs) -> AgentOutput:
-        tick, sc = obs.tick, self.sc
-        nav = np.asarray(obs.nav)
-        me = nav[:2]
-        others = self._neighbours_W(obs)
-        events: list[str] = []
-        if tick == 0 and self.state.phase == "docking":
-            events.append("attempt_started")
-
-        formation_error = 0.0
-        v_form = np.zeros(2)
-        if self.state.phase in ("forming", "formed"):
-            v_form, formation_error = self._formation_velocity(me, others)
-            if formation_error < sc.formation.tolerance:
-                self.state = mark_formed(self.state, tick)
-        announced = {e.id: e for e in obs.inbox}
-        self.line_formed = self.line_formed or (
-            self.state.phase != "forming"
-            and all(announced.get(v) is not None and announced[v].phase != "forming"
-                    for v in sc.ids if v != self.id))
-        host_ready = self.host is not None and self.host in announced and (
-            announced[self.host].phase == "docked"
-            or (sc.host_of(self.host) is None and announced[self.host].phase == "formed"))
-
-        geometry = self._geometry(others) if self.docks else None
+    # 3. decide -------------------------------------------------------------------------------
+    def _decide(self, seen: Perception, guided: Guidance) -> list[str]:
+        """Update the phase; returns the event kinds of this tick."""
+        events = ["attempt_started"] if seen.tick == 0 and self.state.phase == "docking" else []
+        if guided.slot_error is not None and guided.slot_error < self.sc.formation.tolerance:
+            self.state = mark_formed(self.state, seen.tick)
+        role = self.docking
+        ready = readiness(self.id, self.state.phase, self.line_formed,
+                          {v: e.phase for v, e in seen.announced.items()}, self.sc.ids,
+                          role.host if role else None, role is not None and role.host_is_anchor,
+                          fixed_dock=role is not None and role.host is None)
+        self.line_formed = ready.line_formed
+        if role is None or not (seen.geometry is not None or self.state.phase == "docking" or ready.host_abandoned):
+            return events
         prev = self.state
-        host_abandoned = self.host in announced and announced[self.host].phase == "abandoned"
-        if self.docks and (geometry is not None or self.state.phase == "docking" or host_abandoned):
-            self.state, new_events = step_docking(
-                self.state,
-                Observed(tick, self.line_formed, host_ready or sc.kind == "dock",
-                         self.settled_ticks, obs.latched_to is not None,
-                         host_abandoned=host_abandoned),
-                self.rules)
-            events += new_events
+        self.state, new_events = step_docking(
+            prev, Observed(seen.tick, ready.line_formed, ready.host_ready, self.settled_ticks,
+                           seen.latched_to is not None, host_abandoned=ready.host_abandoned), role.rules)
         if self.state != prev:
-            self._enter(prev, nav, geometry)
+            self._enter(prev, seen)
+        return events + new_events
 
-        y_ref, ilc_window = self._reference(tick, nav, v_form, geometry)
-        sol = self.mpc.solve(nav, y_ref[1:], ilc_window, self._obstacles(me, others))
-        self._track_settling(nav)
-
-        cmd = Cmd(tick=tick, thrust=[float(f) for f in sol.thrust], phase=self.state.phase,
-                  attempt=self.state.attempt, docked_to=self._docked_to(obs))
-        status = Status(tick=tick, phase=self.state.phase, attempt=self.state.attempt,
-                        solve_ms=sol.solve_ms, solver_ok=sol.ok, cost=sol.cost,
-                        ref=[float(v) for v in y_ref[0]],
-                        pred=[[float(p[0]), float(p[1])] for p in sol.pred],
-                        formation_error=formation_error if math.isfinite(formation_error) else 1e3)
-        detail = {"attempt": self.state.attempt, "phase": self.state.phase}
-        return AgentOutput(cmd, status, [Event(tick=tick, t=obs.t, kind=k, vessel=self.id, detail=detail)
-                                         for k in events])
-
-    def _obstacles(self, me: np.ndarray, others: dict[str, Pose]) -> np.ndarray | None:
-        """Other vessels to keep clear of, nearest first (not while docking: the host must be reached)."""
-        if self.state.phase not in ("forming", "formed"):
-            return None
-        pts = sorted((np.array([p.x, p.y]) for p in others.values()), key=lambda q: float(np.linalg.norm(q - me)))
-        return np.array(pts) if pts else None
-
-    def _docked_to(self, obs: Obs) -> str | None:
-        return obs.latched_to if self.state.phase == "docked" else None
-
-    def _enter(self, prev: DockingState, nav: np.ndarray, geometry) -> None:
-        """Set up the reference segment of the phase just entered."""
+    def _enter(self, prev: DockingState, seen: Perception) -> None:
+        """Set up the reference of the phase just entered (and close the attempt just left)."""
+        nav, geometry, d = seen.nav, seen.geometry, self.sc.docking
         here = Pose(nav[0], nav[1], nav[2])
-        d = self.sc.docking
         phase = self.state.phase
         self.settled_ticks = 0
         if prev.phase == "docking":
-            self.ilc.finish_attempt()
+            self.docking.ilc.finish_attempt()
         if phase == "approach":
             self.segment = segment_at_speed(here, geometry.origin_W, d.approach_speed)
         elif phase == "returning":
@@ -192,35 +218,57 @@ class Agent:
         elif phase in ("docked", "abandoned"):
             self.hold = Pose(here.x, here.y, geometry.port_W.psi if geometry else here.psi)
 
-    def _reference(self, tick: int, nav: np.ndarray, v_form: np.ndarray, geometry):
-        """(Np + 1, 3) reference at ticks n … n+Np in W, and the ILC window (or None)."""
-        Np, dt, phase = self.problem.Np, self.dt, self.state.phase
+    # 4. reference ----------------------------------------------------------------------------
+    def _docking_line(self, geometry: DockingGeometry) -> Segment:
+        return Segment(geometry.origin_W, geometry.port_W, self.sc.docking.duration)
+
+    def _reference(self, seen: Perception, guided: Guidance) -> Reference:
+        Np, dt, phase, tick, nav = self.problem.Np, self.dt, self.state.phase, seen.tick, seen.nav
         steps = np.arange(Np + 1)
         heading = self.sc.line_heading
-        if phase == "docking" and geometry is not None:
-            line = Segment(geometry.origin_W, geometry.port_W, self.sc.docking.duration)
+        window = None
+        if phase == "docking" and seen.geometry is not None:
+            line = self._docking_line(seen.geometry)
             n = tick - self.state.since_tick
             y_ref = np.array([line.at((n + i) * dt) for i in steps])
-            psi_P = geometry.port_W.psi
-            err_W = np.array([nav[0] - y_ref[0, 0], nav[1] - y_ref[0, 1], wrap_angle(nav[2] - y_ref[0, 2])])
-            self.ilc.record(n, _rotate(err_W, -psi_P))
-            window = None
-            if self.sc.controller.ilc and self.ilc.attempts > 0:
-                window = np.array([_rotate(e, psi_P) for e in self.ilc.window(n + 1, Np)])
-            return _unwrap(y_ref, nav[2]), window
-        if phase in ("approach", "returning") and self.segment is not None:
+            ilc = self.docking.ilc
+            if self.sc.controller.ilc and ilc.attempts > 0:
+                psi_P = seen.geometry.port_W.psi
+                window = np.array([_rotate(e, psi_P) for e in ilc.window(n + 1, Np)])
+        elif phase in ("approach", "returning") and self.segment is not None:
             t = (tick - self.state.since_tick) * dt
             y_ref = np.array([self.segment.at(t + i * dt) for i in steps])
         elif phase in ("docked", "abandoned") and self.hold is not None:
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
         elif phase in ("forming", "formed") and not (self.line_formed and self.sc.kind == "mission"):
-            y_ref = np.array([[nav[0] + v_form[0] * i * dt, nav[1] + v_form[1] * i * dt, heading]
-                              for i in steps])
+            v = guided.velocity_W
+            y_ref = np.array([[nav[0] + v[0] * i * dt, nav[1] + v[1] * i * dt, heading] for i in steps])
         else:  # the line is formed: hold the station reached
             if self.hold is None:
                 self.hold = Pose(nav[0], nav[1], heading)
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
-        return _unwrap(y_ref, nav[2]), None
+        return Reference(_unwrap(y_ref, nav[2]), window)
+
+    # 5. learn --------------------------------------------------------------------------------
+    def _learn(self, seen: Perception) -> None:
+        """During an attempt, store y(n) − y_ref(n) in the port frame P (eq. 29's e_k)."""
+        if self.state.phase != "docking" or seen.geometry is None:
+            return
+        n = seen.tick - self.state.since_tick
+        ref = self._docking_line(seen.geometry).at(n * self.dt)
+        nav = seen.nav
+        err_W = np.array([nav[0] - ref[0], nav[1] - ref[1], wrap_angle(nav[2] - ref[2])])
+        self.docking.ilc.record(n, _rotate(err_W, -seen.geometry.port_W.psi))
+
+    # 6. solve: the obstacles the NMPC keeps clear of ----------------------------------------------
+    def _obstacles(self, seen: Perception) -> np.ndarray | None:
+        """Other vessels to keep clear of, nearest first (not while docking: the host must be reached)."""
+        if self.state.phase not in ("forming", "formed"):
+            return None
+        me = seen.me_W
+        pts = sorted((np.array([p.x, p.y]) for p in seen.others_W.values()),
+                     key=lambda q: float(np.linalg.norm(q - me)))
+        return np.array(pts) if pts else None
 
     def _track_settling(self, nav: np.ndarray) -> None:
         """Count consecutive ticks at the end of the current segment, nearly still."""
@@ -231,6 +279,20 @@ class Agent:
         near = math.hypot(nav[0] - seg.end.x, nav[1] - seg.end.y) < SETTLED_POSITION
         still = math.hypot(nav[3], nav[4]) < SETTLED_SPEED
         self.settled_ticks = self.settled_ticks + 1 if near and still else 0
+
+    # 7. report -------------------------------------------------------------------------------
+    def _report(self, seen: Perception, guided: Guidance, ref: Reference, sol: Solution,
+                events: list[str]) -> AgentOutput:
+        s = self.state
+        docked_to = seen.latched_to if s.phase == "docked" else None
+        cmd = Cmd(tick=seen.tick, thrust=[float(f) for f in sol.thrust], phase=s.phase, attempt=s.attempt,
+                  docked_to=docked_to)
+        status = Status(tick=seen.tick, phase=s.phase, attempt=s.attempt, solve_ms=sol.solve_ms,
+                        solver_ok=sol.ok, cost=sol.cost, ref=[float(v) for v in ref.y_W[0]],
+                        pred=[[float(p[0]), float(p[1])] for p in sol.pred], formation_error=guided.slot_error)
+        detail = {"attempt": s.attempt, "phase": s.phase}
+        return AgentOutput(cmd, status, [Event(tick=seen.tick, t=seen.t, kind=k, vessel=self.id, detail=detail)
+                                         for k in events])
 
 
 def _rotate(e: np.ndarray, psi: float) -> np.ndarray:

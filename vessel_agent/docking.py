@@ -2,17 +2,24 @@
 
 formed → (line formed, host ready) → approach → (settled at the origin) → docking, attempt k →
 latched → docked; or not captured by the end of the attempt → returning → docking, attempt k+1;
-``max_attempts`` exhausted → abandoned. Pure: the caller passes what it observed.
+``max_attempts`` exhausted → abandoned. Pure: the caller passes what it observed; :func:`readiness`
+turns the neighbours' radio announcements into what the machine needs (docs/design.md, "Sequencing").
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
 from fleet.geometry import Pose
+
+if TYPE_CHECKING:
+    from fleet.scenario import DockingConfig
+
+SEGMENT_MIN_DURATION = 1e-9  # s: a segment from a pose to itself is reached at once
 
 
 @dataclass(frozen=True)
@@ -32,7 +39,7 @@ class Segment:
 
 def segment_at_speed(start: Pose, end: Pose, speed: float) -> Segment:
     """A segment sailed at ``speed`` (m/s); at least one control period long."""
-    return Segment(start, end, max(math.hypot(end.x - start.x, end.y - start.y) / speed, 1e-9))
+    return Segment(start, end, max(math.hypot(end.x - start.x, end.y - start.y) / speed, SEGMENT_MIN_DURATION))
 
 
 @dataclass(frozen=True)
@@ -47,8 +54,37 @@ class DockingRules:
     attempt_ticks: int  # ticks in one attempt: (duration + settle) / dt
     max_attempts: int
     repeat_after_capture: bool  # run every attempt even after a capture (fixed-dock rehearsal)
-    min_hold_ticks: int = 10  # ticks the vessel must stay settled at the origin before an attempt
-    max_hold_ticks: int = 150  # then it starts anyway
+    min_hold_ticks: int  # ticks the vessel must stay settled at the origin before an attempt
+    max_hold_ticks: int  # then it starts anyway
+
+    @classmethod
+    def from_config(cls, d: "DockingConfig", dt: float) -> "DockingRules":
+        """The rules of a scenario's ``[docking]`` table at control period ``dt`` (s)."""
+        return cls(attempt_ticks=round((d.duration + d.settle) / dt), max_attempts=d.max_attempts,
+                   repeat_after_capture=d.repeat_after_capture, min_hold_ticks=round(d.hold_min / dt),
+                   max_hold_ticks=round(d.hold_max / dt))
+
+
+@dataclass(frozen=True)
+class Readiness:
+    """What the neighbours' announcements tell a docking vessel this tick."""
+
+    line_formed: bool  # every vessel has announced it is in its slot (latched: stays true)
+    host_ready: bool  # the host is the anchor holding station, or has docked (always, for a fixed dock)
+    host_abandoned: bool  # the host gave up docking: there is nothing to dock onto
+
+
+def readiness(me: str, phase: str, line_formed: bool, announced: Mapping[str, str], fleet: list[str],
+              host: str | None, host_is_anchor: bool, fixed_dock: bool) -> Readiness:
+    """Readiness from the phases ``announced`` over the radio (vessel id → phase).
+
+    ``line_formed`` is the value of the previous tick: once formed, the line stays formed.
+    """
+    line_formed = line_formed or (
+        phase != "forming" and all(announced.get(v, "forming") != "forming" for v in fleet if v != me))
+    host_phase = announced.get(host) if host is not None else None
+    host_ready = fixed_dock or host_phase == "docked" or (host_is_anchor and host_phase == "formed")
+    return Readiness(line_formed, host_ready, host_phase == "abandoned")
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
-"""The vessel agent process: observations in, commands, status and events out.
+"""The vessel agent's shell: observations in, commands, status and events out.
 
-Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :func:`main` wires it to Zenoh
-and declares the agent's liveliness token. Malformed observations are counted, reported as a
-``bad_message`` event and dropped.
+Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
+wires it to Zenoh. A malformed observation is counted, reported as a ``bad_message`` event on the
+vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from fleet.scenario import Scenario
 from vessel_agent.core import Agent
 
 STOP = object()
+POLL_S = 0.2  # s of wall time between checks of the stop request while no observation comes
 
 
 class AgentNode:
@@ -26,44 +27,55 @@ class AgentNode:
         self.finished = threading.Event()
         self.synchronous = synchronous  # in-process: compute inside the bus callback
         self._obs: queue.SimpleQueue = queue.SimpleQueue()
+        self._tick, self._t = 0, 0.0  # of the last good observation
         bus.subscribe(self.keys.obs(vessel), self._on_obs)
-        bus.subscribe(self.keys.events, self._on_event)
+        bus.subscribe(self.keys.events, self._on_world_event)
 
     def _on_obs(self, key: str, payload: bytes) -> None:
         try:
             obs = decode(payload, Obs)
         except ProtocolError as exc:
-            self.bad_messages += 1
-            self.bus.put(self.keys.events, encode(Event(
-                tick=0, t=0.0, kind="bad_message", vessel=self.vessel, detail={"key": key, "reason": str(exc)})))
+            self._bad(key, str(exc))
             return
+        except Exception as exc:  # a callback never raises
+            self._bad(key, f"unreadable: {type(exc).__name__}: {exc}")
+            return
+        self._tick, self._t = obs.tick, obs.t
         if self.synchronous:
             self.handle(obs)
         else:
             self._obs.put(obs)
 
-    def _on_event(self, key: str, payload: bytes) -> None:
+    def _bad(self, key: str, reason: str) -> None:
+        self.bad_messages += 1
+        self._put_event(Event(tick=self._tick, t=self._t, kind="bad_message", vessel=self.vessel,
+                              detail={"key": key[:200], "reason": reason[:500]}))
+
+    def _on_world_event(self, key: str, payload: bytes) -> None:
         try:
             ev = decode(payload, Event)
-        except ProtocolError:
+        except Exception:
             return  # the world counts malformed events; an agent only needs run_finished
         if ev.kind == "run_finished":
             self.finished.set()
             self._obs.put(STOP)
+
+    def _put_event(self, ev: Event) -> None:
+        self.bus.put(self.keys.vessel_events(self.vessel), encode(ev))
 
     def handle(self, obs: Obs) -> None:
         out = self.agent.step(obs)
         k = self.keys
         self.bus.put(k.status(self.vessel), encode(out.status))
         for ev in out.events:
-            self.bus.put(k.events, encode(ev))
+            self._put_event(ev)
         self.bus.put(k.cmd(self.vessel), encode(out.cmd))
 
     def spin(self, stop: threading.Event) -> None:
         """Process observations until the run finishes or ``stop`` is set; always the newest one."""
         while not stop.is_set() and not self.finished.is_set():
             try:
-                item = self._obs.get(timeout=0.2)
+                item = self._obs.get(timeout=POLL_S)
             except queue.Empty:
                 continue
             while item is not STOP:  # realtime: skip to the newest observation
@@ -75,24 +87,6 @@ class AgentNode:
                 return
             self.handle(item)
 
-
-def main(scenario: Scenario, run: str, vessel: str, settings) -> int:
-    """Run one agent over Zenoh until the world announces the end of the run."""
-    import signal
-
-    from fleet.bus import ZenohBus
-    from fleet.transport import open_session
-
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    with open_session(settings) as session:
-        bus = ZenohBus(session)
-        node = AgentNode(bus, scenario, run, vessel)
-        token = session.liveliness().declare_token(Keys(run).alive_usv(vessel))
-        try:
-            node.spin(stop)
-        finally:
-            token.undeclare()
-            bus.close()
-    return 0
+    def wake(self) -> None:
+        """Make :meth:`spin` look at its stop request now."""
+        self._obs.put(STOP)

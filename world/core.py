@@ -1,8 +1,11 @@
 """The world: sole owner of true state and of the simulation clock (no I/O, no wall clock).
 
-Per tick n the shell calls :meth:`World.observe` (observations at nT), hands the commands it got to
-:meth:`World.command`, publishes :meth:`World.truth`, then :meth:`World.advance` integrates
-[nT, (n+1)T] and decides contact (latching, collisions, near misses).
+Time moves only through :meth:`World.step`. At tick n the shell publishes :meth:`World.clock` and
+:meth:`World.observations` (what each vessel senses at nT), collects the commands stamped n and calls
+``step(cmds)``: it applies them, passes the announcements to the radio, applies the disturbances
+(a displacement fires here), reports the truth at nT with what acts over [nT, (n+1)T], integrates,
+decides contact at (n+1)T (latching, collisions, near misses) and senses the observations of n+1.
+Getters change nothing; :meth:`World.lose` is the one other input (an agent that is gone).
 """
 
 from __future__ import annotations
@@ -15,13 +18,21 @@ import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
-from fleet.protocol import Clock, Cmd, Event, InboxEntry, Neighbour, Obs, Truth
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Neighbour, Obs, Truth
 from fleet.scenario import Scenario
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate_unit, member_state, speed_W
 
-FIXED_DOCK = "dock"
 CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
+THRUST_TOLERANCE = 1e-6  # relative: a command this far beyond the bound is saturated, not rejected
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What one :meth:`World.step` from tick n produced."""
+
+    truths: dict[str, Truth]  # the truth at nT, with the thrust and disturbance over [nT, (n+1)T]
+    events: list[Event]  # in the order they happened: commands, disturbances, contact at (n+1)T
 
 
 @dataclass
@@ -52,6 +63,7 @@ class World:
         self.touching_pairs: set[tuple[str, str]] = set()
         self.formation_reached = False
         self.tick = 0
+        self._obs = self._sense()
 
     @property
     def t(self) -> float:
@@ -60,9 +72,25 @@ class World:
     def clock(self) -> Clock:
         return Clock(tick=self.tick, t=self.t, mode=self.sc.sim.mode)
 
-    # -- sensing -------------------------------------------------------------------------------
-    def observe(self) -> dict[str, Obs]:
+    def observations(self) -> dict[str, Obs]:
         """Each vessel's observation at this tick: navigation, relative sensing, radio inbox."""
+        return self._obs
+
+    def step(self, cmds: dict[str, Cmd | None]) -> StepResult:
+        """Advance from tick n to n+1 with the commands stamped n (None: hold the last one)."""
+        events = self._command(cmds)
+        events += self._update_disturbances()
+        truths = {i: Truth(tick=self.tick, t=self.t, state=list(vt.state), thrust=list(vt.thrust),
+                           tau_d=list(vt.tau_d), latched_to=vt.latched_to) for i, vt in self.v.items()}
+        self._integrate()
+        self.tick += 1
+        events += self._latching() + self._contacts()
+        self._obs = self._sense()
+        return StepResult(truths, events)
+
+    # -- sensing -------------------------------------------------------------------------------
+    def _sense(self) -> dict[str, Obs]:
+        """Sense every vessel's observation now (draws the sensor noise)."""
         s = self.sc.sensing
         poses = {i: Pose(*vt.state[:3]) for i, vt in self.v.items()}
         out = {}
@@ -98,11 +126,11 @@ class World:
         return self._event("vessel_lost", vessel, {"reason": "liveliness token gone"})
 
     # -- commands and the radio ----------------------------------------------------------------
-    def command(self, cmds: dict[str, Cmd | None]) -> list[Event]:
+    def _command(self, cmds: dict[str, Cmd | None]) -> list[Event]:
         """Apply this tick's commands (None: hold the last one) and pass announcements to the radio.
 
         A command asking more than a thruster can give is rejected as a ``bad_message`` and the last
-        command is held (within 1e-6 relative, it is saturated: solvers meet bounds to tolerance).
+        command is held (within THRUST_TOLERANCE it is saturated: solvers meet bounds to tolerance).
         """
         events = []
         fmax = self.p.thrust_max
@@ -110,9 +138,9 @@ class World:
             vt = self.v[i]
             if cmd is None or vt.lost:
                 continue
-            if max(abs(f) for f in cmd.thrust) > fmax * (1 + 1e-6):
-                events.append(self._event("bad_message", i, {
-                    "key": "cmd", "reason": f"cmd.thrust beyond ±{fmax:g} N: {list(cmd.thrust)}"}))
+            reason = self.command_error(i, cmd)
+            if reason is not None:
+                events.append(self._event("bad_message", i, {"key": "cmd", "reason": reason}))
                 continue
             vt.thrust = [min(max(f, -fmax), fmax) for f in cmd.thrust]
             if cmd.phase == "docking" and (cmd.attempt != vt.attempt or vt.phase != "docking"):
@@ -124,6 +152,13 @@ class World:
                                          docked_to=cmd.docked_to))
         self._deliver()
         return events
+
+    def command_error(self, vessel: str, cmd: Cmd) -> str | None:
+        """Why a command cannot be applied to ``vessel`` (None if it can); changes nothing."""
+        fmax = self.p.thrust_max
+        if max(abs(f) for f in cmd.thrust) > fmax * (1 + THRUST_TOLERANCE):
+            return f"cmd.thrust beyond ±{fmax:g} N: {list(cmd.thrust)}"
+        return None
 
     def _announce(self, sender: str, entry: InboxEntry) -> None:
         r = self.sc.radio
@@ -181,13 +216,6 @@ class World:
         """Which firing of a displacement this is: once per attempt if attempt-limited, else once."""
         return vt.attempt if d.attempt is not None else 0
 
-    def truth(self) -> tuple[dict[str, Truth], list[Event]]:
-        """True state at this tick with the thrust and disturbance applied over [nT, (n+1)T]."""
-        events = self._update_disturbances()
-        return {i: Truth(tick=self.tick, t=self.t, state=list(vt.state), thrust=list(vt.thrust),
-                         tau_d=list(vt.tau_d), latched_to=vt.latched_to)
-                for i, vt in self.v.items()}, events
-
     def _root(self, i: str) -> str:
         while self.v[i].latched_to not in (None, FIXED_DOCK):
             i = self.v[i].latched_to
@@ -206,8 +234,8 @@ class World:
                     frontier.append((j, o))
         return out
 
-    def advance(self) -> list[Event]:
-        """Integrate [nT, (n+1)T], then decide latching and contacts at (n+1)T."""
+    def _integrate(self) -> None:
+        """Integrate [nT, (n+1)T] for every unit (a lone vessel or a latched line)."""
         sub = self.sc.sim.substeps
         thrusts = {i: vt.thrust for i, vt in self.v.items()}
         taus = {i: vt.tau_d for i, vt in self.v.items()}
@@ -221,8 +249,6 @@ class World:
             vt.state = root_state
             for m in members[1:]:
                 self.v[m.vessel].state = member_state(root_state, m)
-        self.tick += 1
-        return self._latching() + self._contacts()
 
     # -- contact -------------------------------------------------------------------------------
     def port_of(self, i: str) -> Pose | None:

@@ -1,24 +1,34 @@
-"""The world process: the lockstep (or realtime) clock around :class:`world.core.World`.
+"""The world's shell: the lockstep (or realtime) clock around :class:`world.core.World`.
 
-Transport-agnostic: it talks through a :class:`fleet.bus.Bus` and learns who is alive from a
-:class:`Presence`; :func:`main` wires it to Zenoh, liveliness tokens and the MCAP recorder.
+Transport-agnostic: it talks through a :class:`fleet.bus.Bus`, learns who is alive from a
+:class:`Presence` and hands every message of the run to a :class:`Sink` (the MCAP recorder);
+:mod:`world.process` wires it to Zenoh. It trusts nothing it receives (docs/design.md, "The wire"):
+
+- the log time of a message is the world's own tick when the message arrived, never the payload's;
+- a command counts only if it is stamped with the tick being computed, for a vessel of the run,
+  first of its tick and within the thrust bound; any other is a ``bad_message`` that replaces nothing;
+- every payload that is not what its key should carry from its sender is counted once as a
+  ``bad_message``; no callback raises.
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Callable, Protocol
+from typing import Callable, Literal, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import Cmd, Event, Keys, ProtocolError, decode, encode, parse_key, payload_tick
+from fleet.protocol import (Clock, Cmd, Event, Keys, Message, Obs, ProtocolError, Status, Truth, decode,
+                            encode, parse_key, trusted_event)
 from fleet.scenario import Scenario
 from world.core import World
 
 NS_PER_S = 1_000_000_000
+PRESENCE_POLL_S = 0.05  # s of wall time between liveliness checks while waiting for commands
+
+EndReason = Literal["goal met", "goal not met", "time limit", "interrupted"]
 
 
 class Presence(Protocol):
@@ -48,63 +58,115 @@ class RunResult:
     late_cmds: int
     lost: list[str] = field(default_factory=list)
     interrupted: bool = False
+    reason: EndReason = "goal not met"
+
+
+# What each key of a run may carry from a process other than the world: the world publishes the
+# clock, observations, truths and its events itself, so any of those from outside is forged.
+_REMOTE_TYPES: tuple[type[Message], ...] = (Cmd, Status, Event)
 
 
 class WorldNode:
+    """Runs a scenario's world over a bus; :meth:`run` returns when the run is over.
+
+    ``clock`` and ``sleep`` (wall time, s) pace realtime mode and bound the lockstep wait; tests may
+    replace them.
+    """
+
     def __init__(self, bus: Bus, scenario: Scenario, run: str, presence: Presence,
-                 sink: Sink | None = None) -> None:
+                 sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario)
-        self._cmds: dict[str, Cmd] = {}
+        self._clock, self._sleep = clock, sleep
+        self._dt_ns = round(scenario.sim.dt_control * NS_PER_S)
+        self._ids = set(scenario.ids)
+        self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
         self._cond = threading.Condition()
-        self._inbound: queue.SimpleQueue[tuple[str, bytes, int]] = queue.SimpleQueue()
+        # (key, payload, log tick) to record: the world's own at their tick, remote ones at arrival
+        self._inbound: deque[tuple[str, bytes, int]] = deque()
+        self._reported_late: set[tuple[str, int]] = set()  # (vessel, tick) reported as late_cmd
         self.bad_messages = 0
         self.late_cmds = 0
         self.stop_requested = threading.Event()
-        self._last_payload: bytes | None = None
-        self._last_seen = threading.Event()
-        bus.subscribe(self.keys.all, self._on_any)
-        for v in scenario.ids:
-            bus.subscribe(self.keys.cmd(v), self._on_cmd)
+        bus.subscribe(self.keys.all, self._on_remote, remote=True)
 
     # -- inbound ---------------------------------------------------------------------------------
-    def _on_any(self, key: str, payload: bytes) -> None:
-        self._inbound.put((key, payload, self.world.tick))
-        if payload == self._last_payload:
-            self._last_seen.set()
-
-    def _on_cmd(self, key: str, payload: bytes) -> None:
-        info = parse_key(key)
+    def _on_remote(self, key: str, payload: bytes) -> None:
+        """Every message another process puts under fleet/<run>/: queue it for the log, check it."""
+        tick = self.world.tick
+        self._inbound.append((key, payload, tick))
         try:
-            cmd = decode(payload, Cmd)
+            reason = self._check(key, payload, tick)
+        except Exception as exc:  # a callback never raises: whatever went wrong is the payload's fault
+            reason = f"unreadable: {type(exc).__name__}: {exc}"
+        if reason is not None:
+            self._bad(key, reason)
+
+    def _check(self, key: str, payload: bytes, tick: int) -> str | None:
+        """None if the message is acceptable (and a command is taken), else why it is bad."""
+        info = parse_key(key)
+        if info is None:
+            return "not a key of the fleet's key space"
+        if info.msg_type not in _REMOTE_TYPES:
+            return f"only the world publishes {info.msg_type.msg_name}"
+        if info.vessel is not None and info.vessel not in self._ids:
+            return f"no vessel {info.vessel!r} in this run"
+        try:
+            msg = decode(payload, info.msg_type)
         except ProtocolError as exc:
-            self._bad(key, str(exc))
-            return
+            return str(exc)
+        if isinstance(msg, Event):
+            return None if trusted_event(info, msg) else f"{msg.kind} from {key} is not that process's to report"
+        if isinstance(msg, Cmd):
+            return self._take_cmd(info.vessel, msg, tick)
+        return None
+
+    def _take_cmd(self, vessel: str, cmd: Cmd, tick: int) -> str | None:
+        if (vessel, cmd.tick) in self._reported_late:  # the answer of an agent already reported late
+            self._reported_late.discard((vessel, cmd.tick))
+            return None
+        if cmd.tick != tick:
+            return f"cmd for tick {cmd.tick} at tick {tick}"
+        reason = self.world.command_error(vessel, cmd)
+        if reason is not None:
+            return reason
         with self._cond:
-            self._cmds[info.vessel] = cmd
+            held = self._cmds.get(vessel)
+            if held is not None and held.tick == tick:
+                return f"a second cmd for tick {tick}"
+            self._cmds[vessel] = cmd
             self._cond.notify_all()
+        return None
 
     def _bad(self, key: str, reason: str) -> None:
-        self.bad_messages += 1
         info = parse_key(key)
-        self.publish_event(Event(tick=self.world.tick, t=self.world.t, kind="bad_message",
-                                 vessel=info.vessel if info else None, detail={"key": key, "reason": reason}))
+        vessel = info.vessel if info is not None and info.vessel in self._ids else None
+        with self._cond:
+            self.bad_messages += 1
+        self._publish_event("bad_message", vessel, {"key": key[:200], "reason": reason[:500]})
 
     def _drain(self) -> None:
-        """Hand every message received so far to the recorder (log time = simulation time)."""
-        dt_ns = round(self.sc.sim.dt_control * NS_PER_S)
-        while True:
-            try:
-                key, payload, tick = self._inbound.get_nowait()
-            except queue.Empty:
-                return
+        """Hand the messages so far to the sink, in order (only the run loop's thread writes the log)."""
+        while self._inbound:
+            key, payload, tick = self._inbound.popleft()
             if self.sink is not None:
-                tick = payload_tick(payload) or tick  # stamped messages: their own tick
-                self.sink.record(key, payload, tick * dt_ns)
+                self.sink.record(key, payload, tick * self._dt_ns)
 
     # -- outbound --------------------------------------------------------------------------------
-    def publish_event(self, ev: Event) -> None:
-        self.bus.put(self.keys.events, encode(ev))
+    def _publish(self, key: str, msg: Message, tick: int) -> None:
+        """Put one of the world's messages; it is logged at its own tick, in publication order."""
+        payload = encode(msg)
+        self._inbound.append((key, payload, tick))
+        self.bus.put(key, payload)
+
+    def _publish_event(self, kind: str, vessel: str | None, detail: dict) -> None:
+        w = self.world
+        self.publish(Event(tick=w.tick, t=w.t, kind=kind, vessel=vessel, detail=detail))
+
+    def publish(self, ev: Event) -> None:
+        """Publish one of the world's events (and record it)."""
+        self._publish(self.keys.events, ev, ev.tick)
 
     @property
     def lost(self) -> list[str]:
@@ -115,112 +177,79 @@ class WorldNode:
         alive = self.presence.alive()
         for v in self.sc.ids:
             if v not in alive and not self.world.v[v].lost:
-                self.publish_event(self.world.lose(v))
+                self.publish(self.world.lose(v))
 
     def _wait_for_cmds(self, tick: int) -> dict[str, Cmd | None]:
-        """Lockstep: wait (bounded) until every live agent has answered for this tick."""
-        deadline = time.monotonic() + self.sc.sim.cmd_timeout
+        """Lockstep: wait (bounded by sim.cmd_timeout) until every live agent has answered for this tick."""
+        deadline = self._clock() + self.sc.sim.cmd_timeout
         with self._cond:
             while True:
                 self._check_presence()
-                lost = self.lost
-                waiting = [v for v in self.sc.ids if v not in lost
-                           and (v not in self._cmds or self._cmds[v].tick != tick)]
-                remaining = deadline - time.monotonic()
+                waiting = [v for v in self.sc.ids if not self.world.v[v].lost and self._answer(v, tick) is None]
+                remaining = deadline - self._clock()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
                     break
-                self._cond.wait(timeout=min(remaining, 0.05))
-            out: dict[str, Cmd | None] = {}
-            for v in self.sc.ids:
-                c = self._cmds.get(v)
-                out[v] = c if c is not None and c.tick == tick else None
+                self._cond.wait(timeout=min(remaining, PRESENCE_POLL_S))
+            cmds = {v: self._answer(v, tick) for v in self.sc.ids}
         for v in waiting:
-            if v not in self.lost:  # lost while we waited: not late
-                self.late_cmds += 1
-                self.publish_event(Event(tick=tick, t=self.world.t, kind="late_cmd", vessel=v,
-                                         detail={"timeout_s": self.sc.sim.cmd_timeout}))
-        return out
+            if not self.world.v[v].lost and not self.stop_requested.is_set():
+                self._late(v, tick, "late_cmd", {"timeout_s": self.sc.sim.cmd_timeout})
+        return cmds
 
-    def _latest_cmds(self) -> dict[str, Cmd | None]:
-        """Realtime: whatever has arrived is applied (zero-order hold)."""
+    def _answer(self, vessel: str, tick: int) -> Cmd | None:
+        c = self._cmds.get(vessel)
+        return c if c is not None and c.tick == tick else None
+
+    def _late(self, vessel: str, tick: int, kind: str, detail: dict) -> None:
+        """The vessel's last command is held this tick; its answer, if it comes, is not a bad message."""
+        self.late_cmds += 1
         with self._cond:
-            return {v: self._cmds.get(v) for v in self.sc.ids}
+            self._reported_late.add((vessel, tick))
+        self._publish_event(kind, vessel, {**detail, "held": True})
+
+    def _realtime_cmds(self, tick: int) -> dict[str, Cmd | None]:
+        """Realtime: apply what has arrived for this tick; a vessel without one holds its last (an event)."""
+        self._check_presence()
+        with self._cond:
+            cmds = {v: self._answer(v, tick) for v in self.sc.ids}
+        for v, c in cmds.items():
+            if c is None and not self.world.v[v].lost:
+                self._late(v, tick, "late_cmd", {"realtime": True})
+        return cmds
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
         w, k, sc = self.world, self.keys, self.sc
         realtime = sc.sim.mode == "realtime"
         period = sc.sim.dt_control / sc.sim.realtime_scale
-        t_wall0 = time.monotonic()
-        self.publish_event(Event(tick=0, t=0.0, kind="run_started", vessel=None,
-                                 detail={"scenario": sc.name, "vessels": sc.ids, "mode": sc.sim.mode}))
-        mission_ok = False
+        t_wall0 = self._clock()
+        self._publish_event("run_started", None, {"scenario": sc.name, "vessels": sc.ids, "mode": sc.sim.mode})
+        done = mission_ok = False
         while not self.stop_requested.is_set():
-            self.bus.put(k.clock, encode(w.clock()))
-            for v, obs in w.observe().items():
-                self.bus.put(k.obs(v), encode(obs))
+            tick = w.tick
+            self._publish(k.clock, w.clock(), tick)
+            for v, obs in w.observations().items():
+                self._publish(k.obs(v), obs, tick)
             if realtime:
-                time.sleep(max(0.0, t_wall0 + (w.tick + 1) * period - time.monotonic()))
-                self._check_presence()
-                cmds = self._latest_cmds()
+                self._sleep(max(0.0, t_wall0 + (tick + 1) * period - self._clock()))
+                cmds = self._realtime_cmds(tick)
             else:
-                cmds = self._wait_for_cmds(w.tick)
-            events = w.command(cmds)
-            truths, more = w.truth()
-            for v, tr in truths.items():
-                self.bus.put(k.truth(v), encode(tr))
-            for ev in events + more + w.advance():
-                self.publish_event(ev)
+                cmds = self._wait_for_cmds(tick)
+            result = w.step(cmds)
+            for v, tr in result.truths.items():
+                self._publish(k.truth(v), tr, tick)
+            for ev in result.events:
+                self.publish(ev)
             self._drain()
             if progress is not None:
                 progress(w.t, sc.sim.t_max)
             done, mission_ok = w.finished()
             if done:
                 break
+        interrupted = self.stop_requested.is_set() and not done
+        reason: EndReason = ("interrupted" if interrupted else "goal met" if mission_ok
+                             else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:
-            self.publish_event(Event(tick=w.tick, t=w.t, kind="mission_complete", vessel=None, detail={}))
-        final = encode(Event(tick=w.tick, t=w.t, kind="run_finished", vessel=None,
-                             detail={"ok": mission_ok, "interrupted": self.stop_requested.is_set()}))
-        self._last_payload = final
-        self.bus.put(self.keys.events, final)
-        # Our own messages come back through the subscription in order: once the last one is
-        # back, everything published before it has been handed to the recorder.
-        self._last_seen.wait(timeout=5.0)
+            self._publish_event("mission_complete", None, {})
+        self._publish_event("run_finished", None, {"ok": mission_ok, "interrupted": interrupted, "reason": reason})
         self._drain()
-        return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, self.lost,
-                         self.stop_requested.is_set())
-
-
-def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings, progress=None,
-         on_ready: Callable[[], None] | None = None) -> RunResult:
-    """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``."""
-    import signal
-
-    from fleet.bus import ZenohBus
-    from fleet.transport import open_session
-    from world.presence import ZenohPresence
-    from world.recorder import Recorder
-
-    keys = Keys(run)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open_session(settings) as session, Recorder(out, run, scenario_text,
-                                                     scenario.sim.dt_control) as rec:
-        presence = ZenohPresence(session, keys)
-        bus = ZenohBus(session)
-        node = WorldNode(bus, scenario, run, presence, rec)
-        stop = node.stop_requested
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-        token = session.liveliness().declare_token(keys.alive_world)
-        try:
-            if on_ready is not None:
-                on_ready()
-            if not presence.wait_for(set(scenario.ids), scenario.sim.startup_timeout, stop):
-                missing = sorted(set(scenario.ids) - presence.alive())
-                raise RuntimeError(f"agents not alive after {scenario.sim.startup_timeout:g} s: "
-                                   f"{', '.join(missing)}")
-            return node.run(progress)
-        finally:
-            token.undeclare()
-            bus.close()
-            presence.close()
-
+        return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, self.lost, interrupted, reason)

@@ -1,11 +1,13 @@
-"""The world's MCAP recorder (DESIGN.md, "Recording").
+"""The world's MCAP recorder (docs/design.md, "Recording").
 
 Every message of the run goes to one MCAP file: one channel per key, message encoding ``msgpack``, a
 ``jsonschema`` schema per message type (``fleet.Truth``, …), log time = publish time = simulation time
 in integer ns. Keys outside the key space still get a (schema-less) channel, so nothing is lost.
 Alongside, Foxglove visualisation channels in ``json`` (:mod:`fleet.foxglove`) are derived from what
 is recorded: hulls and body frames from ``truth``, reference and prediction from ``status``, a log
-line per event, and the fixed dock once at t = 0.
+line per event, and the fixed dock once at t = 0. A log is never overwritten: the file is created
+exclusively. A write that fails (a full disk) ends recording with :class:`RecorderError`; what was
+flushed before stays a readable, truncated log.
 
 Crash safety: the mcap ``Writer`` keeps the chunk in progress in memory. Whenever the log time has
 advanced by ``flush_every_s`` since the last flush, :meth:`Recorder.record` calls ``Writer.flush()``
@@ -28,18 +30,17 @@ from typing import Any
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from fleet import foxglove
 from fleet.model import body_to_world
-from fleet.protocol import Event, Message, ProtocolError, Status, Truth, decode, json_schema, parse_key
+from fleet.protocol import (SCENARIO_METADATA, Event, Message, ProtocolError, Status, Truth, decode, json_schema,
+                            parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
+from world import foxglove
 
 LIBRARY = "usv-fleet world recorder"
-SCENARIO_METADATA = "scenario"  # metadata record {run, name, toml}
 
 
-def schema_name(msg_type: type[Message]) -> str:
-    """MCAP schema name of a message type: ``clock`` → ``fleet.Clock``."""
-    return f"fleet.{msg_type.__name__}"
+class RecorderError(RuntimeError):
+    """The log cannot be written any further; the message is one line."""
 
 
 @dataclass(slots=True)
@@ -56,7 +57,7 @@ class Recorder:
     Parameters
     ----------
     path
-        The MCAP file to create (overwritten if it exists).
+        The MCAP file to create; it must not exist.
     run
         Run id (``fleet/<run>/...``).
     scenario_toml
@@ -89,7 +90,9 @@ class Recorder:
 
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(path, "wb")
+        self._path = path
+        self._failed = False
+        self._file = open(path, "xb")
         try:
             self._writer = Writer(self._file, compression=CompressionType.ZSTD)
             self._writer.start(profile="", library=LIBRARY)
@@ -111,22 +114,27 @@ class Recorder:
     def record(self, key: str, payload: bytes, log_time_ns: int) -> None:
         """Record one message as received on ``key``, at simulation time ``log_time_ns`` (ns)."""
         with self._lock:
-            if self._closed:
-                raise RuntimeError("recorder is closed")
-            channel = self._channels.get(key)
-            if channel is None:
-                channel = self._open_channel(key)
-            channel.sequence += 1
-            self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
-            if channel.msg_type in (Truth, Status, Event):
-                self._visualise(channel, payload, log_time_ns)
-            if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
-                self._flush(log_time_ns)
+            if self._closed or self._failed:
+                raise RecorderError(f"{self._path}: the recorder is closed")
+            try:
+                channel = self._channels.get(key)
+                if channel is None:
+                    channel = self._open_channel(key)
+                channel.sequence += 1
+                self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
+                if channel.msg_type in (Truth, Status, Event):
+                    self._visualise(channel, payload, log_time_ns)
+                if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
+                    self._flush(log_time_ns)
+            except OSError as exc:
+                self._failed = True
+                raise RecorderError(f"cannot write the log {self._path}: {exc.strerror or exc}; "
+                                    f"it is readable up to t = {self._last_flush_ns / 1e9:.1f} s") from None
 
     def flush(self) -> None:
         """Write everything recorded so far to the file now (finishes the chunk in progress)."""
         with self._lock:
-            if not self._closed:
+            if not self._closed and not self._failed:
                 self._flush(self._last_flush_ns)
 
     def close(self) -> None:
@@ -136,9 +144,15 @@ class Recorder:
                 return
             self._closed = True
             try:
-                self._writer.finish()
+                if not self._failed:
+                    self._writer.finish()
+            except OSError:
+                pass  # the disk filled while finishing: the flushed prefix stays readable
             finally:
-                self._file.close()
+                try:
+                    self._file.close()
+                except OSError:
+                    pass
 
     def __enter__(self) -> "Recorder":
         return self

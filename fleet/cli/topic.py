@@ -1,8 +1,8 @@
 """``fleet topic list|echo|hz`` and ``fleet ps``: look at a live fleet, as ``ros2 topic`` / ``ros2 node``.
 
-Mounted by fleet/cli.py: ``app.add_typer(topic_app, name="topic")`` and ``app.command("ps")(ps)``.
-Every command joins the fleet's Zenoh network as a peer (or client) that connects to the launcher's
-port unless told otherwise. Nothing there → one line on stderr and exit 1.
+Mounted by :mod:`fleet.cli`: ``app.add_typer(topic_app, name="topic")`` and ``app.command("ps")(ps)``.
+Every command joins the fleet's Zenoh network as a client that connects to the launcher's port
+unless told otherwise. Nothing there → one line on stderr and exit 1; bad input → exit 2.
 """
 
 from __future__ import annotations
@@ -12,18 +12,17 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from enum import Enum
-from typing import Annotated, Any, NoReturn
+from typing import Annotated, Any
 
 import typer
 import zenoh
-from rich.console import Console
-from rich.table import Table
 
-from fleet import live
+from fleet.bus import check_key_expr
+from fleet.cli.common import FAILED, fail, run_id
+from fleet.net import live
+from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import parse_key
-from fleet.transport import ZenohSettings, open_session
 
-DEFAULT_CONNECT = "tcp/127.0.0.1:7447"  # the launcher's default listening port
 CONNECT_TIMEOUT_MS = 2000  # fail fast, rather than retry forever in the background
 
 
@@ -34,7 +33,7 @@ class Mode(str, Enum):
 
 Connect = Annotated[list[str] | None, typer.Option(
     "--connect", "-e", metavar="ENDPOINT",
-    help=f"Zenoh endpoint to connect to (repeatable). Default {DEFAULT_CONNECT} unless --listen is given.")]
+    help=f"Zenoh endpoint to connect to (repeatable). Default {DEFAULT_ENDPOINT} unless --listen is given.")]
 Listen = Annotated[list[str] | None, typer.Option(
     "--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")]
 ModeOpt = Annotated[Mode | None, typer.Option(
@@ -42,22 +41,18 @@ ModeOpt = Annotated[Mode | None, typer.Option(
                    "through the world's router; peer when only listening).")]
 Timeout = Annotated[float, typer.Option(
     "--timeout", min=0.1, metavar="S", help="Give up if nothing arrives within S seconds.")]
-Run = Annotated[str | None, typer.Option("--run", help="Only this run id (default: every run).")]
+Run = Annotated[str | None, typer.Option("--run", callback=lambda v: None if v is None else run_id(v),
+                                         help="Only this run id (default: every run).")]
 ZenohConfig = Annotated[Path | None, typer.Option(
     "--zenoh-config", metavar="FILE", exists=True, dir_okay=False,
     help="Zenoh JSON5 config (TLS, user/password, e.g. from `fleet secure`); its endpoints are used "
          "unless --connect/--listen are given.")]
 
 
-def _fail(message: str) -> NoReturn:
-    typer.echo(message, err=True)
-    raise typer.Exit(1)
-
-
 @contextmanager
 def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None,
              config: Path | None = None) -> Iterator[zenoh.Session]:
-    endpoints = tuple(connect or ([] if listen or config else [DEFAULT_CONNECT]))
+    endpoints = tuple(connect or ([] if listen or config else [DEFAULT_ENDPOINT]))
     if mode is None:
         mode = Mode.client if endpoints or config else Mode.peer
     settings = ZenohSettings(
@@ -71,18 +66,17 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
     except RuntimeError as exc:
         if "Unable to connect" in str(exc):
             where = ", ".join(endpoints) or f"the endpoints of {config}"
-            _fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)")
-        _fail(str(exc).split(" at /")[0])  # drop the Rust source location
+            fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)", FAILED)
+        fail(str(exc).split(" at /")[0], FAILED)  # drop the Rust source location
     with session:
         yield session
 
 
 def _key_expr(value: str) -> str:
     try:
-        zenoh.KeyExpr(value)
-    except zenoh.ZError as exc:
-        raise typer.BadParameter(str(exc).split(" at /")[0]) from None
-    return value
+        return check_key_expr(value)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from None
 
 
 topic_app = typer.Typer(
@@ -102,10 +96,13 @@ def list_(
 
     Publishers marked (inferred) are named from the key space: Zenoh carries no source by default.
     """
+    from rich.console import Console
+    from rich.table import Table
+
     with _session(connect, listen, mode, zenoh_config) as session:
         topics = live.list_topics(session, duration, run)
     if not topics:
-        _fail(f"no fleet messages on {live.subscription_scope(run)} within {duration:g} s")
+        fail(f"no fleet messages on {live.subscription_scope(run)} within {duration:g} s", FAILED)
     table = Table("key", "type", "count", "rate Hz", "bandwidth", "publishers", box=None)
     for t in topics:
         who = ", ".join(t.publishers)
@@ -145,7 +142,7 @@ def echo(
         except KeyboardInterrupt:  # the usual way to stop an echo
             return
     if n == 0:
-        _fail(f"no fleet messages on {key_expr} within {timeout:g} s")
+        fail(f"no fleet messages on {key_expr} within {timeout:g} s", FAILED)
 
 
 def _print_json(record: dict[str, Any]) -> None:
@@ -171,7 +168,7 @@ def hz(
         except KeyboardInterrupt:
             return
     if stats is None:
-        _fail(f"fewer than two messages on {key_expr} (none within {timeout:g} s)")
+        fail(f"fewer than two messages on {key_expr} (none within {timeout:g} s)", FAILED)
     _print_rate(stats)
 
 
@@ -191,11 +188,14 @@ def ps(
     Lag is the world's tick minus the vessel's latest status tick. Alive means its Zenoh
     liveliness token is present.
     """
+    from rich.console import Console
+    from rich.table import Table
+
     with _session(connect, listen, mode, zenoh_config) as session:
         view = live.live_fleet(session, run, timeout)
     if view.empty:
-        _fail(f"no fleet processes alive and no fleet messages on {live.subscription_scope(run)} "
-              f"within {timeout:g} s")
+        fail(f"no fleet processes alive and no fleet messages on {live.subscription_scope(run)} "
+             f"within {timeout:g} s", FAILED)
     table = Table("process", "run", "alive", "phase", "attempt", "tick", "lag", box=None)
     for r in view.runs:
         for p in ((r.world,) if r.world else ()) + r.vessels:

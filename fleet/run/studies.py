@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from fleet.inprocess import MemorySink, run_inprocess
+from fleet.logs.outcome import Summary, summarise
+from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import Scenario, parse_scenario
-from fleet.summary import Summary, summarise
 
 RANDOM_FORMATION = """
 name = "random-formation-{seed}"

@@ -1,7 +1,7 @@
-"""Zenoh session configuration: loopback peers by default, endpoints or a router when asked.
+"""Zenoh session configuration: the world's router on one loopback port, the others its clients.
 
-Local runs use a peer that listens on one loopback TCP port with multicast scouting off, so
-nothing leaks onto a network and no router is needed; the others connect to it.
+Local runs listen on one loopback TCP port with multicast scouting off, so nothing leaks onto a
+network and no external router is needed (docs/design.md, "Zenoh").
 """
 
 from __future__ import annotations
@@ -13,6 +13,10 @@ from dataclasses import dataclass, field
 import zenoh
 
 
+DEFAULT_PORT = 7447  # also the default of zenohd
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that is free now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -22,6 +26,23 @@ def free_port() -> int:
 
 def loopback_endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
+
+
+def port_is_free(port: int) -> bool:
+    """Whether a TCP port on 127.0.0.1 can be listened on now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def pick_endpoint(port: int | None) -> str:
+    """The given port, else the default one if it is free, else any free loopback port."""
+    if port is None:
+        port = DEFAULT_PORT if port_is_free(DEFAULT_PORT) else free_port()
+    return loopback_endpoint(port)
 
 
 @dataclass(frozen=True)

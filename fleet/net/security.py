@@ -100,8 +100,12 @@ def grants(scenario: Scenario, run: str) -> list[Grant]:
     for v in scenario.ids:
         u = vessel_user(v)
         out += [
-            Grant(u, "publish", ("ingress",), ("put",), (k.cmd(v), k.status(v), k.events)),
+            Grant(u, "publish", ("ingress",), ("put",), (k.cmd(v), k.status(v), k.vessel_events(v))),
             Grant(u, "alive", ("ingress",), ("liveliness_token",), (k.alive_usv(v),)),
+            # The agent lives as long as the world: it watches the world's liveliness token.
+            Grant(u, "watch-world", ("ingress",), ("declare_liveliness_subscriber", "liveliness_query"),
+                  (k.alive_world,)),
+            Grant(u, "world-alive", ("egress",), ("liveliness_token",), (k.alive_world,)),
             Grant(u, "subscribe", ("ingress",), ("declare_subscriber",), (k.obs(v), k.events)),
             Grant(u, "receive", ("egress",), ("put",), (k.obs(v), k.events)),
             # A client's declared publisher sends only once it has heard of a matching subscriber,

@@ -1,7 +1,7 @@
 """``fleet bag``: inspect, replay, plot and export recorded runs (like ``ros2 bag``).
 
 Mounted by :mod:`fleet.cli` as ``app.add_typer(bag_app, name="bag")``. Every failure is one line on
-stderr naming the cause, exit status 2.
+stderr naming the cause, exit status 2. Plotting imports matplotlib, only inside ``fleet bag plot``.
 """
 
 from __future__ import annotations
@@ -9,18 +9,15 @@ from __future__ import annotations
 import json
 import threading
 from pathlib import Path
-from typing import Annotated, NoReturn, Optional
+from typing import Annotated, Optional
 
 import typer
 import zenoh
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
 
 from fleet import logs
-from fleet.plot import plot_log
+from fleet.cli.common import INTERRUPTED, fail
+from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
-from fleet.transport import ZenohSettings, open_session
 
 bag_app = typer.Typer(
     help="Inspect, replay, plot and export recorded runs (MCAP logs written by the world).",
@@ -30,16 +27,11 @@ bag_app = typer.Typer(
 LogPath = Annotated[Path, typer.Argument(help="An MCAP log, e.g. runs/<run>.mcap.", show_default=False)]
 
 
-def _fail(message: str) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=2)
-
-
 def _checked(path: Path) -> logs.LogContents:
     try:
         return logs.read_log(path)
     except logs.LogError as exc:
-        _fail(str(exc))
+        fail(str(exc))
 
 
 @bag_app.command()
@@ -51,10 +43,13 @@ def info(
 
     A killed world's log is summarised up to its last complete message and marked truncated.
     """
+    from rich.console import Console
+    from rich.table import Table
+
     try:
         summary = logs.log_info(path)
     except logs.LogError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if as_json:
         typer.echo(json.dumps(summary.to_dict(), indent=2, default=str))
         return
@@ -142,23 +137,26 @@ def play(
 
     Multicast scouting is off: give --connect or --listen to reach the subscribers.
     """
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     if not rate >= 0:  # also NaN
-        _fail(f"--rate must be >= 0, got {rate}")
+        fail(f"--rate must be >= 0, got {rate}")
     if not start >= 0:
-        _fail(f"--start must be >= 0, got {start}")
+        fail(f"--start must be >= 0, got {start}")
     contents = _checked(path)
     try:
         total = len(logs.replayable(contents, start, topic))
     except logs.LogError as exc:
-        _fail(f"--topic: {exc}")
+        fail(f"--topic: {exc}")
     if total == 0:
-        _fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
+        fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
     if not connect and not listen:
         typer.echo("warning: no --connect or --listen endpoint: nothing outside this process can receive", err=True)
     try:
         session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
     except RuntimeError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     sent = 0
 
     def advance(done: int, per_pass: int) -> None:
@@ -178,7 +176,7 @@ def play(
                 logs.play(contents, session.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
     except KeyboardInterrupt:
         typer.echo(f"interrupted after {sent} messages", err=True)
-        raise typer.Exit(code=130) from None
+        raise typer.Exit(INTERRUPTED) from None
     typer.echo(f"replayed {sent} messages", err=True)
 
 
@@ -193,12 +191,14 @@ def plot(
         "--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
 ) -> None:
     """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
+    from fleet.logs.plot import plot_log
+
     try:
         written = plot_log(path, out or _default_out(path, "plots"))
     except logs.LogError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if not written:
-        _fail(f"{path}: no truth or status messages to plot")
+        fail(f"{path}: no truth or status messages to plot")
     for p in written:
         typer.echo(str(p))
 
@@ -213,8 +213,8 @@ def export(
     try:
         written = logs.export_csv(path, out or _default_out(path, "csv"))
     except logs.LogError as exc:
-        _fail(str(exc))
+        fail(str(exc))
     if not written:
-        _fail(f"{path}: no decodable message to export")
+        fail(f"{path}: no decodable message to export")
     for p in written:
         typer.echo(str(p))

@@ -21,11 +21,8 @@ import zenoh
 
 from fleet.protocol import Clock, Keys, ProtocolError, Status, decode, parse_alive_key, parse_key
 
-ALL_RUNS = "*"  # a run-id wildcard: Keys(ALL_RUNS).clock is the clock of every run
-
-
 def _keys(run: str | None) -> Keys:
-    return Keys(run or ALL_RUNS)
+    return Keys(run) if run else Keys.every_run()
 
 
 def subscription_scope(run: str | None) -> str:
@@ -347,7 +344,7 @@ def live_fleet(session: zenoh.Session, run: str | None = None, timeout_s: float 
     deadline = time.monotonic() + timeout_s
     with (
         session.declare_subscriber(keys.clock, remember),
-        session.declare_subscriber(keys.status(ALL_RUNS), remember),
+        session.declare_subscriber(keys.status("*"), remember),
         session.liveliness().declare_subscriber(keys.alive_all, token, history=True),
     ):
         for reply in session.liveliness().get(keys.alive_all, timeout=timeout_s):

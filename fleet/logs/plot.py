@@ -25,7 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from fleet.logs import LogContents, read_log
+from fleet.logs.reader import LogContents, read_log
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import Status, Truth
 from fleet.scenario import Scenario

@@ -7,17 +7,20 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
+from fleet.logs.outcome import Summary
 from fleet.scenario import Scenario
-from fleet.summary import Summary
 
 
 def _mm(v: float) -> str:
     return f"{v * 1e3:.1f}"
 
 
-def print_summary(console: Console, sc: Scenario, s: Summary, log: Path) -> None:
+def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_by: str = "world finished",
+                  log_state: str = "complete") -> None:
     console.print(f"[bold]{sc.name}[/bold] ({s.kind}), {s.duration:.1f} s simulated — "
                   f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}")
+    if ended_by != "world finished" or log_state != "complete":
+        console.print(f"[yellow]ended: {ended_by}; log {log_state}[/yellow]", highlight=False)
     if s.attempts:
         t = Table(title="Docking attempts (errors over the steady part of the line, after the first 5 s)")
         for col in ("vessel", "try", "start s", "|x| mm", "|y| mm", "|ψ| °", "port mm",
@@ -53,4 +56,4 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path) -> None
     extra = {k: v for k, v in s.events.items() if k in ("late_cmd", "bad_message", "vessel_lost")}
     if extra:
         console.print("[yellow]" + ", ".join(f"{k}: {v}" for k, v in extra.items()) + "[/yellow]")
-    console.print(f"log: {log}")
+    console.print(f"log: {log} ({log_state})", highlight=False)

@@ -1,10 +1,21 @@
-"""The run summary, computed from the recorded messages alone (pure: messages in, figures out).
+"""The outcome of a run, from its recorded messages alone (pure: messages in, figures out).
+
+This is the one model of what happened in a run: ``fleet run``'s summary, ``fleet bag info`` and the
+studies all read it. A new figure of a run belongs here.
 
 Per docking attempt: the largest |x|, |y|, |ψ| tracking errors (true pose minus the reference the
 agent tracked) over the steady part of the line — from 5 s after the attempt starts until the line's
 end enters the prediction horizon (duration − Np·T) — the distance from the port when the attempt
 ends (or at the latch), whether it was captured, and the median and p99 solve times. For formations:
 time to formation, the closest pair, near misses and collisions. For missions: a timeline of phases.
+Per vessel (:class:`VesselOutcome`): attempts started and failed, the first latch, abandoned, lost,
+collisions and near misses, from the events.
+
+Events count only from the process entitled to them (:func:`fleet.protocol.trusted_event`): a
+forged ``attempt_started`` on the world's key, or one vessel's event on another's key, is ignored.
+Event ``detail`` read here: ``latched`` — ``to`` the host, ``attempt`` the attempt number;
+``position_error`` its distance from the port; ``collision`` / ``near_miss`` — ``other`` the second
+vessel; ``run_finished`` — ``ok``. A log written by another tool may lack them: they are then unknown.
 """
 
 from __future__ import annotations
@@ -19,7 +30,7 @@ import numpy as np
 
 from fleet.geometry import Pose, docking_geometry
 from fleet.model import wrap_angle
-from fleet.protocol import Event, Status, Truth, decode, parse_key
+from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
 from fleet.scenario import Scenario
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
@@ -56,6 +67,23 @@ class VesselTimeline:
 
 
 @dataclass
+class VesselOutcome:
+    """What happened to one vessel, from the recorded events."""
+
+    vessel: str
+    attempts_started: int = 0
+    attempts_failed: int = 0
+    latched_to: str | None = None  # of the first latch
+    latched_attempt: int | None = None
+    latched_t: float | None = None  # s
+    latches: int = 0  # more than one when a fixed dock releases the vessel after each capture
+    docking_abandoned: bool = False
+    collisions: int = 0
+    near_misses: int = 0
+    lost: bool = False
+
+
+@dataclass
 class Summary:
     scenario: str
     kind: str
@@ -71,29 +99,31 @@ class Summary:
     bad_messages: int = 0
     timeline: list[VesselTimeline] = field(default_factory=list)
     events: dict[str, int] = field(default_factory=dict)
+    vessels: list[VesselOutcome] = field(default_factory=list)
+    mission_complete: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]]) -> Summary:
-    """Build the summary of a run from its (key, payload) messages."""
+def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: str | None = None) -> Summary:
+    """Build the summary of a run from its (key, payload) messages (only run ``run``'s, if given)."""
     truth: dict[str, dict[int, Truth]] = defaultdict(dict)
     status: dict[str, dict[int, Status]] = defaultdict(dict)
     events: list[Event] = []
     for key, payload in messages:
         info = parse_key(key)
-        if info is None:
+        if info is None or (run is not None and info.run != run):
             continue
         try:
             msg = decode(payload, info.msg_type)
-        except ValueError:
+        except ProtocolError:
             continue  # malformed messages are counted as bad_message events by the world
         if isinstance(msg, Truth):
             truth[info.vessel][msg.tick] = msg
         elif isinstance(msg, Status):
             status[info.vessel][msg.tick] = msg
-        elif isinstance(msg, Event):
+        elif isinstance(msg, Event) and trusted_event(info, msg):
             events.append(msg)
     dt = scenario.sim.dt_control
     last_tick = max((max(t) for t in truth.values() if t), default=0)
@@ -103,13 +133,61 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]]) -> Summ
     s = Summary(scenario=scenario.name, kind=scenario.kind, duration=last_tick * dt,
                 ok=_ok(scenario, events), events=dict(counts), near_misses=counts["near_miss"],
                 collisions=counts["collision"], late_cmds=counts["late_cmd"],
-                bad_messages=counts["bad_message"])
+                bad_messages=counts["bad_message"], vessels=vessel_outcomes(scenario.ids, events),
+                mission_complete=counts["mission_complete"] > 0)
     if scenario.kind != "dock":
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:
         s.attempts = _attempt_rows(scenario, truth, status, events)
         s.timeline = _timeline(scenario, status, events, last_tick * dt)
     return s
+
+
+def _detail_str(event: Event, name: str) -> str | None:
+    value = event.detail.get(name)
+    return value if isinstance(value, str) else None
+
+
+def vessel_outcomes(ids: Iterable[str], events: Iterable[Event]) -> list[VesselOutcome]:
+    """What happened to each vessel, from the run's trusted events (vessels named only by events
+    are added after ``ids``)."""
+    outcome = {v: VesselOutcome(v) for v in ids}
+
+    def of(vessel: str | None) -> VesselOutcome | None:
+        if vessel is None:
+            return None
+        if vessel not in outcome:
+            outcome[vessel] = VesselOutcome(vessel)
+        return outcome[vessel]
+
+    for ev in events:
+        o = of(ev.vessel)
+        if o is None:
+            continue
+        elif ev.kind == "attempt_started":
+            o.attempts_started += 1
+        elif ev.kind == "attempt_failed":
+            o.attempts_failed += 1
+        elif ev.kind == "latched":
+            o.latches += 1
+            if o.latched_t is not None:
+                continue
+            attempt = ev.detail.get("attempt")
+            o.latched_to = _detail_str(ev, "to")
+            o.latched_attempt = attempt if isinstance(attempt, int) else o.attempts_started or None
+            o.latched_t = ev.t
+        elif ev.kind == "docking_abandoned":
+            o.docking_abandoned = True
+        elif ev.kind == "vessel_lost":
+            o.lost = True
+        elif ev.kind in ("collision", "near_miss"):
+            other = of(_detail_str(ev, "other"))
+            for who in (o,) if other is None or other is o else (o, other):
+                if ev.kind == "collision":
+                    who.collisions += 1
+                else:
+                    who.near_misses += 1
+    return list(outcome.values())
 
 
 def _ok(sc: Scenario, events: list[Event]) -> bool:
@@ -184,8 +262,9 @@ def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[Atte
             end_tick = round(latch.t / dt) if latch is not None else sts[-1].tick
             tr_end = truth[v].get(end_tick)
             port = _port(sc, v, truth, end_tick)
-            if latch is not None:
-                port_err = float(latch.detail["position_error"])
+            latch_err = latch.detail.get("position_error") if latch is not None else None
+            if isinstance(latch_err, (int, float)):
+                port_err = float(latch_err)
             elif tr_end is not None and port is not None:
                 port_err = math.hypot(tr_end.state[0] - port.x, tr_end.state[1] - port.y)
             else:

@@ -1,33 +1,25 @@
 """``fleet secure``: Zenoh credentials and access control for a run on several hosts.
 
-Mounted by fleet/cli.py as ``app.command("secure")(secure)``. Writes the files of
-:func:`fleet.security.write_configs` and prints the command to run on each host. Every failure is
+Mounted by :mod:`fleet.cli` as ``app.command("secure")(secure)``. Writes the files of
+:func:`fleet.net.security.write_configs` and prints the command to run on each host. Every failure is
 one line on stderr, exit status 2.
 """
 
 from __future__ import annotations
 
-import re
 import shlex
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated
 
 import typer
 
-from fleet import security
+from fleet.cli.common import fail, run_id
+from fleet.net import security
 from fleet.scenario import ScenarioError, load_scenario
-
-RUN_ID = r"^[A-Za-z0-9._\-]+$"  # a run id is one chunk of the key space: no '/', '*', '$' or '?'
-
-
-def _fail(message: str) -> NoReturn:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code=2)
-
 
 def secure(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
-    run: Annotated[str, typer.Option("--run", help="Run id: the rules cover fleet/<run>/** only.")],
+    run: Annotated[str, typer.Option("--run", callback=run_id, help="Run id: the rules cover fleet/<run>/** only.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the files (created, mode 0700).")],
     endpoint: Annotated[str, typer.Option(
         "--endpoint", metavar="tcp/HOST:PORT",
@@ -44,13 +36,11 @@ def secure(
         sc = load_scenario(scenario)
         security.check_endpoint(endpoint)
     except (ScenarioError, ValueError) as exc:
-        _fail(str(exc))
-    if not re.match(RUN_ID, run):
-        _fail(f"--run {run!r}: use letters, digits, '-', '_' and '.' only")
+        fail(str(exc))
     try:
         paths = security.write_configs(sc, run, out, endpoint)
     except OSError as exc:  # FileExistsError included: nothing was written
-        _fail(str(exc))
+        fail(str(exc))
     q = shlex.quote
     typer.echo(f"wrote {len(paths)} files to {paths[security.USERS_FILE].parent} (mode 0600): "
                f"{', '.join(paths)}")

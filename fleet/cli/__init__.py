@@ -1,0 +1,239 @@
+"""The ``fleet`` command: run fleets, run one world or agent, inspect live topics, work with logs."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, Endpoints, SolverOpt, ZenohConfigOpt, fail, load,
+                              run_id, zenoh_config_file)
+from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
+
+app = typer.Typer(
+    help="Zenoh-distributed USV fleet emulator: PDE formation and iterative-learning docking.",
+    no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False)
+
+RunOpt = Annotated[str, typer.Option("--run", help="Run id: the <run> of the key space fleet/<run>/...")]
+
+
+def _console(stderr: bool = False):
+    """Tables are read in terminals and in logs: never narrower than the attempt table needs."""
+    from rich.console import Console
+
+    return Console(stderr=stderr, width=max(Console().width, 100))
+
+
+@app.command("scenarios")
+def scenarios() -> None:
+    """List the built-in scenarios."""
+    from rich.table import Table
+
+    from fleet.scenario import builtin_names, load_scenario
+
+    table = Table("name", "kind", "vessels", "description")
+    for name in builtin_names():
+        sc = load_scenario(name)
+        table.add_row(name, sc.kind, " ".join(sc.ids), sc.description.replace("\n", " "))
+    _console().print(table)
+
+
+@app.command("run")
+def run(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name (see `fleet scenarios`) or a TOML file.")] = "paper-mission",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+    runs_dir: Annotated[Path, typer.Option("--runs", help="Folder for the MCAP log.")] = Path("runs"),
+    port: Annotated[Optional[int], typer.Option(help=f"Loopback TCP port of the world's Zenoh router (default {DEFAULT_ENDPOINT.rsplit(':', 1)[1]}, or a free one if it is taken).")] = None,
+    solver: SolverOpt = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
+    run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
+    max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
+) -> None:
+    """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
+
+    Writes runs/<run>.mcap and prints the summary: what ended the run and whether the log is
+    complete. Exit status 0 when the scenario's goal is met (mission complete, docking captured,
+    formation reached), 1 otherwise, 2 on bad input, 130 when interrupted.
+    """
+    from fleet.logs import read_log
+    from fleet.logs.outcome import summarise
+    from fleet.net.transport import loopback_endpoint, pick_endpoint, port_is_free
+    from fleet.run import launch
+
+    sc, _ = load(scenario, solver)
+    if port is not None and not 0 < port < 65536:
+        fail(f"--port {port}: not a TCP port")
+    if port is not None and not port_is_free(port):
+        fail(f"--port {port}: another process is listening on 127.0.0.1:{port}")
+    cap = launch.vessel_cap() if max_vessels is None else max_vessels
+    if len(sc.ids) > cap:
+        fail(f"{sc.name} has {len(sc.ids)} vessels, more than the {cap} processes this machine can hold "
+             "(--max-vessels to change)")
+    rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
+    path = runs_dir / f"{rid}.mcap"
+    _check_log_folder(runs_dir, path)
+    endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
+    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver)
+    err = _console(stderr=True)
+    err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
+              highlight=False, soft_wrap=True)
+    outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
+    if not path.exists():
+        fail(f"{outcome.ended_by} and wrote no log", FAILED)
+    contents = read_log(path)
+    if not any(m.topic.endswith("/truth") for m in contents.messages):
+        fail(f"{outcome.ended_by} before the run started (log {path})", FAILED)
+    summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid)
+    log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
+    if as_json:
+        print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),
+                          "log_complete": not contents.truncated}, default=_json_default))
+    else:
+        from fleet.cli.report import print_summary
+
+        print_summary(_console(), sc, summary, path, outcome.ended_by, log_state)
+    if outcome.ended_by == "interrupted":
+        raise typer.Exit(INTERRUPTED)
+    raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)
+
+
+def _check_log_folder(runs_dir: Path, path: Path) -> None:
+    """The log can be written, before any process starts: the folder, writable, no such log yet."""
+    import os
+
+    try:
+        runs_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        fail(f"--runs {runs_dir}: cannot create the folder: {exc.strerror or exc}")
+    if not os.access(runs_dir, os.W_OK | os.X_OK):
+        fail(f"--runs {runs_dir}: the folder is not writable")
+    if path.exists():
+        fail(f"{path} exists: choose another --run or move the old log away")
+
+
+def _json_default(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(type(o).__name__)
+
+
+def _settings(connect: list[str] | None, listen: list[str] | None, mode: str, config: Path | None) -> ZenohSettings:
+    if mode not in ("peer", "client", "router"):
+        fail(f"--mode {mode!r}: expected peer, client or router")
+    return ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ()), mode=mode,
+                         config_file=zenoh_config_file(config))
+
+
+@app.command("world")
+def world_cmd(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
+    run_name: RunOpt = "manual",
+    out_path: Annotated[Optional[Path], typer.Option("--out", help="MCAP file to write (default runs/<run>.mcap); it must not exist.")] = None,
+    connect: Endpoints = None,
+    listen: Annotated[Optional[list[str]], typer.Option(help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT} unless --connect or --zenoh-config gives endpoints).")] = None,
+    mode: Annotated[str, typer.Option(help="Zenoh mode of this process: router, peer or client.")] = "router",
+    zenoh_config: ZenohConfigOpt = None,
+    solver: SolverOpt = None,
+    quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
+) -> None:
+    """Run the world process alone (for several hosts): waits for every agent, then runs.
+
+    Ctrl-C (or SIGTERM) stops it at any stage; a running world ends its run and closes its log.
+    """
+    from world.process import WorldError, main as world_main
+
+    run_id(run_name)
+    sc, text = load(scenario, solver)
+    default_listen = [DEFAULT_ENDPOINT] if not connect and zenoh_config is None else None
+    settings = _settings(connect, listen or default_listen, mode, zenoh_config)
+    path = out_path or Path("runs") / f"{run_name}.mcap"
+    if path.exists():
+        fail(f"{path} exists: choose another --run or --out")
+    err = _console(stderr=True)
+    try:
+        if quiet:
+            result = world_main(sc, text, run_name, path, settings)
+        else:
+            from rich.progress import Progress
+
+            with Progress(console=err, transient=True) as bar:
+                task = bar.add_task(f"world {run_name}", total=sc.sim.t_max)
+                result = world_main(sc, text, run_name, path, settings,
+                                    progress=lambda t, t_max: bar.update(task, completed=t))
+    except WorldError as exc:
+        fail(str(exc), FAILED)
+    if not quiet:
+        err.print(f"world {run_name}: {result.reason}, {result.ticks} ticks, t = {result.t:.1f} s, log {path}")
+    raise typer.Exit(INTERRUPTED if result.interrupted else 0)
+
+
+@app.command("agent")
+def agent_cmd(
+    scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
+    vessel: Annotated[str, typer.Argument(help="Vessel id in the scenario, e.g. A.")],
+    run_name: RunOpt = "manual",
+    connect: Annotated[Optional[list[str]], typer.Option(help=f"Zenoh endpoint of the world (repeatable; default {DEFAULT_ENDPOINT} unless --zenoh-config gives endpoints).")] = None,
+    listen: Endpoints = None,
+    mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",
+    zenoh_config: ZenohConfigOpt = None,
+    solver: SolverOpt = None,
+) -> None:
+    """Run one vessel agent alone (for several hosts), until the world ends the run or is gone.
+
+    It keeps trying to reach the world for sim.startup_timeout; Ctrl-C stops it at any stage.
+    """
+    from vessel_agent.process import AgentError, main as agent_main
+
+    run_id(run_name)
+    sc, _ = load(scenario, solver)
+    if vessel not in sc.ids:
+        fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
+    default_connect = [DEFAULT_ENDPOINT] if zenoh_config is None else None
+    settings = _settings(connect or default_connect, listen, mode, zenoh_config)
+    try:
+        code = agent_main(sc, run_name, vessel, settings)
+    except AgentError as exc:
+        fail(str(exc), FAILED)
+    raise typer.Exit(code)
+
+
+def _mount() -> None:
+    from fleet.cli.bag import bag_app
+    from fleet.cli.secure import secure
+    from fleet.cli.topic import ps, topic_app
+
+    app.add_typer(bag_app, name="bag", help="Work with MCAP logs: info, play, plot, export.")
+    app.add_typer(topic_app, name="topic", help="Inspect live Zenoh topics: list, echo, hz.")
+    app.command("ps")(ps)
+    app.command("secure")(secure)
+
+
+_mount()
+
+
+def main() -> None:
+    """Console entry point: usage errors are one line on stderr and exit 2."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.Abort:
+        sys.exit(INTERRUPTED)
+    except Exception as exc:
+        # Usage errors of the command-line parser carry format_message() and exit_code.
+        if not (hasattr(exc, "format_message") and hasattr(exc, "exit_code")):
+            raise
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help())
+            sys.exit(BAD_INPUT)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        print(f"error: {' '.join(exc.format_message().split())}{hint}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

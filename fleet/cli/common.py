@@ -1,0 +1,61 @@
+"""What every verb of the ``fleet`` command shares: the one error rule, scenario loading, run ids,
+and the option types. Bad input is one line on stderr and exit status 2 (:data:`BAD_INPUT`); a
+failure of the run itself is one line and exit status 1 (:data:`FAILED`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, NoReturn, Optional
+
+import typer
+
+from fleet.protocol import check_run_id
+from fleet.scenario import Scenario, ScenarioError, parse_scenario, scenario_source
+
+BAD_INPUT = 2
+FAILED = 1
+INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
+
+Endpoints = Annotated[Optional[list[str]], typer.Option(
+    help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable).")]
+SolverOpt = Annotated[Optional[str], typer.Option(
+    help="Override controller.solver: 'ipopt' (the paper's) or 'sqp'.")]
+ZenohConfigOpt = Annotated[Optional[Path], typer.Option(
+    "--zenoh-config", metavar="FILE",
+    help="Zenoh JSON5 config (TLS, user/password, access control, e.g. from `fleet secure`); its "
+         "endpoints are used unless --connect/--listen are given.")]
+
+
+def fail(message: str, code: int = BAD_INPUT) -> NoReturn:
+    """Print ``error: <message>`` as one line on stderr and exit with ``code``."""
+    print(f"error: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+    raise typer.Exit(code)
+
+
+def run_id(value: str, option: str = "--run") -> str:
+    """A run id checked by the contract's rule (:func:`fleet.protocol.check_run_id`)."""
+    try:
+        return check_run_id(value)
+    except ValueError as exc:
+        fail(f"{option}: {exc}")
+
+
+def load(ref: str, solver: str | None = None) -> tuple[Scenario, str]:
+    """(scenario, its TOML text) of a built-in name or a file, with ``--solver`` applied."""
+    try:
+        text, source = scenario_source(ref)
+        sc = parse_scenario(text, source)
+    except ScenarioError as exc:
+        fail(str(exc))
+    if solver is not None:
+        if solver not in ("ipopt", "sqp"):
+            fail(f"--solver {solver!r}: expected 'ipopt' or 'sqp'")
+        sc = sc.model_copy(update={"controller": sc.controller.model_copy(update={"solver": solver})})
+    return sc, text
+
+
+def zenoh_config_file(path: Path | None) -> str | None:
+    if path is not None and not path.is_file():
+        fail(f"--zenoh-config {path}: no such file")
+    return str(path) if path is not None else None

@@ -1,0 +1,89 @@
+"""``fleet bag info``: what a log holds and what happened in it.
+
+The per-vessel outcome and the event counts come from :mod:`fleet.logs.outcome`, the same code as
+``fleet run``'s summary.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from fleet.logs.outcome import VesselOutcome, summarise, vessel_outcomes
+from fleet.logs.reader import ChannelInfo, read_log
+from fleet.protocol import Event, parse_key, trusted_event
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """Summary of a log (``fleet bag info``)."""
+
+    path: Path
+    run: str | None
+    scenario_name: str | None
+    start_s: float | None
+    end_s: float | None
+    message_count: int
+    channels: list[ChannelInfo]
+    vessels: list[VesselOutcome]
+    event_counts: dict[str, int]  # trusted events only (fleet.logs.outcome)
+    mission_complete: bool
+    truncated: bool
+    truncation_note: str | None  # what truncation means for this log
+
+    @property
+    def duration_s(self) -> float:
+        if self.start_s is None or self.end_s is None:
+            return 0.0
+        return round(self.end_s - self.start_s, 9)  # ns resolution
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path), "run": self.run, "scenario": self.scenario_name,
+            "start_s": self.start_s, "end_s": self.end_s, "duration_s": self.duration_s,
+            "messages": self.message_count,
+            "channels": [asdict(c) for c in self.channels],
+            "vessels": [asdict(v) for v in self.vessels],
+            "events": self.event_counts, "mission_complete": self.mission_complete,
+            "truncated": self.truncated, "truncation_note": self.truncation_note,
+        }
+
+
+def log_info(path: Path | str) -> LogInfo:
+    """Summarise a log: run, scenario, time span, channels, per-vessel outcome, truncation."""
+    contents = read_log(path)
+    meta = contents.scenario_metadata or {}
+    scenario = contents.scenario()
+    times = [m.log_time_ns for m in contents.messages]
+    wire = [(m.topic, m.data) for m in contents.messages if m.message_encoding == "msgpack"]
+    if scenario is not None:
+        summary = summarise(scenario, wire, meta.get("run"))
+        vessels, kinds, mission_complete = summary.vessels, summary.events, summary.mission_complete
+    else:  # no usable scenario record: the events alone
+        events = [ev for rec, info, ev in contents.decoded(Event) if trusted_event(info, ev)]
+        ids = list(dict.fromkeys(i.vessel for i in map(parse_key, (k for k, _ in wire)) if i and i.vessel))
+        vessels, kinds = vessel_outcomes(ids, events), dict(Counter(ev.kind for ev in events))
+        mission_complete = "mission_complete" in kinds
+    note = None
+    if contents.truncated:
+        if contents.last_complete_ns is None:
+            note = f"no complete message; {contents.damage}"
+        else:
+            note = (f"last complete message at t = {contents.last_complete_ns / 1e9:.3f} s; anything after it "
+                    f"was lost ({contents.damage})")
+    return LogInfo(
+        path=contents.path,
+        run=meta.get("run"),
+        scenario_name=meta.get("name"),
+        start_s=min(times) / 1e9 if times else None,
+        end_s=max(times) / 1e9 if times else None,
+        message_count=len(contents.messages),
+        channels=contents.channels,
+        vessels=vessels,
+        event_counts=dict(kinds),
+        mission_complete=mission_complete,
+        truncated=contents.truncated,
+        truncation_note=note,
+    )

@@ -1,0 +1,188 @@
+"""Reading recorded runs (docs/design.md, "Recording").
+
+Logs are read with the mcap stream reader, front to back, so a log whose world was killed — no
+summary, maybe half a chunk at the end — still yields every complete message; it is then reported
+``truncated`` with the log time of its last complete message. Nothing here prints.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import zstandard
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Footer, Message as McapMessage, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, StreamReader
+
+from fleet.protocol import SCENARIO_METADATA, KeyInfo, Message, ProtocolError, decode, parse_key
+from fleet.scenario import Scenario, ScenarioError, parse_scenario
+
+_MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
+
+
+class LogError(ValueError):
+    """A file that cannot be read as a log; the message is one line naming the cause."""
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One message record, with its channel's topic, encoding and schema name."""
+
+    topic: str
+    message_encoding: str
+    schema_name: str  # "" for a schema-less channel
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+    @property
+    def log_time_s(self) -> float:
+        return self.log_time_ns / 1e9
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    topic: str
+    message_encoding: str
+    schema_name: str
+    count: int
+
+
+@dataclass(frozen=True)
+class LogContents:
+    """Everything readable from a log, in file order."""
+
+    path: Path
+    metadata: dict[str, dict[str, str]]
+    channels: list[ChannelInfo]
+    schemas: dict[str, tuple[str, bytes]]  # name → (encoding, data)
+    messages: list[RecordedMessage]
+    truncated: bool  # the file ends before its footer (a killed world) or is damaged there
+    damage: str | None  # what stopped the reading, when truncated
+    last_complete_ns: int | None  # log time of the last complete message
+
+    @property
+    def scenario_metadata(self) -> dict[str, str] | None:
+        return self.metadata.get(SCENARIO_METADATA)
+
+    def scenario(self) -> Scenario | None:
+        """The recorded scenario, or None if absent or no longer valid."""
+        meta = self.scenario_metadata
+        if meta is None or "toml" not in meta:
+            return None
+        try:
+            return parse_scenario(meta["toml"], "recorded scenario")
+        except ScenarioError:
+            return None
+
+    def decoded(self, msg_type: type[Message]) -> Iterator[tuple[RecordedMessage, KeyInfo, Message]]:
+        """Messages of one type on key-space channels, strictly decoded; invalid payloads are skipped."""
+        for rec in self.messages:
+            if rec.message_encoding != "msgpack":
+                continue
+            info = parse_key(rec.topic)
+            if info is None or info.msg_type is not msg_type:
+                continue
+            try:
+                yield rec, info, decode(rec.data, msg_type)
+            except ProtocolError:
+                continue
+
+
+class _ExactReads:
+    """File wrapper whose short read raises EndOfFile, so truncation surfaces as one error type."""
+
+    def __init__(self, raw: Any) -> None:
+        self._raw = raw
+
+    def read(self, n: int) -> bytes:
+        data = self._raw.read(n)
+        if len(data) < n:
+            raise EndOfFile()
+        return data
+
+
+def _open_checked(path: Path) -> Any:
+    if not path.exists():
+        raise LogError(f"{path}: no such file")
+    if not path.is_file():
+        raise LogError(f"{path}: not a file")
+    try:
+        f = open(path, "rb")
+    except OSError as exc:
+        raise LogError(f"{path}: cannot open: {exc.strerror}") from None
+    head = f.read(MAGIC_SIZE)
+    if head != _MAGIC[: len(head)]:
+        f.close()
+        raise LogError(f"{path}: not an MCAP file (bad magic)")
+    f.seek(0)
+    return f
+
+
+def read_log(path: Path | str) -> LogContents:
+    """Read every complete record of a log, tolerating a truncated end.
+
+    Raises
+    ------
+    LogError
+        The file is missing, unreadable or not an MCAP file.
+    """
+    path = Path(path)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    messages: list[RecordedMessage] = []
+    counts: Counter[int] = Counter()
+    damage: str | None = None
+    finished = False
+    with _open_checked(path) as f:
+        reader = StreamReader(_ExactReads(f), validate_crcs=True, record_size_limit=2**31)
+        try:
+            for record in reader.records:
+                if isinstance(record, McapMessage):
+                    ch = channels.get(record.channel_id)
+                    if ch is None:
+                        damage = f"a message on channel {record.channel_id}, which was never declared"
+                        break
+                    schema = schemas.get(ch.schema_id)
+                    messages.append(RecordedMessage(
+                        ch.topic, ch.message_encoding, schema.name if schema else "", record.log_time,
+                        record.publish_time, record.sequence, record.data))
+                    counts[ch.id] += 1
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    finished = True
+        except EndOfFile:
+            damage = "the file ends in the middle of a record (the writer did not finish)"
+        except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
+            if not messages and not channels and not metadata:
+                raise LogError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+            damage = f"damaged data after the last complete record ({type(exc).__name__}: {exc})"
+    if damage is None and not finished:
+        damage = "the file ends without a footer"
+    by_id = sorted(channels.values(), key=lambda c: c.id)
+    channel_infos = [
+        ChannelInfo(c.topic, c.message_encoding, schemas[c.schema_id].name if c.schema_id in schemas else "",
+                    counts[c.id])
+        for c in by_id
+    ]
+    return LogContents(
+        path=path,
+        metadata=metadata,
+        channels=channel_infos,
+        schemas={s.name: (s.encoding, s.data) for s in schemas.values()},
+        messages=messages,
+        truncated=damage is not None,
+        damage=damage,
+        last_complete_ns=max((m.log_time_ns for m in messages), default=None),
+    )

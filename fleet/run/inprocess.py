@@ -1,0 +1,36 @@
+"""The whole fleet in one process over :class:`fleet.bus.MemoryBus`: the same shells, no network.
+
+The deterministic baseline a multi-process run is compared against (bit for bit), and the runner of
+tests and studies. Each node takes its own bus session, as each process opens its own Zenoh session.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from fleet.bus import MemoryBus
+from fleet.scenario import Scenario
+from vessel_agent.node import AgentNode
+from world.node import AllPresent, RunResult, Sink, WorldNode
+
+
+class MemorySink:
+    """Keeps every message as (key, payload, log_time_ns), in the order the world logged them."""
+
+    def __init__(self) -> None:
+        self.messages: list[tuple[str, bytes, int]] = []
+
+    def record(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        self.messages.append((key, payload, log_time_ns))
+
+
+def run_inprocess(scenario: Scenario, run: str = "local", sink: Sink | None = None,
+                  progress: Callable[[float, float], None] | None = None) -> RunResult:
+    bus = MemoryBus()
+    world = WorldNode(bus.session(), scenario, run, AllPresent(set(scenario.ids)), sink)
+    agents = [AgentNode(bus.session(), scenario, run, v, synchronous=True) for v in scenario.ids]
+    result = world.run(progress)
+    unfinished = [a.vessel for a in agents if not a.finished.is_set()]
+    if unfinished:
+        raise RuntimeError(f"agents {', '.join(unfinished)} did not see the end of the run")
+    return result

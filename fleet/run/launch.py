@@ -1,0 +1,213 @@
+"""``fleet run``: start the world and one agent process per vessel over Zenoh, supervise, summarise.
+
+The world opens a Zenoh router session listening on one loopback port (multicast scouting off, no
+external router needed); every agent and the launcher connect to it. The launcher owns its children
+(docs/design.md, "Lifecycle"):
+
+- each child dies with the launcher, however the launcher dies (Linux parent-death signal);
+- SIGINT, SIGTERM or SIGHUP to the launcher stop the world, which ends the run after the tick in
+  progress and closes its log; the agents follow the world's liveliness; stopping is parallel;
+- a crashed agent's vessel drifts and the run goes on (the world reports it ``vessel_lost``).
+"""
+
+from __future__ import annotations
+
+import secrets
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+from fleet.net.shell import die_with_parent
+from fleet.net.transport import ZenohSettings, open_session
+from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
+from fleet.scenario import Scenario
+
+STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a stop request
+KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
+WATCH_CONNECT_S = 30.0  # s for the launcher to reach the world's router
+POLL_S = 0.1  # s between looks at the children (and progress refreshes)
+MEMORY_PER_VESSEL_MB = 150  # resident memory of one agent process, measured with some margin
+
+
+def run_id(scenario: Scenario) -> str:
+    """A run id unique to this run: the scenario, the UTC time to the millisecond, a random suffix."""
+    now = datetime.now(timezone.utc)
+    return f"{scenario.name}-{now.strftime('%Y%m%d-%H%M%S')}-{now.microsecond // 1000:03d}-{secrets.token_hex(4)}"
+
+
+def vessel_cap() -> int:
+    """How many agent processes this machine can hold: available memory / memory per agent."""
+    try:
+        with open("/proc/meminfo") as f:
+            info = {line.split(":")[0]: int(line.split()[1]) for line in f}
+        available_mb = info["MemAvailable"] // 1024
+    except (OSError, KeyError, ValueError):
+        return 64
+    return max(1, available_mb // MEMORY_PER_VESSEL_MB)
+
+
+@dataclass(frozen=True)
+class Launch:
+    scenario_ref: str  # built-in name or path, as the processes load it
+    scenario: Scenario
+    run: str
+    out: Path
+    endpoint: str
+    solver: str | None = None
+
+
+@dataclass
+class Outcome:
+    """How the processes of a run ended."""
+
+    world_code: int | None  # None: the world never exited by itself (it was killed)
+    ended_by: str  # "world finished", "world exited with status N", "world killed by SIGKILL", "interrupted"
+    crashed_agents: dict[str, int] = field(default_factory=dict)  # vessel → exit status
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "fleet", *args]
+
+
+class Fleet:
+    """The child processes of one run."""
+
+    def __init__(self, launch: Launch) -> None:
+        self.launch = launch
+        common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
+        self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
+                                      "--listen", launch.endpoint, "--quiet"))
+        self.agents = {v: self._spawn(_cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint))
+                       for v in launch.scenario.ids}
+
+    @staticmethod
+    def _spawn(args: list[str]) -> subprocess.Popen:
+        return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL)
+
+    def processes(self) -> list[subprocess.Popen]:
+        return [self.world, *self.agents.values()]
+
+    def stop(self) -> None:
+        """Ask the world to end the run (it closes its log), then everything else; in parallel."""
+        if self.world.poll() is None:
+            self.world.send_signal(signal.SIGINT)
+        _wait_all([self.world], STOP_GRACE_S)
+        live = [p for p in self.processes() if p.poll() is None]
+        for p in live:
+            p.terminate()
+        _wait_all(live, KILL_GRACE_S)
+        for p in live:
+            if p.poll() is None:
+                p.kill()
+        _wait_all(live, KILL_GRACE_S)
+
+
+def _wait_all(procs: list[subprocess.Popen], timeout_s: float) -> None:
+    """Wait for all of ``procs`` to exit, up to ``timeout_s`` in total (not per process)."""
+    deadline = time.monotonic() + timeout_s
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+
+
+class Watcher:
+    """Follows the run's clock and events from the launcher's own Zenoh session."""
+
+    def __init__(self, launch: Launch) -> None:
+        self.t = 0.0
+        self.last_event = ""
+        self.lock = threading.Lock()
+        self.keys = Keys(launch.run)
+        self.settings = ZenohSettings(connect=(launch.endpoint,), mode="client",
+                                      extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"})
+
+    def on_clock(self, sample) -> None:
+        try:
+            self.t = decode(sample.payload.to_bytes(), Clock).t
+        except ProtocolError:
+            pass
+
+    def on_event(self, sample) -> None:
+        try:
+            ev = decode(sample.payload.to_bytes(), Event)
+        except ProtocolError:
+            return
+        if ev.kind not in ("near_miss", "late_cmd", "bad_message"):
+            with self.lock:
+                self.last_event = f"{ev.t:6.1f} s  {ev.kind}" + (f" {ev.vessel}" if ev.vessel else "")
+
+
+def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -> Outcome:
+    """Start the fleet, show progress until the world exits, and leave no process behind."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    fleet = Fleet(launch)
+    outcome = Outcome(None, "world finished")
+    watcher = Watcher(launch)
+    session = None
+    subs = []
+    try:
+        t_max = launch.scenario.sim.t_max
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]:7.1f} s sim"),
+                      TimeElapsedColumn(), TextColumn("{task.fields[event]}"), console=Console(stderr=True),
+                      disable=not show_progress, transient=True) as bar:
+            task = bar.add_task(launch.scenario.name, total=t_max, t=0.0, event="")
+            connect_deadline = time.monotonic() + WATCH_CONNECT_S
+            while fleet.world.poll() is None and not stop.is_set():
+                if session is None and time.monotonic() < connect_deadline:
+                    session = _try_connect(watcher.settings)
+                    if session is not None:
+                        subs = [session.declare_subscriber(watcher.keys.clock, watcher.on_clock),
+                                session.declare_subscriber(watcher.keys.events, watcher.on_event)]
+                with watcher.lock:
+                    bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
+                _look_after_agents(fleet, outcome, say)
+                stop.wait(POLL_S)
+        if stop.is_set():
+            outcome.ended_by = "interrupted"
+            say("interrupted: stopping the world and the agents …")
+    finally:
+        for s in subs:
+            s.undeclare()
+        if session is not None:
+            session.close()
+        fleet.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    code = fleet.world.returncode
+    outcome.world_code = code
+    if outcome.ended_by != "interrupted":
+        if code is not None and code < 0:
+            outcome.ended_by = f"world killed by {signal.Signals(-code).name}"
+        elif code not in (0, None):
+            outcome.ended_by = f"world exited with status {code}"
+    return outcome
+
+
+def _try_connect(settings: ZenohSettings):
+    try:
+        return open_session(settings)
+    except RuntimeError:
+        return None  # the router is still starting: try again at the next look
+
+
+def _look_after_agents(fleet: Fleet, outcome: Outcome, say: Callable[[str], None]) -> None:
+    """A crashed agent's vessel drifts (the world reports it lost) and the run goes on."""
+    if fleet.world.poll() is not None:
+        return  # the agents follow a world that has gone: not a crash of theirs
+    for v, proc in fleet.agents.items():
+        code = proc.poll()
+        if code not in (None, 0) and v not in outcome.crashed_agents:
+            outcome.crashed_agents[v] = code
+            say(f"agent {v} exited with status {code}: its vessel drifts, the run goes on")

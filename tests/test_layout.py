@@ -1,0 +1,47 @@
+"""The layout's import rule (docs/design.md, "Layout"), checked in fresh interpreters.
+
+The root of ``fleet/`` is the contract: importing it must not pull in Zenoh, plotting, the world or
+the vessel agent. The processes of a fleet must not import plotting or the CLI's tables.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+pytestmark = pytest.mark.slow  # each check starts a fresh interpreter
+
+CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.bus"]
+FORBIDDEN_IN_CONTRACT = ["zenoh", "matplotlib", "world", "vessel_agent", "casadi", "mcap", "rich", "typer"]
+
+
+def _imported_after(modules: list[str], watched: list[str]) -> list[str]:
+    code = (f"import sys, importlib\nfor m in {modules!r}: importlib.import_module(m)\n"
+            f"print(' '.join(w for w in {watched!r} if w in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.split()
+
+
+def test_the_contract_imports_nothing_but_itself():
+    assert _imported_after(CONTRACT, FORBIDDEN_IN_CONTRACT) == []
+
+
+def test_the_contract_scenarios_load_without_the_rest():
+    assert _imported_after(["fleet.scenario"], FORBIDDEN_IN_CONTRACT) == []
+
+
+@pytest.mark.parametrize("process", [
+    # what `fleet agent` imports on its way to running one vessel
+    ["fleet.cli", "vessel_agent.process"],
+    # what `fleet world` imports
+    ["fleet.cli", "world.process"],
+])
+def test_fleet_processes_import_no_plotting_and_no_tables(process):
+    assert _imported_after(process, ["matplotlib", "rich.table", "fleet.logs.plot"]) == []
+
+
+def test_the_log_readers_do_not_need_zenoh():
+    assert _imported_after(["fleet.logs", "fleet.logs.outcome"], ["zenoh", "world", "vessel_agent"]) == []

@@ -1,0 +1,77 @@
+"""The vessel agent process: Zenoh session, liveliness and signals around :class:`AgentNode`.
+
+The agent lives as long as its world: it connects (retrying while the world's router starts), waits
+for the world's liveliness token, runs, and exits when the world announces the end of the run or
+when the world's token disappears (the world died: within about a second, when the router's link
+drops). SIGINT, SIGTERM and SIGHUP stop it at every stage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+
+from fleet.net.presence import WORLD, ZenohPresence
+from fleet.net.shell import stop_on_signals
+from fleet.net.transport import ZenohSettings, open_session
+from fleet.net.zenoh_bus import ZenohBus
+from fleet.protocol import Keys
+from fleet.scenario import Scenario
+from vessel_agent.node import AgentNode
+
+CONNECT_ATTEMPT_MS = 1000  # one connection attempt; the agent retries until the start-up timeout
+RETRY_S = 0.1  # s between attempts (interruptible)
+
+
+class AgentError(RuntimeError):
+    """The agent could not run to the end of the run; the message is one line."""
+
+
+def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
+    """A session to the world's router, retried until ``timeout_s`` (None if stopped first)."""
+    attempt = dataclasses.replace(settings, extra={**settings.extra, "connect/timeout_ms": str(CONNECT_ATTEMPT_MS),
+                                                   "connect/exit_on_failure": "true"})
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        try:
+            return open_session(attempt)
+        except RuntimeError as exc:
+            if time.monotonic() >= deadline:
+                raise AgentError(f"{exc} (for {timeout_s:g} s)") from None
+            stop.wait(RETRY_S)
+    return None
+
+
+def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings) -> int:
+    """Run one agent over Zenoh until the run ends; 0 when it ended normally or was stopped."""
+    keys = Keys(run)
+    stop = threading.Event()
+    stop_on_signals(stop)
+    timeout = scenario.sim.startup_timeout
+    session = _connect(settings, timeout, stop) if settings.connect else open_session(settings)
+    if session is None:
+        return 0
+    world_lost = threading.Event()
+    with session, ZenohPresence(session, keys, watch=WORLD) as presence, ZenohBus(session) as bus:
+        node = AgentNode(bus, scenario, run, vessel)
+        token = session.liveliness().declare_token(keys.alive_usv(vessel))
+        try:
+            if not presence.wait_for({WORLD}, timeout, stop):
+                if stop.is_set():
+                    return 0
+                raise AgentError(f"no world of run {run!r} alive after {timeout:g} s")
+
+            def watch_world() -> None:
+                if presence.wait_gone(WORLD, None, stop):
+                    world_lost.set()
+                    stop.set()
+                    node.wake()
+
+            threading.Thread(target=watch_world, name="watch-world", daemon=True).start()
+            node.spin(stop)
+        finally:
+            token.undeclare()
+    if world_lost.is_set() and not node.finished.is_set():
+        raise AgentError(f"the world of run {run!r} is gone (its liveliness token vanished)")
+    return 0
