@@ -12,6 +12,7 @@ from vessel_agent.docking import (
     Observed,
     Segment,
     mark_formed,
+    readiness,
     segment_at_speed,
     start_state,
     step_docking,
@@ -172,3 +173,49 @@ def test_segment_at_speed(start, end, speed, duration):
     seg = segment_at_speed(start, end, speed)
     np.testing.assert_allclose(seg.duration, duration, rtol=1e-12)
     np.testing.assert_allclose(seg.at(seg.duration), [end.x, end.y, end.psi], atol=1e-12)
+
+
+# -- readiness: what the radio announcements tell a docking vessel ------------------------------
+
+FLEET = ["A", "B", "C", "D"]
+
+
+@pytest.mark.parametrize("phase, was_formed, announced, formed", [
+    ("formed", False, {"A": "formed", "B": "formed", "D": "formed"}, True),
+    ("formed", False, {"A": "formed", "B": "forming", "D": "formed"}, False),  # B not in its slot yet
+    ("formed", False, {"A": "formed", "D": "formed"}, False),  # B never heard
+    ("forming", False, {"A": "formed", "B": "formed", "D": "formed"}, False),  # not in our own slot
+    ("approach", True, {"A": "forming"}, True),  # once formed, the line stays formed
+    ("formed", False, {"A": "docking", "B": "docked", "D": "formed"}, True),  # past forming counts
+])
+def test_readiness_line_formed(phase, was_formed, announced, formed):
+    r = readiness("C", phase, was_formed, announced, FLEET, "D", host_is_anchor=True, fixed_dock=False)
+    assert r.line_formed is formed
+
+
+@pytest.mark.parametrize("host_phase, anchor, ready, abandoned", [
+    ("formed", True, True, False),  # the anchor holds station
+    ("formed", False, False, False),  # a host that docks itself must dock first
+    ("docked", False, True, False),
+    ("docking", False, False, False),
+    (None, True, False, False),  # the host never heard from
+    ("abandoned", False, False, True),
+])
+def test_readiness_host(host_phase, anchor, ready, abandoned):
+    announced = {} if host_phase is None else {"B": host_phase}
+    r = readiness("A", "formed", True, announced, FLEET, "B", host_is_anchor=anchor, fixed_dock=False)
+    assert (r.host_ready, r.host_abandoned) == (ready, abandoned)
+
+
+def test_readiness_of_a_fixed_dock_needs_nobody():
+    r = readiness("A", "docking", False, {}, ["A"], None, host_is_anchor=False, fixed_dock=True)
+    assert r.host_ready and not r.host_abandoned and r.line_formed  # a fleet of one is formed once out of forming
+
+
+def test_rules_from_the_scenario_scale_the_hold_times_with_the_control_period():
+    from fleet.scenario import load_scenario
+
+    d = load_scenario("paper-mission").docking
+    rules = DockingRules.from_config(d, 0.2)
+    assert (rules.attempt_ticks, rules.min_hold_ticks, rules.max_hold_ticks) == (225, 10, 150)
+    assert DockingRules.from_config(d, 0.1).max_hold_ticks == 300  # the same 30 s

@@ -89,7 +89,8 @@ def test_fleet_secure_writes_private_files_that_allow_each_vessel_only_its_own_k
     (policy_a,) = [p for p in acl["policies"] if p["subjects"] == ["vessel-A"]]
     puts = {k for r in policy_a["rules"] if "put" in rules[r]["messages"] and rules[r]["flows"] == ["ingress"]
             for k in rules[r]["key_exprs"]}
-    assert puts == {"fleet/demo/usv/A/cmd", "fleet/demo/usv/A/status", "fleet/demo/events"}
+    # only the world speaks on fleet/<run>/events: a vessel reports on its own events key
+    assert puts == {"fleet/demo/usv/A/cmd", "fleet/demo/usv/A/status", "fleet/demo/usv/A/events"}
     assert "--listen" not in commands["world"]  # the router's endpoint comes from its file
     assert json.loads((conf / "world.json5").read_text())["listen"]["endpoints"] == ["tcp/127.0.0.1:7447"]
     assert set(commands) == {"world", "A", "B", "C", "D"}

@@ -56,9 +56,8 @@ class AgentNode:
             ev = decode(payload, Event)
         except Exception:
             return  # the world counts malformed events; an agent only needs run_finished
-        if ev.kind == "run_finished":
+        if ev.kind == "run_finished":  # informative: the process ends when the world's token goes
             self.finished.set()
-            self._obs.put(STOP)
 
     def _put_event(self, ev: Event) -> None:
         self.bus.put(self.keys.vessel_events(self.vessel), encode(ev))
@@ -72,8 +71,11 @@ class AgentNode:
         self.bus.put(k.cmd(self.vessel), encode(out.cmd))
 
     def spin(self, stop: threading.Event) -> None:
-        """Process observations until the run finishes or ``stop`` is set; always the newest one."""
-        while not stop.is_set() and not self.finished.is_set():
+        """Process observations until ``stop`` is set (and :meth:`wake` called); always the newest one.
+
+        A ``run_finished`` event does not end the loop: anyone could put one; the world's
+        liveliness cannot be forged that way."""
+        while not stop.is_set():
             try:
                 item = self._obs.get(timeout=POLL_S)
             except queue.Empty:

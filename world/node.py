@@ -69,16 +69,17 @@ _REMOTE_TYPES: tuple[type[Message], ...] = (Cmd, Status, Event)
 class WorldNode:
     """Runs a scenario's world over a bus; :meth:`run` returns when the run is over.
 
-    ``clock`` and ``sleep`` (wall time, s) pace realtime mode and bound the lockstep wait; tests may
-    replace them.
+    ``clock``, ``sleep`` and ``wait`` (wall time, s) pace realtime mode and bound the lockstep wait
+    for commands (``wait(condition, s)`` waits on the held condition); tests may replace them.
     """
 
     def __init__(self, bus: Bus, scenario: Scenario, run: str, presence: Presence,
                  sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 wait: Callable[[threading.Condition, float], object] = threading.Condition.wait) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario)
-        self._clock, self._sleep = clock, sleep
+        self._clock, self._sleep, self._wait = clock, sleep, wait
         self._dt_ns = round(scenario.sim.dt_control * NS_PER_S)
         self._ids = set(scenario.ids)
         self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
@@ -108,8 +109,8 @@ class WorldNode:
         info = parse_key(key)
         if info is None:
             return "not a key of the fleet's key space"
-        if info.msg_type not in _REMOTE_TYPES:
-            return f"only the world publishes {info.msg_type.msg_name}"
+        if info.msg_type not in _REMOTE_TYPES or (info.msg_type is Event and info.vessel is None):
+            return f"only the world publishes on {key}"
         if info.vessel is not None and info.vessel not in self._ids:
             return f"no vessel {info.vessel!r} in this run"
         try:
@@ -189,7 +190,7 @@ class WorldNode:
                 remaining = deadline - self._clock()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
                     break
-                self._cond.wait(timeout=min(remaining, PRESENCE_POLL_S))
+                self._wait(self._cond, min(remaining, PRESENCE_POLL_S))
             cmds = {v: self._answer(v, tick) for v in self.sc.ids}
         for v in waiting:
             if not self.world.v[v].lost and not self.stop_requested.is_set():

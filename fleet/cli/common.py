@@ -41,6 +41,11 @@ def run_id(value: str, option: str = "--run") -> str:
         fail(f"{option}: {exc}")
 
 
+def run_option(value: str | None) -> str | None:
+    """``--run`` as a command-line option callback: checked when given."""
+    return None if value is None else run_id(value)
+
+
 def load(ref: str, solver: str | None = None) -> tuple[Scenario, str]:
     """(scenario, its TOML text) of a built-in name or a file, with ``--solver`` applied."""
     try:

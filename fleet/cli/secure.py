@@ -13,13 +13,13 @@ from typing import Annotated
 
 import typer
 
-from fleet.cli.common import fail, run_id
+from fleet.cli.common import fail, run_option
 from fleet.net import security
 from fleet.scenario import ScenarioError, load_scenario
 
 def secure(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
-    run: Annotated[str, typer.Option("--run", callback=run_id, help="Run id: the rules cover fleet/<run>/** only.")],
+    run: Annotated[str, typer.Option("--run", callback=run_option, help="Run id: the rules cover fleet/<run>/** only.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the files (created, mode 0700).")],
     endpoint: Annotated[str, typer.Option(
         "--endpoint", metavar="tcp/HOST:PORT",

@@ -18,7 +18,7 @@ import typer
 import zenoh
 
 from fleet.bus import check_key_expr
-from fleet.cli.common import FAILED, fail, run_id
+from fleet.cli.common import FAILED, fail, run_option
 from fleet.net import live
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import parse_key
@@ -41,7 +41,7 @@ ModeOpt = Annotated[Mode | None, typer.Option(
                    "through the world's router; peer when only listening).")]
 Timeout = Annotated[float, typer.Option(
     "--timeout", min=0.1, metavar="S", help="Give up if nothing arrives within S seconds.")]
-Run = Annotated[str | None, typer.Option("--run", callback=lambda v: None if v is None else run_id(v),
+Run = Annotated[str | None, typer.Option("--run", callback=run_option,
                                          help="Only this run id (default: every run).")]
 ZenohConfig = Annotated[Path | None, typer.Option(
     "--zenoh-config", metavar="FILE", exists=True, dir_okay=False,

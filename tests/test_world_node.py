@@ -1,0 +1,215 @@
+"""The world's shell (world.node.WorldNode) over the in-memory bus: lockstep, late and lost agents,
+and a wire it does not trust. An intruder's session puts what a hostile or broken process would."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+
+from fleet.bus import MemoryBus
+from fleet.logs.outcome import summarise
+from fleet.protocol import Cmd, Event, Keys, Obs, Truth, decode, encode
+from fleet.run.inprocess import MemorySink, run_inprocess
+from fleet.scenario import load_scenario
+from vessel_agent.node import AgentNode
+from world.node import AllPresent, WorldNode
+
+RUN = "node"
+K = Keys(RUN)
+NS = 1_000_000_000
+
+
+class FakeClock:
+    """Wall time that moves only when the node waits: a timeout passes at once, no real waiting."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.now += s
+
+    def wait(self, condition, s: float) -> None:
+        self.now += s
+
+    def node_args(self) -> dict:
+        return {"clock": self, "sleep": self.sleep, "wait": self.wait}
+
+
+class Presence:
+    def __init__(self, ids: set[str]) -> None:
+        self.ids = set(ids)
+
+    def alive(self) -> set[str]:
+        return set(self.ids)
+
+
+def short(name: str, t_max: float, **sim: object):
+    """A built-in scenario cut to ``t_max`` s (and other ``[sim]`` values)."""
+    sc = load_scenario(name)
+    return sc.model_copy(update={"sim": sc.sim.model_copy(update={"t_max": t_max, **sim})})
+
+
+def dock_run(t_max: float = 6.0):
+    """paper-docking-mismatch, short: (scenario, bus, sink, world node, agent node)."""
+    sc = short("paper-docking-mismatch", t_max)
+    bus, sink = MemoryBus(), MemorySink()
+    world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink)
+    agent = AgentNode(bus.session(), sc, RUN, "A", synchronous=True)
+    return sc, bus, sink, world, agent
+
+
+def events(sink: MemorySink) -> list[Event]:
+    return [decode(p, Event) for k, p, _ in sink.messages if k.endswith("/events")]
+
+
+def truths(sink: MemorySink) -> list[bytes]:
+    """The truths in the log that are truths (a forged, malformed one is logged too, as it came)."""
+    out = []
+    for k, p, _ in sink.messages:
+        if k.endswith("/truth"):
+            try:
+                decode(p, Truth)
+            except ValueError:
+                continue
+            out.append(p)
+    return out
+
+
+def clean_truths(t_max: float = 6.0) -> list[bytes]:
+    sc, _, sink, world, _ = dock_run(t_max)
+    world.run()
+    return truths(sink)
+
+
+class Intruder:
+    """Puts ``payloads`` on ``key`` from its own session when the world publishes obs of ``at_tick``."""
+
+    def __init__(self, bus: MemoryBus, at_tick: int, puts: list[tuple[str, bytes]]) -> None:
+        self.session, self.at_tick, self.puts = bus.session(), at_tick, puts
+        self.session.subscribe(K.obs("A"), self._on_obs, remote=True)
+
+    def _on_obs(self, key: str, payload: bytes) -> None:
+        if decode(payload, Obs).tick == self.at_tick:
+            for k, p in self.puts:
+                self.session.put(k, p)
+
+
+def cmd(tick: int, thrust=(1.0, 1.0, 0.0, 0.0)) -> bytes:
+    return encode(Cmd(tick=tick, thrust=list(thrust), phase="docking", attempt=1, docked_to=None))
+
+
+# -- lockstep: late and lost -------------------------------------------------------------------
+
+
+def test_a_silent_agent_is_late_every_tick_and_its_last_command_is_held():
+    sc = short("paper-docking-mismatch", 1.0)
+    clock, sink = FakeClock(), MemorySink()
+    world = WorldNode(MemoryBus().session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
+    result = world.run()
+    late = [e for e in events(sink) if e.kind == "late_cmd"]
+    assert result.ticks == 5 and result.late_cmds == 5 and len(late) == 5
+    assert [e.tick for e in late] == [0, 1, 2, 3, 4] and all(e.detail["held"] for e in late)
+    assert all(decode(p, Truth).thrust == [0.0] * 4 for p in truths(sink))
+    assert clock.now >= 5 * sc.sim.cmd_timeout  # it did wait out each timeout, on the node's clock
+
+
+def test_a_vanished_agent_is_lost_not_late_and_its_vessel_drifts():
+    sc = short("paper-docking-mismatch", 2.0)
+    presence, clock, sink = Presence(set()), FakeClock(), MemorySink()
+    world = WorldNode(MemoryBus().session(), sc, RUN, presence, sink, **clock.node_args())
+    result = world.run()
+    kinds = [e.kind for e in events(sink)]
+    assert kinds.count("vessel_lost") == 1 and "late_cmd" not in kinds
+    assert result.lost == ["A"] and result.reason == "goal not met"  # a lost docker ends the run
+    assert clock.now == 0.0  # nobody to wait for
+
+
+def test_realtime_holds_a_missing_command_as_an_event_and_paces_on_its_clock():
+    sc = short("paper-docking-mismatch", 1.0, mode="realtime", realtime_scale=2.0)
+    clock, sink = FakeClock(), MemorySink()
+    world = WorldNode(MemoryBus().session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
+    world.run()
+    late = [e for e in events(sink) if e.kind == "late_cmd"]
+    assert len(late) == 5 and all(e.detail["realtime"] and e.detail["held"] for e in late)
+    assert clock.now == pytest.approx(1.0 / 2.0)  # 5 ticks of 0.2 s at twice real time
+
+
+# -- the wire: nothing replaces the agent's command, everything bad is counted once ---------------
+
+
+@pytest.mark.parametrize("forged", [cmd(3 + 5), cmd(3 - 3), cmd(4), cmd(3, thrust=(0.5, 0.5, 0.5, 0.5))])
+def test_a_wrong_tick_or_duplicate_command_is_counted_and_replaces_nothing(forged):
+    sc, bus, sink, world, _ = dock_run()
+    # The intruder speaks first (it subscribed after the agent: it hears the obs after it; so for a
+    # same-tick duplicate the agent's own command is first, as the world's first-come rule wants).
+    Intruder(bus, 3, [(K.cmd("A"), forged)])
+    result = world.run()
+    assert result.bad_messages == 1 and result.late_cmds == 0
+    assert truths(sink) == clean_truths()
+
+
+def test_an_out_of_range_thrust_that_arrives_first_does_not_drop_the_valid_command():
+    sc = short("paper-docking-mismatch", 6.0)
+    bus, sink = MemoryBus(), MemorySink()
+    world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink)
+    Intruder(bus, 3, [(K.cmd("A"), cmd(3, thrust=(60.0, 0.0, 0.0, 0.0)))])  # before the agent hears the obs
+    AgentNode(bus.session(), sc, RUN, "A", synchronous=True)
+    result = world.run()
+    bad = [e for e in events(sink) if e.kind == "bad_message"]
+    assert result.bad_messages == 1 and "cmd.thrust beyond" in bad[0].detail["reason"]
+    assert truths(sink) == clean_truths()
+
+
+HOSTILE = [
+    (K.clock, encode(Event(tick=0, t=0.0, kind="run_started", vessel=None, detail={}))),  # only the world's
+    (K.clock, b"\xc1"),
+    (K.events, encode(Event(tick=3, t=0.6, kind="run_finished", vessel=None, detail={"ok": True}))),
+    (K.events, encode(Event(tick=3, t=0.6, kind="attempt_started", vessel="A", detail={}))),
+    (K.vessel_events("A"), encode(Event(tick=3, t=0.6, kind="latched", vessel="A", detail={}))),
+    (K.vessel_events("A"), encode(Event(tick=3, t=0.6, kind="attempt_failed", vessel="B", detail={}))),
+    (K.events, b"not msgpack at all"),
+    (K.cmd("Z"), cmd(3)),  # an unknown vessel
+    (K.cmd("*"), cmd(3)),  # a put on a key expression
+    (K.obs("A"), b"\x80"),  # only the world publishes observations
+    (K.truth("A"), msgpack.packb({"v": 1, "tick": 10**11})),
+    (K.status("A"), msgpack.packb({"v": 1, "tick": 2**63})),
+    (f"{K.prefix}/debug/x", b"\x81\xa1v\x01"),  # outside the key space
+    (K.cmd("A"), msgpack.packb({"v": 1, "tick": 10**12, "thrust": [0, 0, 0, 0]})),
+    (K.cmd("A"), msgpack.packb([1, 2, 3])),
+]
+
+
+def test_every_hostile_payload_is_counted_once_and_the_truth_is_unchanged():
+    sc, bus, sink, world, _ = dock_run()
+    Intruder(bus, 3, HOSTILE)
+    result = world.run()
+    assert result.bad_messages == len(HOSTILE)
+    assert truths(sink) == clean_truths()
+    assert result.reason != "interrupted" and result.ticks == 30  # the forged run_finished ended nothing
+    # the log time of every message is the world's own clock, whatever the payload says
+    assert max(t for _, _, t in sink.messages) <= 30 * round(sc.sim.dt_control * NS)
+    # the outcome counts only what each process may report
+    s = summarise(sc, ((k, p) for k, p, _ in sink.messages))
+    assert s.vessels[0].attempts_started == 1 and s.vessels[0].latches == 0
+
+
+def test_the_agent_counts_a_bad_observation_at_the_tick_it_knew():
+    sc, bus, sink, world, agent = dock_run()
+    Intruder(bus, 4, [(K.obs("A"), b"\xc1")])
+    world.run()
+    bad = [ev for ev in (decode(p, Event) for k, p, _ in sink.messages if k == K.vessel_events("A"))
+           if ev.kind == "bad_message"]
+    assert world.bad_messages == 1  # the world counts the forged observation too, on its own key
+    assert agent.bad_messages == 1 and [(e.tick, e.t) for e in bad] == [(4, pytest.approx(0.8))]
+
+
+def test_in_process_runs_are_deterministic():
+    sc = short("paper-formation", 4.0)
+    a, b = MemorySink(), MemorySink()
+    run_inprocess(sc, sink=a)
+    run_inprocess(sc, sink=b)
+    assert a.messages and [m for m in a.messages if "status" not in m[0]] == \
+        [m for m in b.messages if "status" not in m[0]]
