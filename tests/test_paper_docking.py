@@ -1,4 +1,4 @@
-"""The paper's docking table (PAPER.md, Fig. 10–15) reproduced by the built-in scenarios.
+"""The paper's docking table (its Fig. 10–15) reproduced by the built-in scenarios.
 
 Attempt-1 errors must lie within a factor of 2 of the paper's figures (the disturbance magnitudes
 are calibrated, see the scenario files); attempt 1 is not captured; attempt 2 errors are at most

@@ -361,3 +361,38 @@ def test_a_file_that_is_not_mcap_is_a_clear_error(tmp_path):
     os.mkdir(tmp_path / "dir.mcap")
     with pytest.raises(LogError, match="not a file"):
         read_log(tmp_path / "dir.mcap")
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A 192 kB tmpfs: the log fills it within a few simulated seconds (needs root, as CI runs)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(mount)], check=True)
+    try:
+        yield mount
+    finally:
+        subprocess.run(["umount", str(mount)], check=True)
+
+
+@pytest.mark.slow  # mounts a file system
+def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_log(tiny_disk):
+    from fleet.bus import MemoryBus
+    from fleet.scenario import builtin_text, load_scenario
+    from vessel_agent.node import AgentNode
+    from world.node import AllPresent, WorldNode
+    from world.recorder import RecorderError
+
+    sc = load_scenario("paper-docking-mismatch")
+    path = tiny_disk / "full.mcap"
+    bus = MemoryBus()
+    with Recorder(path, "full", builtin_text("paper-docking-mismatch"), sc.sim.dt_control) as rec:
+        world = WorldNode(bus.session(), sc, "full", AllPresent({"A"}), rec)
+        AgentNode(bus.session(), sc, "full", "A", synchronous=True)
+        with pytest.raises(RecorderError) as failure:
+            world.run()
+    message = str(failure.value)
+    assert "\n" not in message and "No space left on device" in message and "readable up to t =" in message
+    log = read_log(path)
+    assert log.truncated and log.last_complete_ns > 0  # everything up to the last flush is there
+    assert any(m.topic.endswith("/truth") for m in log.messages)

@@ -176,7 +176,7 @@ def formation_velocity(
     if law.apf:
         F_W = repulsion(law, rel_others_W)
         v_W = v_W + law.beta * F_W + law.gamma * rotating_field(law, F_W)  # eq. 23
-    return _bounded(v_W, law.vessel_speed)  # what the vessel can do (PAPER.md, "Hazards")
+    return _bounded(v_W, law.vessel_speed)  # what the vessel can do (docs/design.md, "Guidance → reference")
 
 
 def _bounded(v_W: np.ndarray, limit: float) -> np.ndarray:

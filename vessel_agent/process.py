@@ -9,6 +9,7 @@ drops). SIGINT, SIGTERM and SIGHUP stop it at every stage.
 from __future__ import annotations
 
 import dataclasses
+import sys
 import threading
 import time
 
@@ -49,6 +50,8 @@ def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings) -> 
     stop = threading.Event()
     stop_on_signals(stop)
     timeout = scenario.sim.startup_timeout
+    where = ", ".join(settings.connect) or f"the endpoints of {settings.config_file}"
+    print(f"agent {vessel}: connecting to {where} (run {run})", file=sys.stderr, flush=True)
     session = _connect(settings, timeout, stop) if settings.connect else open_session(settings)
     if session is None:
         return 0

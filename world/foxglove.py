@@ -1,4 +1,4 @@
-"""Foxglove visualisation messages: well-known schemas and pure builders (DESIGN.md, "Recording").
+"""Foxglove visualisation messages: well-known schemas and pure builders (docs/design.md, "Recording").
 
 Foxglove cannot decode msgpack, so the recorder adds channels in ``json`` encoding with Foxglove's
 well-known schema names; a log then opens in Foxglove as it is. The JSON Schemas below follow the

@@ -219,7 +219,8 @@ def main() -> None:
     """Console entry point: usage errors are one line on stderr and exit 2."""
     try:
         code = app(standalone_mode=False)
-    except typer.Abort:
+    except (typer.Abort, KeyboardInterrupt):
+        print("interrupted", file=sys.stderr)
         sys.exit(INTERRUPTED)
     except Exception as exc:
         # Usage errors of the command-line parser carry format_message() and exit_code.

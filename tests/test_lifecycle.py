@@ -1,0 +1,214 @@
+"""Processes that live and die together (docs/design.md, "Lifecycle"), with real processes over Zenoh.
+
+Every case waits on events — a clock tick seen, a process exit — with generous bounds; the time each
+one took is printed (`pytest -s`) and is what the closing figures report.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.logs import read_log
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.protocol import Clock, Event, Keys, decode
+
+pytestmark = pytest.mark.slow
+FLEET = [sys.executable, "-m", "fleet"]
+EXIT_BOUND_S = 10.0  # a test fails if a process has not exited by then (the target is 3 s)
+
+
+def _pids_of(run: str) -> list[int]:
+    """Processes whose command line names the run (world and agents are started with --run <run>)."""
+    ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
+    return [int(p) for p in ps.stdout.split()]
+
+
+def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
+    """Seconds until no process of the run is left (waits on each one's exit, polling /proc)."""
+    t0 = time.monotonic()
+    while _pids_of(run):
+        assert time.monotonic() - t0 < bound_s, f"processes of {run} still running: {_pids_of(run)}"
+        time.sleep(0.02)  # polling other processes' existence: there is no event to wait on
+    return time.monotonic() - t0
+
+
+class Clocked:
+    """A client of the run's router that signals when the world's clock reaches ``tick``."""
+
+    def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen) -> None:
+        self.reached = threading.Event()
+        self.events: list[Event] = []
+        deadline = time.monotonic() + 60
+        self.session = None
+        while self.session is None:
+            assert alive.poll() is None, "the process exited before its router listened"
+            assert time.monotonic() < deadline, "no router"
+            try:
+                self.session = open_session(ZenohSettings(connect=(endpoint,), mode="client"))
+            except RuntimeError:
+                continue  # the router is still starting; the failed attempt took its own time
+        keys = Keys(run)
+        self._subs = [self.session.declare_subscriber(keys.clock, self._on_clock(tick)),
+                      self.session.declare_subscriber(keys.events, self._on_event)]
+
+    def _on_clock(self, tick: int):
+        def on(sample) -> None:
+            if decode(sample.payload.to_bytes(), Clock).tick >= tick:
+                self.reached.set()
+        return on
+
+    def _on_event(self, sample) -> None:
+        self.events.append(decode(sample.payload.to_bytes(), Event))
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+def _launch(tmp_path: Path, run: str, scenario: str = "paper-mission", **popen) -> tuple[subprocess.Popen, str]:
+    port = free_port()
+    proc = subprocess.Popen([*FLEET, "run", scenario, "--port", str(port), "--runs", str(tmp_path), "--run", run,
+                             "--no-progress", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            **popen)
+    return proc, loopback_endpoint(port)
+
+
+def _world_pid(run: str) -> int:
+    ps = subprocess.run(["pgrep", "-f", "--", f"fleet world .*--run {run} "], capture_output=True, text=True)
+    (pid,) = ps.stdout.split()
+    return int(pid)
+
+
+def _agent_pid(run: str, vessel: str) -> int:
+    ps = subprocess.run(["pgrep", "-f", "--", f"fleet agent \\S+ {vessel} --run {run} "], capture_output=True,
+                        text=True)
+    (pid,) = ps.stdout.split()
+    return int(pid)
+
+
+def test_kill_9_of_the_world_ends_the_fleet_and_the_summary_says_so(tmp_path):
+    run = "kill-world"
+    proc, endpoint = _launch(tmp_path, run)
+    watch = Clocked(endpoint, run, 100, proc)
+    try:
+        assert watch.reached.wait(120)
+        t0 = time.monotonic()
+        os.kill(_world_pid(run), signal.SIGKILL)
+        out, err = proc.communicate(timeout=EXIT_BOUND_S)
+        launcher_s = time.monotonic() - t0
+        print(f"\nkill -9 world: launcher exited after {launcher_s:.2f} s")
+    finally:
+        watch.close()
+    assert _gone(run, 1.0) >= 0
+    assert proc.returncode == 1
+    summary = json.loads(out)
+    assert summary["ended_by"] == "world killed by SIGKILL" and summary["log_complete"] is False
+    assert launcher_s < EXIT_BOUND_S
+
+
+def test_kill_9_of_the_launcher_takes_every_child_with_it(tmp_path):
+    run = "kill-launcher"
+    proc, endpoint = _launch(tmp_path, run)
+    watch = Clocked(endpoint, run, 50, proc)
+    try:
+        assert watch.reached.wait(120)
+        assert len(_pids_of(run)) == 6  # the launcher, the world and 4 agents
+        t0 = time.monotonic()
+        proc.kill()
+        proc.wait()
+        print(f"\nkill -9 launcher: every child gone after {_gone(run):.2f} s")
+    finally:
+        watch.close()
+    log = read_log(tmp_path / f"{run}.mcap")
+    assert not log.truncated  # the world got SIGTERM from the kernel and closed its log
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT to the launcher's pid alone", "SIGHUP"])
+def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, how):
+    run = f"signal-{how.split()[0].lower()}"
+    proc, endpoint = _launch(tmp_path, run)
+    watch = Clocked(endpoint, run, 50, proc)
+    try:
+        assert watch.reached.wait(120)
+        t0 = time.monotonic()
+        proc.send_signal(getattr(signal, how.split()[0]))
+        out, err = proc.communicate(timeout=EXIT_BOUND_S)
+        print(f"\n{how}: launcher and children gone after {time.monotonic() - t0:.2f} s")
+    finally:
+        watch.close()
+    assert proc.returncode == 130
+    assert _gone(run, 1.0) >= 0
+    summary = json.loads(out)
+    assert summary["ended_by"] == "interrupted" and summary["log_complete"] is True and not summary["ok"]
+    finished = [e for e in watch.events if e.kind == "run_finished"]
+    assert finished and finished[0].detail["interrupted"] is True
+
+
+def test_a_killed_agent_under_fleet_run_drifts_and_the_run_goes_on(tmp_path):
+    run = "kill-agent"
+    proc, endpoint = _launch(tmp_path, run, "paper-formation")
+    watch = Clocked(endpoint, run, 40, proc)
+    try:
+        assert watch.reached.wait(120)
+        os.kill(_agent_pid(run, "B"), signal.SIGKILL)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        watch.close()
+    summary = json.loads(out)
+    assert summary["ended_by"] == "world finished" and summary["log_complete"]
+    assert summary["duration"] == pytest.approx(60.0 - 0.2)  # to its t_max: the last truth is of t_max − T
+    assert [v["vessel"] for v in summary["vessels"] if v["lost"]] == ["B"]
+    assert "agent B exited with status -9: its vessel drifts" in err
+
+
+def test_sigint_reaches_a_world_waiting_for_its_agents(tmp_path):
+    endpoint = loopback_endpoint(free_port())
+    world = subprocess.Popen([*FLEET, "world", "paper-mission", "--run", "lonely", "--out",
+                              str(tmp_path / "lonely.mcap"), "--listen", endpoint, "--quiet"])
+    probe = Clocked(endpoint, "lonely", 0, world)  # its router is up: it is waiting for agents
+    probe.close()
+    t0 = time.monotonic()
+    world.send_signal(signal.SIGINT)
+    assert world.wait(EXIT_BOUND_S) == 130
+    print(f"\nSIGINT to a waiting world: exited after {time.monotonic() - t0:.2f} s")
+
+
+def test_sigint_reaches_an_agent_still_connecting():
+    endpoint = loopback_endpoint(free_port())  # no world there
+    agent = subprocess.Popen([*FLEET, "agent", "paper-mission", "A", "--run", "nobody", "--connect", endpoint],
+                             stderr=subprocess.PIPE, text=True)
+    assert "connecting" in agent.stderr.readline()  # it is past start-up, trying to reach the world
+    t0 = time.monotonic()
+    agent.send_signal(signal.SIGINT)
+    assert agent.wait(EXIT_BOUND_S) in (0, 130)
+    print(f"\nSIGINT to a connecting agent: exited after {time.monotonic() - t0:.2f} s")
+
+
+def test_agents_exit_when_their_world_dies(tmp_path):
+    endpoint = loopback_endpoint(free_port())
+    run = "orphans"
+    world = subprocess.Popen([*FLEET, "world", "paper-mission", "--run", run, "--out", str(tmp_path / "o.mcap"),
+                              "--listen", endpoint, "--quiet"])
+    watch = Clocked(endpoint, run, 20, world)
+    agents = [subprocess.Popen([*FLEET, "agent", "paper-mission", v, "--run", run, "--connect", endpoint],
+                               stderr=subprocess.PIPE, text=True) for v in "ABCD"]
+    try:
+        assert watch.reached.wait(120)
+        t0 = time.monotonic()
+        world.kill()
+        codes = [a.wait(EXIT_BOUND_S) for a in agents]
+        print(f"\nkill -9 world: all agents exited after {time.monotonic() - t0:.2f} s")
+    finally:
+        watch.close()
+    assert codes == [1, 1, 1, 1]
+    assert all("is gone" in a.stderr.read() for a in agents)
