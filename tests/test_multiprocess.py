@@ -253,16 +253,14 @@ def test_a_stalled_agent_is_late_and_a_killed_agent_is_lost(tmp_path):
     assert thrust_after_loss == [0.0, 0.0, 0.0, 0.0]  # a lost vessel drifts with its thrusters off
 
 
-def test_realtime_mode_paces_ticks_to_the_wall_clock(tmp_path):
+def test_realtime_mode_runs_over_zenoh_and_applies_the_commands(tmp_path):
+    """The pacing itself is tested on the node's clock: tests/test_world_node.py."""
     scenario = _scenario_file(tmp_path, "realtime", 't_max = 8.0\nmode = "realtime"\nrealtime_scale = 4.0')
-    t0 = time.monotonic()
     proc = subprocess.run([*FLEET, "run", scenario, "--json", "--port", str(free_port()), "--runs", str(tmp_path),
                            "--run", "rt"], capture_output=True, text=True, timeout=300)
-    elapsed = time.monotonic() - t0
     assert proc.returncode == 1  # 8 s is too short to dock: the goal is not met, the run still ends
     s = json.loads(proc.stdout)
     assert abs(s["duration"] - 8.0) < 0.5
-    assert elapsed >= 8.0 / 4.0  # 8 simulated seconds at 4x cannot take less than 2 s
     log = read_log(tmp_path / "rt.mcap")
     clocks = [c for _, _, c in log.decoded(Clock)]
     assert clocks and all(c.mode == "realtime" for c in clocks)

@@ -175,3 +175,36 @@ def test_a_vessel_cannot_command_another(tmp_path):
     assert [ev.vessel for ev in bad] == ["A"]  # the world saw one bad command, on A's key only
     per_vessel = Counter(m.topic for m, _, _ in log.decoded(Cmd))
     assert all(per_vessel[keys.cmd(v)] > 100 for v in "ABCD")  # every agent's own commands arrived
+
+
+def test_a_secured_mission_over_tls_completes_and_a_client_without_the_authority_cannot_join(tmp_path):
+    """`fleet secure` with a tls/ endpoint: the whole paper mission over encrypted, authenticated links."""
+    run, endpoint = "sec-tls", f"tls/127.0.0.1:{free_port()}"
+    conf, commands = _secure(tmp_path, "paper-mission", run, endpoint)
+    assert (conf / "ca.pem").read_text().startswith("-----BEGIN CERTIFICATE-----")
+    router = json.loads((conf / "world.json5").read_text())
+    assert router["listen"]["endpoints"] == [endpoint] and "listen_private_key_base64" in router["transport"]["link"]["tls"]
+    out = tmp_path / "tls.mcap"
+    procs = [subprocess.Popen([*commands["world"], "--out", str(out), "--quiet"])]
+    world = procs[0]
+    try:
+        with _join(conf / "observer.json5", world) as session:
+            tap = Tap(session, run)
+            try:
+                # right password, but it does not know the authority: the TLS handshake fails
+                stranger = json.loads((conf / "vessel-A.json5").read_text())
+                del stranger["transport"]["link"]
+                (tmp_path / "no-ca.json5").write_text(json.dumps(stranger))
+                with pytest.raises(RuntimeError, match="Unable to connect"):
+                    _client(tmp_path / "no-ca.json5").close()
+                procs += [subprocess.Popen(commands[v]) for v in "ABCD"]
+                assert tap.finished.wait(300), "the mission did not finish"
+                assert world.wait(60) == 0
+                assert all(a.wait(60) == 0 for a in procs[1:])
+            finally:
+                tap.close()
+    finally:
+        _stop(*procs)
+    messages = [(m.topic, m.data) for m in read_log(out).messages]
+    summary = summary_of(load_scenario("paper-mission"), [(k, p, 0) for k, p in messages])
+    assert summary.ok and summary.events["latched"] == 3 and "bad_message" not in summary.events

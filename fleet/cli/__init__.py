@@ -204,12 +204,14 @@ def agent_cmd(
 def _mount() -> None:
     from fleet.cli.bag import bag_app
     from fleet.cli.secure import secure
+    from fleet.cli.sweep import sweep
     from fleet.cli.topic import ps, topic_app
 
     app.add_typer(bag_app, name="bag", help="Work with MCAP logs: info, play, plot, export.")
     app.add_typer(topic_app, name="topic", help="Inspect live Zenoh topics: list, echo, hz.")
     app.command("ps")(ps)
     app.command("secure")(secure)
+    app.command("sweep")(sweep)
 
 
 _mount()

@@ -22,15 +22,17 @@ def secure(
     run: Annotated[str, typer.Option("--run", callback=run_option, help="Run id: the rules cover fleet/<run>/** only.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the files (created, mode 0700).")],
     endpoint: Annotated[str, typer.Option(
-        "--endpoint", metavar="tcp/HOST:PORT",
-        help="Where the world's router listens and every other process connects.")],
+        "--endpoint", metavar="tls/HOST:PORT",
+        help="Where the world's router listens and every other process connects; tls/ also encrypts "
+             "every link with a new certificate authority, tcp/ authenticates only.")],
 ) -> None:
-    """Write the Zenoh user/password and access-control files of a run, and print each host's command.
+    """Write the Zenoh TLS, user/password and access-control files of a run, and print each host's command.
 
     The world (the router) gets world.json5 and users.txt; each vessel gets vessel-<id>.json5, which
-    lets it publish only its own cmd, status and events and receive only its own obs and events; the
-    observer gets observer.json5 (read-only). The files hold passwords: mode 0600; copy each one only
-    to the host that needs it.
+    lets it publish only its own cmd, status and events and receive only its own obs and the world's
+    events; the observer gets observer.json5 (read-only). With a tls/ endpoint, world.json5 holds the
+    router's certificate and key and every other file the authority's certificate (also in ca.pem).
+    The files hold passwords and keys: mode 0600; copy each one only to the host that needs it.
     """
     try:
         sc = load_scenario(scenario)

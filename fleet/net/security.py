@@ -1,4 +1,10 @@
-"""Zenoh user/password authentication and access control for a run on several hosts.
+"""Zenoh TLS, user/password authentication and access control for a run on several hosts.
+
+With a ``tls/HOST:PORT`` endpoint the files also encrypt every link: a new certificate authority
+signs the router's certificate for HOST (its name or address), the router's configuration carries
+its certificate and key, and every client's carries the authority's certificate, each inline
+(base64), so that one file is all a host needs. The authority's private key is not kept: a new
+``fleet secure`` makes a new set.
 
 The world's session is the Zenoh router and every agent and tool is its client, so every message
 between processes crosses the router: that is where an identity is checked (``transport/auth/usrpwd``)
@@ -45,7 +51,9 @@ WORLD_USER = "world"
 OBSERVER_USER = "observer"
 ROUTER_FILE = "world.json5"
 USERS_FILE = "users.txt"
-ENDPOINT = re.compile(r"^tcp/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
+ENDPOINT = re.compile(r"^(?P<proto>tcp|tls)/(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
+CA_FILE = "ca.pem"  # the authority's certificate, for other tools; the configurations carry it inline
+CERTIFICATE_DAYS = 365
 
 Flow = Literal["ingress", "egress"]  # as seen by the router: from the client / towards the client
 ALL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
@@ -86,11 +94,69 @@ def new_passwords(scenario: Scenario) -> dict[str, str]:
 
 
 def check_endpoint(endpoint: str) -> str:
-    """``tcp/HOST:PORT`` or ValueError (zenoh's own parser accepts ``tcp/host`` and port 99999)."""
+    """``tcp/HOST:PORT``, ``tls/HOST:PORT`` or ValueError (zenoh's own parser accepts port 99999)."""
     m = ENDPOINT.match(endpoint)
     if m is None or not 0 < int(m["port"]) < 65536:
-        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT, e.g. tcp/192.168.1.10:7447")
+        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT or tls/HOST:PORT, "
+                         "e.g. tls/192.168.1.10:7447")
     return endpoint
+
+
+@dataclass(frozen=True)
+class TlsMaterial:
+    """PEM texts: the authority's certificate, and the router's certificate and private key."""
+
+    ca_pem: bytes
+    router_cert_pem: bytes
+    router_key_pem: bytes
+
+
+def new_tls(host: str) -> TlsMaterial:
+    """A new authority (EC P-256) and a router certificate for ``host`` (a DNS name or an address)."""
+    import datetime
+    import ipaddress
+
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+    now = datetime.datetime.now(datetime.timezone.utc)
+    valid = (now - datetime.timedelta(minutes=5), now + datetime.timedelta(days=CERTIFICATE_DAYS))
+
+    def certificate(subject: str, issuer: x509.Name, key, signer, extensions) -> x509.Certificate:
+        builder = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject)]))
+                   .issuer_name(issuer).public_key(key.public_key()).serial_number(x509.random_serial_number())
+                   .not_valid_before(valid[0]).not_valid_after(valid[1]))
+        for ext, critical in extensions:
+            builder = builder.add_extension(ext, critical=critical)
+        return builder.sign(signer, hashes.SHA256())
+
+    ca_key, router_key = ec.generate_private_key(ec.SECP256R1()), ec.generate_private_key(ec.SECP256R1())
+    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "usv-fleet run authority")])
+    ca = certificate("usv-fleet run authority", ca_name, ca_key, ca_key, [
+        (x509.BasicConstraints(ca=True, path_length=0), True),
+        (x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
+                       key_encipherment=False, data_encipherment=False, key_agreement=False,
+                       encipher_only=False, decipher_only=False), True)])
+    bare = host.strip("[]")
+    try:
+        san = x509.IPAddress(ipaddress.ip_address(bare))
+    except ValueError:
+        san = x509.DNSName(bare)
+    router = certificate(WORLD_USER, ca_name, router_key, ca_key, [
+        (x509.SubjectAlternativeName([san]), False),
+        (x509.BasicConstraints(ca=False, path_length=None), True),
+        (x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH]), False)])
+    pem = serialization.Encoding.PEM
+    return TlsMaterial(ca.public_bytes(pem), router.public_bytes(pem),
+                       router_key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()))
+
+
+def _b64(pem: bytes) -> str:
+    import base64
+
+    return base64.b64encode(pem).decode()
 
 
 def grants(scenario: Scenario, run: str) -> list[Grant]:
@@ -136,25 +202,32 @@ def access_control(scenario: Scenario, run: str) -> dict[str, Any]:
 
 
 def router_config(scenario: Scenario, run: str, endpoint: str, passwords: dict[str, str],
-                  dictionary_file: str) -> dict[str, Any]:
+                  dictionary_file: str, tls: TlsMaterial | None = None) -> dict[str, Any]:
     """The world's Zenoh configuration: a router listening on ``endpoint``, checking every client."""
+    transport: dict[str, Any] = {"auth": {"usrpwd": {"user": WORLD_USER, "password": passwords[WORLD_USER],
+                                                     "dictionary_file": dictionary_file}}}
+    if tls is not None:
+        transport["link"] = {"tls": {"listen_certificate_base64": _b64(tls.router_cert_pem),
+                                     "listen_private_key_base64": _b64(tls.router_key_pem)}}
     return {
         "mode": "router",
         "listen": {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": WORLD_USER, "password": passwords[WORLD_USER],
-                                          "dictionary_file": dictionary_file}}},
+        "transport": transport,
         "access_control": access_control(scenario, run),
     }
 
 
-def client_config(endpoint: str, user: str, password: str) -> dict[str, Any]:
-    """A client of the world's router, authenticated as ``user``."""
+def client_config(endpoint: str, user: str, password: str, tls: TlsMaterial | None = None) -> dict[str, Any]:
+    """A client of the world's router, authenticated as ``user`` (and checking the router's certificate)."""
+    transport: dict[str, Any] = {"auth": {"usrpwd": {"user": user, "password": password}}}
+    if tls is not None:
+        transport["link"] = {"tls": {"root_ca_certificate_base64": _b64(tls.ca_pem)}}
     return {
         "mode": "client",
         "connect": {"endpoints": [endpoint]},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+        "transport": transport,
     }
 
 
@@ -164,12 +237,14 @@ def users_file(passwords: dict[str, str]) -> str:
 
 
 def config_files(scenario: Scenario, run: str, endpoint: str, passwords: dict[str, str],
-                 dictionary_file: str) -> dict[str, str]:
+                 dictionary_file: str, tls: TlsMaterial | None = None) -> dict[str, str]:
     """File name → contents of every file a secured run needs (JSON is valid JSON5)."""
     files = {USERS_FILE: users_file(passwords),
-             ROUTER_FILE: _json(router_config(scenario, run, endpoint, passwords, dictionary_file))}
+             ROUTER_FILE: _json(router_config(scenario, run, endpoint, passwords, dictionary_file, tls))}
     for u in users(scenario)[1:]:
-        files[client_file(u)] = _json(client_config(endpoint, u, passwords[u]))
+        files[client_file(u)] = _json(client_config(endpoint, u, passwords[u], tls))
+    if tls is not None:
+        files[CA_FILE] = tls.ca_pem.decode()
     return files
 
 
@@ -179,8 +254,9 @@ def write_configs(scenario: Scenario, run: str, out: Path, endpoint: str) -> dic
     Raises FileExistsError naming the first file already there, before writing anything.
     """
     out = out.resolve()
-    files = config_files(scenario, run, check_endpoint(endpoint), new_passwords(scenario),
-                         str(out / USERS_FILE))
+    m = ENDPOINT.match(check_endpoint(endpoint))
+    tls = new_tls(m["host"]) if m["proto"] == "tls" else None
+    files = config_files(scenario, run, endpoint, new_passwords(scenario), str(out / USERS_FILE), tls)
     for name in files:
         if (out / name).exists():
             raise FileExistsError(f"{out / name} exists: choose another --out or remove the old files")
