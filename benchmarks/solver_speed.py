@@ -1,8 +1,9 @@
-"""ipopt (the paper's solver) against sqpmethod + qrqp on the paper's docking problem, side by side.
+"""ipopt (the paper's solver) against sqpmethod + qrqp, interpreted and compiled, side by side.
 
 Runs the closed loop of `paper-docking-combined`'s attempt 1 and 2 (pure controller + true model,
-no processes) with each solver, interleaving repetitions so both see the same machine load, and
-prints the median solve time, the p99, their ratio and the largest closed-loop difference.
+no processes) with each solver, interleaving repetitions so all see the same machine load, and
+prints the median solve time, the p99, the ratios to ipopt and the largest closed-loop difference
+from ipopt (the fully converged reference). The compiled solvers are built once (cached on disk).
 
     python benchmarks/solver_speed.py [--repeat 3]
 """
@@ -28,9 +29,14 @@ def _line(t: float) -> np.ndarray:
     return np.array([2.0 * s, 1.0 - s, 0.0])
 
 
-def closed_loop(solver: str) -> tuple[list[float], np.ndarray]:
+SOLVERS = {"ipopt": ("ipopt", False), "sqp": ("sqp", False), "sqp compiled": ("sqp", True),
+           "ipopt compiled": ("ipopt", True)}
+
+
+def closed_loop(name: str) -> tuple[list[float], np.ndarray]:
     problem = TrackingProblem(params=TRUE.with_overrides(Xu=0.1), output_offset=(0.0, 0.04, 0.0))
-    mpc = Ilmpc(problem, solver)
+    solver, compiled = SOLVERS[name]
+    mpc = Ilmpc(problem, solver, compiled=compiled)
     memory = IlcMemory(STEPS)
     times, states = [], []
     for k in range(2):
@@ -49,19 +55,22 @@ def closed_loop(solver: str) -> tuple[list[float], np.ndarray]:
 
 
 def main(repeat: int) -> None:
-    times: dict[str, list[float]] = {"ipopt": [], "sqp": []}
+    for name, (solver, compiled) in SOLVERS.items():
+        if compiled:
+            Ilmpc(TrackingProblem(params=TRUE), solver, compiled=True)  # build (or load) it before timing
+    times: dict[str, list[float]] = {name: [] for name in SOLVERS}
     states = {}
     for _ in range(repeat):
-        for solver in times:  # interleaved: both see the same load
-            t, s = closed_loop(solver)
-            times[solver] += t
-            states[solver] = s
-    print(f"{'solver':8} {'solves':>7} {'median ms':>10} {'p99 ms':>8}")
-    for solver, t in times.items():
-        print(f"{solver:8} {len(t):7d} {statistics.median(t):10.3f} {np.percentile(t, 99):8.3f}")
-    ratio = statistics.median(times["ipopt"]) / statistics.median(times["sqp"])
-    diff = np.abs(states["ipopt"][:, :2] - states["sqp"][:, :2]).max()
-    print(f"median ratio ipopt/sqp: {ratio:.2f}x; largest closed-loop position difference: {diff * 1e3:.4f} mm")
+        for name in times:  # interleaved: all see the same load
+            t, s = closed_loop(name)
+            times[name] += t
+            states[name] = s
+    base = statistics.median(times["ipopt"])
+    print(f"{'solver':15} {'solves':>7} {'median ms':>10} {'p99 ms':>8} {'ipopt/this':>11} {'vs ipopt mm':>12}")
+    for name, t in times.items():
+        diff = np.abs(states["ipopt"][:, :2] - states[name][:, :2]).max()
+        print(f"{name:15} {len(t):7d} {statistics.median(t):10.3f} {np.percentile(t, 99):8.3f} "
+              f"{base / statistics.median(t):10.2f}x {diff * 1e3:12.4f}")
 
 
 if __name__ == "__main__":

@@ -346,7 +346,7 @@ def test_cli_play_ctrl_c_is_one_line_and_closes_the_session(mission, monkeypatch
         raise KeyboardInterrupt
 
     monkeypatch.setattr("fleet.cli.bag.open_session", tracking_open)
-    monkeypatch.setattr("fleet.cli.bag.logs.play", interrupted_play)
+    monkeypatch.setattr("fleet.logs.play", interrupted_play)
     endpoint = loopback_endpoint(free_port())
     result = runner.invoke(bag_app, ["play", str(path), "--listen", endpoint, "--wait", "0"])
     assert result.exit_code == 130, result.output

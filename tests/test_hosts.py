@@ -140,7 +140,7 @@ def mission(hosts: Hosts, tmp_path: Path, run: str, delay_s: float = 0.0, during
         if during is not None:
             during(ticks)
         assert world.wait(900) == 0
-        assert all(p.wait(60) == 0 for p in procs[1:] if "relay.py" not in p.args)
+        assert all(p.wait(60) == 0 for p in procs[1:] if RELAY not in p.args)  # relays run until killed
         sub.undeclare()
     finally:
         if session is not None:

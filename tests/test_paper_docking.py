@@ -76,3 +76,23 @@ def test_the_calibrated_current_pushes_sideways_in_the_body_frame(inprocess_run)
     sc, messages = inprocess_run("paper-docking-current")
     tau = [decode(p, Truth).tau_d for k, p, _ in messages if parse_key(k) and k.endswith("/truth")]
     np.testing.assert_allclose(tau[0][:2], [0.0, -4.1], atol=1e-12)  # body-frame sway force at ψ = 0
+
+
+@pytest.mark.slow  # six in-process runs
+@pytest.mark.parametrize("name", ["paper-docking-mismatch", "paper-docking-current", "paper-docking-combined"])
+def test_the_compiled_real_time_iteration_stays_within_1_mm_of_the_converged_solver(name):
+    from fleet.run.inprocess import MemorySink, run_inprocess
+    from fleet.protocol import Truth, decode
+    from fleet.scenario import load_scenario
+
+    def positions(**controller) -> np.ndarray:
+        sc = load_scenario(name)
+        sc = sc.model_copy(update={"controller": sc.controller.model_copy(update=controller)})
+        sink = MemorySink()
+        run_inprocess(sc, sink=sink)
+        return np.array([decode(p, Truth).state[:2] for k, p, _ in sink.messages if k.endswith("/truth")])
+
+    default = positions()  # compiled, one SQP iteration per step
+    converged = positions(sqp_iterations=50, compiled=False)
+    assert default.shape == converged.shape
+    assert np.abs(default - converged).max() < 1e-3

@@ -89,20 +89,32 @@ class DockingRole:
     ilc: IlcMemory  # e_k(n) of eq. 29, in the port frame
 
 
+def tracking_problem(sc: Scenario, vessel: str) -> TrackingProblem:
+    """The controller's problem of one vessel: its own prediction model and the scenario's weights."""
+    cfg, c = sc.vessel_config(vessel), sc.controller
+    return TrackingProblem(
+        params=cfg.prediction_model.params(sc.model.params()), dt=sc.sim.dt_control, Np=c.Np,
+        Nc=c.Nc, Q=c.Q, R=c.R, output_offset=cfg.prediction_model.output_offset,
+        predict_substeps=c.predict_substeps, sqp_iterations=c.sqp_iterations,
+        separation=sc.formation.safe_distance + c.separation_margin if c.separation else 0.0)
+
+
+def build_controllers(sc: Scenario) -> None:
+    """Build (or find in the cache) every compiled controller the scenario's vessels will load."""
+    if sc.controller.compiled:
+        for v in sc.ids:  # one library per structure: the first build serves the others
+            Ilmpc(tracking_problem(sc, v), sc.controller.solver, compiled=True)
+
+
 class Agent:
     """The vessel agent of one USV; `step` is called once per control period."""
 
     def __init__(self, scenario: Scenario, vessel: str) -> None:
         self.sc = sc = scenario
         self.id = vessel
-        cfg = sc.vessel_config(vessel)
         c = sc.controller
-        self.problem = TrackingProblem(
-            params=cfg.prediction_model.params(sc.model.params()), dt=sc.sim.dt_control, Np=c.Np,
-            Nc=c.Nc, Q=c.Q, R=c.R, output_offset=cfg.prediction_model.output_offset,
-            predict_substeps=c.predict_substeps,
-            separation=sc.formation.safe_distance + c.separation_margin if c.separation else 0.0)
-        self.mpc = Ilmpc(self.problem, c.solver)
+        self.problem = tracking_problem(sc, vessel)
+        self.mpc = Ilmpc(self.problem, c.solver, compiled=c.compiled)
         self.dt = sc.sim.dt_control
         ids = sc.ids
         self.index = ids.index(vessel)

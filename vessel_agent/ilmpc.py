@@ -7,8 +7,10 @@ its previous solution. CasADi stays inside this module.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -28,6 +30,7 @@ class TrackingProblem:
     R: tuple[float, float, float, float] = (0.01, 0.01, 0.01, 0.01)
     output_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # prediction-model output error
     predict_substeps: int = 1
+    sqp_iterations: int = 50  # sqp: iterations per step (1: a real-time iteration)
     # Beyond the paper: keep predicted positions at least `separation` m from up to `max_obstacles`
     # other vessels (soft constraint, slack weighted by `separation_weight`); 0 disables it.
     separation: float = 0.0
@@ -44,82 +47,160 @@ class Solution:
     solve_ms: float
 
 
+NX, NU = 6, 4  # state X = [x, y, ψ, u, v, r], input F = [f1, f2, f3, f4]
+NY = 3  # output y = [x, y, ψ]
+MODEL_FIELDS = ("a", "b", "m11", "m22", "m33", "Xu", "Yv", "Nr")  # NLP parameters, so one library serves all
+FAR_AWAY_M = 1e3  # m: where the unused obstacle slots are put (beyond any separation)
+SOLVER_OPTIONS: dict[str, dict] = {  # the sqp entry's max_iter is the problem's sqp_iterations
+    "ipopt": {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+              "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 200},
+    "sqp": {"qpsol": "qrqp", "print_time": False, "print_header": False, "print_iteration": False,
+            "print_status": False, "max_iter": 50, "tol_pr": 1e-10, "tol_du": 1e-10, "min_step_size": 1e-14,
+            "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                              "error_on_fail": False}},
+}
+PLUGIN = {"ipopt": "ipopt", "sqp": "sqpmethod"}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each part lies in the decision vector w and in the parameter vector p (slices)."""
+
+    states: slice  # X(n) … X(n+Np), column by column: (Np + 1) × NX
+    inputs: slice  # U(n) … U(n+Nc−1): Nc × NU
+    slacks: slice  # separation slacks: Np × n_obs
+    x0: slice  # measured state
+    y_ref: slice  # Np × NY
+    e_ilc: slice  # Np × NY
+    obstacles: slice  # n_obs × 2
+    model: slice  # MODEL_FIELDS
+    offset: slice  # output offset, NY
+    separation: slice  # the squared separation distance (when there are obstacles)
+    n_gap: int  # equality constraints: the shooting gaps
+    n_sep: int  # inequality constraints: the separations
+
+    @classmethod
+    def of(cls, pb: TrackingProblem) -> "Layout":
+        n_obs = obstacle_slots(pb)
+
+        def parts(*sizes: int) -> list[slice]:
+            out, at = [], 0
+            for size in sizes:
+                out.append(slice(at, at + size))
+                at += size
+            return out
+
+        w = parts(NX * (pb.Np + 1), NU * pb.Nc, n_obs * pb.Np)
+        p = parts(NX, NY * pb.Np, NY * pb.Np, 2 * n_obs, len(MODEL_FIELDS), NY, 1 if n_obs else 0)
+        return cls(*w, *p, n_gap=NX * (pb.Np + 1), n_sep=n_obs * pb.Np)
+
+    @property
+    def n_w(self) -> int:
+        return self.slacks.stop
+
+    @property
+    def n_p(self) -> int:
+        return self.separation.stop
+
+
+def obstacle_slots(pb: TrackingProblem) -> int:
+    return pb.max_obstacles if pb.separation > 0 else 0
+
+
+def _nlp(pb: TrackingProblem, L: Layout) -> dict:
+    """The NLP of eq. 27/29 by multiple shooting, with the model's parameters as NLP parameters."""
+    w, p = ca.SX.sym("w", L.n_w), ca.SX.sym("p", L.n_p)
+    X = ca.reshape(w[L.states], NX, pb.Np + 1)
+    U = ca.reshape(w[L.inputs], NU, pb.Nc)
+    slack = w[L.slacks]
+    x0, y_ref, e_ilc = p[L.x0], ca.reshape(p[L.y_ref], NY, pb.Np), ca.reshape(p[L.e_ilc], NY, pb.Np)
+    obstacles = ca.reshape(p[L.obstacles], 2, obstacle_slots(pb))
+    model = VesselParams(**dict(zip(MODEL_FIELDS, ca.vertsplit(p[L.model]))), thrust_max=pb.params.thrust_max)
+    offset = p[L.offset]
+    h = pb.dt / pb.predict_substeps
+
+    def f_d(x: ca.SX, u: ca.SX) -> ca.SX:  # eq. 26: x(n+1) = f_d(x(n), u(n))
+        s, uu = ca.vertsplit(x), ca.vertsplit(u)
+        for _ in range(pb.predict_substeps):
+            s = rk4_step(s, uu, [0.0, 0.0, 0.0], model, h, ca.cos, ca.sin)
+        return ca.vertcat(*s)
+
+    Qm, Rm = ca.diag(ca.DM(pb.Q)), ca.diag(ca.DM(pb.R))
+    cost = 0
+    gaps = [X[:, 0] - x0]  # multiple shooting: every shooting node is a decision variable
+    for i in range(pb.Np):
+        u = U[:, min(i, pb.Nc - 1)]
+        gaps.append(X[:, i + 1] - f_d(X[:, i], u))
+        err = X[0:NY, i + 1] + offset - y_ref[:, i] + e_ilc[:, i]  # eq. 29
+        cost += ca.mtimes([err.T, Qm, err])
+    for i in range(pb.Nc):
+        cost += ca.mtimes([U[:, i].T, Rm, U[:, i]])
+    separation = []
+    n_obs = obstacle_slots(pb)
+    for i in range(pb.Np):
+        for j in range(n_obs):
+            d = X[0:2, i + 1] - obstacles[:, j]
+            s_ij = slack[i * n_obs + j]
+            separation.append(ca.dot(d, d) + s_ij - p[L.separation])  # ≥ 0
+            cost += pb.separation_weight * s_ij**2
+    return {"x": w, "f": cost, "g": ca.vertcat(*gaps, *separation), "p": p}
+
+
+def _structure(pb: TrackingProblem, solver: str) -> dict:
+    """Everything that shapes the generated code (the model's parameters and offset do not)."""
+    return {"Np": pb.Np, "Nc": pb.Nc, "Q": pb.Q, "R": pb.R, "dt": pb.dt, "predict_substeps": pb.predict_substeps,
+            "obstacles": obstacle_slots(pb), "separation_weight": pb.separation_weight, "solver": solver,
+            "casadi": ca.__version__}
+
+
 class Ilmpc:
     """The NMPC of eq. 27 with the ILC term of eq. 29, built once and warm-started.
 
     `solver`: "ipopt" (the paper's choice) or "sqp" (CasADi sqpmethod with the qrqp active-set QP,
-    exact Hessian; a few iterations per step when warm-started).
+    exact Hessian; a few iterations per step when warm-started). `compiled`: the NLP's functions
+    come from C code compiled once and cached on disk (:mod:`vessel_agent.codegen`), instead of
+    CasADi's virtual machine; the same problem either way.
     """
 
-    def __init__(self, problem: TrackingProblem, solver: str = "sqp") -> None:
-        self.problem = pb = problem
-        nx, nu = 6, 4
-        X = ca.SX.sym("X", nx, pb.Np + 1)
-        U = ca.SX.sym("U", nu, pb.Nc)
-        x0 = ca.SX.sym("x0", nx)
-        y_ref = ca.SX.sym("y_ref", 3, pb.Np)  # y_ref(n+1) … y_ref(n+Np)
-        e_ilc = ca.SX.sym("e_ilc", 3, pb.Np)  # e_k(n+1) … e_k(n+Np)
-        n_obs = pb.max_obstacles if pb.separation > 0 else 0
-        obstacles = ca.SX.sym("obstacles", 2, n_obs)  # other vessels' positions in W, held over the horizon
-        slack = ca.SX.sym("slack", n_obs * pb.Np)
-        zero_tau = [0.0, 0.0, 0.0]
-        h = pb.dt / pb.predict_substeps
-
-        def f_d(x: ca.SX, u: ca.SX) -> ca.SX:  # eq. 26: x(n+1) = f_d(x(n), u(n))
-            s = [x[i] for i in range(nx)]
-            uu = [u[i] for i in range(nu)]
-            for _ in range(pb.predict_substeps):
-                s = rk4_step(s, uu, zero_tau, pb.params, h, ca.cos, ca.sin)
-            return ca.vertcat(*s)
-
-        Qm = ca.diag(ca.DM(pb.Q))
-        Rm = ca.diag(ca.DM(pb.R))
-        offset = ca.DM(pb.output_offset)
-        cost = 0
-        gaps = [X[:, 0] - x0]  # multiple shooting: every shooting node is a decision variable
-        for i in range(pb.Np):
-            u = U[:, min(i, pb.Nc - 1)]
-            gaps.append(X[:, i + 1] - f_d(X[:, i], u))
-            err = X[0:3, i + 1] + offset - y_ref[:, i] + e_ilc[:, i]  # eq. 29
-            cost += ca.mtimes([err.T, Qm, err])
-        for i in range(pb.Nc):
-            cost += ca.mtimes([U[:, i].T, Rm, U[:, i]])
-        separation = []
-        for i in range(pb.Np):
-            for j in range(n_obs):
-                d = X[0:2, i + 1] - obstacles[:, j]
-                s_ij = slack[i * n_obs + j]
-                separation.append(ca.dot(d, d) + s_ij - pb.separation**2)  # ≥ 0
-                cost += pb.separation_weight * s_ij**2
-
-        w = ca.vertcat(ca.vec(X), ca.vec(U), slack)
-        p = ca.vertcat(x0, ca.vec(y_ref), ca.vec(e_ilc), ca.vec(obstacles))
-        nlp = {"x": w, "f": cost, "g": ca.vertcat(*gaps, *separation), "p": p}
-        self._n_obs = n_obs
-        self._n_gap = nx * (pb.Np + 1)
-        self._n_sep = len(separation)
-        if solver == "ipopt":
-            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                    "ipopt.tol": 1e-10, "ipopt.acceptable_tol": 1e-9, "ipopt.max_iter": 200}
-            self._solver = ca.nlpsol("ilmpc", "ipopt", nlp, opts)
-        elif solver == "sqp":
-            opts = {"qpsol": "qrqp", "print_time": False, "print_header": False,
-                    "print_iteration": False, "print_status": False, "max_iter": 50,
-                    "tol_pr": 1e-10, "tol_du": 1e-10, "min_step_size": 1e-14,
-                    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                      "error_on_fail": False}}
-            self._solver = ca.nlpsol("ilmpc", "sqpmethod", nlp, opts)
-        else:
+    def __init__(self, problem: TrackingProblem, solver: str = "sqp", compiled: bool = False) -> None:
+        if solver not in PLUGIN:
             raise ValueError(f"unknown solver {solver!r}: expected 'ipopt' or 'sqp'")
+        self.problem = pb = problem
+        self.layout = L = Layout.of(pb)
+        opts = SOLVER_OPTIONS[solver] if solver == "ipopt" else {**SOLVER_OPTIONS[solver], "max_iter": pb.sqp_iterations}
+        self._iteration_budget = pb.sqp_iterations if solver == "sqp" else None
+        if compiled:
+            from vessel_agent import codegen
+
+            here = Path(__file__).resolve()
+            key = codegen.key_of(_structure(pb, solver), [here, here.parents[1] / "fleet" / "model.py"])
+            lib = codegen.library(key, lambda c_file: self._generate(pb, L, solver, c_file))
+            self._solver = ca.nlpsol("ilmpc", PLUGIN[solver], str(lib), opts)
+        else:
+            self._solver = ca.nlpsol("ilmpc", PLUGIN[solver], _nlp(pb, L), opts)
         fmax = pb.params.thrust_max
-        self._lbw = np.concatenate([np.full(nx * (pb.Np + 1), -np.inf), np.full(nu * pb.Nc, -fmax),
-                                    np.zeros(n_obs * pb.Np)])
-        self._ubw = np.concatenate([np.full(nx * (pb.Np + 1), np.inf), np.full(nu * pb.Nc, fmax),
-                                    np.full(n_obs * pb.Np, np.inf)])
-        self._lbg = np.concatenate([np.zeros(self._n_gap), np.zeros(self._n_sep)])
-        self._ubg = np.concatenate([np.zeros(self._n_gap), np.full(self._n_sep, np.inf)])
+        n_sl = L.slacks.stop - L.slacks.start
+        self._lbw = np.concatenate([np.full(L.states.stop, -np.inf), np.full(NU * pb.Nc, -fmax), np.zeros(n_sl)])
+        self._ubw = np.concatenate([np.full(L.states.stop, np.inf), np.full(NU * pb.Nc, fmax), np.full(n_sl, np.inf)])
+        self._lbg = np.zeros(L.n_gap + L.n_sep)
+        self._ubg = np.concatenate([np.zeros(L.n_gap), np.full(L.n_sep, np.inf)])
+        self._p = np.zeros(L.n_p)
+        self._p[L.model] = [getattr(pb.params, f) for f in MODEL_FIELDS]
+        self._p[L.offset] = pb.output_offset
+        if L.separation.stop > L.separation.start:
+            self._p[L.separation] = pb.separation**2
         self._w0: np.ndarray | None = None
         self._lam_g0: np.ndarray | None = None
+
+    @staticmethod
+    def _generate(pb: TrackingProblem, L: Layout, solver: str, c_file: Path) -> None:
+        interpreted = ca.nlpsol("ilmpc", PLUGIN[solver], _nlp(pb, L), SOLVER_OPTIONS[solver])
+        cwd = os.getcwd()
+        os.chdir(c_file.parent)  # CasADi writes the file where it runs
+        try:
+            interpreted.generate_dependencies(c_file.name)
+        finally:
+            os.chdir(cwd)
 
     def solve(self, x0: np.ndarray, y_ref: np.ndarray, e_ilc: np.ndarray | None = None,
               obstacles_W: np.ndarray | None = None) -> Solution:
@@ -130,40 +211,44 @@ class Ilmpc:
         obstacles_W: (k, 2) positions of other vessels to keep `separation` from (nearest first;
         ignored when the problem has no separation constraint).
         """
-        pb = self.problem
-        e = np.zeros((pb.Np, 3)) if e_ilc is None else e_ilc
-        obs = np.tile(x0[:2] + 1e3, (self._n_obs, 1))  # unused slots: far away
-        if self._n_obs and obstacles_W is not None and len(obstacles_W):
-            k = min(len(obstacles_W), self._n_obs)
-            obs[:k] = np.asarray(obstacles_W)[:k]
-        # CasADi vec() is column-major: a (3, Np) matrix is the rows of (Np, 3) concatenated.
-        p = np.concatenate([x0, y_ref.reshape(-1), e.reshape(-1), obs.reshape(-1)])
-        w0 = self._warm_start(x0)
-        args = {"x0": w0, "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": self._lbg, "ubg": self._ubg}
+        pb, L, p = self.problem, self.layout, self._p
+        n_obs = obstacle_slots(pb)
+        p[L.x0] = x0
+        # CasADi reshape is column-major: a (3, Np) matrix is the rows of (Np, 3) concatenated.
+        p[L.y_ref] = y_ref.reshape(-1)
+        p[L.e_ilc] = 0.0 if e_ilc is None else e_ilc.reshape(-1)
+        if n_obs:
+            obs = np.tile(x0[:2] + FAR_AWAY_M, (n_obs, 1))  # unused slots: far away
+            if obstacles_W is not None and len(obstacles_W):
+                k = min(len(obstacles_W), n_obs)
+                obs[:k] = np.asarray(obstacles_W)[:k]
+            p[L.obstacles] = obs.reshape(-1)
+        args = {"x0": self._warm_start(x0), "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": self._lbg,
+                "ubg": self._ubg}
         if self._lam_g0 is not None:
             args["lam_g0"] = self._lam_g0
         t0 = time.perf_counter()
         sol = self._solver(**args)
         solve_ms = (time.perf_counter() - t0) * 1e3
-        ok = bool(self._solver.stats()["success"])
+        stats = self._solver.stats()
+        # A real-time iteration stops at its budget by design: that is a step done, not a failure.
+        ok = bool(stats["success"]) or (stats["return_status"] == "Maximum_Iterations_Exceeded"
+                                        and stats["iter_count"] == self._iteration_budget)
         w = np.asarray(sol["x"]).ravel()
         self._w0, self._lam_g0 = w, np.asarray(sol["lam_g"]).ravel()
-        n_x = 6 * (pb.Np + 1)
-        X = w[:n_x].reshape(pb.Np + 1, 6)
-        U = w[n_x:n_x + 4 * pb.Nc].reshape(pb.Nc, 4)
+        X = w[L.states].reshape(pb.Np + 1, NX)
+        U = w[L.inputs].reshape(pb.Nc, NU)
         return Solution(thrust=np.clip(U[0], -pb.params.thrust_max, pb.params.thrust_max), pred=X,
                         cost=float(sol["f"]), ok=ok, solve_ms=solve_ms)
 
     def _warm_start(self, x0: np.ndarray) -> np.ndarray:
         """The previous solution shifted by one step; the measured state at the first node."""
-        pb = self.problem
-        n_x = 6 * (pb.Np + 1)
-        slack = np.zeros(self._n_obs * pb.Np)
+        pb, L = self.problem, self.layout
+        slack = np.zeros(L.slacks.stop - L.slacks.start)
         if self._w0 is None:
-            X = np.tile(x0, pb.Np + 1)
-            return np.concatenate([X, np.zeros(4 * pb.Nc), slack])
-        X = self._w0[:n_x].reshape(pb.Np + 1, 6)
-        U = self._w0[n_x:n_x + 4 * pb.Nc].reshape(pb.Nc, 4)
+            return np.concatenate([np.tile(x0, pb.Np + 1), np.zeros(NU * pb.Nc), slack])
+        X = self._w0[L.states].reshape(pb.Np + 1, NX)
+        U = self._w0[L.inputs].reshape(pb.Nc, NU)
         X = np.vstack([X[1:], X[-1:]])
         X[0] = x0
         U = np.vstack([U[1:], U[-1:]])

@@ -23,6 +23,9 @@ from vessel_agent.node import AgentNode
 
 CONNECT_ATTEMPT_MS = 1000  # one connection attempt; the agent retries until the start-up timeout
 RETRY_S = 0.1  # s between attempts (interruptible)
+# After the world's token goes, its run_finished may still be on its way (a token is a control
+# message and may overtake data on a slow link): wait this long for it before calling the world lost.
+FINISH_GRACE_S = 1.0
 
 
 class AgentError(RuntimeError):
@@ -73,8 +76,9 @@ def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings) -> 
 
             threading.Thread(target=watch_world, name="watch-world", daemon=True).start()
             node.spin(stop)
+            finished = node.finished.wait(FINISH_GRACE_S) if world_lost.is_set() else True
         finally:
             token.undeclare()
-    if world_lost.is_set() and not node.finished.is_set():
+    if not finished:
         raise AgentError(f"the world of run {run!r} is gone (its liveliness token vanished)")
     return 0

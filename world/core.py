@@ -10,14 +10,13 @@ Getters change nothing; :meth:`World.lose` is the one other input (an agent that
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
-from fleet.model import wrap_angle
+from fleet.model import rk4_step, wrap_angle
 from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Neighbour, Obs, Truth
 from fleet.scenario import Scenario
 from world import disturbances as dist
@@ -90,33 +89,40 @@ class World:
 
     # -- sensing -------------------------------------------------------------------------------
     def _sense(self) -> dict[str, Obs]:
-        """Sense every vessel's observation now (draws the sensor noise)."""
+        """Sense every vessel's observation now (draws the sensor noise, vessel by vessel)."""
         s = self.sc.sensing
-        poses = {i: Pose(*vt.state[:3]) for i, vt in self.v.items()}
+        ids = list(self.v)
+        state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
+        x, y, psi = state[:, 0], state[:, 1], state[:, 2]
+        # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
+        c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
+        dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
+        rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
+        rel_psi = np.remainder(psi[None, :] - psi[:, None] + math.pi, 2 * math.pi) - math.pi
+        seen = np.hypot(rel_x, rel_y) <= s.range
+        np.fill_diagonal(seen, False)
+        noisy = s.noise_position > 0 or s.noise_heading > 0
         out = {}
-        for i, vt in self.v.items():
+        for a, (i, vt) in enumerate(self.v.items()):
             nav = list(vt.state)
             for d in self.sc.disturbance:
                 if d.kind in ("sensor_bias", "sensor_noise") and d.applies_to(i) and self._active(d, vt):
                     if d.kind == "sensor_bias":
-                        nav[:3] = [a + b for a, b in zip(nav[:3], d.value)]
+                        nav[:3] = [a_ + b for a_, b in zip(nav[:3], d.value)]
                     else:
-                        nav[:3] = [a + float(self.rng.normal(0.0, sd)) if sd > 0 else a
-                                   for a, sd in zip(nav[:3], d.value)]
+                        nav[:3] = [a_ + float(self.rng.normal(0.0, sd)) if sd > 0 else a_
+                                   for a_, sd in zip(nav[:3], d.value)]
             nav[2] = wrap_angle(nav[2])
             neighbours = []
-            for j, pj in poses.items():
-                if j == i:
-                    continue
-                rel = relative(poses[i], pj)
-                if math.hypot(rel.x, rel.y) > s.range:
-                    continue
-                noise = [float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0
-                         for sd in (s.noise_position, s.noise_position, s.noise_heading)]
-                neighbours.append(Neighbour(id=j, dx=rel.x + noise[0], dy=rel.y + noise[1],
-                                            dpsi=wrap_angle(rel.psi + noise[2])))
-            out[i] = Obs(tick=self.tick, t=self.t, nav=nav, neighbours=neighbours,
-                         inbox=list(self.inbox[i].values()), latched_to=vt.latched_to)
+            for b in np.flatnonzero(seen[a]):
+                n = [float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0
+                     for sd in (s.noise_position, s.noise_position, s.noise_heading)] if noisy else (0.0, 0.0, 0.0)
+                # the world's own messages are built without re-validation; receivers decode strictly
+                neighbours.append(Neighbour.model_construct(
+                    id=ids[b], dx=float(rel_x[a, b]) + n[0], dy=float(rel_y[a, b]) + n[1],
+                    dpsi=wrap_angle(float(rel_psi[a, b]) + n[2])))
+            out[i] = Obs.model_construct(tick=self.tick, t=self.t, nav=nav, neighbours=neighbours,
+                                         inbox=list(self.inbox[i].values()), latched_to=vt.latched_to)
         return out
 
     def lose(self, vessel: str) -> Event:
@@ -235,18 +241,26 @@ class World:
         return out
 
     def _integrate(self) -> None:
-        """Integrate [nT, (n+1)T] for every unit (a lone vessel or a latched line)."""
+        """Integrate [nT, (n+1)T]: lone vessels all at once (numpy), latched units one by one."""
         sub = self.sc.sim.substeps
+        hosts = {vt.latched_to for vt in self.v.values()}
+        lone = [i for i, vt in self.v.items() if vt.latched_to is None and i not in hosts]
+        if lone:
+            X = list(np.array([self.v[i].state for i in lone]).T)  # six (n,) arrays: the model is elementwise
+            F = list(np.array([self.v[i].thrust for i in lone]).T)
+            tau = list(np.array([self.v[i].tau_d for i in lone]).T)
+            for _ in range(sub):
+                X = rk4_step(X, F, tau, self.p, self.dt / sub, np.cos, np.sin)
+            for k, i in enumerate(lone):
+                self.v[i].state = [float(c[k]) for c in X]
         thrusts = {i: vt.thrust for i, vt in self.v.items()}
         taus = {i: vt.tau_d for i, vt in self.v.items()}
-        for i, vt in self.v.items():
-            if vt.latched_to == FIXED_DOCK:
-                continue  # moored: held at the port
-            if self._root(i) != i:
-                continue
+        for i in hosts - {None, FIXED_DOCK}:
+            if self.v[i].latched_to is not None:
+                continue  # not the root of its unit (or moored: held at the port)
             members = self._members(i)
-            root_state = integrate_unit(self.p, vt.state, members, thrusts, taus, self.dt, sub)
-            vt.state = root_state
+            root_state = integrate_unit(self.p, self.v[i].state, members, thrusts, taus, self.dt, sub)
+            self.v[i].state = root_state
             for m in members[1:]:
                 self.v[m.vessel].state = member_state(root_state, m)
 
@@ -298,11 +312,20 @@ class World:
     def _same_unit(self, a: str, b: str) -> bool:
         return self._root(a) == self._root(b)
 
+    def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
+        """Pairs (in sorted order) whose centres are within ``reach`` (two hulls farther apart cannot
+        touch, nor be a near miss), and the pairs that were close or touching (to see them part)."""
+        ids = sorted(self.v)
+        xy = np.array([self.v[i].state[:2] for i in ids])
+        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        near = {(ids[a], ids[b]) for a, b in zip(*np.nonzero(np.triu(d < reach, k=1)))}
+        return sorted(near | self.close_pairs | self.touching_pairs)
+
     def _contacts(self) -> list[Event]:
         events = []
         safe = self.sc.formation.safe_distance
         length, width = self.p.b - 2 * CONTACT_MARGIN, self.p.a - 2 * CONTACT_MARGIN
-        for a, b in itertools.combinations(sorted(self.v), 2):
+        for a, b in self._close_candidates(max(safe, math.hypot(length, width))):
             sa, sb = self.v[a].state, self.v[b].state
             dist_ab = math.hypot(sa[0] - sb[0], sa[1] - sb[1])
             pair = (a, b)

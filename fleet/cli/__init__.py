@@ -79,6 +79,7 @@ def run(
     endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
     spec = launch.Launch(scenario, sc, rid, path, endpoint, solver)
     err = _console(stderr=True)
+    _build_controllers(sc, err)
     err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
               highlight=False, soft_wrap=True)
     outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
@@ -99,6 +100,19 @@ def run(
     if outcome.ended_by == "interrupted":
         raise typer.Exit(INTERRUPTED)
     raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)
+
+
+def _build_controllers(sc, err) -> None:
+    """Compile the controller before the agents start (once: it is cached on disk), with a status line."""
+    from vessel_agent import codegen
+    from vessel_agent.core import build_controllers
+
+    with err.status("compiling the controller (once; cached in "
+                    f"{codegen.cache_dir()}) …", spinner="dots"):
+        try:
+            build_controllers(sc)
+        except codegen.CompileError as exc:
+            fail(str(exc), FAILED)
 
 
 def _check_log_folder(runs_dir: Path, path: Path) -> None:

@@ -12,9 +12,7 @@ from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
-import zenoh
 
-from fleet import logs
 from fleet.cli.common import INTERRUPTED, fail
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
@@ -28,6 +26,7 @@ LogPath = Annotated[Path, typer.Argument(help="An MCAP log, e.g. runs/<run>.mcap
 
 
 def _checked(path: Path) -> logs.LogContents:
+    from fleet import logs
     try:
         return logs.read_log(path)
     except logs.LogError as exc:
@@ -43,6 +42,7 @@ def info(
 
     A killed world's log is summarised up to its last complete message and marked truncated.
     """
+    from fleet import logs
     from rich.console import Console
     from rich.table import Table
 
@@ -95,6 +95,7 @@ def info(
 
 def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float) -> bool:
     """True once some subscriber matches ``key_expr`` (Zenoh matching status), within the timeout."""
+    import zenoh
     matched = threading.Event()
 
     def on_matching(status: zenoh.MatchingStatus) -> None:
@@ -137,6 +138,7 @@ def play(
 
     Multicast scouting is off: give --connect or --listen to reach the subscribers.
     """
+    from fleet import logs
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -191,6 +193,7 @@ def plot(
         "--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
 ) -> None:
     """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
+    from fleet import logs
     from fleet.logs.plot import plot_log
 
     try:
@@ -210,6 +213,7 @@ def export(
         "--out", "-o", help="Directory for the CSV files [default: <log>-csv next to the log].")] = None,
 ) -> None:
     """Export a log to CSV: one file per message type per vessel (truth_A.csv, …) and events.csv."""
+    from fleet import logs
     try:
         written = logs.export_csv(path, out or _default_out(path, "csv"))
     except logs.LogError as exc:

@@ -19,7 +19,8 @@ class ZenohBus:
         pub = self._pubs.get(key)
         if pub is None:
             pub = self._pubs[key] = self.session.declare_publisher(
-                key, reliability=zenoh.Reliability.RELIABLE, congestion_control=zenoh.CongestionControl.BLOCK)
+                key, reliability=zenoh.Reliability.RELIABLE, congestion_control=zenoh.CongestionControl.BLOCK,
+                express=True)  # lockstep is request-reply: no batching delay
         pub.put(payload)
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:

@@ -29,13 +29,17 @@ def random_formation(seed: int, apf: bool = True, n: int = 4, t_max: float = 60.
     return parse_scenario(text, f"random-formation-{seed}")
 
 
-def straight_line(n: int, t_max: float = 120.0, gain_scaling: str = "fleet_size") -> Scenario:
-    """n vessels starting 1.5 m off a line from (0, 2) to (n − 1, 2) (α = i/(n−1))."""
+def line_text(n: int, t_max: float = 120.0, gain_scaling: str = "fleet_size") -> str:
+    """TOML of n vessels starting 1.5 m off a line from (0, 2) to (1.5 (n − 1), 2) (α = i/(n−1))."""
     text = (f'name = "line-{n}"\n[sim]\nt_max = {t_max}\n[formation]\nstart = [0.0, 2.0]\n'
             f'end = [{1.5 * (n - 1)}, 2.0]\ngain_scaling = "{gain_scaling}"\n')
-    text += "".join(f'[[vessel]]\nid = "V{i:02d}"\npose = [{1.5 * i}, {2.0 + (1.5 if 0 < i < n - 1 else 0.0)}, 0.0]\n'
-                    for i in range(n))
-    return parse_scenario(text, f"line-{n}")
+    return text + "".join(f'[[vessel]]\nid = "V{i:02d}"\npose = [{1.5 * i}, {2.0 + (1.5 if 0 < i < n - 1 else 0.0)}, 0.0]\n'
+                          for i in range(n))
+
+
+def straight_line(n: int, t_max: float = 120.0, gain_scaling: str = "fleet_size") -> Scenario:
+    """The scenario of :func:`line_text`."""
+    return parse_scenario(line_text(n, t_max, gain_scaling), f"line-{n}")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,187 @@
+"""How the fleet scales: `fleet run` on formation lines of N vessel processes, measured as a user runs it.
+
+For each N it prints launch to first tick, steady speed (simulated / wall time after the first tick),
+the resident memory of the fleet (summed over the process tree at mid-run, and per vessel process),
+world and agent CPU per tick (from /proc), and the controller's solve time (median and p99 of the
+log's ``status.solve_ms``); then the in-process runner's speed on the same scenario. Sizes are
+measured in one run, interleaved when repeated; figures are medians. Writes JSON and a scaling plot.
+
+    python benchmarks/fleet_scale.py --sizes 4 8 16 32 64 --t-max 30 --json runs/scale.json --plot runs/scale.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from fleet.logs import read_log
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.protocol import Clock, Status, decode
+from fleet.run.inprocess import run_inprocess
+from fleet.run.studies import line_text
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            try:
+                with open(f"/proc/{p}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(p))
+    return out
+
+
+def _stat(pid: int) -> tuple[float, int] | None:
+    """(CPU seconds, resident kB) of a process."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        with open(f"/proc/{pid}/cmdline") as f:
+            cmd = f.read()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK, int(fields[21]) * PAGE_KB, cmd
+
+
+def measure(n: int, t_max: float, workdir: Path) -> dict:
+    scenario = workdir / f"line-{n}.toml"
+    scenario.write_text(line_text(n, t_max))
+    port = free_port()
+    run = f"scale-{n}-{time.monotonic_ns()}"
+    t_launch = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), "--port", str(port), "--runs",
+                             str(workdir), "--run", run, "--no-progress", "--json", "--max-vessels", str(n)],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    first, ticks = threading.Event(), []
+    session = None
+    while session is None and proc.poll() is None:
+        try:
+            session = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
+                                                 extra={"connect/timeout_ms": "500", "connect/exit_on_failure": "true"}))
+        except RuntimeError:
+            continue
+
+    def on_clock(sample) -> None:
+        ticks.append((time.monotonic(), decode(sample.payload.to_bytes(), Clock).tick))
+        first.set()
+
+    sub = session.declare_subscriber(f"fleet/{run}/clock", on_clock)
+    first.wait(600)
+    t_first = time.monotonic()
+    total_ticks = round(t_max / 0.2)
+    rss_kb, cpu = 0, {}
+    while proc.poll() is None:
+        time.sleep(0.05)  # sampling the process tree
+        kids = _children(proc.pid)
+        stats = {k: s for k in kids if (s := _stat(k)) is not None}
+        if ticks and ticks[-1][1] >= total_ticks // 2 and not rss_kb:
+            rss_kb = sum(s[1] for s in stats.values())
+        for k, s in stats.items():
+            cpu[k] = s
+    out, _ = proc.communicate()
+    sub.undeclare()
+    session.close()
+    t_end = ticks[-1][0]
+    world_cpu = sum(c for c, _, cmd in cpu.values() if "\0world\0" in cmd)
+    agent_cpu = [c for c, _, cmd in cpu.values() if "\0agent\0" in cmd]
+    log = read_log(workdir / f"{run}.mcap")
+    solve = [decode(m.data, Status).solve_ms for m in log.messages if m.topic.endswith("/status")]
+    return {
+        "vessels": n,
+        "launch_to_first_tick_s": t_first - t_launch,
+        "speed_x": (ticks[-1][1] - ticks[0][1]) * 0.2 / max(t_end - ticks[0][0], 1e-9),
+        "fleet_rss_mb": rss_kb / 1024,
+        "rss_per_vessel_mb": rss_kb / 1024 / (n + 1),
+        "world_cpu_ms_per_tick": 1e3 * world_cpu / total_ticks,
+        "agent_cpu_ms_per_tick": 1e3 * statistics.median(agent_cpu) / total_ticks if agent_cpu else float("nan"),
+        "solve_ms_median": float(np.median(solve)),
+        "solve_ms_p99": float(np.percentile(solve, 99)),
+        "ok": json.loads(out)["ok"] if out.strip() else False,
+    }
+
+
+def inprocess_speed(n: int, t_max: float) -> float:
+    from fleet.scenario import parse_scenario
+
+    sc = parse_scenario(line_text(n, t_max), f"line-{n}")
+    t0 = time.perf_counter()
+    run_inprocess(sc)
+    return t_max / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16, 32, 64])
+    ap.add_argument("--t-max", type=float, default=30.0, help="simulated seconds per run")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--json", type=Path, help="write the figures here")
+    ap.add_argument("--plot", type=Path, help="draw the scaling plot here (PNG)")
+    ap.add_argument("--no-inprocess", action="store_true", help="skip the in-process runner's figures")
+    args = ap.parse_args()
+    rows: dict[int, list[dict]] = {n: [] for n in args.sizes}
+    with tempfile.TemporaryDirectory() as tmp:
+        for _ in range(args.repeat):
+            for n in args.sizes:
+                rows[n].append(measure(n, args.t_max, Path(tmp)))
+                print(f"  N={n}: {rows[n][-1]}", file=sys.stderr, flush=True)
+    table = []
+    for n in args.sizes:
+        row = {k: statistics.median(r[k] for r in rows[n]) if k != "ok" else all(r[k] for r in rows[n])
+               for k in rows[n][0]}
+        if not args.no_inprocess:
+            row["inprocess_speed_x"] = inprocess_speed(n, args.t_max)
+        table.append(row)
+    cols = [("vessels", "N", "d"), ("launch_to_first_tick_s", "start s", ".1f"), ("speed_x", "speed ×", ".1f"),
+            ("inprocess_speed_x", "in-proc ×", ".1f"), ("fleet_rss_mb", "fleet MB", ".0f"),
+            ("rss_per_vessel_mb", "MB/proc", ".0f"), ("world_cpu_ms_per_tick", "world ms/tick", ".2f"),
+            ("agent_cpu_ms_per_tick", "agent ms/tick", ".2f"), ("solve_ms_median", "solve ms", ".3f"),
+            ("solve_ms_p99", "p99 ms", ".3f")]
+    cols = [c for c in cols if c[0] in table[0]]
+    print("  ".join(f"{h:>13}" for _, h, _ in cols))
+    for row in table:
+        print("  ".join(f"{row[k]:>13{f}}" for k, _, f in cols))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"t_max_s": args.t_max, "repeat": args.repeat, "rows": table}, indent=2))
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        ns = [r["vessels"] for r in table]
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+        axes[0].plot(ns, [r["speed_x"] for r in table], "o-", label="processes over Zenoh")
+        if "inprocess_speed_x" in table[0]:
+            axes[0].plot(ns, [r["inprocess_speed_x"] for r in table], "s--", label="in-process")
+        axes[0].set(xlabel="vessels", ylabel="simulated / wall time", xscale="log", yscale="log")
+        axes[0].legend()
+        axes[1].plot(ns, [r["launch_to_first_tick_s"] for r in table], "o-")
+        axes[1].set(xlabel="vessels", ylabel="launch to first tick (s)", xscale="log")
+        axes[2].plot(ns, [r["rss_per_vessel_mb"] for r in table], "o-")
+        axes[2].set(xlabel="vessels", ylabel="resident memory per process (MB)", xscale="log")
+        fig.tight_layout()
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.plot, dpi=110)
+        print(args.plot)
+
+
+if __name__ == "__main__":
+    main()
