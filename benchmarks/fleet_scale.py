@@ -86,21 +86,24 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
     first.wait(600)
     t_first = time.monotonic()
     total_ticks = round(t_max / 0.2)
-    rss_kb, cpu = 0, {}
+    rss_kb, cpu, cpu_at_start = 0, {}, {}
     while proc.poll() is None:
-        time.sleep(0.05)  # sampling the process tree
         kids = _children(proc.pid)
         stats = {k: s for k in kids if (s := _stat(k)) is not None}
+        for k, s in stats.items():
+            cpu_at_start.setdefault(k, s)  # at the first tick: start-up is not per-tick work
+            cpu[k] = s
         if ticks and ticks[-1][1] >= total_ticks // 2 and not rss_kb:
             rss_kb = sum(s[1] for s in stats.values())
-        for k, s in stats.items():
-            cpu[k] = s
+        time.sleep(0.05)  # sampling the process tree
     out, _ = proc.communicate()
     sub.undeclare()
     session.close()
     t_end = ticks[-1][0]
-    world_cpu = sum(c for c, _, cmd in cpu.values() if "\0world\0" in cmd)
-    agent_cpu = [c for c, _, cmd in cpu.values() if "\0agent\0" in cmd]
+    # the command line as first seen (a process that has exited has an empty one)
+    used = {k: (c - cpu_at_start[k][0], cpu_at_start[k][2]) for k, (c, _, _) in cpu.items()}
+    world_cpu = sum(c for c, cmd in used.values() if "\0world\0" in cmd)
+    agent_cpu = [c for c, cmd in used.values() if "\0agent\0" in cmd]
     log = read_log(workdir / f"{run}.mcap")
     solve = [decode(m.data, Status).solve_ms for m in log.messages if m.topic.endswith("/status")]
     return {

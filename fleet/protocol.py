@@ -48,6 +48,7 @@ EventKind = Literal[
     "near_miss",
     "late_cmd",
     "vessel_lost",
+    "vessel_rejoined",
     "bad_message",
     "disturbance",
     "mission_complete",

@@ -19,7 +19,7 @@ import pytest
 
 from fleet.logs import read_log
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
-from fleet.protocol import Clock, Event, Keys, decode
+from fleet.protocol import Clock, Event, Keys, Truth, decode
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
@@ -75,11 +75,11 @@ class Clocked:
         self.session.close()
 
 
-def _launch(tmp_path: Path, run: str, scenario: str = "paper-mission", **popen) -> tuple[subprocess.Popen, str]:
+def _launch(tmp_path: Path, run: str, scenario: str = "paper-mission", *extra: str) -> tuple[subprocess.Popen, str]:
     port = free_port()
     proc = subprocess.Popen([*FLEET, "run", scenario, "--port", str(port), "--runs", str(tmp_path), "--run", run,
-                             "--no-progress", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            **popen)
+                             "--no-progress", "--json", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     return proc, loopback_endpoint(port)
 
 
@@ -154,9 +154,9 @@ def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, h
     assert finished and finished[0].detail["interrupted"] is True
 
 
-def test_a_killed_agent_under_fleet_run_drifts_and_the_run_goes_on(tmp_path):
-    run = "kill-agent"
-    proc, endpoint = _launch(tmp_path, run, "paper-formation")
+def _kill_agent_b(tmp_path: Path, run: str, *extra: str) -> tuple[dict, str]:
+    """paper-formation under `fleet run`; kill -9 of agent B at tick 40; (summary, launcher's stderr)."""
+    proc, endpoint = _launch(tmp_path, run, "paper-formation", *extra)
     watch = Clocked(endpoint, run, 40, proc)
     try:
         assert watch.reached.wait(120)
@@ -164,11 +164,27 @@ def test_a_killed_agent_under_fleet_run_drifts_and_the_run_goes_on(tmp_path):
         out, err = proc.communicate(timeout=300)
     finally:
         watch.close()
-    summary = json.loads(out)
+    return json.loads(out), err
+
+
+def test_a_killed_agent_under_fleet_run_drifts_and_the_run_goes_on(tmp_path):
+    summary, err = _kill_agent_b(tmp_path, "kill-agent")
     assert summary["ended_by"] == "world finished" and summary["log_complete"]
     assert summary["duration"] == pytest.approx(60.0 - 0.2)  # to its t_max: the last truth is of t_max − T
     assert [v["vessel"] for v in summary["vessels"] if v["lost"]] == ["B"]
     assert "agent B exited with status -9: its vessel drifts" in err
+
+
+def test_a_crashed_agent_is_started_again_with_respawn_and_rejoins(tmp_path):
+    run = "respawn"
+    summary, err = _kill_agent_b(tmp_path, run, "--respawn", "1")
+    b = next(v for v in summary["vessels"] if v["vessel"] == "B")
+    assert (b["lost"], b["losses"]) == (False, 1)
+    assert summary["events"]["vessel_rejoined"] == 1
+    assert "agents started again: B ×1" in err
+    log = read_log(tmp_path / f"{run}.mcap")
+    b_thrust = [tr.thrust for m, _, tr in log.decoded(Truth) if m.topic.endswith("/usv/B/truth")]
+    assert any(b_thrust[-50:])  # commanded again after it rejoined
 
 
 def test_sigint_reaches_a_world_waiting_for_its_agents(tmp_path):

@@ -126,6 +126,7 @@ class Agent:
         self.hold: Pose | None = None  # station held once the line is formed or after latching
         self.settled_ticks = 0
         self.line_formed = False
+        self._started = False  # has it seen its first observation (a restarted agent starts late)
 
     @staticmethod
     def _docking_role(sc: Scenario, vessel: str) -> DockingRole | None:
@@ -197,6 +198,11 @@ class Agent:
     def _decide(self, seen: Perception, guided: Guidance) -> list[str]:
         """Update the phase; returns the event kinds of this tick."""
         events = ["attempt_started"] if seen.tick == 0 and self.state.phase == "docking" else []
+        if seen.tick > 0 and not self._started and seen.latched_to is not None and self.docking is not None:
+            # a restarted agent whose vessel is still latched: it is docked, and holds there
+            prev, self.state = self.state, DockingState("docked", 0, seen.tick)
+            self._enter(prev, seen)
+        self._started = True
         if guided.slot_error is not None and guided.slot_error < self.sc.formation.tolerance:
             self.state = mark_formed(self.state, seen.tick)
         role = self.docking

@@ -60,7 +60,9 @@ def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings) -> 
         return 0
     world_lost = threading.Event()
     with session, ZenohPresence(session, keys, watch=WORLD) as presence, ZenohBus(session) as bus:
-        node = AgentNode(bus, scenario, run, vessel)
+        # Lockstep: answer inside the sample's callback (no hand-off to another thread); realtime:
+        # queue them and always compute on the newest.
+        node = AgentNode(bus, scenario, run, vessel, synchronous=scenario.sim.mode == "lockstep")
         token = session.liveliness().declare_token(keys.alive_usv(vessel))
         try:
             if not presence.wait_for({WORLD}, timeout, stop):

@@ -131,6 +131,11 @@ class World:
         vt.lost, vt.thrust = True, [0.0] * 4
         return self._event("vessel_lost", vessel, {"reason": "liveliness token gone"})
 
+    def rejoin(self, vessel: str) -> Event:
+        """A lost vessel's agent is back (restarted): its commands count again from this tick."""
+        self.v[vessel].lost = False
+        return self._event("vessel_rejoined", vessel, {})
+
     # -- commands and the radio ----------------------------------------------------------------
     def _command(self, cmds: dict[str, Cmd | None]) -> list[Event]:
         """Apply this tick's commands (None: hold the last one) and pass announcements to the radio.

@@ -46,7 +46,7 @@ class AllPresent:
 
 
 class Sink(Protocol):
-    def record(self, key: str, payload: bytes, log_time_ns: int) -> None: ...
+    def record(self, key: str, payload: bytes, log_time_ns: int, msg: Message | None = None) -> None: ...
 
 
 @dataclass
@@ -84,8 +84,9 @@ class WorldNode:
         self._ids = set(scenario.ids)
         self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
         self._cond = threading.Condition()
-        # (key, payload, log tick) to record: the world's own at their tick, remote ones at arrival
-        self._inbound: deque[tuple[str, bytes, int]] = deque()
+        # (key, payload, log tick, decoded message or None) to record: the world's own at their
+        # tick, remote ones at arrival
+        self._inbound: deque[tuple[str, bytes, int, Message | None]] = deque()
         self._reported_late: set[tuple[str, int]] = set()  # (vessel, tick) reported as late_cmd
         self.bad_messages = 0
         self.late_cmds = 0
@@ -96,32 +97,34 @@ class WorldNode:
     def _on_remote(self, key: str, payload: bytes) -> None:
         """Every message another process puts under fleet/<run>/: queue it for the log, check it."""
         tick = self.world.tick
-        self._inbound.append((key, payload, tick))
         try:
-            reason = self._check(key, payload, tick)
+            reason, msg = self._check(key, payload, tick)
         except Exception as exc:  # a callback never raises: whatever went wrong is the payload's fault
-            reason = f"unreadable: {type(exc).__name__}: {exc}"
+            reason, msg = f"unreadable: {type(exc).__name__}: {exc}", None
+        self._inbound.append((key, payload, tick, msg if reason is None else None))
         if reason is not None:
             self._bad(key, reason)
 
-    def _check(self, key: str, payload: bytes, tick: int) -> str | None:
-        """None if the message is acceptable (and a command is taken), else why it is bad."""
+    def _check(self, key: str, payload: bytes, tick: int) -> tuple[str | None, Message | None]:
+        """(None, the message) if it is acceptable (a command is then taken), else (why it is bad, None)."""
         info = parse_key(key)
         if info is None:
-            return "not a key of the fleet's key space"
+            return "not a key of the fleet's key space", None
         if info.msg_type not in _REMOTE_TYPES or (info.msg_type is Event and info.vessel is None):
-            return f"only the world publishes on {key}"
+            return f"only the world publishes on {key}", None
         if info.vessel is not None and info.vessel not in self._ids:
-            return f"no vessel {info.vessel!r} in this run"
+            return f"no vessel {info.vessel!r} in this run", None
         try:
             msg = decode(payload, info.msg_type)
         except ProtocolError as exc:
-            return str(exc)
-        if isinstance(msg, Event):
-            return None if trusted_event(info, msg) else f"{msg.kind} from {key} is not that process's to report"
+            return str(exc), None
+        if isinstance(msg, Event) and not trusted_event(info, msg):
+            return f"{msg.kind} from {key} is not that process's to report", None
         if isinstance(msg, Cmd):
-            return self._take_cmd(info.vessel, msg, tick)
-        return None
+            reason = self._take_cmd(info.vessel, msg, tick)
+            if reason is not None:
+                return reason, None
+        return None, msg
 
     def _take_cmd(self, vessel: str, cmd: Cmd, tick: int) -> str | None:
         if (vessel, cmd.tick) in self._reported_late:  # the answer of an agent already reported late
@@ -150,15 +153,15 @@ class WorldNode:
     def _drain(self) -> None:
         """Hand the messages so far to the sink, in order (only the run loop's thread writes the log)."""
         while self._inbound:
-            key, payload, tick = self._inbound.popleft()
+            key, payload, tick, msg = self._inbound.popleft()
             if self.sink is not None:
-                self.sink.record(key, payload, tick * self._dt_ns)
+                self.sink.record(key, payload, tick * self._dt_ns, msg)
 
     # -- outbound --------------------------------------------------------------------------------
     def _publish(self, key: str, msg: Message, tick: int) -> None:
         """Put one of the world's messages; it is logged at its own tick, in publication order."""
         payload = encode(msg)
-        self._inbound.append((key, payload, tick))
+        self._inbound.append((key, payload, tick, msg))
         self.bus.put(key, payload)
 
     def _publish_event(self, kind: str, vessel: str | None, detail: dict) -> None:
@@ -179,6 +182,15 @@ class WorldNode:
         for v in self.sc.ids:
             if v not in alive and not self.world.v[v].lost:
                 self.publish(self.world.lose(v))
+
+    def _check_rejoin(self) -> None:
+        """At a tick's start, before its observations: a lost vessel whose token is back rejoins.
+
+        Its agent subscribed before declaring the token, so it hears this tick's observation."""
+        alive = self.presence.alive()
+        for v in self.lost:
+            if v in alive:
+                self.publish(self.world.rejoin(v))
 
     def _wait_for_cmds(self, tick: int) -> dict[str, Cmd | None]:
         """Lockstep: wait (bounded by sim.cmd_timeout) until every live agent has answered for this tick."""
@@ -227,6 +239,7 @@ class WorldNode:
         done = mission_ok = False
         while not self.stop_requested.is_set():
             tick = w.tick
+            self._check_rejoin()
             self._publish(k.clock, w.clock(), tick)
             for v, obs in w.observations().items():
                 self._publish(k.obs(v), obs, tick)

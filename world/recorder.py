@@ -111,8 +111,11 @@ class Recorder:
 
     # -- recording -------------------------------------------------------------------------
 
-    def record(self, key: str, payload: bytes, log_time_ns: int) -> None:
-        """Record one message as received on ``key``, at simulation time ``log_time_ns`` (ns)."""
+    def record(self, key: str, payload: bytes, log_time_ns: int, msg: Message | None = None) -> None:
+        """Record one message as received on ``key``, at simulation time ``log_time_ns`` (ns).
+
+        ``msg`` is the payload already decoded, when the caller has it (it is then not decoded again
+        for the visualisation channels)."""
         with self._lock:
             if self._closed or self._failed:
                 raise RecorderError(f"{self._path}: the recorder is closed")
@@ -123,7 +126,7 @@ class Recorder:
                 channel.sequence += 1
                 self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
                 if channel.msg_type in (Truth, Status, Event):
-                    self._visualise(channel, payload, log_time_ns)
+                    self._visualise(channel, payload, log_time_ns, msg)
                 if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
                     self._flush(log_time_ns)
             except OSError as exc:
@@ -197,12 +200,13 @@ class Recorder:
         data = json.dumps(message, separators=(",", ":")).encode()
         self._writer.add_message(channel.id, log_time_ns, data, log_time_ns, channel.sequence)
 
-    def _visualise(self, channel: _Channel, payload: bytes, log_time_ns: int) -> None:
+    def _visualise(self, channel: _Channel, payload: bytes, log_time_ns: int, msg: Message | None) -> None:
         assert channel.msg_type is not None
-        try:
-            msg = decode(payload, channel.msg_type)
-        except ProtocolError:
-            return  # recorded as it came; the world counts it as bad_message
+        if not isinstance(msg, channel.msg_type):
+            try:
+                msg = decode(payload, channel.msg_type)
+            except ProtocolError:
+                return  # recorded as it came; the world counts it as bad_message
         vessel = channel.vessel
         if isinstance(msg, Truth) and vessel is not None:
             t_ns = foxglove.seconds_to_ns(msg.t)

@@ -52,6 +52,7 @@ def run(
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
     run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
     max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
+    respawn: Annotated[int, typer.Option(min=0, max=100, help="Start a crashed agent again, up to this many times per vessel (at most once a second); it rejoins with an empty ILC memory.")] = 0,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
@@ -77,7 +78,7 @@ def run(
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
     endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
-    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver)
+    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver, respawn)
     err = _console(stderr=True)
     _build_controllers(sc, err)
     err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
@@ -97,6 +98,9 @@ def run(
         from fleet.cli.report import print_summary
 
         print_summary(_console(), sc, summary, path, outcome.ended_by, log_state)
+    if outcome.respawned:
+        err.print("agents started again: " + ", ".join(f"{v} ×{n}" for v, n in outcome.respawned.items()),
+                  highlight=False)
     if outcome.ended_by == "interrupted":
         raise typer.Exit(INTERRUPTED)
     raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)

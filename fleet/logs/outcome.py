@@ -80,7 +80,8 @@ class VesselOutcome:
     docking_abandoned: bool = False
     collisions: int = 0
     near_misses: int = 0
-    lost: bool = False
+    lost: bool = False  # at the end of the run
+    losses: int = 0  # times its agent was lost (a restarted agent rejoins)
 
 
 @dataclass
@@ -180,6 +181,9 @@ def vessel_outcomes(ids: Iterable[str], events: Iterable[Event]) -> list[VesselO
             o.docking_abandoned = True
         elif ev.kind == "vessel_lost":
             o.lost = True
+            o.losses += 1
+        elif ev.kind == "vessel_rejoined":
+            o.lost = False
         elif ev.kind in ("collision", "near_miss"):
             other = of(_detail_str(ev, "other"))
             for who in (o,) if other is None or other is o else (o, other):

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Callable
 
 from fleet.bus import MemoryBus
+from fleet.protocol import Message
 from fleet.scenario import Scenario
 from vessel_agent.node import AgentNode
 from world.node import AllPresent, RunResult, Sink, WorldNode
@@ -20,7 +21,7 @@ class MemorySink:
     def __init__(self) -> None:
         self.messages: list[tuple[str, bytes, int]] = []
 
-    def record(self, key: str, payload: bytes, log_time_ns: int) -> None:
+    def record(self, key: str, payload: bytes, log_time_ns: int, msg: Message | None = None) -> None:
         self.messages.append((key, payload, log_time_ns))
 
 

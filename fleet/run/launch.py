@@ -7,7 +7,9 @@ external router needed); every agent and the launcher connect to it. The launche
 - each child dies with the launcher, however the launcher dies (Linux parent-death signal);
 - SIGINT, SIGTERM or SIGHUP to the launcher stop the world, which ends the run after the tick in
   progress and closes its log; the agents follow the world's liveliness; stopping is parallel;
-- a crashed agent's vessel drifts and the run goes on (the world reports it ``vessel_lost``).
+- a crashed agent's vessel drifts and the run goes on (the world reports it ``vessel_lost``); with
+  ``respawn`` the agent is started again, at most that many times per vessel and not more often
+  than once per RESPAWN_INTERVAL_S; it rejoins (``vessel_rejoined``) with an empty ILC memory.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
 WATCH_CONNECT_S = 30.0  # s for the launcher to reach the world's router
 POLL_S = 0.1  # s between looks at the children (and progress refreshes)
 MEMORY_PER_VESSEL_MB = 150  # resident memory of one agent process, measured with some margin
+RESPAWN_INTERVAL_S = 1.0  # s: a crashing agent is started again at most this often
 
 
 def run_id(scenario: Scenario) -> str:
@@ -60,6 +63,7 @@ class Launch:
     out: Path
     endpoint: str
     solver: str | None = None
+    respawn: int = 0  # times a crashed agent is started again, per vessel
 
 
 @dataclass
@@ -68,7 +72,8 @@ class Outcome:
 
     world_code: int | None  # None: the world never exited by itself (it was killed)
     ended_by: str  # "world finished", "world exited with status N", "world killed by SIGKILL", "interrupted"
-    crashed_agents: dict[str, int] = field(default_factory=dict)  # vessel → exit status
+    crashed_agents: dict[str, subprocess.Popen] = field(default_factory=dict)  # vessel → its crashed process
+    respawned: dict[str, int] = field(default_factory=dict)  # vessel → times started again
 
 
 def _cli(*args: str) -> list[str]:
@@ -83,8 +88,14 @@ class Fleet:
         common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
         self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
                                       "--listen", launch.endpoint, "--quiet"))
-        self.agents = {v: self._spawn(_cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint))
-                       for v in launch.scenario.ids}
+        self._agent_args = {v: _cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint)
+                            for v in launch.scenario.ids}
+        self.agents = {v: self._spawn(args) for v, args in self._agent_args.items()}
+        self.started = {v: time.monotonic() for v in self.agents}
+
+    def respawn(self, vessel: str) -> None:
+        self.agents[vessel] = self._spawn(self._agent_args[vessel])
+        self.started[vessel] = time.monotonic()
 
     @staticmethod
     def _spawn(args: list[str]) -> subprocess.Popen:
@@ -172,7 +183,7 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -
                                 session.declare_subscriber(watcher.keys.events, watcher.on_event)]
                 with watcher.lock:
                     bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
-                _look_after_agents(fleet, outcome, say)
+                _look_after_agents(fleet, launch, outcome, say)
                 stop.wait(POLL_S)
         if stop.is_set():
             outcome.ended_by = "interrupted"
@@ -202,12 +213,20 @@ def _try_connect(settings: ZenohSettings):
         return None  # the router is still starting: try again at the next look
 
 
-def _look_after_agents(fleet: Fleet, outcome: Outcome, say: Callable[[str], None]) -> None:
-    """A crashed agent's vessel drifts (the world reports it lost) and the run goes on."""
+def _look_after_agents(fleet: Fleet, launch: Launch, outcome: Outcome, say: Callable[[str], None]) -> None:
+    """A crashed agent's vessel drifts (the world reports it lost) and the run goes on; with
+    ``respawn``, the agent is started again (a bounded number of times, at a bounded rate)."""
     if fleet.world.poll() is not None:
         return  # the agents follow a world that has gone: not a crash of theirs
     for v, proc in fleet.agents.items():
         code = proc.poll()
-        if code not in (None, 0) and v not in outcome.crashed_agents:
-            outcome.crashed_agents[v] = code
-            say(f"agent {v} exited with status {code}: its vessel drifts, the run goes on")
+        if code in (None, 0):
+            continue
+        if outcome.crashed_agents.get(v) is not proc:
+            outcome.crashed_agents[v] = proc  # seen: reported once
+            again = outcome.respawned.get(v, 0) < launch.respawn
+            say(f"agent {v} exited with status {code}: its vessel drifts"
+                + (", starting it again" if again else ", the run goes on"))
+        if outcome.respawned.get(v, 0) < launch.respawn and time.monotonic() - fleet.started[v] >= RESPAWN_INTERVAL_S:
+            outcome.respawned[v] = outcome.respawned.get(v, 0) + 1
+            fleet.respawn(v)

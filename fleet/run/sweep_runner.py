@@ -32,6 +32,7 @@ ROW_COLUMNS = ("ok", "error", "attempts", "captured_attempt", "err_x_mm", "err_y
                "solve_ms_p99", "duration_s")
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "duration_s")  # vary from machine to machine
 LOG_FIELD = "mcap"  # the row's field carrying a kept log's bytes from the worker; never cached
+LOST_FIELD = "lost"  # marks the row of a run whose worker died (not a run that raised); never cached
 SOURCE_PACKAGES = ("fleet", "world", "vessel_agent")
 
 
@@ -175,7 +176,7 @@ def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tup
 def _dask(specs: list[RunSpec], keep_logs: KeepLogs, address: str) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
     from distributed import Client, as_completed
 
-    with Client(address, timeout="20s") as client:
+    with Client(address, timeout="10s") as client:
         futures = {client.submit(run_one, s.toml, s.run, keep_logs, pure=False): s for s in specs}
         try:
             for future in as_completed(futures):
@@ -189,7 +190,7 @@ def _result(get: Callable[[], dict[str, Any]]) -> dict[str, Any]:
     try:
         return get()
     except Exception as exc:
-        return {column: None for column in ROW_COLUMNS} | {"ok": False, "error": error_text(exc), "lost": True}
+        return {column: None for column in ROW_COLUMNS} | {"ok": False, "error": error_text(exc), LOST_FIELD: True}
 
 
 def run_sweep(specs: list[RunSpec], out: Path, jobs: int | None = None, scheduler: str | None = None,
@@ -223,7 +224,7 @@ def run_sweep(specs: list[RunSpec], out: Path, jobs: int | None = None, schedule
             rows[s.index] = row
         else:
             pending.append(s)
-    cached, done, interrupted = len(rows), 0, False
+    cached, done, interrupted, lost = len(rows), 0, False, set()
     if progress:
         progress(0, len(pending), cached)
     if pending:
@@ -235,7 +236,9 @@ def run_sweep(specs: list[RunSpec], out: Path, jobs: int | None = None, schedule
                 if log is not None:
                     logs.mkdir(exist_ok=True)
                     _write_atomically(logs / f"{spec.run}.mcap", log)
-                if not row.pop("lost", False):
+                if row.pop(LOST_FIELD, False):
+                    lost.add(spec.index)
+                else:
                     record = {"run": spec.run, "overrides": spec.overrides, "row": row}
                     _write_atomically(cache / f"{spec.key}.json", json.dumps(record, allow_nan=False).encode())
                 rows[spec.index] = row
@@ -243,7 +246,9 @@ def run_sweep(specs: list[RunSpec], out: Path, jobs: int | None = None, schedule
                 if progress:
                     progress(done, len(pending), cached)
         except KeyboardInterrupt:
-            interrupted = True
+            interrupted = True  # a worker that died of the same Ctrl-C did not finish its run
+            done -= len(lost)
+            rows = {i: r for i, r in rows.items() if i not in lost}
         finally:
             runs.close()
     finished = [{"run": s.run, **s.overrides, **rows[s.index], "key": s.key} for s in specs if s.index in rows]
