@@ -29,13 +29,15 @@ def _line(t: float) -> np.ndarray:
     return np.array([2.0 * s, 1.0 - s, 0.0])
 
 
-SOLVERS = {"ipopt": ("ipopt", False), "sqp": ("sqp", False), "sqp compiled": ("sqp", True),
-           "ipopt compiled": ("ipopt", True)}
+# name → (solver, compiled, SQP iterations per step); the last row is what the agents run by default
+SOLVERS = {"ipopt": ("ipopt", False, 50), "ipopt compiled": ("ipopt", True, 50), "sqp": ("sqp", False, 50),
+           "sqp compiled": ("sqp", True, 50), "sqp compiled 1 it": ("sqp", True, 1)}
 
 
 def closed_loop(name: str) -> tuple[list[float], np.ndarray]:
-    problem = TrackingProblem(params=TRUE.with_overrides(Xu=0.1), output_offset=(0.0, 0.04, 0.0))
-    solver, compiled = SOLVERS[name]
+    solver, compiled, iterations = SOLVERS[name]
+    problem = TrackingProblem(params=TRUE.with_overrides(Xu=0.1), output_offset=(0.0, 0.04, 0.0),
+                              sqp_iterations=iterations)
     mpc = Ilmpc(problem, solver, compiled=compiled)
     memory = IlcMemory(STEPS)
     times, states = [], []
@@ -55,7 +57,7 @@ def closed_loop(name: str) -> tuple[list[float], np.ndarray]:
 
 
 def main(repeat: int) -> None:
-    for name, (solver, compiled) in SOLVERS.items():
+    for name, (solver, compiled, _) in SOLVERS.items():
         if compiled:
             Ilmpc(TrackingProblem(params=TRUE), solver, compiled=True)  # build (or load) it before timing
     times: dict[str, list[float]] = {name: [] for name in SOLVERS}
@@ -66,10 +68,10 @@ def main(repeat: int) -> None:
             times[name] += t
             states[name] = s
     base = statistics.median(times["ipopt"])
-    print(f"{'solver':15} {'solves':>7} {'median ms':>10} {'p99 ms':>8} {'ipopt/this':>11} {'vs ipopt mm':>12}")
+    print(f"{'solver':18} {'solves':>7} {'median ms':>10} {'p99 ms':>8} {'ipopt/this':>11} {'vs ipopt mm':>12}")
     for name, t in times.items():
         diff = np.abs(states["ipopt"][:, :2] - states[name][:, :2]).max()
-        print(f"{name:15} {len(t):7d} {statistics.median(t):10.3f} {np.percentile(t, 99):8.3f} "
+        print(f"{name:18} {len(t):7d} {statistics.median(t):10.3f} {np.percentile(t, 99):8.3f} "
               f"{base / statistics.median(t):10.2f}x {diff * 1e3:12.4f}")
 
 

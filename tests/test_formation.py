@@ -90,3 +90,11 @@ def test_sixteen_vessels_converge_without_oscillation():
     assert np.all(offsets > -0.05), "a follower overshot the line"
     assert np.all(np.abs(offsets[:, -1]) < sc.formation.tolerance)
     assert s.time_to_formation is not None
+
+
+@pytest.mark.slow  # an in-process run of 60 s
+def test_a_diverged_controller_step_starts_again_instead_of_sending_nan():
+    """Seed 46 with the separation constraint: one real-time iteration diverges to NaN mid-run; the
+    controller solves again from the measured state, and the run completes without a collision."""
+    s, _ = run_summary(random_formation(46, extra="[controller]\nseparation = true\n"))
+    assert s.ok and s.collisions == 0

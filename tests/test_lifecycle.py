@@ -123,7 +123,6 @@ def test_kill_9_of_the_launcher_takes_every_child_with_it(tmp_path):
     try:
         assert watch.reached.wait(120)
         assert len(_pids_of(run)) == 6  # the launcher, the world and 4 agents
-        t0 = time.monotonic()
         proc.kill()
         proc.wait()
         print(f"\nkill -9 launcher: every child gone after {_gone(run):.2f} s")

@@ -4,6 +4,7 @@ sweeps on the local pool and on a Dask cluster (slow: they start processes)."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import re
@@ -17,13 +18,18 @@ from fleet.cli import main
 from fleet.logs import read_log
 from fleet.run.sweep import SweepError, apply, cache_key, parse_set, parse_values, plan
 from fleet.run.sweep_report import median_interval, summarise_groups, wilson
-from fleet.run.sweep_runner import ROW_COLUMNS, TIMING_COLUMNS, code_version, run_one, run_sweep
+from fleet.run.sweep_runner import (
+    ROW_COLUMNS,
+    TIMING_COLUMNS,
+    code_version,
+    run_one,
+    run_sweep,
+)
 from fleet.scenario import builtin_text, parse_scenario
 
 FOUR_DRAWN = 'vessel=[{id="A"},{id="B"},{id="C"},{id="D"}]'  # no poses: drawn from [start] by the seed
 SHORT_FORMATION = ["--set", "sim.t_max=3.0", "--set", FOUR_DRAWN]
 SHORT_DOCKING = ["--set", "docking.repeat_after_capture=false", "--set", "sim.t_max=130.0"]
-CRUSHING_FORCE = "[1e6,1e6,1e6]"  # N: valid input, but the vessel model fails on it
 
 
 def _fleet_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
@@ -89,7 +95,8 @@ def test_a_spaced_range_keeps_both_ends_exactly():
     ('controller.solver="sqp', "--set controller.solver: unclosed quote"),
     ("controller.solver=sqp", "--set controller.solver: 'sqp' is not a TOML value (a string is quoted"),
     ("sim.t_max=1.0..2.0", "--set sim.t_max: '1.0..2.0': A..B is a range of integers"),
-    ("sim.t_max=1..2/1", "N of A..B/N is an integer >= 2"),
+    ("sim.t_max=1..2/1", "N of A..B/N is an integer from 2 to"),
+    ("seed=1..100000000", "more than 1000000 values"),
     ("seed=1..2..3", "a range is A..B or A..B/N"),
     ("formation.start=[0]..[0,1]/3", "arrays of numbers of the same length"),
 ])
@@ -195,6 +202,13 @@ def test_wilson_bounds_are_the_roots_of_the_score_test(k, n):
         assert (k / n - p) ** 2 == pytest.approx(1.959963984540054 ** 2 * p * (1 - p) / n, rel=1e-9)
 
 
+def test_the_wilson_interval_holds_the_observed_rate():
+    for n in range(1, 301):
+        for k in (0, n // 3, n):
+            lo, hi = wilson(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0, (k, n)
+
+
 def test_wilson_interval_of_no_runs_is_undefined():
     assert all(math.isnan(x) for x in wilson(0, 0))
 
@@ -233,10 +247,9 @@ def test_a_run_is_a_plain_row_of_the_outcome():
 
 
 def test_a_run_that_raises_is_a_row_naming_the_error_and_where():
-    spec = _spec("paper-docking-current", f"disturbance[0].value={CRUSHING_FORCE}", "sim.t_max=20.0")[0]
-    row = run_one(spec.toml, spec.run)
-    assert row["ok"] is False and row["attempts"] is None
-    assert row["error"].startswith("ValueError: math domain error (fleet/model.py:")
+    row = run_one('name = "cut-short"\n[sim]\nt_max = ', "cut-short")  # a scenario the worker cannot read
+    assert list(row) == list(ROW_COLUMNS) and row["ok"] is False and row["attempts"] is None
+    assert re.fullmatch(r"ScenarioError: cut-short: not valid TOML: .+ \(fleet/scenario\.py:\d+\)", row["error"])
 
 
 # --- whole sweeps (processes) ------------------------------------------------------------------------
@@ -287,13 +300,15 @@ def test_an_interrupted_sweep_keeps_what_finished_and_resumes(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_failing_run_is_a_row_and_the_others_complete(fleet, tmp_path):
-    code, _, err = fleet("sweep", "paper-docking-current", "--set", "sim.t_max=20.0", "--jobs", "2",
-                         "--set", f"disturbance[0].value=[0,-4.1,-0.0375],{CRUSHING_FORCE}", "--out", str(tmp_path))
-    assert code == 1, err
-    calm, crushed = _rows(tmp_path)
-    assert (calm["error"], calm["attempts"]) == ("", "1")
-    assert crushed["error"].startswith("ValueError: math domain error") and crushed["ok"] == "False"
+def test_a_failing_run_is_a_row_and_the_others_complete(tmp_path):
+    specs = _spec("paper-formation", "sim.t_max=3.0", FOUR_DRAWN, "seed=1..4")
+    broken = dataclasses.replace(specs[1], toml=specs[1].toml.replace("t_max = 3.0", "t_max = -3.0"))
+    result = run_sweep([specs[0], broken, *specs[2:]], tmp_path, jobs=2)
+    errors = [r["error"] for r in result.rows]
+    assert (result.executed, len(result.rows)) == (4, 4)
+    assert errors[1].startswith("ScenarioError: ") and "sim.t_max" in errors[1]
+    assert errors[:1] + errors[2:] == ["", "", ""] and all(r["min_distance_m"] for r in result.rows[2:])
+    assert json.loads((tmp_path / "cache" / f"{broken.key}.json").read_text())["row"]["error"] == errors[1]
 
 
 @pytest.mark.slow

@@ -229,24 +229,36 @@ class Ilmpc:
             args["lam_g0"] = self._lam_g0
         t0 = time.perf_counter()
         sol = self._solver(**args)
+        w = np.asarray(sol["x"]).ravel()
+        if not np.all(np.isfinite(w)):  # a diverged step: start again from the measured state
+            sol = self._solver(**{**args, "x0": self._cold_start(x0), "lam_g0": 0.0})
+            w = np.asarray(sol["x"]).ravel()
         solve_ms = (time.perf_counter() - t0) * 1e3
         stats = self._solver.stats()
         # A real-time iteration stops at its budget by design: that is a step done, not a failure.
         ok = bool(stats["success"]) or (stats["return_status"] == "Maximum_Iterations_Exceeded"
                                         and stats["iter_count"] == self._iteration_budget)
-        w = np.asarray(sol["x"]).ravel()
+        if not np.all(np.isfinite(w)):  # still no usable step: thrusters off, and a cold start next time
+            self._w0, self._lam_g0 = None, None
+            return Solution(thrust=np.zeros(NU), pred=np.tile(x0, (pb.Np + 1, 1)), cost=0.0, ok=False,
+                            solve_ms=solve_ms)
         self._w0, self._lam_g0 = w, np.asarray(sol["lam_g"]).ravel()
         X = w[L.states].reshape(pb.Np + 1, NX)
         U = w[L.inputs].reshape(pb.Nc, NU)
         return Solution(thrust=np.clip(U[0], -pb.params.thrust_max, pb.params.thrust_max), pred=X,
                         cost=float(sol["f"]), ok=ok, solve_ms=solve_ms)
 
+    def _cold_start(self, x0: np.ndarray) -> np.ndarray:
+        """Every node at the measured state, no thrust."""
+        pb, L = self.problem, self.layout
+        return np.concatenate([np.tile(x0, pb.Np + 1), np.zeros(NU * pb.Nc), np.zeros(L.slacks.stop - L.slacks.start)])
+
     def _warm_start(self, x0: np.ndarray) -> np.ndarray:
         """The previous solution shifted by one step; the measured state at the first node."""
         pb, L = self.problem, self.layout
         slack = np.zeros(L.slacks.stop - L.slacks.start)
         if self._w0 is None:
-            return np.concatenate([np.tile(x0, pb.Np + 1), np.zeros(NU * pb.Nc), slack])
+            return self._cold_start(x0)
         X = self._w0[L.states].reshape(pb.Np + 1, NX)
         U = self._w0[L.inputs].reshape(pb.Nc, NU)
         X = np.vstack([X[1:], X[-1:]])

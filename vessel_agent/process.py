@@ -47,14 +47,15 @@ def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
     return None
 
 
-def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings) -> int:
+def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings, quiet: bool = False) -> int:
     """Run one agent over Zenoh until the run ends; 0 when it ended normally or was stopped."""
     keys = Keys(run)
     stop = threading.Event()
     stop_on_signals(stop)
     timeout = scenario.sim.startup_timeout
     where = ", ".join(settings.connect) or f"the endpoints of {settings.config_file}"
-    print(f"agent {vessel}: connecting to {where} (run {run})", file=sys.stderr, flush=True)
+    if not quiet:
+        print(f"agent {vessel}: connecting to {where} (run {run})", file=sys.stderr, flush=True)
     session = _connect(settings, timeout, stop) if settings.connect else open_session(settings)
     if session is None:
         return 0

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import (Clock, Cmd, Event, Keys, Message, Obs, ProtocolError, Status, Truth, decode,
+from fleet.protocol import (Cmd, Event, Keys, Message, ProtocolError, Status, decode,
                             encode, parse_key, trusted_event)
 from fleet.scenario import Scenario
 from world.core import World

@@ -199,6 +199,7 @@ def agent_cmd(
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",
     zenoh_config: ZenohConfigOpt = None,
     solver: SolverOpt = None,
+    quiet: Annotated[bool, typer.Option(help="No status line (errors are still printed).")] = False,
 ) -> None:
     """Run one vessel agent alone (for several hosts), until the world ends the run or is gone.
 
@@ -213,7 +214,7 @@ def agent_cmd(
     default_connect = [DEFAULT_ENDPOINT] if zenoh_config is None else None
     settings = _settings(connect or default_connect, listen, mode, zenoh_config)
     try:
-        code = agent_main(sc, run_name, vessel, settings)
+        code = agent_main(sc, run_name, vessel, settings, quiet)
     except AgentError as exc:
         fail(str(exc), FAILED)
     raise typer.Exit(code)

@@ -9,13 +9,18 @@ from __future__ import annotations
 import json
 import threading
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
 from fleet.cli.common import INTERRUPTED, fail
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
+
+if TYPE_CHECKING:  # imported where used: the processes of a fleet import this module too
+    import zenoh
+
+    from fleet import logs
 
 bag_app = typer.Typer(
     help="Inspect, replay, plot and export recorded runs (MCAP logs written by the world).",
@@ -95,7 +100,6 @@ def info(
 
 def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float) -> bool:
     """True once some subscriber matches ``key_expr`` (Zenoh matching status), within the timeout."""
-    import zenoh
     matched = threading.Event()
 
     def on_matching(status: zenoh.MatchingStatus) -> None:

@@ -55,11 +55,12 @@ def _print_summary(groups, console) -> None:
         table = Table(title=f"by {key}", title_justify="left")
         for column in ("value", "runs", "success [95% CI]", "collision-free [95% CI]", "min distance: median (min) m",
                        "first-attempt |y| median mm", "captured at attempt (median)"):
-            table.add_column(column, justify="left" if column == "value" else "right")
+            table.add_column(column, justify="left" if column == "value" else "right",
+                             overflow="fold" if column == "value" else "ellipsis")
         for g in (g for g in groups if g.key == key):
             distance = "—" if g.min_distance_median_m is None else \
                 f"{g.min_distance_median_m:.3f} ({g.min_distance_min_m:.3f})"
-            table.add_row(g.value, str(g.runs), rate(g.success), rate(g.collision_free_rate), distance,
+            table.add_row(g.label, str(g.runs), rate(g.success), rate(g.collision_free_rate), distance,
                           num(g.err_y_median_mm, ".1f"), num(g.captured_attempt_median, "g"))
         console.print(table)
 
@@ -76,12 +77,14 @@ def sweep(
     out: Annotated[Optional[Path], typer.Option(
         "--out", help="The sweep's folder; a sweep run again into it runs only the runs it lacks "
                       "(default: runs/sweep-<scenario>-<UTC time>).")] = None,
-    jobs: Annotated[Optional[int], typer.Option(help="Processes of the local pool (default: the number of cores).")] = None,
+    jobs: Annotated[Optional[int], typer.Option(
+        help="Processes of the local pool (default: the number of cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         metavar="ADDRESS", help="Run on a Dask cluster instead of the local pool, e.g. tcp://host:8786 "
                                 "(needs the 'sweep' extra of usv-fleet here and on the workers).")] = None,
     keep_logs: Annotated[str, typer.Option(
-        "--keep-logs", help="Write the MCAP logs of the failed (not ok) runs, all runs or none to <out>/logs/<run>.mcap.")] = "none",
+        "--keep-logs", help="Write the MCAP logs of the failed (not ok) runs, all runs or none to "
+                            "<out>/logs/<run>.mcap.")] = "none",
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
 ) -> None:
     """Run a scenario over every combination of --set overrides and summarise the outcomes.
@@ -128,8 +131,14 @@ def sweep(
 
 def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
     from rich.console import Console
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
-                               TimeRemainingColumn)
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     from fleet.run.sweep_runner import run_sweep
 
@@ -152,7 +161,9 @@ def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
             result = run_sweep(specs, folder, jobs, scheduler, keep_logs, update)
     except OSError as exc:
         fail(f"--scheduler {scheduler}: {exc}" if scheduler else str(exc), FAILED)
-    if result.executed == 0 and not result.interrupted:
+    if result.interrupted:
+        pass  # the caller's one line says it all
+    elif result.executed == 0:
         err.print(f"all {len(result.rows)} rows came from the cache in {folder / 'cache'}", highlight=False)
     else:
         err.print(f"{result.executed} runs ran, {result.cached} rows came from the cache", highlight=False)
@@ -161,8 +172,15 @@ def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
 
 def _report(result, override_keys: list[str], keys: list[str], folder: Path, row_columns: list[str]) -> None:
     from rich.console import Console
+    from rich.markup import escape
 
-    from fleet.run.sweep_report import SUMMARY_COLUMNS, plot_sweep, summarise_groups, write_csv, write_parquet
+    from fleet.run.sweep_report import (
+        SUMMARY_COLUMNS,
+        plot_sweep,
+        summarise_groups,
+        write_csv,
+        write_parquet,
+    )
 
     columns = ["run", *override_keys, *row_columns, "key"]
     write_csv(folder / "results.csv", result.rows, columns)
@@ -174,7 +192,8 @@ def _report(result, override_keys: list[str], keys: list[str], folder: Path, row
     plots = plot_sweep(result.rows, keys, folder / "plots")
     failed = [r for r in result.rows if r["error"]]
     for r in failed[:5]:
-        console.print(f"[red]run {r['run']} raised[/red] {r['error']}", highlight=False, soft_wrap=True)
+        text = r["error"] if len(r["error"]) <= 240 else r["error"][:200] + " … " + r["error"][-40:]
+        console.print(f"[red]run {r['run']} raised[/red] {escape(text)}", highlight=False, soft_wrap=True)
     if len(failed) > 5:
         console.print(f"... and {len(failed) - 5} more runs raised (see the error column)")
     outputs = ["results.csv", *(["results.parquet"] if parquet else []), "summary.csv",

@@ -40,8 +40,7 @@ class TopicStats:
 
     ``publishers`` are Zenoh ids (from ``sample.source_info``) when the publisher attached source
     info; zenoh-python 1.x leaves it ``None`` unless the putter sets it, so otherwise they are the
-    process the key space says publishes the key (``world``, ``usv/<id>``, or ``world|agents`` for
-    events), marked as inferred.
+    process the key space says publishes the key (``world`` or ``usv/<id>``), marked as inferred.
     """
 
     key: str
@@ -57,11 +56,9 @@ def _inferred_publisher(key: str) -> str:
     info = parse_key(key)
     if info is None:
         return "?"
-    if info.msg_type.msg_name in ("cmd", "status"):
+    if info.msg_type.msg_name in ("cmd", "status") or (info.msg_type.msg_name == "event" and info.vessel):
         return f"usv/{info.vessel}"
-    if info.msg_type.msg_name == "event":
-        return "world|agents"
-    return "world"  # clock, obs, truth
+    return "world"  # clock, obs, truth and the world's events
 
 
 def _source_zid(sample: zenoh.Sample) -> str | None:

@@ -88,7 +88,7 @@ class Fleet:
         common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
         self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
                                       "--listen", launch.endpoint, "--quiet"))
-        self._agent_args = {v: _cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint)
+        self._agent_args = {v: _cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet")
                             for v in launch.scenario.ids}
         self.agents = {v: self._spawn(args) for v, args in self._agent_args.items()}
         self.started = {v: time.monotonic() for v in self.agents}

@@ -22,6 +22,7 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 import re
 import tomllib
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ import tomli_w
 from fleet.scenario import ScenarioError, parse_scenario
 
 SEED = "seed"
+MAX_RUNS = 1_000_000  # a sweep larger than this is a typo in a range
 _SEGMENT = re.compile(r"^([A-Za-z_][A-Za-z0-9_-]*)(?:\[(\d+)\])?$")
 _OPEN, _CLOSE = "[{", "]}"
 
@@ -93,7 +95,7 @@ def _top_level(text: str, sep: str) -> list[int]:
 def _split(text: str, sep: str) -> list[str]:
     cuts = _top_level(text, sep)
     bounds = [-len(sep), *cuts, len(text)]
-    return [text[a + len(sep):b].strip() for a, b in zip(bounds, bounds[1:])]
+    return [text[a + len(sep):b].strip() for a, b in itertools.pairwise(bounds)]
 
 
 def _literal(text: str) -> Any:
@@ -128,10 +130,12 @@ def expand_range(text: str) -> list[Any]:
     if count is None:
         if not (type(a) is int and type(b) is int):
             raise SweepError(f"{text!r}: A..B is a range of integers; write A..B/N for N evenly spaced numbers")
+        if abs(b - a) >= MAX_RUNS:
+            raise SweepError(f"{text!r}: more than {MAX_RUNS} values")
         step = 1 if b >= a else -1
         return list(range(a, b + step, step))
-    if not count.isdigit() or int(count) < 2:
-        raise SweepError(f"{text!r}: N of A..B/N is an integer >= 2")
+    if not count.isdigit() or not 2 <= int(count) <= MAX_RUNS:
+        raise SweepError(f"{text!r}: N of A..B/N is an integer from 2 to {MAX_RUNS}")
     n = int(count)
     if _is_number(a) and _is_number(b):
         values = _spaced(float(a), float(b), n)
@@ -253,6 +257,8 @@ def plan(base_toml: str, overrides: list[Override], code_version: str) -> list[R
         data = tomllib.loads(base_toml)
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"the scenario is not valid TOML: {exc}") from None
+    if math.prod(len(o.values) for o in overrides) > MAX_RUNS:
+        raise SweepError(f"--set: the combinations make more than {MAX_RUNS} runs")
     several = {o.key for o in overrides if len(o.values) > 1}
     name = data.get("name", "run")
     specs = []

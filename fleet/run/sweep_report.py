@@ -10,9 +10,10 @@ import csv
 import json
 import math
 import statistics
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ BOOTSTRAP_RESAMPLES = 2000
 SUMMARY_COLUMNS = ("key", "value", "runs", "success_rate", "success_lo", "success_hi", "ran",
                    "collision_free_rate", "collision_free_lo", "collision_free_hi", "min_distance_median_m",
                    "min_distance_min_m", "err_y_median_mm", "captured_attempt_median")
-# (row column, axis label) of the figures plotted against each swept key, beside the success rate
+# (row column, axis label) of the figures plotted against each swept key, below the rates
 METRICS = (("min_distance_m", "minimum distance (m)"), ("err_y_mm", "first-attempt lateral error (mm)"),
            ("captured_attempt", "attempt that captures"))
 
@@ -36,7 +37,7 @@ def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4.0 * n * n)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))  # p inside despite rounding
 
 
 def median_interval(values: list[float], resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float]:
@@ -57,13 +58,23 @@ def _median(values: list[float]) -> float | None:
     return statistics.median(values) if values else None
 
 
+def short(value: Any) -> str:
+    """A tick label: numbers to 4 significant digits."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, list):
+        return "[" + ",".join(short(v) for v in value) + "]"
+    return format_value(value)
+
+
 @dataclass(frozen=True)
 class Group:
     """The runs of one value of one swept key. ``ran``: runs without an error; collision-free counts
     among those, success (``ok``) among all."""
 
     key: str
-    value: str
+    value: str  # as on the command line
+    label: str  # shorter: numbers to 4 significant digits
     runs: int
     ok: int
     ran: int
@@ -108,8 +119,9 @@ def summarise_groups(rows: list[dict[str, Any]], keys: list[str]) -> list[Group]
             ran = [r for r in group if not r["error"]]
             distances = _present(ran, "min_distance_m")
             out.append(Group(
-                key=key or "all", value=value, runs=len(group), ok=sum(bool(r["ok"]) for r in group),
-                ran=len(ran), collision_free=sum(r["collisions"] == 0 for r in ran),
+                key=key or "all", value=value, label=value if key is None else short(group[0][key]),
+                runs=len(group), ok=sum(bool(r["ok"]) for r in group), ran=len(ran),
+                collision_free=sum(r["collisions"] == 0 for r in ran),
                 min_distance_median_m=_median(distances), min_distance_min_m=min(distances, default=None),
                 err_y_median_mm=_median(_present(ran, "err_y_mm")),
                 captured_attempt_median=_median(_present(ran, "captured_attempt"))))
@@ -159,9 +171,16 @@ def _positions(values: list[str]) -> tuple[list[float], bool]:
     return [float(i) for i in range(len(values))], False
 
 
+def _spans(centres: list[float], intervals: list[tuple[float, float]]) -> list[list[float]]:
+    """matplotlib's yerr (below, above) of intervals around centres (never negative)."""
+    return [[max(0.0, c - lo) for c, (lo, _) in zip(centres, intervals)],
+            [max(0.0, hi - c) for c, (_, hi) in zip(centres, intervals)]]
+
+
 def plot_sweep(rows: list[dict[str, Any]], keys: list[str], folder: Path) -> list[Path]:
-    """One PNG per swept key in ``folder``: success rate (95 % Wilson) and the median of each
-    :data:`METRICS` figure that the runs have (95 % bootstrap interval) against the key's values."""
+    """One PNG per swept key in ``folder``: success and collision-free rates (95 % Wilson) and the
+    median of each :data:`METRICS` figure that the runs have (95 % bootstrap interval) against the
+    key's values."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,20 +196,25 @@ def plot_sweep(rows: list[dict[str, Any]], keys: list[str], folder: Path) -> lis
         fig, axes = plt.subplots(1 + len(metrics), 1, figsize=(7, 2.6 * (1 + len(metrics))), sharex=True,
                                  squeeze=False)
         axes = axes[:, 0]
-        rates = [summarise_groups(g, [])[0].success for g in groups.values()]
-        axes[0].errorbar(x, [r[0] for r in rates], yerr=[[r[0] - r[1] for r in rates], [r[2] - r[0] for r in rates]],
-                         fmt="o-", capsize=4)
+        fmt = "o-" if numeric else "o"
+        summaries = [summarise_groups(g, [])[0] for g in groups.values()]
+        shown = [("success", [g.success for g in summaries])]
+        if any(g.min_distance_median_m is not None for g in summaries):  # vessels that can collide
+            shown.append(("collision-free", [g.collision_free_rate for g in summaries]))
+        for label, rates in shown:
+            axes[0].errorbar(x, [r[0] for r in rates], yerr=_spans([r[0] for r in rates], [r[1:] for r in rates]),
+                             fmt=fmt, capsize=4, label=label)
         axes[0].set_ylim(-0.05, 1.05)
-        axes[0].set_ylabel("success rate\n(95 % Wilson)")
+        axes[0].set_ylabel("rate of runs\n(95 % Wilson)")
+        axes[0].legend(loc="lower left", fontsize=8)
         for ax, (column, label) in zip(axes[1:], metrics):
             values = [_present([r for r in g if not r["error"]], column) for g in groups.values()]
             medians = [_median(v) if v else math.nan for v in values]
             spans = [median_interval(v) for v in values]
-            ax.errorbar(x, medians, yerr=[[m - lo for m, (lo, _) in zip(medians, spans)],
-                                          [hi - m for m, (_, hi) in zip(medians, spans)]], fmt="o-", capsize=4)
+            ax.errorbar(x, medians, yerr=_spans(medians, spans), fmt=fmt, capsize=4)
             ax.set_ylabel(f"{label}\nmedian, 95 % bootstrap")
         if not numeric:
-            axes[-1].set_xticks(x, labels, rotation=20, ha="right", fontsize=8)
+            axes[-1].set_xticks(x, [short(g[0][key]) for g in groups.values()], rotation=20, ha="right", fontsize=8)
         axes[-1].set_xlabel(key)
         fig.suptitle(f"{len(rows)} runs against {key}")
         fig.tight_layout()

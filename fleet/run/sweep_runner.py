@@ -15,13 +15,15 @@ import hashlib
 import json
 import math
 import os
+import signal
 import tempfile
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Callable, Iterator, Literal
+from typing import Any, Literal
 
 from fleet.run.sweep import RunSpec
 
@@ -44,7 +46,11 @@ def code_version() -> str:
     for package in SOURCE_PACKAGES:
         for path in sorted((root / package).rglob("*.py")):
             digest.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    return f"{metadata.version('usv-fleet')}+{digest.hexdigest()[:16]}"
+    try:
+        version = metadata.version("usv-fleet")
+    except metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
+        version = "source"
+    return f"{version}+{digest.hexdigest()[:16]}"
 
 
 def _finite(x: float | None) -> float | None:
@@ -159,16 +165,28 @@ def _wants_log(keep_logs: KeepLogs, row: dict[str, Any]) -> bool:
     return keep_logs == "all" or (keep_logs == "failed" and not row["ok"])
 
 
+def _ignore_interrupts() -> None:
+    """A pool worker leaves Ctrl-C to the sweep, which stops it (a worker that caught it would go
+    on with the runs queued for it)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # Fresh interpreters: the same start as a Dask worker's, and no fork of a threaded parent.
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_interrupts)
     try:
         futures = {pool.submit(run_one, s.toml, s.run, keep_logs): s for s in specs}
         for future in as_completed(futures):
             yield futures[future], _result(future.result)
+    except BaseException:  # Ctrl-C, or the sweep stopped taking rows: end the runs under way
+        workers = dict(pool._processes or {})  # pid → Process; no public handle before Python 3.14
+        pool.shutdown(wait=False, cancel_futures=True)
+        for worker in workers.values():
+            worker.terminate()
+        raise
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
 
