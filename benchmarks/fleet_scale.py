@@ -164,26 +164,38 @@ def main() -> None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"t_max_s": args.t_max, "repeat": args.repeat, "rows": table}, indent=2))
     if args.plot:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        ns = [r["vessels"] for r in table]
-        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-        axes[0].plot(ns, [r["speed_x"] for r in table], "o-", label="processes over Zenoh")
-        if "inprocess_speed_x" in table[0]:
-            axes[0].plot(ns, [r["inprocess_speed_x"] for r in table], "s--", label="in-process")
-        axes[0].set(xlabel="vessels", ylabel="simulated / wall time", xscale="log", yscale="log")
-        axes[0].legend()
-        axes[1].plot(ns, [r["launch_to_first_tick_s"] for r in table], "o-")
-        axes[1].set(xlabel="vessels", ylabel="launch to first tick (s)", xscale="log")
-        axes[2].plot(ns, [r["rss_per_vessel_mb"] for r in table], "o-")
-        axes[2].set(xlabel="vessels", ylabel="resident memory per process (MB)", xscale="log")
-        fig.tight_layout()
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(args.plot, dpi=110)
+        plot(table, args.plot)
         print(args.plot)
+
+
+def plot(table: list[dict], path: Path) -> None:
+    """Speed, start-up and memory against the fleet size (log axes labelled with the sizes run)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullLocator
+
+    ns = [r["vessels"] for r in table]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    axes[0].plot(ns, [r["speed_x"] for r in table], "o-", label="processes over Zenoh")
+    if "inprocess_speed_x" in table[0]:
+        axes[0].plot(ns, [r["inprocess_speed_x"] for r in table], "s--", label="in-process")
+    axes[0].set(ylabel="simulated / wall time", yscale="log")
+    axes[0].set_yticks([1, 2, 5, 10, 20, 50], ["1", "2", "5", "10", "20", "50"])
+    axes[0].legend()
+    axes[1].plot(ns, [r["launch_to_first_tick_s"] for r in table], "o-")
+    axes[1].set(ylabel="launch to first tick (s)")
+    axes[2].plot(ns, [r["rss_per_vessel_mb"] for r in table], "o-")
+    axes[2].set(ylabel="resident memory per process (MB)")
+    for ax in axes:
+        ax.set(xlabel="vessels", xscale="log")
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.xaxis.set_minor_locator(NullLocator())
+    axes[0].yaxis.set_minor_locator(NullLocator())
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
 
 
 if __name__ == "__main__":
