@@ -98,7 +98,7 @@ class ControllerConfig(_Table):
     R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
     solver: Literal["ipopt", "sqp"] = "sqp"
     # sqp: SQP iterations per control step; 1 is a real-time iteration (one warm-started QP),
-    # which stays within 1 µm of the converged closed loop on the paper's cases
+    # which stays within 0.2 mm of the converged closed loop on the paper's docking cases
     sqp_iterations: Annotated[int, Field(ge=1, le=50)] = 1
     compiled: bool = True  # the NLP's functions as C code compiled once (needs a C compiler)
     ilc: bool = True

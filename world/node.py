@@ -206,19 +206,20 @@ class WorldNode:
             cmds = {v: self._answer(v, tick) for v in self.sc.ids}
         for v in waiting:
             if not self.world.v[v].lost and not self.stop_requested.is_set():
-                self._late(v, tick, "late_cmd", {"timeout_s": self.sc.sim.cmd_timeout})
+                self._late(v, tick, {"timeout_s": self.sc.sim.cmd_timeout})
         return cmds
 
     def _answer(self, vessel: str, tick: int) -> Cmd | None:
         c = self._cmds.get(vessel)
         return c if c is not None and c.tick == tick else None
 
-    def _late(self, vessel: str, tick: int, kind: str, detail: dict) -> None:
-        """The vessel's last command is held this tick; its answer, if it comes, is not a bad message."""
+    def _late(self, vessel: str, tick: int, detail: dict) -> None:
+        """The vessel's last command is held this tick (``late_cmd``); its answer, if it comes, is not a
+        bad message."""
         self.late_cmds += 1
         with self._cond:
             self._reported_late.add((vessel, tick))
-        self._publish_event(kind, vessel, {**detail, "held": True})
+        self._publish_event("late_cmd", vessel, {**detail, "held": True})
 
     def _realtime_cmds(self, tick: int) -> dict[str, Cmd | None]:
         """Realtime: apply what has arrived for this tick; a vessel without one holds its last (an event)."""
@@ -227,7 +228,7 @@ class WorldNode:
             cmds = {v: self._answer(v, tick) for v in self.sc.ids}
         for v, c in cmds.items():
             if c is None and not self.world.v[v].lost:
-                self._late(v, tick, "late_cmd", {"realtime": True})
+                self._late(v, tick, {"realtime": True})
         return cmds
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
