@@ -1,28 +1,39 @@
 """The publish/subscribe surface the process shells use (docs/design.md, "Processes").
 
-The shells (world, vessel agent) only ``put`` bytes on keys and ``subscribe`` callbacks to key
-expressions, so the same shells run over Zenoh between processes (:mod:`fleet.net.zenoh_bus`) and
-over :class:`MemoryBus` inside one process (tests, the in-process runner).
+The shells (world, vessel agent) only ``put`` bytes on keys, ``subscribe`` callbacks to key
+expressions and ``serve`` answers on keys (``fleet ps``), so the same shells run over Zenoh between
+processes (:mod:`fleet.net.zenoh_bus`) and over :class:`MemoryBus` inside one process (tests, the
+in-process runner).
 """
 
 from __future__ import annotations
 
+import secrets
 import threading
-from typing import Callable, Protocol
+from typing import Callable, Iterable, Protocol
 
 Callback = Callable[[str, bytes], None]
+Answer = Callable[[], bytes]  # the payload of an answer, from state already stored: it never waits
 
 
 class Bus(Protocol):
     """One process's view of the network (a Zenoh session, or a :class:`MemoryBus` session).
 
     ``remote=True`` subscribes to what *other* processes put only, so a process that records what
-    it publishes itself does not receive it twice.
+    it publishes itself does not receive it twice. ``serve`` answers every query whose key
+    expression matches ``key`` with ``answer()``, on whatever thread the query arrives; ``query``
+    collects the answers to one (tests and tools). ``zid`` identifies the session (its Zenoh id).
     """
+
+    zid: str
 
     def put(self, key: str, payload: bytes) -> None: ...
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None: ...
+
+    def serve(self, key: str, answer: Answer) -> None: ...
+
+    def query(self, key_expr: str, timeout_s: float = 1.0) -> list[tuple[str, bytes]]: ...
 
 
 def check_key_expr(key_expr: str) -> str:
@@ -46,18 +57,61 @@ def key_matches(key_expr: str, key: str) -> bool:
     return match(key_expr.split("/"), key.split("/"))
 
 
+def check_topic_pattern(pattern: str) -> str:
+    """A pattern for :func:`topic_matcher`: a key expression, optionally after one leading ``/``."""
+    try:
+        check_key_expr(pattern.removeprefix("/"))
+    except ValueError:
+        raise ValueError(f"not a valid key expression: {pattern!r}") from None
+    return pattern
+
+
+def topic_matcher(patterns: Iterable[str]) -> Callable[[str], bool]:
+    """Whether a log's channel topic matches any of ``patterns`` (none: nothing matches).
+
+    The wire keys are matched as Zenoh key expressions (``fleet/*/usv/*/status``, ``**/truth``). The
+    visualisation channels' topics begin with ``/`` (``/viz/usv/A/hull``), which no key expression
+    does: they are matched by the patterns that begin with ``/`` too, as key expressions once both
+    leading ``/`` are removed (``/viz/**``, ``/viz/usv/*/plan``). So ``**`` matches every wire key
+    and no viz channel, ``/**`` every viz channel and no wire key. The answer for a topic is cached.
+
+    Raises
+    ------
+    ValueError
+        A pattern is not a key expression (:func:`check_topic_pattern`).
+    """
+    by_root: dict[bool, list[str]] = {True: [], False: []}  # rooted ("/…") or not → the expressions
+    for p in patterns:
+        by_root[check_topic_pattern(p).startswith("/")].append(p.removeprefix("/"))
+    cache: dict[str, bool] = {}
+
+    def matches(topic: str) -> bool:
+        hit = cache.get(topic)
+        if hit is None:
+            rooted = topic.startswith("/")
+            key = topic.removeprefix("/")
+            hit = cache[topic] = any(key_matches(e, key) for e in by_root[rooted])
+        return hit
+
+    return matches
+
+
 class MemoryBus:
     """Synchronous in-process medium: ``put`` calls every matching subscriber before it returns.
 
     Each process of an in-process run takes its own :meth:`session`, as it would open its own
     Zenoh session; the bus itself is also a session (for tests and tools). The subscribers of a
-    key are matched once and cached; a new subscription clears the cache.
+    key are matched once and cached; a new subscription clears the cache. A query calls the
+    matching answers in the caller's thread; an answer that raises is left out, as a queryable
+    that fails answers nothing.
     """
 
     def __init__(self) -> None:
         self._subs: list[tuple[str, Callback, object | None]] = []  # (expr, callback, remote-only for)
         self._by_key: dict[str, tuple[tuple[Callback, object | None], ...]] = {}
+        self._served: list[tuple[str, Answer]] = []
         self._lock = threading.RLock()
+        self.zid = secrets.token_hex(16)
 
     def session(self) -> "MemorySession":
         return MemorySession(self)
@@ -67,6 +121,22 @@ class MemoryBus:
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:
         self._add(self, key_expr, callback, remote)
+
+    def serve(self, key: str, answer: Answer) -> None:
+        with self._lock:
+            self._served.append((key, answer))
+
+    def query(self, key_expr: str, timeout_s: float = 1.0) -> list[tuple[str, bytes]]:
+        check_key_expr(key_expr)
+        with self._lock:
+            served = [(key, answer) for key, answer in self._served if key_matches(key_expr, key)]
+        answers = []
+        for key, answer in served:
+            try:
+                answers.append((key, answer()))
+            except Exception:  # a failing queryable answers nothing
+                continue
+        return answers
 
     def _add(self, owner: object, key_expr: str, callback: Callback, remote: bool) -> None:
         with self._lock:
@@ -89,9 +159,16 @@ class MemorySession:
 
     def __init__(self, bus: MemoryBus) -> None:
         self._bus = bus
+        self.zid = secrets.token_hex(16)
 
     def put(self, key: str, payload: bytes) -> None:
         self._bus._deliver(self, key, payload)
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:
         self._bus._add(self, key_expr, callback, remote)
+
+    def serve(self, key: str, answer: Answer) -> None:
+        self._bus.serve(key, answer)
+
+    def query(self, key_expr: str, timeout_s: float = 1.0) -> list[tuple[str, bytes]]:
+        return self._bus.query(key_expr, timeout_s)

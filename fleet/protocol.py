@@ -8,13 +8,14 @@ holds the names the recording contract shares between the recorder and the log r
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
 import re
 
 import msgpack
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 SCHEMA_VERSION = 1
 ROOT = "fleet"
@@ -27,6 +28,10 @@ MAX_ID_LENGTH = 32
 FIXED_DOCK = "dock"
 # The recording contract: the MCAP metadata record holding the scenario, and the schema names.
 SCENARIO_METADATA = "scenario"  # {run, name, toml}
+# How the world recorded: {compression: one of COMPRESSIONS, exclude: a JSON list of the patterns
+# whose channels it did not record (fleet.bus.topic_matcher)}.
+RECORDING_METADATA = "recording"
+COMPRESSIONS = ("zstd", "lz4", "none")  # chunk compression of a log; "none": uncompressed chunks
 
 Phase = Literal[
     "forming",  # PDE + APF guidance towards the line
@@ -171,14 +176,91 @@ class Event(Message):
     detail: dict[str, DetailValue]
 
 
+ProcessName = Annotated[str, Field(pattern=r"^(world|usv/[A-Za-z0-9_\-]{1,32})$")]  # "world" | "usv/<id>"
+RunId = Annotated[str, Field(min_length=1, max_length=96, pattern=RUN_ID.pattern)]
+ZenohId = Annotated[str, Field(pattern=r"^[0-9a-f]{1,32}$")]  # a Zenoh session id, in hex
+
+
+class ProcessInfo(Message):
+    """A process's answer on ``fleet/<run>/ps/world`` or ``fleet/<run>/ps/usv/<id>`` (``fleet ps``).
+
+    The common part says which process it is and where it runs; the world fills in the run's
+    figures and leaves the vessel's empty, an agent the other way round.
+    """
+
+    msg_name: ClassVar[str] = "process_info"
+    process: ProcessName
+    run: RunId
+    pid: Annotated[int, Field(ge=0)]
+    host: Annotated[str, Field(max_length=255)]
+    zid: ZenohId  # the Zenoh id of its session: the source of what it publishes
+    state: Literal["waiting", "running", "finished"]  # waiting: for its agents / its world
+    uptime_s: Annotated[float, Field(ge=0.0)]  # s of wall time since the shell started
+    tick: Tick  # world: the tick being computed; agent: its last observation's
+    t: Time
+    bad_messages: Annotated[int, Field(ge=0)]  # counted by this process
+    # the world's (None for an agent)
+    scenario: str | None
+    mode: Literal["lockstep", "realtime"] | None
+    t_max: Time | None
+    vessels: Annotated[int, Field(ge=0)] | None  # in the scenario
+    alive: Annotated[int, Field(ge=0)] | None  # of them, with a liveliness token
+    lost: list[VesselId] | None
+    # at start-up: the agents not alive yet; in lockstep: those whose command of this tick has not come
+    waiting_for: list[VesselId] | None
+    late_cmds: Annotated[int, Field(ge=0)] | None
+    log: str | None  # the MCAP file it records to
+    # a vessel agent's (None for the world)
+    phase: Phase | None
+    attempt: Annotated[int, Field(ge=0)] | None
+    solve_ms: Annotated[float, Field(ge=0.0)] | None  # its last solve
+    solver_ok: bool | None
+
+    @model_validator(mode="after")
+    def _fields_of_its_kind(self) -> "ProcessInfo":
+        world = ("scenario", "mode", "t_max", "vessels", "alive", "lost", "waiting_for", "late_cmds")
+        agent = ("phase", "attempt", "solve_ms", "solver_ok")
+        required, absent = (world, agent) if self.process == "world" else ((), world + ("log",))
+        missing = [f for f in required if getattr(self, f) is None]
+        extra = [f for f in absent if getattr(self, f) is not None]
+        if missing:
+            raise ValueError(f"the world's answer lacks {', '.join(missing)}")
+        if extra:
+            raise ValueError(f"an answer of {self.process} cannot carry {', '.join(extra)}")
+        return self
+
+
+class ScenarioInfo(Message):
+    """The world's answer on ``fleet/<run>/scenario``: the scenario as run (as in the log's metadata)."""
+
+    msg_name: ClassVar[str] = "scenario_info"
+    run: RunId
+    name: str
+    toml: str
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.msg_name: m for m in (Clock, Obs, Cmd, Status, Truth, Event)
+    m.msg_name: m for m in (Clock, Obs, Cmd, Status, Truth, Event, ProcessInfo, ScenarioInfo)
 }
 
 
 def encode(msg: Message) -> bytes:
     """Message → msgpack bytes (a map with ``v``)."""
     return msgpack.packb(msg.model_dump(), use_bin_type=True)
+
+
+def encode_obs(tick: int, t: float, nav: list[float], neighbours: Iterable[tuple[str, float, float, float]],
+               inbox: list[dict[str, Any]], latched_to: str | None) -> bytes:
+    """The bytes of ``encode(Obs(...))`` from plain values, for the world's hot path.
+
+    ``neighbours`` are ``(id, dx, dy, dpsi)``, ``inbox`` entries as ``InboxEntry.model_dump()``. The
+    world builds tens of thousands of neighbour records per second at large fleets; building them
+    as pydantic objects cost more than everything else it does. ``tests/test_protocol.py`` holds the
+    two encodings byte for byte equal.
+    """
+    return msgpack.packb({"v": SCHEMA_VERSION, "tick": tick, "t": t, "nav": nav,
+                          "neighbours": [{"id": i, "dx": dx, "dy": dy, "dpsi": dpsi} for i, dx, dy, dpsi in neighbours],
+                          "inbox": inbox, "latched_to": latched_to}, use_bin_type=True)
 
 
 def decode(payload: bytes, msg_type: type[Message]) -> Message:
@@ -287,6 +369,25 @@ class Keys:
     def alive_all(self) -> str:
         return f"{self.prefix}/alive/**"
 
+    @property
+    def ps_world(self) -> str:
+        """The world's queryable: its :class:`ProcessInfo`."""
+        return f"{self.prefix}/ps/world"
+
+    def ps_usv(self, vessel: str) -> str:
+        """Agent ``vessel``'s queryable: its :class:`ProcessInfo`."""
+        return f"{self.prefix}/ps/usv/{vessel}"
+
+    @property
+    def ps_all(self) -> str:
+        """What ``fleet ps`` asks: every process's queryable."""
+        return f"{self.prefix}/ps/**"
+
+    @property
+    def scenario(self) -> str:
+        """The world's queryable: the :class:`ScenarioInfo` of the run."""
+        return f"{self.prefix}/scenario"
+
 
 VESSEL_LEAVES: dict[str, type[Message]] = {"obs": Obs, "cmd": Cmd, "status": Status, "truth": Truth,
                                            "events": Event}
@@ -302,7 +403,7 @@ class KeyInfo:
 
 
 def parse_key(key: str) -> KeyInfo | None:
-    """Classify a data key of the key space; None for keys outside it (or liveliness keys)."""
+    """Classify a data or queryable key of the key space; None for keys outside it (or liveliness keys)."""
     parts = key.split("/")
     if len(parts) < 3 or parts[0] != ROOT:
         return None
@@ -313,7 +414,17 @@ def parse_key(key: str) -> KeyInfo | None:
         return KeyInfo(run, Event, None)
     if len(parts) == 5 and parts[2] == "usv" and parts[4] in VESSEL_LEAVES:
         return KeyInfo(run, VESSEL_LEAVES[parts[4]], parts[3])
+    if len(parts) == 3 and parts[2] == "scenario":
+        return KeyInfo(run, ScenarioInfo, None)
+    if len(parts) == 4 and parts[2] == "ps" and parts[3] == "world":
+        return KeyInfo(run, ProcessInfo, None)
+    if len(parts) == 5 and parts[2] == "ps" and parts[3] == "usv":
+        return KeyInfo(run, ProcessInfo, parts[4])
     return None
+
+
+# What processes answer when asked (Zenoh queryables), rather than publish.
+QUERYABLE_TYPES: tuple[type[Message], ...] = (ProcessInfo, ScenarioInfo)
 
 
 def trusted_event(info: KeyInfo, event: Event) -> bool:

@@ -11,6 +11,15 @@ from fleet.scenario import Scenario, load_scenario
 from fleet.logs.outcome import Summary, summarise
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _own_runtime_dir(tmp_path_factory):
+    """The runs of the tests register where the user's tools do not look (fleet/net/discovery.py)."""
+    mp = pytest.MonkeyPatch()
+    mp.setenv("USV_FLEET_RUNTIME", str(tmp_path_factory.mktemp("runtime")))
+    yield
+    mp.undo()
+
+
 @functools.cache
 def _run(name: str) -> tuple[Scenario, tuple[tuple[str, bytes, int], ...]]:
     sc = load_scenario(name)

@@ -4,21 +4,25 @@ from __future__ import annotations
 
 import csv
 import json
+import subprocess
+import sys
 import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 import zenoh
+from mcap.writer import CompressionType, Writer
 from typer.testing import CliRunner
 
 from fleet.cli.bag import bag_app
 from fleet.logs import LogError, export_csv, log_info, play, read_log, topic_filter
 from fleet.logs.plot import plot_log, tracking_errors
-from fleet.protocol import Keys
+from fleet.protocol import SCENARIO_METADATA, Clock, Keys, encode
+from fleet.scenario import builtin_text
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.test_recorder import (
-    DOCK_TOML, LATERAL_ERROR_M, NS, RUN, mission_records, write_log,
+    DOCK_TOML, LATERAL_ERROR_M, MISSION_TOML, NS, RUN, mission_records, write_log, write_log_with,
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -311,14 +315,21 @@ def test_cli_play_onto_zenoh(mission):
     endpoint = loopback_endpoint(free_port())
     expected = [(k, p) for k, p, _ in records if k.endswith("/truth")]
     collector = Collector(len(expected))
+    metadata = set()  # (encoding, source zid) of every sample: the player's own, with the key's schema
     with open_session(ZenohSettings(listen=(endpoint,))) as listener:
         subscriber = listener.declare_subscriber(f"fleet/{RUN}/usv/*/truth", collector)
+        labels = listener.declare_subscriber(f"fleet/{RUN}/usv/*/truth", lambda s: metadata.add(
+            (str(s.encoding), s.source_info and str(s.source_info.source_id.zid))))
         result = runner.invoke(bag_app, ["play", str(path), "--rate", "0", "--connect", endpoint,
                                          "--topic", "fleet/*/usv/*/truth", "--wait", str(RECEIVE_TIMEOUT_S)])
         assert result.exit_code == 0, result.output
         assert collector.done.wait(RECEIVE_TIMEOUT_S), f"received {len(collector.samples)} of {len(expected)}"
         subscriber.undeclare()
+        labels.undeclare()
+        own_zid = str(listener.zid())
     assert collector.samples == expected
+    ((encoding, zid),) = metadata
+    assert encoding == "application/msgpack;fleet.Truth" and zid is not None and zid != own_zid
     assert f"replayed {len(expected)} messages" in result.stderr
 
 
@@ -352,3 +363,61 @@ def test_cli_play_ctrl_c_is_one_line_and_closes_the_session(mission, monkeypatch
     assert result.exit_code == 130, result.output
     assert result.stderr.strip().splitlines()[-1] == "interrupted after 3 messages"  # below the progress bar
     assert closed and closed[0].is_closed()
+
+
+def test_cli_info_shows_the_chunk_compression_and_what_was_excluded(tmp_path):
+    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=20), compression="lz4",
+                          exclude=["/viz/**", "**/obs"])
+    result = runner.invoke(bag_app, ["info", str(path)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    rows = {line.split("  ")[0]: line.split("  ", 1)[1].strip() for line in result.stdout.splitlines()
+            if line.startswith(("compression ", "excluded "))}
+    chunks = read_log(path).chunk_compression["lz4"]
+    assert rows == {"compression": f"lz4 ({chunks} chunks)",
+                    "excluded": "/viz/**, **/obs: channels matching were not recorded"}
+    result = runner.invoke(bag_app, ["info", str(path), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["chunk_compression"] == {"lz4": chunks}
+    assert data["recording"] == {"compression": "lz4", "exclude": ["/viz/**", "**/obs"]}
+    assert not any(c["topic"].startswith("/viz/") or c["topic"].endswith("/obs") for c in data["channels"])
+
+
+def test_cli_info_of_a_log_without_a_recording_record_says_it_cannot_tell(tmp_path):
+    """A log written before the recording record existed: what was excluded is unknown, not 'nothing'."""
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        writer = Writer(f, compression=CompressionType.NONE)
+        writer.start(profile="", library="an older recorder")
+        writer.add_metadata(SCENARIO_METADATA, {"run": RUN, "name": "synthetic-mission", "toml": MISSION_TOML})
+        channel = writer.register_channel(Keys(RUN).clock, "msgpack", 0)
+        writer.add_message(channel, 0, encode(Clock(tick=0, t=0.0, mode="lockstep")), 0, 1)
+        writer.finish()
+    result = runner.invoke(bag_app, ["info", str(path)], env={"COLUMNS": "200"})
+    assert result.exit_code == 0, result.output
+    assert "not said (the log has no recording record)" in result.stdout
+    assert "none (1 chunk)" in result.stdout
+    data = json.loads(runner.invoke(bag_app, ["info", str(path), "--json"]).stdout)
+    assert data["recording"] is None and data["chunk_compression"] == {"none": 1}
+
+
+@pytest.mark.slow  # a real `fleet run`: the world and one agent process over Zenoh
+def test_fleet_run_records_with_the_exclude_patterns_and_compression_given(tmp_path):
+    text = builtin_text("paper-docking-mismatch").replace("[sim]\nt_max = 300.0", "[sim]\nt_max = 4.0")
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "fleet", "run", str(scenario), "--json", "--port", str(free_port()),
+                           "--runs", str(tmp_path), "--run", "options", "--exclude", "/viz/**",
+                           "--compression", "lz4"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr  # 4 s is too short to dock: the goal is not met, the log is whole
+    assert "not recording /viz/**" in proc.stderr
+    assert json.loads(proc.stdout)["log_complete"]
+    result = runner.invoke(bag_app, ["info", str(tmp_path / "options.mcap"), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["recording"] == {"compression": "lz4", "exclude": ["/viz/**"]}
+    assert list(data["chunk_compression"]) == ["lz4"] and data["chunk_compression"]["lz4"] > 0
+    topics = {c["topic"] for c in data["channels"]}
+    assert not any(t.startswith("/viz/") for t in topics)
+    assert {"fleet/options/clock", "fleet/options/usv/A/truth", "fleet/options/usv/A/status"} <= topics
+    assert data["events"]["run_finished"] == 1

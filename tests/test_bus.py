@@ -112,3 +112,66 @@ def test_memory_bus_subscriber_added_in_a_callback_gets_later_samples_only():
     assert late == []
     bus.put("k", b"2")
     assert late == [b"2"]
+
+
+# --- queryables -----------------------------------------------------------------------------------
+
+
+def test_memory_bus_query_collects_the_answers_of_every_matching_queryable_at_the_time_asked():
+    bus = MemoryBus()
+    world, agent = bus.session(), bus.session()
+    state = {"tick": 1}
+    world.serve("fleet/r/ps/world", lambda: b"world@%d" % state["tick"])
+    agent.serve("fleet/r/ps/usv/A", lambda: b"A")
+    agent.serve("fleet/other/ps/usv/A", lambda: b"other A")
+    asker = bus.session()
+    assert asker.query("fleet/r/ps/**") == [("fleet/r/ps/world", b"world@1"), ("fleet/r/ps/usv/A", b"A")]
+    state["tick"] = 2  # every query calls the answer again: nothing is cached
+    assert asker.query("fleet/*/ps/usv/*") == [("fleet/r/ps/usv/A", b"A"), ("fleet/other/ps/usv/A", b"other A")]
+    assert world.query("fleet/r/ps/world") == [("fleet/r/ps/world", b"world@2")]  # its own queryable too
+    assert asker.query("fleet/r/clock") == []
+
+
+def test_memory_bus_leaves_out_an_answer_that_raises_and_rejects_a_bad_selector():
+    bus = MemoryBus()
+    bus.serve("k/a", lambda: 1 / 0)
+    bus.serve("k/b", lambda: b"b")
+    assert bus.query("k/*") == [("k/b", b"b")]
+    with pytest.raises(ValueError, match="not a valid key expression"):
+        bus.query("k//a")
+
+
+def test_memory_sessions_have_distinct_zenoh_like_ids():
+    bus = MemoryBus()
+    ids = {bus.zid, bus.session().zid, bus.session().zid}
+    assert len(ids) == 3 and all(len(z) == 32 and int(z, 16) >= 0 for z in ids)
+
+
+# --- the Zenoh bus's encodings (no session needed) -------------------------------------------------
+
+K = Keys("r-1")
+
+
+@pytest.mark.parametrize("key, encoding", [
+    (K.clock, "application/msgpack;fleet.Clock"),
+    (K.events, "application/msgpack;fleet.Event"),
+    (K.vessel_events("A"), "application/msgpack;fleet.Event"),
+    (K.obs("A"), "application/msgpack;fleet.Obs"),
+    (K.cmd("A"), "application/msgpack;fleet.Cmd"),
+    (K.status("B_2"), "application/msgpack;fleet.Status"),
+    (K.truth("A"), "application/msgpack;fleet.Truth"),
+    (K.ps_world, "application/msgpack;fleet.ProcessInfo"),
+    (K.ps_usv("A"), "application/msgpack;fleet.ProcessInfo"),
+    (K.scenario, "application/msgpack;fleet.ScenarioInfo"),
+    ("fleet/r-1/debug/x", "application/msgpack"),  # outside the key space: no schema
+    (K.alive_world, "application/msgpack"),
+    ("elsewhere", "application/msgpack"),
+])
+def test_zenoh_encoding_of_a_key_is_msgpack_with_the_schema_of_its_message(key, encoding):
+    from fleet.net.zenoh_bus import encoding_for
+    from fleet.protocol import parse_key, schema_name
+
+    assert str(encoding_for(key)) == encoding
+    info = parse_key(key)
+    if info is not None:  # the same names as the MCAP schemas
+        assert str(encoding_for(key)).split(";")[1] == schema_name(info.msg_type)

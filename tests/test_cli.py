@@ -147,3 +147,34 @@ def test_default_run_ids_are_unique_within_the_same_second():
     sc = load_scenario("paper-mission")
     ids = {run_id(sc) for _ in range(200)}
     assert len(ids) == 200 and all(check_run_id(i) for i in ids)
+
+
+@pytest.mark.parametrize("verb", ["run", "world"])
+@pytest.mark.parametrize("option, message", [
+    (("--exclude", "**/a*"), "--exclude: not a valid key expression: '**/a*'"),
+    (("--exclude", "/viz/**", "--exclude", "fleet//status"), "--exclude: not a valid key expression: 'fleet//status'"),
+    (("--exclude", "/"), "--exclude: not a valid key expression: '/'"),
+    (("--compression", "bogus"), "--compression 'bogus': expected one of zstd, lz4, none"),
+])
+def test_bad_recording_options_are_one_line_exit_2_and_launch_nothing(_fleet, tmp_path, verb, option, message):
+    where = ("--runs", str(tmp_path / "runs")) if verb == "run" else ("--out", str(tmp_path / "runs" / "w.mcap"))
+    proc = _fleet(verb, "paper-docking-mismatch", *where, *option, cwd=tmp_path)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert lines == [f"error: {message}"], proc.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+def test_the_launcher_passes_the_recording_options_to_the_world(monkeypatch, tmp_path):
+    from fleet.run import launch
+    from fleet.scenario import load_scenario
+
+    spawned: list[list[str]] = []
+    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(args)))
+    sc = load_scenario("paper-docking-mismatch")
+    launch.Fleet(launch.Launch("paper-docking-mismatch", sc, "r", tmp_path / "r.mcap", "tcp/127.0.0.1:7447",
+                               exclude=("/viz/**", "-odd/**"), compression="lz4"))
+    world, *agents = spawned
+    assert world[world.index("--compression") + 1] == "lz4"
+    assert [a for a in world if a.startswith("--exclude")] == ["--exclude=/viz/**", "--exclude=-odd/**"]
+    assert not any(a.startswith(("--exclude", "--compression")) for args in agents for a in args)

@@ -11,6 +11,8 @@ from fleet.protocol import Truth, decode, parse_key
 from fleet.run.studies import random_formation, random_formation_study, run_summary, straight_line
 from tests.conftest import summary_of
 
+pytestmark = pytest.mark.slow  # each in-process run of a paper case takes 2–4 s
+
 
 def _positions(messages) -> dict[str, np.ndarray]:
     """vessel → (ticks, 2) true positions."""

@@ -72,12 +72,14 @@ def test_without_the_ilc_term_the_error_repeats():
     np.testing.assert_allclose(errors[1], errors[0], atol=1e-9)
 
 
+@pytest.mark.slow  # runs longer than 2 s
 def test_ipopt_and_sqp_give_the_same_closed_loop_within_1_mm():
     _, a = closed_loop(MISMATCH, "ipopt", 2)
     _, b = closed_loop(MISMATCH, "sqp", 2)
     assert np.abs(a[..., :2] - b[..., :2]).max() < 1e-3
 
 
+@pytest.mark.slow  # runs longer than 2 s
 def test_thrust_stays_within_bounds_far_from_the_reference():
     mpc = Ilmpc(TrackingProblem(params=TRUE), "sqp")
     y_ref = np.tile([50.0, -30.0, 1.0], (10, 1))

@@ -12,7 +12,9 @@ from typer.testing import CliRunner
 
 from fleet.net import live
 from fleet.cli.topic import ps, topic_app
-from fleet.protocol import Clock, Cmd, Keys, Neighbour, Obs, Status, encode, parse_key
+from fleet.net.zenoh_bus import ZenohBus
+from fleet.protocol import (Clock, Cmd, Keys, Neighbour, Obs, ProcessInfo, ScenarioInfo, Status, decode, encode,
+                            parse_key)
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 
 pytestmark = pytest.mark.slow  # real Zenoh sessions on loopback
@@ -28,32 +30,64 @@ OBS_A = Obs(tick=100, t=20.0, nav=[1.0, 2.0, 0.5, 0.3, 0.0, 0.01],
 CMD_A = Cmd(tick=97, thrust=[1.0, -1.0, 0.5, 0.25], phase="docking", attempt=2, docked_to=None)
 STATUS_A = Status(tick=97, phase="docking", attempt=2, solve_ms=12.5, solver_ok=True, cost=3.25,
                   ref=[1.0, 2.0, 0.0], pred=[[1.0, 2.0], [1.1, 2.0]], formation_error=0.0)
-# A world at tick 100 and vessel A whose status is at tick 97: lag 3.
-PUBLISHED = {KEYS.clock: encode(CLOCK), KEYS.obs("A"): encode(OBS_A), KEYS.cmd("A"): encode(CMD_A),
-             KEYS.status("A"): encode(STATUS_A), KEYS.cmd("Z"): BAD_PAYLOAD}
+# The "world" puts like a foreign tool (no source info, Zenoh's default encoding); agent A publishes
+# through a ZenohBus, as the real agents do.
+RAW = {KEYS.clock: encode(CLOCK), KEYS.obs("A"): encode(OBS_A), KEYS.cmd("Z"): BAD_PAYLOAD}
+BY_AGENT = {KEYS.cmd("A"): encode(CMD_A), KEYS.status("A"): encode(STATUS_A)}
+PUBLISHED = RAW | BY_AGENT
+SCENARIO_TOML = 'name = "synthetic"\n'
+
+
+def process_info(process: str, zid: str, **fields) -> ProcessInfo:
+    """An answer as a world (tick 100) or agent A (status at tick 97: lag 3) would give it."""
+    world = process == "world"
+    common = dict(process=process, run=RUN, pid=1234 if world else 1235, host="test-host", zid=zid,
+                  state="running", uptime_s=20.0, tick=100 if world else 97, t=20.0 if world else 19.4,
+                  bad_messages=0)
+    own = (dict(scenario="synthetic", mode="lockstep", t_max=60.0, vessels=2, alive=2, lost=[], waiting_for=["B"],
+                late_cmds=0, log="runs/t1.mcap", phase=None, attempt=None, solve_ms=None, solver_ok=None)
+           if world else
+           dict(scenario=None, mode=None, t_max=None, vessels=None, alive=None, lost=None, waiting_for=None,
+                late_cmds=None, log=None, phase="docking", attempt=2, solve_ms=12.5, solver_ok=True))
+    return ProcessInfo(**(common | own | fields))
 
 
 @pytest.fixture(scope="module")
-def fleet_endpoint():
-    """A peer listening on loopback that publishes the synthetic fleet at 20 Hz, with liveliness."""
+def fleet():
+    """A world peer listening on loopback and an agent A connected to it, publishing the synthetic
+    fleet at 20 Hz and answering ``fleet ps``; a third token (B) that answers nothing."""
     endpoint = loopback_endpoint(free_port())
     stop = threading.Event()
-    with open_session(ZenohSettings(listen=(endpoint,))) as session:
-        with session.liveliness().declare_token(KEYS.alive_world), \
-                session.liveliness().declare_token(KEYS.alive_usv("A")):
+    with open_session(ZenohSettings(listen=(endpoint,), mode="router")) as world, \
+            open_session(ZenohSettings(connect=(endpoint,), mode="client")) as agent, \
+            ZenohBus(world) as world_bus, ZenohBus(agent) as agent_bus:
+        infos = {"world": process_info("world", world_bus.zid), "usv/A": process_info("usv/A", agent_bus.zid)}
+        world_bus.serve(KEYS.ps_world, lambda: encode(infos["world"]))
+        world_bus.serve(KEYS.scenario, lambda: encode(ScenarioInfo(run=RUN, name="synthetic", toml=SCENARIO_TOML)))
+        agent_bus.serve(KEYS.ps_usv("A"), lambda: encode(infos["usv/A"]))
+        with world.liveliness().declare_token(KEYS.alive_world), \
+                agent.liveliness().declare_token(KEYS.alive_usv("A")), \
+                agent.liveliness().declare_token(KEYS.alive_usv("B")):
             def publish() -> None:
                 next_t = time.monotonic()
                 while not stop.is_set():
-                    for key, payload in PUBLISHED.items():
-                        session.put(key, payload)
+                    for key, payload in RAW.items():
+                        world.put(key, payload)
+                    for key, payload in BY_AGENT.items():
+                        agent_bus.put(key, payload)
                     next_t += 1.0 / RATE_HZ
                     stop.wait(max(0.0, next_t - time.monotonic()))  # pacing, not waiting for a result
 
             thread = threading.Thread(target=publish, daemon=True)
             thread.start()
-            yield endpoint
+            yield endpoint, infos
             stop.set()
             thread.join(timeout=5)
+
+
+@pytest.fixture(scope="module")
+def fleet_endpoint(fleet):
+    return fleet[0]
 
 
 @pytest.fixture
@@ -62,7 +96,8 @@ def observer(fleet_endpoint):
         yield session
 
 
-def test_list_finds_every_key_with_its_type_and_rate(observer):
+def test_list_finds_every_key_with_its_type_rate_encoding_and_publisher(observer, fleet):
+    _, infos = fleet
     topics = {t.key: t for t in live.list_topics(observer, duration_s=1.5, run=RUN)}
     assert set(topics) == set(PUBLISHED)
     assert {k: t.msg_type for k, t in topics.items()} == {
@@ -71,9 +106,15 @@ def test_list_finds_every_key_with_its_type_and_rate(observer):
     for t in topics.values():
         assert 0.7 * RATE_HZ < t.rate_hz < 1.3 * RATE_HZ, t
         assert t.bandwidth_bps == pytest.approx(t.rate_hz * len(PUBLISHED[t.key]), rel=1e-6)
-    assert topics[KEYS.clock].publishers == ("world",)
-    assert topics[KEYS.status("A")].publishers == ("usv/A",)
-    assert topics[KEYS.clock].publishers_inferred
+    # the agent's samples carry its source and its encoding; the foreign tool's neither
+    agent_a = live.Source("usv/A", infos["usv/A"].zid)
+    assert topics[KEYS.status("A")].publishers == topics[KEYS.cmd("A")].publishers == (agent_a,)
+    assert str(agent_a) == f"usv/A (zid {infos['usv/A'].zid[:8]}…)"
+    assert topics[KEYS.status("A")].encodings == ("application/msgpack;fleet.Status",)
+    assert topics[KEYS.cmd("A")].encodings == ("application/msgpack;fleet.Cmd",)
+    assert topics[KEYS.clock].publishers == (live.Source("world", None),)
+    assert topics[KEYS.clock].publishers[0].inferred and str(topics[KEYS.clock].publishers[0]) == "world (inferred)"
+    assert topics[KEYS.clock].encodings == ("zenoh/bytes",)
 
 
 def test_list_of_another_run_is_empty(observer):
@@ -129,17 +170,54 @@ def test_hz_without_messages_returns_none_at_the_first_timeout(observer):
     assert live.measure_rate(observer, Keys("nobody").clock, duration_s=600, first_timeout_s=0.3) is None
 
 
-def test_live_fleet_shows_world_and_vessel_with_phase_attempt_and_lag(observer):
+def test_live_fleet_lists_every_answer_and_the_token_that_did_not_answer(observer, fleet):
+    _, infos = fleet
     view = live.live_fleet(observer, timeout_s=5)
-    assert [r.run for r in view.runs] == [RUN]
-    (run,) = view.runs
-    assert run.world == live.ProcessView("world", alive=True, tick=100)
-    assert run.vessels[0] == live.ProcessView("usv/A", alive=True, tick=97, phase="docking", attempt=2,
-                                              lag_ticks=3)
+    assert view.processes == (live.ProcessView(RUN, "world", True, infos["world"]),
+                              live.ProcessView(RUN, "usv/A", True, infos["usv/A"]),
+                              live.ProcessView(RUN, "usv/B", True, None))
+    assert view.world_tick(RUN) == 100
 
 
 def test_live_fleet_of_an_absent_run_is_empty(observer):
     assert live.live_fleet(observer, run="other", timeout_s=0.3).empty
+
+
+def test_query_processes_sorts_the_answers_world_first(observer, fleet):
+    _, infos = fleet
+    assert live.query_processes(observer, RUN, timeout_s=5) == [infos["world"], infos["usv/A"]]
+    assert live.query_processes(observer, None, timeout_s=5) == [infos["world"], infos["usv/A"]]
+
+
+def test_fetch_scenario_gives_one_answer_per_run(observer):
+    assert live.fetch_scenario(observer, None, timeout_s=5) == [
+        ScenarioInfo(run=RUN, name="synthetic", toml=SCENARIO_TOML)]
+    assert live.fetch_scenario(observer, "other", timeout_s=0.3) == []
+
+
+@pytest.mark.parametrize("selector", ["**", "fleet/**", "fleet/*/ps/**?x=1;_anyke", "fleet/t1/ps/usv/*?%%%",
+                                      "fleet/t1/**?_time=[now(-1h)..]", "*/*/scenario"])
+def test_hostile_queries_get_answers_or_nothing_and_break_nothing(observer, selector):
+    replies = list(observer.get(selector, payload=BAD_PAYLOAD * 10_000, timeout=5))
+    ok = [r.ok for r in replies if r.ok is not None]
+    keys = {str(s.key_expr) for s in ok}
+    assert keys <= {KEYS.ps_world, KEYS.ps_usv("A"), KEYS.scenario}
+    for sample in ok:  # every answer is a strict message with its schema as encoding
+        info = parse_key(str(sample.key_expr))
+        decode(sample.payload.to_bytes(), info.msg_type)
+        assert str(sample.encoding) == f"application/msgpack;fleet.{info.msg_type.__name__}"
+    # and the queryables still answer a plain question
+    assert [a.process for a in live.query_processes(observer, RUN, timeout_s=5)] == ["world", "usv/A"]
+
+
+def test_a_zenoh_bus_collects_answers_and_reports_a_failing_answer_as_an_error(observer):
+    bus = ZenohBus(observer)
+    with bus:
+        bus.serve("fleet/t1/ps/usv/C", lambda: 1 / 0)
+        answers = dict(bus.query(KEYS.ps_all, timeout_s=5))
+        errors = [r.err.payload.to_bytes() for r in observer.get(KEYS.ps_usv("C"), timeout=5) if r.err]
+    assert set(answers) == {KEYS.ps_world, KEYS.ps_usv("A")}
+    assert errors == [b"fleet/t1/ps/usv/C: ZeroDivisionError"]
 
 
 # --- command line -------------------------------------------------------------------------------
@@ -150,12 +228,17 @@ app.command("ps")(ps)
 runner = CliRunner()
 
 
-def test_cli_topic_list(fleet_endpoint):
-    result = runner.invoke(app, ["topic", "list", "--run", RUN, "--duration", "1", "-e", fleet_endpoint])
+WIDE = {"COLUMNS": "250"}  # a table as wide as it needs
+
+
+def test_cli_topic_list(fleet):
+    endpoint, infos = fleet
+    result = runner.invoke(app, ["topic", "list", "--run", RUN, "--duration", "1", "-e", endpoint], env=WIDE)
     assert result.exit_code == 0, result.output
-    for key in PUBLISHED:
-        assert key in result.stdout
-    assert "usv/A (inferred)" in result.stdout
+    rows = {line.split()[0]: line.strip() for line in result.stdout.splitlines()[1:]}
+    assert set(rows) == set(PUBLISHED)
+    assert rows[KEYS.status("A")].endswith(f"usv/A (zid {infos['usv/A'].zid[:8]}…)")
+    assert rows[KEYS.clock].endswith("world (inferred)")  # put without source info
 
 
 def test_cli_topic_echo_json_lines(fleet_endpoint):
@@ -179,20 +262,39 @@ def test_cli_topic_hz(fleet_endpoint):
     assert rate == pytest.approx(RATE_HZ, rel=0.15)
 
 
-def test_cli_ps(fleet_endpoint):
-    result = runner.invoke(app, ["ps", "--connect", fleet_endpoint])
+def test_cli_ps(fleet):
+    endpoint, infos = fleet
+    result = runner.invoke(app, ["ps", "--connect", endpoint], env=WIDE)
     assert result.exit_code == 0, result.output
-    rows = [line.split() for line in result.stdout.splitlines()]
-    assert ["world", RUN, "yes", "-", "-", "100", "-"] in rows
-    assert ["usv/A", RUN, "yes", "docking", "2", "97", "3"] in rows
+    lines = result.stdout.splitlines()
+    assert lines[0].split() == ["process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "phase",
+                                "attempt", "solve", "ms", "notes"]
+    rows = [line.split() for line in lines[1:]]
+    world_zid, agent_zid = infos["world"].zid[:8] + "…", infos["usv/A"].zid[:8] + "…"
+    assert rows[0] == ["world", RUN, "running", "1234", "test-host", world_zid, "100", "20.0", "-", "-", "-", "-",
+                       "synthetic", "lockstep,", "2/2", "alive,", "waiting", "for", "B,", "log", "runs/t1.mcap"]
+    assert rows[1] == ["usv/A", RUN, "running", "1235", "test-host", agent_zid, "97", "19.4", "3", "docking", "2",
+                       "12.5"]
+    assert rows[2][:4] == ["usv/B", RUN, "no", "answer"] and rows[2][-7:] == [
+        "token", "present,", "no", "answer", "within", "1", "s"]
+
+
+def test_cli_ps_json(fleet):
+    endpoint, infos = fleet
+    result = runner.invoke(app, ["ps", "--json", "--run", RUN, "-e", endpoint])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout) == [
+        {"run": RUN, "process": "world", "alive": True, "info": infos["world"].model_dump(mode="json")},
+        {"run": RUN, "process": "usv/A", "alive": True, "info": infos["usv/A"].model_dump(mode="json")},
+        {"run": RUN, "process": "usv/B", "alive": True, "info": None}]
 
 
 def test_cli_ps_takes_its_endpoints_from_a_zenoh_config_file(fleet_endpoint, tmp_path):
     config = tmp_path / "observer.json5"
     config.write_text(json.dumps({"mode": "client", "connect": {"endpoints": [fleet_endpoint]}}))
-    result = runner.invoke(app, ["ps", "--zenoh-config", str(config)])
+    result = runner.invoke(app, ["ps", "--json", "--zenoh-config", str(config)])
     assert result.exit_code == 0, result.output
-    assert ["usv/A", RUN, "yes", "docking", "2", "97", "3"] in [line.split() for line in result.stdout.splitlines()]
+    assert [p["process"] for p in json.loads(result.stdout) if p["info"]] == ["world", "usv/A"]
 
 
 @pytest.mark.parametrize("args", [["topic", "list"], ["topic", "echo", "fleet/**"],
@@ -207,7 +309,8 @@ def test_cli_nothing_reachable_is_one_line_and_exit_1(args):
 @pytest.mark.parametrize(("args", "message"), [
     (["topic", "list", "--duration", "0.5"], "no fleet messages on fleet/*/** within 0.5 s"),
     (["topic", "echo", "fleet/**", "--timeout", "0.5"], "no fleet messages on fleet/** within 0.5 s"),
-    (["ps", "--timeout", "0.5"], "no fleet processes alive and no fleet messages on fleet/*/** within 0.5 s"),
+    (["ps", "--timeout", "0.5"], "no fleet process answered on fleet/*/ps/** and no liveliness token on "
+                                 "fleet/*/alive/** within 0.5 s"),
 ])
 def test_cli_peer_without_fleet_is_one_line_and_exit_1(args, message):
     endpoint = loopback_endpoint(free_port())

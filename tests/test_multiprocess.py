@@ -9,11 +9,13 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -265,3 +267,151 @@ def test_realtime_mode_runs_over_zenoh_and_applies_the_commands(tmp_path):
     clocks = [c for _, _, c in log.decoded(Clock)]
     assert clocks and all(c.mode == "realtime" for c in clocks)
     assert len([1 for _, _, c in log.decoded(Truth) if any(c.thrust)]) > 10  # commands were applied
+
+
+# --- Zenoh metadata and `fleet ps` on a live run -----------------------------------------------------
+
+
+@dataclass
+class LiveRun:
+    run: str
+    endpoint: str
+    log: Path
+    session: object  # an observer's client session
+    world: subprocess.Popen
+    agents: dict[str, subprocess.Popen]
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory):
+    """paper-formation as real processes, long enough to be looked at, its lockstep waiting up to a
+    minute for a late command; stopped with SIGINT at the end, and nothing of it left running."""
+    from fleet.scenario import builtin_text
+
+    tmp = tmp_path_factory.mktemp("live")
+    scenario = tmp / "live.toml"
+    scenario.write_text(builtin_text("paper-formation").replace("t_max = 60.0", "t_max = 3000.0\ncmd_timeout = 60.0"))
+    run, endpoint, log = "ps-live", loopback_endpoint(free_port()), tmp / "live.mcap"
+    world, start_agents = _world_and_agents(str(scenario), run, log, endpoint, list("ABCD"))
+    session = _connect(endpoint, world)
+    tap = Tap(session, run)
+    agents = dict(zip("ABCD", start_agents()))
+    try:
+        assert tap.first_clock.wait(120), "the run did not start"
+        yield LiveRun(run, endpoint, log, session, world, agents)
+    finally:
+        for p in agents.values():
+            p.send_signal(signal.SIGCONT)
+        world.send_signal(signal.SIGINT)  # it ends the run; the agents follow its token
+        for p in [world, *agents.values()]:
+            try:
+                p.wait(60)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        tap.close()
+        session.close()
+        leftover = subprocess.run(["pgrep", "-f", "--", f"--run {run}"], capture_output=True, text=True)
+        assert leftover.stdout.strip() == "", "a process of the run is still running"
+
+
+def _publisher_of(key: str) -> str:
+    """Who the key table says publishes ``key``."""
+    leaf = key.rsplit("/", 1)[1]
+    return f"usv/{key.split('/')[3]}" if leaf in ("cmd", "status") or (leaf == "events" and "/usv/" in key) else "world"
+
+
+def _ps(live: LiveRun, *args: str) -> list[dict]:
+    from typer.testing import CliRunner
+
+    from fleet.cli import app
+
+    result = CliRunner().invoke(app, ["ps", "--json", "--run", live.run, "-e", live.endpoint, *args])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_samples_carry_their_schema_and_the_zenoh_id_that_the_publisher_answers_with(live_run):
+    from fleet.net.live import query_processes, source_zid
+    from fleet.protocol import parse_key, schema_name
+
+    keys = Keys(live_run.run)
+    expected = {keys.clock} | {f(v) for v in "ABCD" for f in (keys.obs, keys.cmd, keys.status, keys.truth)}
+    seen: dict[str, list[tuple[str, str | None, int | None]]] = {}
+    lock, complete = threading.Lock(), threading.Event()
+
+    def on_sample(sample) -> None:
+        key, source = str(sample.key_expr), sample.source_info
+        with lock:
+            seen.setdefault(key, []).append((str(sample.encoding), source_zid(sample),
+                                             source.source_sn if source is not None else None))
+            if expected <= set(seen) and all(len(seen[k]) >= 3 for k in expected):
+                complete.set()
+
+    sub = live_run.session.declare_subscriber(keys.all, on_sample)
+    try:
+        assert complete.wait(60), f"not every key was seen: {sorted(expected - set(seen))}"
+    finally:
+        sub.undeclare()
+    zids = {a.process: a.zid for a in query_processes(live_run.session, live_run.run, timeout_s=10)}
+    assert set(zids) == {"world", "usv/A", "usv/B", "usv/C", "usv/D"} and len(set(zids.values())) == 5
+    with lock:
+        for key, samples in seen.items():
+            schema = schema_name(parse_key(key).msg_type)
+            assert {e for e, _, _ in samples} == {f"application/msgpack;{schema}"}, key
+            assert {z for _, z, _ in samples} == {zids[_publisher_of(key)]}, key
+            numbers = [n for _, _, n in samples]
+            assert numbers == list(range(numbers[0], numbers[0] + len(numbers))), key  # one counter per publisher
+
+
+def test_fleet_ps_lists_the_world_and_every_agent_with_its_fields(live_run):
+    processes = _ps(live_run)
+    assert [(p["process"], p["alive"]) for p in processes] == [
+        ("world", True), ("usv/A", True), ("usv/B", True), ("usv/C", True), ("usv/D", True)]
+    world, *agents = [p["info"] for p in processes]
+    assert world["pid"] == live_run.world.pid and world["host"] == socket.gethostname()
+    assert (world["run"], world["state"], world["scenario"], world["mode"]) == (
+        live_run.run, "running", "paper-formation", "lockstep")
+    assert (world["vessels"], world["alive"], world["lost"], world["log"]) == (4, 4, [], str(live_run.log))
+    assert world["tick"] > 0 and world["t_max"] == 3000.0
+    for v, info in zip("ABCD", agents):
+        assert info["pid"] == live_run.agents[v].pid and info["run"] == live_run.run
+        assert info["state"] == "running" and info["phase"] in ("forming", "formed")
+        assert info["solve_ms"] > 0 and info["solver_ok"] is True and info["tick"] > 0 and info["scenario"] is None
+
+
+def test_fleet_topic_list_names_the_real_publishers(live_run):
+    from typer.testing import CliRunner
+
+    from fleet.cli import app
+
+    result = CliRunner().invoke(app, ["topic", "list", "--run", live_run.run, "--duration", "1", "-e",
+                                      live_run.endpoint], env={"COLUMNS": "250"})
+    assert result.exit_code == 0, result.output
+    rows = [line.split() for line in result.stdout.splitlines()[1:]]
+    assert len(rows) >= 17 and "(inferred)" not in result.stdout
+    for key, *_, process, zid_label, zid in rows:
+        assert (process, zid_label) == (_publisher_of(key), "(zid"), key
+
+
+def test_fleet_ps_answers_at_once_while_a_stopped_agent_stalls_the_lockstep(live_run):
+    """B is stopped: the world waits for its command (up to a minute, or until its token goes after
+    Zenoh's lease). The world and the others still answer; B is listed without an answer."""
+    from fleet.net.live import query_processes
+
+    live_run.agents["B"].send_signal(signal.SIGSTOP)
+    try:
+        deadline = time.monotonic() + 8
+        while True:  # each question waits out its timeout for B: no sleeping needed
+            world = query_processes(live_run.session, live_run.run, timeout_s=0.5)[0]
+            if world.waiting_for == ["B"] or time.monotonic() > deadline:
+                break
+        assert world.process == "world" and world.waiting_for == ["B"], "the lockstep did not stall on B"
+        processes = _ps(live_run, "--timeout", "2")
+        answered = {p["process"]: p["info"] for p in processes if p["info"] is not None}
+        assert set(answered) == {"world", "usv/A", "usv/C", "usv/D"}
+        assert [p for p in processes if p["info"] is None] == [
+            {"run": live_run.run, "process": "usv/B", "alive": True, "info": None}]
+        assert answered["world"]["waiting_for"] == ["B"] and answered["world"]["tick"] == world.tick
+        assert all(answered[f"usv/{v}"]["tick"] == world.tick for v in "ACD")  # they answered this tick
+    finally:
+        live_run.agents["B"].send_signal(signal.SIGCONT)

@@ -22,6 +22,8 @@ PAPER = [
     ("paper-docking-combined", {"x": 0.0043, "y": 0.089, "psi": 0.1}),
 ]
 
+pytestmark = pytest.mark.slow  # each in-process run of a paper case takes 2–4 s
+
 
 def _figure(row, name: str) -> float:
     return {"x": row.max_err_x, "y": row.max_err_y, "psi": row.max_err_psi_deg}[name]

@@ -16,7 +16,9 @@ from fleet.protocol import (
     Message,
     Neighbour,
     Obs,
+    ProcessInfo,
     ProtocolError,
+    ScenarioInfo,
     Status,
     Truth,
     decode,
@@ -43,7 +45,17 @@ SAMPLES: dict[str, Message] = {
     "event": Event(tick=20, t=4.0, kind="latched", vessel="A",
                    detail={"to": "dock", "attempt": 2, "position_error": 0.01, "ok": True,
                            "value": [0.0, 0.1, 0.0], "ids": ["A", "B"], "none": None}),
+    "process_info": ProcessInfo(
+        process="world", run="run-1.a", pid=4242, host="world-host", zid="3f1a9c2b0d", state="running",
+        uptime_s=12.5, tick=30, t=6.0, bad_messages=1, scenario="paper-mission", mode="lockstep", t_max=600.0,
+        vessels=4, alive=3, lost=["D"], waiting_for=["B", "C"], late_cmds=2, log="runs/run-1.a.mcap",
+        phase=None, attempt=None, solve_ms=None, solver_ok=None),
+    "scenario_info": ScenarioInfo(run="run-1.a", name="paper-mission", toml='name = "paper-mission"\n'),
 }
+AGENT_INFO = ProcessInfo(
+    process="usv/B_2", run="r", pid=7, host="", zid="0", state="waiting", uptime_s=0.0, tick=0, t=0.0,
+    bad_messages=0, scenario=None, mode=None, t_max=None, vessels=None, alive=None, lost=None, waiting_for=None,
+    late_cmds=None, log=None, phase="docking", attempt=1, solve_ms=3.5, solver_ok=True)
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLES))
@@ -64,6 +76,10 @@ def test_every_message_type_has_a_sample():
 def test_encoded_payload_is_a_msgpack_map_with_the_schema_version():
     data = msgpack.unpackb(encode(SAMPLES["clock"]), raw=False)
     assert data == {"v": 1, "tick": 12, "t": 2.4, "mode": "lockstep"}
+
+
+def test_an_agents_process_info_round_trips():
+    assert decode(encode(AGENT_INFO), ProcessInfo) == AGENT_INFO
 
 
 def test_round_trip_keeps_nested_neighbours_and_inbox():
@@ -134,6 +150,25 @@ REJECTIONS = [
     ("empty-vessel-id", packed({**raw("event"), "vessel": ""}), Event, r"^event\.vessel: .*at least 1 character"),
     ("nested-detail", packed({**raw("event"), "detail": {"x": {"y": 1}}}), Event, r"^event\.detail\.x"),
     ("other-message-type", encode(SAMPLES["status"]), Cmd, r"^cmd\.thrust: Field required"),
+    ("ps-unknown-process", packed({**raw("process_info"), "process": "launcher"}), ProcessInfo,
+     r"^process_info\.process: .*pattern"),
+    ("ps-wide-process", packed({**raw("process_info"), "process": "usv/*"}), ProcessInfo,
+     r"^process_info\.process: .*pattern"),
+    ("ps-run-with-slash", packed({**raw("process_info"), "run": "a/b"}), ProcessInfo, r"^process_info\.run: "),
+    ("ps-zid-not-hex", packed({**raw("process_info"), "zid": "zz"}), ProcessInfo, r"^process_info\.zid: "),
+    ("ps-unknown-state", packed({**raw("process_info"), "state": "sleeping"}), ProcessInfo,
+     r"^process_info\.state: "),
+    ("ps-missing-optional", packed(without(raw("process_info"), "phase")), ProcessInfo,
+     r"^process_info\.phase: Field required"),
+    ("ps-world-without-scenario", packed({**raw("process_info"), "scenario": None}), ProcessInfo,
+     r"the world's answer lacks scenario"),
+    ("ps-world-with-a-phase", packed({**raw("process_info"), "phase": "docking"}), ProcessInfo,
+     r"an answer of world cannot carry phase"),
+    ("ps-agent-with-a-log", packed({**msgpack.unpackb(encode(AGENT_INFO)), "log": "x.mcap"}), ProcessInfo,
+     r"an answer of usv/B_2 cannot carry log"),
+    ("ps-negative-pid", packed({**raw("process_info"), "pid": -1}), ProcessInfo, r"^process_info\.pid: "),
+    ("scenario-toml-not-text", packed({**raw("scenario_info"), "toml": b"x"}), ScenarioInfo,
+     r"^scenario_info\.toml: "),
 ]
 
 
@@ -178,6 +213,12 @@ K = Keys("run-1")
         (K.alive_world, "fleet/run-1/alive/world"),
         (K.alive_usv("D"), "fleet/run-1/alive/usv/D"),
         (K.alive_all, "fleet/run-1/alive/**"),
+        (K.ps_world, "fleet/run-1/ps/world"),
+        (K.ps_usv("A"), "fleet/run-1/ps/usv/A"),
+        (K.ps_all, "fleet/run-1/ps/**"),
+        (K.scenario, "fleet/run-1/scenario"),
+        (Keys.every_run().ps_all, "fleet/*/ps/**"),
+        (Keys.every_run().scenario, "fleet/*/scenario"),
     ],
 )
 def test_keys_table(key, expected):
@@ -194,6 +235,9 @@ def test_keys_table(key, expected):
         (K.status("B"), KeyInfo("run-1", Status, "B")),
         (K.truth("C"), KeyInfo("run-1", Truth, "C")),
         (Keys("other").truth("X_1"), KeyInfo("other", Truth, "X_1")),
+        (K.ps_world, KeyInfo("run-1", ProcessInfo, None)),
+        (K.ps_usv("B"), KeyInfo("run-1", ProcessInfo, "B")),
+        (K.scenario, KeyInfo("run-1", ScenarioInfo, None)),
         # outside the key space
         ("fleet/run-1", None),
         ("fleet", None),
@@ -206,6 +250,11 @@ def test_keys_table(key, expected):
         ("fleet/run-1/usv/A/pose", None),
         ("fleet/run-1/usv/A/obs/extra", None),
         ("fleet/run-1/vessel/A/obs", None),
+        ("fleet/run-1/ps", None),
+        ("fleet/run-1/ps/usv", None),
+        ("fleet/run-1/ps/agent/A", None),
+        ("fleet/run-1/ps/usv/A/extra", None),
+        ("fleet/run-1/scenario/toml", None),
         (K.alive_world, None),  # liveliness keys are not data keys
         (K.alive_usv("A"), None),
     ],

@@ -24,10 +24,11 @@ from mcap.reader import make_reader
 from world import foxglove
 from fleet.logs import LogError, log_info, read_log
 from fleet.protocol import (
-    AGENT_EVENTS,
-    Clock, Cmd, Event, Keys, Message, Obs, Status, Truth, encode, json_schema, parse_key,
+    AGENT_EVENTS, COMPRESSIONS, RECORDING_METADATA,
+    Clock, Cmd, Event, Keys, Message, Obs, ProtocolError, Status, Truth, decode, encode, json_schema, parse_key,
 )
 from fleet.protocol import schema_name
+from fleet.scenario import parse_scenario
 from world.recorder import Recorder
 
 RUN = "test-run"
@@ -396,3 +397,167 @@ def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_log(tiny_disk):
     log = read_log(path)
     assert log.truncated and log.last_complete_ns > 0  # everything up to the last flush is there
     assert any(m.topic.endswith("/truth") for m in log.messages)
+
+
+# -- what is recorded: --exclude and --compression -------------------------------------------
+
+
+def write_log_with(path: Path, records: list[Record], toml: str = MISSION_TOML, **options: object) -> Path:
+    with Recorder(path, RUN, toml, T, **options) as recorder:  # type: ignore[arg-type]
+        for key, payload, t_ns in records:
+            recorder.record(key, payload, t_ns)
+    return path
+
+
+@pytest.fixture
+def drawn(monkeypatch) -> list[type]:
+    """The type of every message the recorder draws (foxglove.derive calls), in order."""
+    calls: list[type] = []
+    derive = foxglove.derive
+
+    def counting(spec, vessel, msg):
+        calls.append(type(msg))
+        return derive(spec, vessel, msg)
+
+    monkeypatch.setattr(foxglove, "derive", counting)
+    return calls
+
+
+@pytest.mark.parametrize("pattern, topic, matches", [
+    ("fleet/*/usv/*/status", f"fleet/{RUN}/usv/A/status", True),
+    ("fleet/*/usv/*/status", f"fleet/{RUN}/usv/A/truth", False),
+    ("**/truth", f"fleet/{RUN}/usv/B/truth", True),
+    ("**", f"fleet/{RUN}/clock", True),
+    ("**", "/viz/frames", False),  # a wire pattern never matches a /viz topic ...
+    ("**/plan", "/viz/usv/A/plan", False),
+    ("/**", "/viz/frames", True),  # ... and a /-pattern never matches a wire key
+    ("/**", f"fleet/{RUN}/clock", False),
+    ("/viz/**", "/viz/usv/A/hull", True),
+    ("/viz/usv/*/plan", "/viz/usv/A/plan", True),
+    ("/viz/usv/*/plan", "/viz/usv/A/hull", False),
+    ("/*/events", "/viz/events", True),
+])
+def test_the_exclude_rule_matches_wire_keys_and_viz_topics_apart(pattern, topic, matches):
+    from fleet.bus import topic_matcher
+
+    assert topic_matcher([pattern])(topic) is matches
+    assert topic_matcher([])(topic) is False
+
+
+def test_excluded_wire_keys_are_not_recorded_and_everything_else_is(tmp_path):
+    records = mission_records(ticks=20)
+    exclude = ["fleet/*/usv/*/obs", "**/debug/**"]
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=exclude))
+    kept = [r for r in records if not r[0].endswith("/obs") and "/debug/" not in r[0]]
+    assert len(kept) < len(records)
+    assert wire(contents) == kept
+    assert not any(c.topic.endswith("/obs") or "/debug/" in c.topic for c in contents.channels)
+    sequences = defaultdict(list)
+    for m in contents.messages:
+        sequences[m.topic].append(m.sequence)
+    assert all(seq == list(range(1, len(seq) + 1)) for seq in sequences.values())  # no gaps
+
+
+def test_an_excluded_key_is_still_drawn(tmp_path):
+    records = mission_records(ticks=20)
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["**/truth"]))
+    assert not any(c.topic.endswith("/truth") for c in contents.channels)
+    valid_truths = sum(1 for k, p, _ in records if k.endswith("/truth") and p[:1] != b"\xc1")
+    assert len([m for m in contents.messages if m.topic.endswith("/hull")]) == valid_truths
+
+
+def test_excluded_viz_channels_are_neither_written_nor_drawn(tmp_path, drawn):
+    records = [r for r in mission_records(ticks=20, vessels=("A",)) if "/usv/A/" in r[0] or "/usv/" not in r[0]]
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, DOCK_TOML, exclude=["/viz/**"]))
+    assert drawn == []
+    assert not any(c.topic.startswith("/viz/") for c in contents.channels)  # the fixed dock neither
+    assert wire(contents) == records
+    assert not any(name.startswith("foxglove.") for name in contents.schemas)
+
+
+def test_excluding_one_viz_channel_keeps_the_others_and_draws_only_what_they_need(tmp_path, drawn):
+    records = mission_records(ticks=20)
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["/viz/usv/*/plan"]))
+    topics = {c.topic for c in contents.channels}
+    assert not any(t.endswith("/plan") for t in topics)
+    assert {foxglove.hull_topic("A"), foxglove.FRAMES_TOPIC, foxglove.EVENTS_TOPIC} <= topics
+    assert Status not in drawn and Truth in drawn and Event in drawn
+    assert wire(contents) == records
+
+
+def test_derive_draws_only_onto_the_topics_the_recorder_checks_before_drawing():
+    scene = foxglove.SceneSpec.of(parse_scenario(MISSION_TOML, "test"))
+    checked = 0
+    for key, payload, _ in mission_records(ticks=5):
+        info = parse_key(key)
+        if info is None:
+            continue
+        try:
+            msg = decode(payload, info.msg_type)
+        except ProtocolError:
+            continue
+        drawn_topics = {viz.topic for viz in foxglove.derive(scene, info.vessel, msg)}
+        assert drawn_topics <= set(foxglove.derived_topics(info.msg_type, info.vessel)), key
+        checked += bool(drawn_topics)
+    assert checked > 0
+
+
+@pytest.mark.parametrize("compression", COMPRESSIONS)
+def test_each_compression_reads_back_the_same_messages(tmp_path, compression):
+    records = mission_records(ticks=30)
+    reference = read_log(write_log_with(tmp_path / "default.mcap", records))
+    contents = read_log(write_log_with(tmp_path / f"{compression}.mcap", records, compression=compression))
+    assert not contents.truncated
+    assert contents.messages == reference.messages  # whole records: topic, encoding, schema, times, data
+    assert contents.channels == reference.channels and contents.schemas == reference.schemas
+    (used,) = contents.chunk_compression
+    assert used == compression and contents.chunk_compression[used] == reference.chunk_compression["zstd"] > 1
+    with open(tmp_path / f"{compression}.mcap", "rb") as f:  # the independent seeking reader agrees
+        got = [(ch.topic, msg.data, msg.log_time) for _, ch, msg in make_reader(f).iter_messages(log_time_order=False)]
+    assert got == [(m.topic, m.data, m.log_time_ns) for m in contents.messages]
+
+
+@pytest.mark.parametrize("compression", COMPRESSIONS)
+def test_a_damaged_chunk_of_any_compression_ends_the_reading_there(tmp_path, compression):
+    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=30), compression=compression)
+    full = read_log(path)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    at = middle.chunk_start_offset + middle.chunk_length - 40  # inside the chunk's records
+    data[at:at + 8] = bytes(b ^ 0xFF for b in data[at:at + 8])
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    contents = read_log(damaged)
+    assert contents.truncated and contents.damage.startswith("damaged data after the last complete record")
+    assert 0 < len(contents.messages) < len(full.messages)
+    assert contents.messages == full.messages[: len(contents.messages)]
+
+
+def test_the_recording_record_says_how_the_log_was_written(tmp_path):
+    exclude = ["/viz/**", "fleet/*/usv/*/obs"]
+    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=5), exclude=exclude, compression="lz4")
+    contents = read_log(path)
+    assert contents.metadata[RECORDING_METADATA] == {"compression": "lz4", "exclude": json.dumps(exclude)}
+    info = log_info(path)
+    assert (info.recorded_compression, info.excluded) == ("lz4", exclude)
+    assert info.to_dict()["recording"] == {"compression": "lz4", "exclude": exclude}
+    assert list(info.chunk_compression) == ["lz4"]
+    default = read_log(write_log(tmp_path / "default.mcap", mission_records(ticks=5)))
+    assert default.metadata[RECORDING_METADATA] == {"compression": "zstd", "exclude": "[]"}
+
+
+@pytest.mark.parametrize("pattern", ["fleet//x", "**/a*", "/", "", "/viz/us?", "fleet/#", "//viz/**"])
+def test_a_bad_pattern_is_refused_before_the_log_is_created(tmp_path, pattern):
+    with pytest.raises(ValueError, match="not a valid key expression"):
+        Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T, exclude=["/viz/**", pattern])
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_bad_compression_or_a_lone_string_is_refused_before_the_log_is_created(tmp_path):
+    with pytest.raises(ValueError, match="compression 'bz2': expected one of zstd, lz4, none"):
+        Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T, compression="bz2")
+    with pytest.raises(TypeError, match="sequence of patterns"):
+        Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T, exclude="/viz/**")
+    assert not (tmp_path / "x.mcap").exists()

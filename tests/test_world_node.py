@@ -3,14 +3,17 @@ and a wire it does not trust. An intruder's session puts what a hostile or broke
 
 from __future__ import annotations
 
+import os
+import threading
+
 import msgpack
 import pytest
 
 from fleet.bus import MemoryBus
 from fleet.logs.outcome import summarise
-from fleet.protocol import Cmd, Event, Keys, Obs, Truth, decode, encode
+from fleet.protocol import Cmd, Event, Keys, Obs, ProcessInfo, ScenarioInfo, Status, Truth, decode, encode
 from fleet.run.inprocess import MemorySink, run_inprocess
-from fleet.scenario import load_scenario
+from fleet.scenario import builtin_text, load_scenario
 from vessel_agent.node import AgentNode
 from world.node import AllPresent, WorldNode
 
@@ -56,7 +59,8 @@ def dock_run(t_max: float = 6.0):
     """paper-docking-mismatch, short: (scenario, bus, sink, world node, agent node)."""
     sc = short("paper-docking-mismatch", t_max)
     bus, sink = MemoryBus(), MemorySink()
-    world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink)
+    world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink,
+                      scenario_text=builtin_text("paper-docking-mismatch"))
     agent = AgentNode(bus.session(), sc, RUN, "A", synchronous=True)
     return sc, bus, sink, world, agent
 
@@ -179,6 +183,9 @@ HOSTILE = [
     (f"{K.prefix}/debug/x", b"\x81\xa1v\x01"),  # outside the key space
     (K.cmd("A"), msgpack.packb({"v": 1, "tick": 10**12, "thrust": [0, 0, 0, 0]})),
     (K.cmd("A"), msgpack.packb([1, 2, 3])),
+    (K.ps_world, b"\x80"),  # queryables' keys: answered, never put
+    (K.ps_usv("A"), b"\x80"),
+    (K.scenario, encode(ScenarioInfo(run=RUN, name="forged", toml=""))),
 ]
 
 
@@ -213,3 +220,85 @@ def test_in_process_runs_are_deterministic():
     run_inprocess(sc, sink=b)
     assert a.messages and [m for m in a.messages if "status" not in m[0]] == \
         [m for m in b.messages if "status" not in m[0]]
+
+
+
+# -- fleet ps: what the shells answer, and that answering changes nothing ---------------------------
+
+
+def answers(bus: MemoryBus, key_expr: str = "fleet/**") -> dict[str, ProcessInfo | ScenarioInfo]:
+    out = {}
+    for key, payload in bus.session().query(key_expr):
+        out[key] = decode(payload, ScenarioInfo if key == K.scenario else ProcessInfo)
+    return out
+
+
+def test_the_world_answers_who_it_is_and_whom_it_waits_for_before_the_run():
+    sc = short("paper-formation", 1.0)
+    bus, clock = MemoryBus(), FakeClock()
+    session = bus.session()
+    text = builtin_text("paper-formation")
+    WorldNode(session, sc, RUN, Presence({"A", "C"}), clock=clock, scenario_text=text, log="runs/node.mcap")
+    clock.now = 2.5
+    got = answers(bus)
+    assert set(got) == {K.ps_world, K.scenario}
+    world = got[K.ps_world]
+    assert world.model_dump(exclude={"host"}) == {
+        "v": 1, "process": "world", "run": RUN, "pid": os.getpid(), "zid": session.zid, "state": "waiting",
+        "uptime_s": 2.5, "tick": 0, "t": 0.0, "bad_messages": 0, "scenario": "paper-formation",
+        "mode": "lockstep", "t_max": 1.0, "vessels": 4, "alive": 2, "lost": [], "waiting_for": ["B", "D"],
+        "late_cmds": 0, "log": "runs/node.mcap", "phase": None, "attempt": None, "solve_ms": None,
+        "solver_ok": None}
+    assert got[K.scenario] == ScenarioInfo(run=RUN, name="paper-formation", toml=text)
+
+
+def test_the_world_answers_at_once_while_the_lockstep_waits_for_a_silent_agent():
+    """The query comes from another thread while the run loop holds its condition (a fake wait
+    does not release it): the answer must not need anything the loop holds."""
+    sc = short("paper-docking-mismatch", 0.4)
+    bus, sink = MemoryBus(), MemorySink()
+    during: list[ProcessInfo] = []
+
+    class AskingClock(FakeClock):
+        def wait(self, condition, s: float) -> None:
+            asker = threading.Thread(target=lambda: during.append(answers(bus)[K.ps_world]))
+            asker.start()
+            asker.join(timeout=10)
+            assert not asker.is_alive(), "the answer waited for the run loop"
+            super().wait(condition, s)
+
+    clock = AskingClock()
+    world = WorldNode(bus.session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
+    result = world.run()
+    assert during and all(a.state == "running" and a.waiting_for == ["A"] for a in during)
+    assert [a.tick for a in during][0] == 0 and during[-1].tick == 1
+    assert during[-1].late_cmds == 1  # tick 0's command was reported late before tick 1's wait
+    after = answers(bus)[K.ps_world]
+    assert (after.state, after.tick, after.t, after.late_cmds) == ("finished", result.ticks, 0.4, result.late_cmds)
+    assert after.waiting_for == []
+
+
+def test_the_agent_answers_its_phase_attempt_and_last_solve():
+    sc, bus, sink, world, agent = dock_run(t_max=1.0)
+    before = answers(bus, K.ps_usv("A"))[K.ps_usv("A")]
+    assert (before.state, before.phase, before.solve_ms, before.tick) == ("waiting", None, None, 0)
+    world.run()
+    after = answers(bus, K.ps_usv("A"))[K.ps_usv("A")]
+    last = [decode(p, Status) for k, p, _ in sink.messages if k == K.status("A")][-1]
+    assert after.model_dump(include={"process", "run", "pid", "zid", "state", "tick", "phase", "attempt",
+                                     "solve_ms", "solver_ok", "bad_messages", "log", "scenario"}) == {
+        "process": "usv/A", "run": RUN, "pid": os.getpid(), "zid": agent.bus.zid, "state": "finished",
+        "tick": last.tick, "phase": last.phase, "attempt": last.attempt, "solve_ms": last.solve_ms,
+        "solver_ok": last.solver_ok, "bad_messages": 0, "log": None, "scenario": None}
+    assert after.zid != world.bus.zid  # each shell answers with its own session's id
+
+
+@pytest.mark.parametrize("selector", ["**", "fleet/**", f"fleet/{RUN}/**", "fleet/*/ps/**", "*/*/ps/*",
+                                      f"fleet/{RUN}/ps/usv/*", f"fleet/{RUN}/scenario"])
+def test_queries_of_any_shape_during_a_run_change_nothing(selector):
+    sc, bus, sink, world, _ = dock_run()
+    asker, asked = bus.session(), []
+    asker.subscribe(K.obs("A"), lambda k, p: asked.append(asker.query(selector)), remote=True)
+    world.run()
+    assert len(asked) == 30 and all(asked)
+    assert truths(sink) == clean_truths() and world.bad_messages == 0

@@ -2,16 +2,21 @@
 
 Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
 wires it to Zenoh. A malformed observation is counted, reported as a ``bad_message`` event on the
-vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises.
+vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises. It
+answers ``fleet ps`` on ``fleet/<run>/ps/usv/<id>`` from its last observation and status.
 """
 
 from __future__ import annotations
 
+import os
 import queue
+import socket
 import threading
+import time
+from typing import Callable
 
 from fleet.bus import Bus
-from fleet.protocol import Event, Keys, Obs, ProtocolError, decode, encode
+from fleet.protocol import Event, Keys, Obs, ProcessInfo, ProtocolError, Status, decode, encode
 from fleet.scenario import Scenario
 from vessel_agent.core import Agent
 
@@ -20,7 +25,10 @@ POLL_S = 0.2  # s of wall time between checks of the stop request while no obser
 
 
 class AgentNode:
-    def __init__(self, bus: Bus, scenario: Scenario, run: str, vessel: str, synchronous: bool = False) -> None:
+    """``clock`` (wall time, s) only measures the uptime that ``fleet ps`` shows."""
+
+    def __init__(self, bus: Bus, scenario: Scenario, run: str, vessel: str, synchronous: bool = False,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.bus, self.keys, self.vessel = bus, Keys(run), vessel
         self.agent = Agent(scenario, vessel)
         self.bad_messages = 0
@@ -28,8 +36,26 @@ class AgentNode:
         self.synchronous = synchronous  # in-process: compute inside the bus callback
         self._obs: queue.SimpleQueue = queue.SimpleQueue()
         self._tick, self._t = 0, 0.0  # of the last good observation
+        self._observed = False  # a good observation has come
+        self._status: Status | None = None  # the last one it published
+        self._clock, self._started = clock, clock()
         bus.subscribe(self.keys.obs(vessel), self._on_obs)
         bus.subscribe(self.keys.events, self._on_world_event)
+        bus.serve(self.keys.ps_usv(vessel), lambda: encode(self.process_info()))
+
+    def process_info(self) -> ProcessInfo:
+        """This process for ``fleet ps``, from what it last observed and published (it never waits
+        for a step in progress)."""
+        status = self._status
+        state = "finished" if self.finished.is_set() else "running" if self._observed else "waiting"
+        return ProcessInfo(
+            process=f"usv/{self.vessel}", run=self.keys.run, pid=os.getpid(), host=socket.gethostname()[:255],
+            zid=self.bus.zid, state=state, uptime_s=max(0.0, self._clock() - self._started),
+            tick=self._tick, t=self._t, bad_messages=self.bad_messages,
+            scenario=None, mode=None, t_max=None, vessels=None, alive=None, lost=None, waiting_for=None,
+            late_cmds=None, log=None,
+            phase=status.phase if status else None, attempt=status.attempt if status else None,
+            solve_ms=status.solve_ms if status else None, solver_ok=status.solver_ok if status else None)
 
     def _on_obs(self, key: str, payload: bytes) -> None:
         try:
@@ -40,7 +66,7 @@ class AgentNode:
         except Exception as exc:  # a callback never raises
             self._bad(key, f"unreadable: {type(exc).__name__}: {exc}")
             return
-        self._tick, self._t = obs.tick, obs.t
+        self._tick, self._t, self._observed = obs.tick, obs.t, True
         if self.synchronous:
             self.handle(obs)
         else:
@@ -65,6 +91,7 @@ class AgentNode:
     def handle(self, obs: Obs) -> None:
         out = self.agent.step(obs)
         k = self.keys
+        self._status = out.status
         self.bus.put(k.status(self.vessel), encode(out.status))
         for ev in out.events:
             self._put_event(ev)

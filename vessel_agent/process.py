@@ -8,21 +8,17 @@ drops). SIGINT, SIGTERM and SIGHUP stop it at every stage.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import threading
-import time
 
 from fleet.net.presence import WORLD, ZenohPresence
 from fleet.net.shell import stop_on_signals
-from fleet.net.transport import ZenohSettings, open_session
+from fleet.net.transport import ZenohSettings, connect_retrying, open_session
 from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import Keys
 from fleet.scenario import Scenario
 from vessel_agent.node import AgentNode
 
-CONNECT_ATTEMPT_MS = 1000  # one connection attempt; the agent retries until the start-up timeout
-RETRY_S = 0.1  # s between attempts (interruptible)
 # After the world's token goes, its run_finished may still be on its way (a token is a control
 # message and may overtake data on a slow link): wait this long for it before calling the world lost.
 FINISH_GRACE_S = 1.0
@@ -34,17 +30,10 @@ class AgentError(RuntimeError):
 
 def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
     """A session to the world's router, retried until ``timeout_s`` (None if stopped first)."""
-    attempt = dataclasses.replace(settings, extra={**settings.extra, "connect/timeout_ms": str(CONNECT_ATTEMPT_MS),
-                                                   "connect/exit_on_failure": "true"})
-    deadline = time.monotonic() + timeout_s
-    while not stop.is_set():
-        try:
-            return open_session(attempt)
-        except RuntimeError as exc:
-            if time.monotonic() >= deadline:
-                raise AgentError(f"{exc} (for {timeout_s:g} s)") from None
-            stop.wait(RETRY_S)
-    return None
+    try:
+        return connect_retrying(settings, timeout_s, stop)
+    except RuntimeError as exc:
+        raise AgentError(str(exc)) from None
 
 
 def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings, quiet: bool = False) -> int:

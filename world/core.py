@@ -17,13 +17,19 @@ import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import rk4_step, wrap_angle
-from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Neighbour, Obs, Truth
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate_unit, member_state, speed_W
 
 CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
 THRUST_TOLERANCE = 1e-6  # relative: a command this far beyond the bound is saturated, not rejected
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """:func:`fleet.model.wrap_angle` elementwise: to [−π, π), the same floats."""
+    wrapped = np.remainder(angle + math.pi, 2 * math.pi) - math.pi
+    return np.where(wrapped < math.pi, wrapped, -math.pi)
 
 
 @dataclass(frozen=True)
@@ -55,8 +61,9 @@ class World:
         self.rng = np.random.default_rng(sc.seed)
         self.v: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
-        self.outbox: list[tuple[int, str, str, InboxEntry]] = []  # (deliver tick, from, to, entry)
-        self.inbox: dict[str, dict[str, InboxEntry]] = {i: {} for i in self.v}
+        # radio entries are InboxEntry dumps: checked once when made, encoded as they are
+        self.outbox: list[tuple[int, str, str, dict]] = []  # (deliver tick, from, to, entry)
+        self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.v}
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
         self.close_pairs: set[tuple[str, str]] = set()
         self.touching_pairs: set[tuple[str, str]] = set()
@@ -73,6 +80,10 @@ class World:
 
     def observations(self) -> dict[str, Obs]:
         """Each vessel's observation at this tick: navigation, relative sensing, radio inbox."""
+        return {i: decode(p, Obs) for i, p in self._obs.items()}
+
+    def observation_payloads(self) -> dict[str, bytes]:
+        """:meth:`observations`, encoded (what the shell publishes)."""
         return self._obs
 
     def step(self, cmds: dict[str, Cmd | None]) -> StepResult:
@@ -88,8 +99,9 @@ class World:
         return StepResult(truths, events)
 
     # -- sensing -------------------------------------------------------------------------------
-    def _sense(self) -> dict[str, Obs]:
-        """Sense every vessel's observation now (draws the sensor noise, vessel by vessel)."""
+    def _sense(self) -> dict[str, bytes]:
+        """Sense every vessel's observation now (draws the sensor noise, vessel by vessel) and encode
+        it (``protocol.encode_obs``: the same bytes as ``encode(Obs)``, without building objects)."""
         s = self.sc.sensing
         ids = list(self.v)
         state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
@@ -98,10 +110,11 @@ class World:
         c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
         dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
         rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-        rel_psi = np.remainder(psi[None, :] - psi[:, None] + math.pi, 2 * math.pi) - math.pi
+        rel_psi = _wrap(psi[None, :] - psi[:, None])
         seen = np.hypot(rel_x, rel_y) <= s.range
         np.fill_diagonal(seen, False)
-        noisy = s.noise_position > 0 or s.noise_heading > 0
+        sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
+        noisy_axes = np.flatnonzero(sd > 0)
         out = {}
         for a, (i, vt) in enumerate(self.v.items()):
             nav = list(vt.state)
@@ -110,19 +123,18 @@ class World:
                     if d.kind == "sensor_bias":
                         nav[:3] = [a_ + b for a_, b in zip(nav[:3], d.value)]
                     else:
-                        nav[:3] = [a_ + float(self.rng.normal(0.0, sd)) if sd > 0 else a_
-                                   for a_, sd in zip(nav[:3], d.value)]
+                        nav[:3] = [a_ + float(self.rng.normal(0.0, sd_)) if sd_ > 0 else a_
+                                   for a_, sd_ in zip(nav[:3], d.value)]
             nav[2] = wrap_angle(nav[2])
-            neighbours = []
-            for b in np.flatnonzero(seen[a]):
-                n = [float(self.rng.normal(0.0, sd)) if sd > 0 else 0.0
-                     for sd in (s.noise_position, s.noise_position, s.noise_heading)] if noisy else (0.0, 0.0, 0.0)
-                # the world's own messages are built without re-validation; receivers decode strictly
-                neighbours.append(Neighbour.model_construct(
-                    id=ids[b], dx=float(rel_x[a, b]) + n[0], dy=float(rel_y[a, b]) + n[1],
-                    dpsi=wrap_angle(float(rel_psi[a, b]) + n[2])))
-            out[i] = Obs.model_construct(tick=self.tick, t=self.t, nav=nav, neighbours=neighbours,
-                                         inbox=list(self.inbox[i].values()), latched_to=vt.latched_to)
+            cols = np.flatnonzero(seen[a])
+            noise = np.zeros((len(cols), 3))
+            if len(noisy_axes) and len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
+                noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
+            dx = (rel_x[a, cols] + noise[:, 0]).tolist()
+            dy = (rel_y[a, cols] + noise[:, 1]).tolist()
+            dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
+            out[i] = encode_obs(self.tick, self.t, nav, zip([ids[b] for b in cols], dx, dy, dpsi),
+                                list(self.inbox[i].values()), vt.latched_to)
         return out
 
     def lose(self, vessel: str) -> Event:
@@ -160,7 +172,7 @@ class World:
                 vt.latched_to, vt.offset_H = None, None  # rehearsal: the dock releases the vessel
             vt.phase, vt.attempt = cmd.phase, cmd.attempt
             self._announce(i, InboxEntry(id=i, tick=self.tick, phase=cmd.phase, attempt=cmd.attempt,
-                                         docked_to=cmd.docked_to))
+                                         docked_to=cmd.docked_to).model_dump())
         self._deliver()
         return events
 
@@ -171,7 +183,9 @@ class World:
             return f"cmd.thrust beyond ±{fmax:g} N: {list(cmd.thrust)}"
         return None
 
-    def _announce(self, sender: str, entry: InboxEntry) -> None:
+    def _announce(self, sender: str, entry: dict) -> None:
+        """Send ``entry`` (an ``InboxEntry`` as a dict) to every vessel within radio range, each copy
+        lost with the radio's probability (one draw per receiver in range, in vessel order)."""
         r = self.sc.radio
         ps = self.v[sender].state
         for j, vt in self.v.items():

@@ -12,9 +12,12 @@ body frame B. Timestamps are ``{sec, nsec}`` of simulation time.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
-from fleet.protocol import Event, Status, Truth
+from fleet.model import body_to_world
+from fleet.protocol import Event, Message, Status, Truth
+from fleet.scenario import Scenario
 
 WORLD_FRAME = "world"
 FRAMES_TOPIC = "/viz/frames"
@@ -236,3 +239,71 @@ def event_log(event: Event, t_ns: int) -> dict[str, Any]:
         "name": body_frame(event.vessel) if event.vessel is not None else "world",
         "file": "", "line": 0,
     }
+
+
+# ---------------------------------------------------------------------------------------------
+# The channels derived from a run's messages (the recorder and the live view share them)
+
+
+@dataclass(frozen=True, slots=True)
+class VizMessage:
+    """One message of a Foxglove channel: topic, well-known schema name, JSON-ready payload."""
+
+    topic: str
+    schema: str
+    message: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class SceneSpec:
+    """What drawing a run needs from its scenario: the hull size and the control period.
+
+    The drawn hull is the thruster rectangle: length b (longitudinal spacing) × width a (transverse).
+    """
+
+    hull_length_m: float
+    hull_width_m: float
+    dt_control_s: float
+    dock: VizMessage | None  # the fixed dock, drawn once at t = 0
+
+    @classmethod
+    def of(cls, scenario: Scenario) -> "SceneSpec":
+        dock = None
+        docking = scenario.docking
+        if docking is not None and docking.port is not None:
+            x, y, psi = docking.port
+            dx_W, dy_W = body_to_world(docking.approach[0], docking.approach[1], psi)
+            dock = VizMessage(DOCK_TOPIC, SCENE_UPDATE, dock_scene(
+                docking.port, (x + dx_W, y + dy_W), scenario.model.b, scenario.model.a, 0))
+        return cls(scenario.model.b, scenario.model.a, scenario.sim.dt_control, dock)
+
+
+def derive(spec: SceneSpec, vessel: str | None, msg: Message) -> list[VizMessage]:
+    """The Foxglove messages drawn from one run message (``vessel``: the key's vessel, if any).
+
+    ``truth`` → the hull and the body frame; ``status`` → the plan; an event → a log line; anything
+    else → nothing.
+    """
+    if isinstance(msg, Truth) and vessel is not None:
+        t_ns = seconds_to_ns(msg.t)
+        return [VizMessage(hull_topic(vessel), SCENE_UPDATE,
+                           hull_scene(vessel, msg, spec.hull_length_m, spec.hull_width_m, t_ns)),
+                VizMessage(FRAMES_TOPIC, FRAME_TRANSFORMS, vessel_transform(vessel, msg, t_ns))]
+    if isinstance(msg, Status) and vessel is not None:
+        t_ns = seconds_to_ns(msg.tick * spec.dt_control_s)
+        return [VizMessage(plan_topic(vessel), SCENE_UPDATE, plan_scene(vessel, msg, t_ns))]
+    if isinstance(msg, Event):
+        return [VizMessage(EVENTS_TOPIC, LOG, event_log(msg, seconds_to_ns(msg.t)))]
+    return []
+
+
+def derived_topics(msg_type: type[Message], vessel: str | None) -> tuple[str, ...]:
+    """The channels :func:`derive` draws messages of ``msg_type`` on ``vessel``'s key onto, known
+    before drawing any: a recorder that records none of them does not draw them."""
+    if msg_type is Truth and vessel is not None:
+        return hull_topic(vessel), FRAMES_TOPIC
+    if msg_type is Status and vessel is not None:
+        return (plan_topic(vessel),)
+    if msg_type is Event:
+        return (EVENTS_TOPIC,)
+    return ()

@@ -9,10 +9,15 @@ Transport-agnostic: it talks through a :class:`fleet.bus.Bus`, learns who is ali
   first of its tick and within the thrust bound; any other is a ``bad_message`` that replaces nothing;
 - every payload that is not what its key should carry from its sender is counted once as a
   ``bad_message``; no callback raises.
+
+It answers ``fleet ps`` on ``fleet/<run>/ps/world`` and gives the scenario as run on
+``fleet/<run>/scenario``, from what the run loop last stored: an answer never waits for the loop.
 """
 
 from __future__ import annotations
 
+import os
+import socket
 import threading
 import time
 from collections import deque
@@ -20,8 +25,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import (Cmd, Event, Keys, Message, ProtocolError, Status, decode,
-                            encode, parse_key, trusted_event)
+from fleet.protocol import (QUERYABLE_TYPES, Cmd, Event, Keys, Message, ProcessInfo, ProtocolError,
+                            ScenarioInfo, Status, decode, encode, parse_key, trusted_event)
 from fleet.scenario import Scenario
 from world.core import World
 
@@ -66,20 +71,36 @@ class RunResult:
 _REMOTE_TYPES: tuple[type[Message], ...] = (Cmd, Status, Event)
 
 
+@dataclass(frozen=True)
+class LoopState:
+    """Where the run loop is, as ``fleet ps`` shows it: replaced whole, read from any thread."""
+
+    state: Literal["waiting", "running", "finished"]
+    tick: int
+    t: float
+    lost: tuple[str, ...] = ()
+    waiting_for: tuple[str, ...] = ()  # lockstep: the live vessels whose command has not come
+
+
 class WorldNode:
     """Runs a scenario's world over a bus; :meth:`run` returns when the run is over.
 
     ``clock``, ``sleep`` and ``wait`` (wall time, s) pace realtime mode and bound the lockstep wait
     for commands (``wait(condition, s)`` waits on the held condition); tests may replace them.
+    ``scenario_text`` (the TOML as run) is served on ``fleet/<run>/scenario`` when given; ``log``
+    names the file the sink writes, for ``fleet ps``.
     """
 
     def __init__(self, bus: Bus, scenario: Scenario, run: str, presence: Presence,
                  sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
-                 wait: Callable[[threading.Condition, float], object] = threading.Condition.wait) -> None:
+                 wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
+                 *, scenario_text: str | None = None, log: str | None = None) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario)
         self._clock, self._sleep, self._wait = clock, sleep, wait
+        self._started, self._log = clock(), log
+        self.loop_state = LoopState("waiting", 0, 0.0)
         self._dt_ns = round(scenario.sim.dt_control * NS_PER_S)
         self._ids = set(scenario.ids)
         self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
@@ -92,6 +113,30 @@ class WorldNode:
         self.late_cmds = 0
         self.stop_requested = threading.Event()
         bus.subscribe(self.keys.all, self._on_remote, remote=True)
+        bus.serve(self.keys.ps_world, lambda: encode(self.process_info()))
+        if scenario_text is not None:
+            scenario_info = encode(ScenarioInfo(run=run, name=scenario.name, toml=scenario_text))
+            bus.serve(self.keys.scenario, lambda: scenario_info)
+
+    # -- what it answers ---------------------------------------------------------------------------
+    def process_info(self) -> ProcessInfo:
+        """This process for ``fleet ps``, from the stored :class:`LoopState` and counters (no lock
+        the run loop holds, so it answers while the lockstep waits)."""
+        p, sc = self.loop_state, self.sc
+        alive = self.presence.alive() & self._ids
+        waiting_for = sorted(self._ids - alive) if p.state == "waiting" else list(p.waiting_for)
+        return ProcessInfo(
+            process="world", run=self.keys.run, pid=os.getpid(), host=socket.gethostname()[:255],
+            zid=self.bus.zid, state=p.state, uptime_s=max(0.0, self._clock() - self._started),
+            tick=p.tick, t=p.t, bad_messages=self.bad_messages, scenario=sc.name, mode=sc.sim.mode,
+            t_max=sc.sim.t_max, vessels=len(sc.ids), alive=len(alive), lost=list(p.lost),
+            waiting_for=waiting_for, late_cmds=self.late_cmds, log=self._log,
+            phase=None, attempt=None, solve_ms=None, solver_ok=None)
+
+    def _set_loop_state(self, state: Literal["running", "finished"],
+                        waiting_for: list[str] | tuple[str, ...] = ()) -> None:
+        w = self.world
+        self.loop_state = LoopState(state, w.tick, w.t, tuple(self.lost), tuple(waiting_for))
 
     # -- inbound ---------------------------------------------------------------------------------
     def _on_remote(self, key: str, payload: bytes) -> None:
@@ -110,6 +155,8 @@ class WorldNode:
         info = parse_key(key)
         if info is None:
             return "not a key of the fleet's key space", None
+        if info.msg_type in QUERYABLE_TYPES:
+            return f"{key} is a queryable's key: nothing is put there", None
         if info.msg_type not in _REMOTE_TYPES or (info.msg_type is Event and info.vessel is None):
             return f"only the world publishes on {key}", None
         if info.vessel is not None and info.vessel not in self._ids:
@@ -160,7 +207,9 @@ class WorldNode:
     # -- outbound --------------------------------------------------------------------------------
     def _publish(self, key: str, msg: Message, tick: int) -> None:
         """Put one of the world's messages; it is logged at its own tick, in publication order."""
-        payload = encode(msg)
+        self._put(key, encode(msg), tick, msg)
+
+    def _put(self, key: str, payload: bytes, tick: int, msg: Message | None = None) -> None:
         self._inbound.append((key, payload, tick, msg))
         self.bus.put(key, payload)
 
@@ -199,6 +248,7 @@ class WorldNode:
             while True:
                 self._check_presence()
                 waiting = [v for v in self.sc.ids if not self.world.v[v].lost and self._answer(v, tick) is None]
+                self._set_loop_state("running", waiting)
                 remaining = deadline - self._clock()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
                     break
@@ -240,10 +290,11 @@ class WorldNode:
         done = mission_ok = False
         while not self.stop_requested.is_set():
             tick = w.tick
+            self._set_loop_state("running")
             self._check_rejoin()
             self._publish(k.clock, w.clock(), tick)
-            for v, obs in w.observations().items():
-                self._publish(k.obs(v), obs, tick)
+            for v, payload in w.observation_payloads().items():
+                self._put(k.obs(v), payload, tick)
             if realtime:
                 self._sleep(max(0.0, t_wall0 + (tick + 1) * period - self._clock()))
                 cmds = self._realtime_cmds(tick)
@@ -267,4 +318,5 @@ class WorldNode:
             self._publish_event("mission_complete", None, {})
         self._publish_event("run_finished", None, {"ok": mission_ok, "interrupted": interrupted, "reason": reason})
         self._drain()
+        self._set_loop_state("finished")
         return RunResult(w.tick, w.t, mission_ok, self.bad_messages, self.late_cmds, self.lost, interrupted, reason)

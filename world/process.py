@@ -7,10 +7,13 @@ closed with its summary). Failures are raised as :class:`WorldError` with one li
 
 from __future__ import annotations
 
+import os
 import threading
+import time
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
+from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
 from fleet.net.shell import stop_on_signals
 from fleet.net.transport import ZenohSettings, open_session
@@ -26,13 +29,15 @@ class WorldError(RuntimeError):
 
 
 def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: ZenohSettings,
-         progress: Callable[[float, float], None] | None = None, stop: threading.Event | None = None) -> RunResult:
-    """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``."""
+         progress: Callable[[float, float], None] | None = None, stop: threading.Event | None = None,
+         exclude: Sequence[str] = (), compression: str = "zstd") -> RunResult:
+    """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
+    (with the recorder's ``exclude`` patterns and chunk ``compression``)."""
     keys = Keys(run)
     stop = stop or threading.Event()
     stop_on_signals(stop)
     try:
-        rec = Recorder(out, run, scenario_text, scenario.sim.dt_control)
+        rec = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude, compression=compression)
     except (OSError, RecorderError) as exc:
         raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
     with rec:
@@ -41,9 +46,12 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
         except RuntimeError as exc:
             raise WorldError(str(exc)) from None
         with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
-            node = WorldNode(bus, scenario, run, presence, rec)
+            node = WorldNode(bus, scenario, run, presence, rec, scenario_text=scenario_text, log=str(out))
             node.stop_requested = stop
             token = session.liveliness().declare_token(keys.alive_world)
+            if settings.listen:  # tools find the run here (fleet/net/discovery.py)
+                discovery.publish(discovery.RunRecord(
+                    run, tuple(settings.listen), str(session.zid()), os.getpid(), scenario.name, str(out), time.time()))
             try:
                 if not presence.wait_for(set(scenario.ids), scenario.sim.startup_timeout, stop):
                     if stop.is_set():
@@ -56,4 +64,6 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
                 except RecorderError as exc:
                     raise WorldError(str(exc)) from None
             finally:
+                if settings.listen:
+                    discovery.withdraw(run)
                 token.undeclare()

@@ -9,6 +9,12 @@ line per event, and the fixed dock once at t = 0. A log is never overwritten: th
 exclusively. A write that fails (a full disk) ends recording with :class:`RecorderError`; what was
 flushed before stays a readable, truncated log.
 
+What is recorded can be narrowed: the channels whose topic matches an ``exclude`` pattern
+(:func:`fleet.bus.topic_matcher`: key expressions for the wire keys, ``/viz/...`` for the
+visualisation channels) are not written, and a message whose every visualisation channel is excluded
+is not drawn at all. The ``recording`` metadata record says how the log was written (its chunk
+compression and the exclude patterns), so that a reader can tell what is missing by choice.
+
 Crash safety: the mcap ``Writer`` keeps the chunk in progress in memory. Whenever the log time has
 advanced by ``flush_every_s`` since the last flush, :meth:`Recorder.record` calls ``Writer.flush()``
 (mcap >= 1.5), which finishes the chunk, writes it with its message indexes and flushes the
@@ -25,18 +31,19 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Sequence
 
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
-from fleet.model import body_to_world
-from fleet.protocol import (SCENARIO_METADATA, Event, Message, ProtocolError, Status, Truth, decode, json_schema,
-                            parse_key, schema_name)
+from fleet.bus import topic_matcher
+from fleet.protocol import (COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError, decode,
+                            json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
 
 LIBRARY = "usv-fleet world recorder"
+_COMPRESSION_TYPES = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
 class RecorderError(RuntimeError):
@@ -45,9 +52,10 @@ class RecorderError(RuntimeError):
 
 @dataclass(slots=True)
 class _Channel:
-    id: int
+    id: int | None  # None: excluded, never written
     msg_type: type[Message] | None  # None: outside the key space
     vessel: str | None
+    drawn: bool = False  # its messages are drawn onto a recorded visualisation channel
     sequence: int = 0
 
 
@@ -67,20 +75,29 @@ class Recorder:
         Control period T (s): a ``status`` of tick n is drawn at t = n T.
     flush_every_s
         Simulated seconds between flushes; bounds what a killed process loses.
+    exclude
+        Patterns of the channels not to record (:func:`fleet.bus.topic_matcher`); a ValueError names
+        the first that is not a key expression.
+    compression
+        Chunk compression, one of :data:`fleet.protocol.COMPRESSIONS`.
 
     Thread-safe: calls from several threads (e.g. Zenoh callbacks) are serialised by a lock.
     """
 
     def __init__(self, path: Path, run: str, scenario_toml: str, dt_control: float,
-                 flush_every_s: float = 1.0) -> None:
+                 flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd") -> None:
         if not hasattr(Writer, "flush"):
             raise RuntimeError("the recorder needs mcap >= 1.5 (Writer.flush)")
         if not flush_every_s > 0:
             raise ValueError(f"flush_every_s must be > 0, got {flush_every_s}")
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSIONS)}")
+        if isinstance(exclude, str):
+            raise TypeError("exclude is a sequence of patterns, not one string")
+        exclude = list(exclude)
+        self._excluded = topic_matcher(exclude)
         scenario: Scenario = parse_scenario(scenario_toml, "recorded scenario")
-        self._dt_control_s = dt_control
-        self._hull_length_m = scenario.model.b  # longitudinal thruster spacing
-        self._hull_width_m = scenario.model.a  # transverse thruster spacing
+        self._scene = foxglove.SceneSpec.of(scenario)
         self._flush_every_ns = foxglove.seconds_to_ns(flush_every_s)
         self._last_flush_ns = 0
         self._lock = threading.Lock()
@@ -94,16 +111,12 @@ class Recorder:
         self._failed = False
         self._file = open(path, "xb")
         try:
-            self._writer = Writer(self._file, compression=CompressionType.ZSTD)
+            self._writer = Writer(self._file, compression=_COMPRESSION_TYPES[compression])
             self._writer.start(profile="", library=LIBRARY)
             self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
-            docking = scenario.docking
-            if docking is not None and docking.port is not None:
-                x, y, psi = docking.port
-                dx_W, dy_W = body_to_world(docking.approach[0], docking.approach[1], psi)
-                dock = foxglove.dock_scene(docking.port, (x + dx_W, y + dy_W), self._hull_length_m,
-                                           self._hull_width_m, 0)
-                self._write_viz(foxglove.DOCK_TOPIC, foxglove.SCENE_UPDATE, dock, 0)
+            self._writer.add_metadata(RECORDING_METADATA, {"compression": compression, "exclude": json.dumps(exclude)})
+            if self._scene.dock is not None:
+                self._write_viz(self._scene.dock, 0)
             self._writer.flush()  # header, metadata and dock are on disk from the start
         except BaseException:
             self._file.close()
@@ -123,9 +136,10 @@ class Recorder:
                 channel = self._channels.get(key)
                 if channel is None:
                     channel = self._open_channel(key)
-                channel.sequence += 1
-                self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
-                if channel.msg_type in (Truth, Status, Event):
+                if channel.id is not None:
+                    channel.sequence += 1
+                    self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
+                if channel.drawn:
                     self._visualise(channel, payload, log_time_ns, msg)
                 if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
                     self._flush(log_time_ns)
@@ -180,24 +194,28 @@ class Recorder:
 
     def _open_channel(self, key: str) -> _Channel:
         info = parse_key(key)
-        if info is None:
-            channel_id = self._writer.register_channel(key, MessageEncoding.MessagePack, 0)
-            channel = _Channel(channel_id, None, None)
-        else:
-            schema_id = self._schema_id(schema_name(info.msg_type), json_schema(info.msg_type))
+        msg_type, vessel = (info.msg_type, info.vessel) if info is not None else (None, None)
+        channel_id = None
+        if not self._excluded(key):
+            schema_id = 0 if msg_type is None else self._schema_id(schema_name(msg_type), json_schema(msg_type))
             channel_id = self._writer.register_channel(key, MessageEncoding.MessagePack, schema_id)
-            channel = _Channel(channel_id, info.msg_type, info.vessel)
-        self._channels[key] = channel
+        drawn = msg_type is not None and any(
+            not self._excluded(topic) for topic in foxglove.derived_topics(msg_type, vessel))
+        channel = self._channels[key] = _Channel(channel_id, msg_type, vessel, drawn)
         return channel
 
-    def _write_viz(self, topic: str, schema: str, message: dict[str, Any], log_time_ns: int) -> None:
-        channel = self._channels.get(topic)
+    def _write_viz(self, viz: foxglove.VizMessage, log_time_ns: int) -> None:
+        channel = self._channels.get(viz.topic)
         if channel is None:
-            schema_id = self._schema_id(schema, foxglove.SCHEMAS[schema])
-            channel = _Channel(self._writer.register_channel(topic, MessageEncoding.JSON, schema_id), None, None)
-            self._channels[topic] = channel
+            channel_id = None
+            if not self._excluded(viz.topic):
+                schema_id = self._schema_id(viz.schema, foxglove.SCHEMAS[viz.schema])
+                channel_id = self._writer.register_channel(viz.topic, MessageEncoding.JSON, schema_id)
+            channel = self._channels[viz.topic] = _Channel(channel_id, None, None)
+        if channel.id is None:
+            return  # excluded: drawn only because another channel of the same message is recorded
         channel.sequence += 1
-        data = json.dumps(message, separators=(",", ":")).encode()
+        data = json.dumps(viz.message, separators=(",", ":")).encode()
         self._writer.add_message(channel.id, log_time_ns, data, log_time_ns, channel.sequence)
 
     def _visualise(self, channel: _Channel, payload: bytes, log_time_ns: int, msg: Message | None) -> None:
@@ -207,17 +225,5 @@ class Recorder:
                 msg = decode(payload, channel.msg_type)
             except ProtocolError:
                 return  # recorded as it came; the world counts it as bad_message
-        vessel = channel.vessel
-        if isinstance(msg, Truth) and vessel is not None:
-            t_ns = foxglove.seconds_to_ns(msg.t)
-            hull = foxglove.hull_scene(vessel, msg, self._hull_length_m, self._hull_width_m, t_ns)
-            self._write_viz(foxglove.hull_topic(vessel), foxglove.SCENE_UPDATE, hull, log_time_ns)
-            frame = foxglove.vessel_transform(vessel, msg, t_ns)
-            self._write_viz(foxglove.FRAMES_TOPIC, foxglove.FRAME_TRANSFORMS, frame, log_time_ns)
-        elif isinstance(msg, Status) and vessel is not None:
-            t_ns = foxglove.seconds_to_ns(msg.tick * self._dt_control_s)
-            plan = foxglove.plan_scene(vessel, msg, t_ns)
-            self._write_viz(foxglove.plan_topic(vessel), foxglove.SCENE_UPDATE, plan, log_time_ns)
-        elif isinstance(msg, Event):
-            log = foxglove.event_log(msg, foxglove.seconds_to_ns(msg.t))
-            self._write_viz(foxglove.EVENTS_TOPIC, foxglove.LOG, log, log_time_ns)
+        for viz in foxglove.derive(self._scene, channel.vessel, msg):
+            self._write_viz(viz, log_time_ns)

@@ -10,8 +10,9 @@ from typing import Annotated, Optional
 
 import typer
 
-from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, Endpoints, SolverOpt, ZenohConfigOpt, fail, load,
-                              run_id, zenoh_config_file)
+from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SolverOpt,
+                              ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
+from fleet.cli.view import DEFAULT_VIEW_PORT, ViewHost, ViewPort
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
 
 app = typer.Typer(
@@ -53,17 +54,24 @@ def run(
     run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
     max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
     respawn: Annotated[int, typer.Option(min=0, max=100, help="Start a crashed agent again, up to this many times per vessel (at most once a second); it rejoins with an empty ILC memory.")] = 0,
+    exclude: ExcludeOpt = None,
+    compression: CompressionOpt = "zstd",
+    view: Annotated[bool, typer.Option("--view", help="Start a live Foxglove view beside the fleet (see `fleet view`).")] = False,
+    view_host: ViewHost = "127.0.0.1",
+    view_port: ViewPort = DEFAULT_VIEW_PORT,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
     Writes runs/<run>.mcap and prints the summary: what ended the run and whether the log is
     complete. Exit status 0 when the scenario's goal is met (mission complete, docking captured,
-    formation reached), 1 otherwise, 2 on bad input, 130 when interrupted.
+    formation reached), 1 otherwise, 2 on bad input, 130 when interrupted. The summary is read from
+    the log: keys left out with --exclude are left out of it too.
     """
     from fleet.logs import read_log
     from fleet.logs.outcome import summarise
     from fleet.net.transport import loopback_endpoint, pick_endpoint, port_is_free
     from fleet.run import launch
+    from rich.markup import escape
 
     sc, _ = load(scenario, solver)
     if port is not None and not 0 < port < 65536:
@@ -78,17 +86,25 @@ def run(
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
     endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
-    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver, respawn)
+    if view and view_port and not port_is_free(view_port, view_host):
+        fail(f"--view-port {view_port}: another process is listening on {view_host}:{view_port}")
+    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver, respawn,
+                         tuple(exclude or ()), compression, (view_host, view_port) if view else None)
     err = _console(stderr=True)
     _build_controllers(sc, err)
-    err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; log {path}",
-              highlight=False, soft_wrap=True)
-    outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
+    not_recorded = f" (not recording {escape(', '.join(exclude))})" if exclude else ""
+    err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; "
+              f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
+    try:
+        outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
+    except RuntimeError as exc:  # the live view did not start: nothing was left running
+        fail(str(exc), FAILED)
     if not path.exists():
         fail(f"{outcome.ended_by} and wrote no log", FAILED)
     contents = read_log(path)
-    if not any(m.topic.endswith("/truth") for m in contents.messages):
-        fail(f"{outcome.ended_by} before the run started (log {path})", FAILED)
+    if not any(m.message_encoding == "msgpack" for m in contents.messages):  # the world records from tick 0 on
+        when = "before the run started" + (", or every key was excluded" if exclude else "")
+        fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
     summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid)
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
@@ -157,6 +173,8 @@ def world_cmd(
     zenoh_config: ZenohConfigOpt = None,
     solver: SolverOpt = None,
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
+    exclude: ExcludeOpt = None,
+    compression: CompressionOpt = "zstd",
 ) -> None:
     """Run the world process alone (for several hosts): waits for every agent, then runs.
 
@@ -174,14 +192,15 @@ def world_cmd(
     err = _console(stderr=True)
     try:
         if quiet:
-            result = world_main(sc, text, run_name, path, settings)
+            result = world_main(sc, text, run_name, path, settings, exclude=exclude or (), compression=compression)
         else:
             from rich.progress import Progress
 
             with Progress(console=err, transient=True) as bar:
                 task = bar.add_task(f"world {run_name}", total=sc.sim.t_max)
                 result = world_main(sc, text, run_name, path, settings,
-                                    progress=lambda t, t_max: bar.update(task, completed=t))
+                                    progress=lambda t, t_max: bar.update(task, completed=t),
+                                    exclude=exclude or (), compression=compression)
     except WorldError as exc:
         fail(str(exc), FAILED)
     if not quiet:
@@ -225,12 +244,14 @@ def _mount() -> None:
     from fleet.cli.secure import secure
     from fleet.cli.sweep import sweep
     from fleet.cli.topic import ps, topic_app
+    from fleet.cli.view import view
 
     app.add_typer(bag_app, name="bag", help="Work with MCAP logs: info, play, plot, export.")
     app.add_typer(topic_app, name="topic", help="Inspect live Zenoh topics: list, echo, hz.")
     app.command("ps")(ps)
     app.command("secure")(secure)
     app.command("sweep")(sweep)
+    app.command("view")(view)
 
 
 _mount()

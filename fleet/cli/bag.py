@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
-from fleet.cli.common import INTERRUPTED, fail
+from fleet.cli.common import FAILED, INTERRUPTED, fail
+from fleet.cli.view import DEFAULT_VIEW_PORT, ViewHost, ViewPort
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
 
@@ -66,6 +67,7 @@ def info(
     for label, value in (
         ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
         ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
+        ("compression", _compression(summary)), ("excluded", _excluded(summary)),
         ("mission complete", "yes" if summary.mission_complete else "no"),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
     ):
@@ -96,6 +98,29 @@ def info(
         console.print(vessels)
     if summary.event_counts:
         console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
+
+
+def _compression(summary: logs.LogInfo) -> str:
+    """The chunks' compression as the chunk records say, and the recording record if it differs."""
+    from rich.markup import escape
+
+    chunks = summary.chunk_compression
+    text = ", ".join(f"{c} ({n} chunk{'s' if n != 1 else ''})" for c, n in sorted(chunks.items())) or "— (no chunks)"
+    claimed = summary.recorded_compression
+    if claimed is not None and set(chunks) - {claimed}:
+        text += f" [red](the recording record says {escape(claimed)})[/]"
+    return text
+
+
+def _excluded(summary: logs.LogInfo) -> str:
+    """The patterns whose channels the world did not record; whether the log says."""
+    from rich.markup import escape
+
+    if summary.excluded is None:
+        return "[yellow]not said[/] (the log has no recording record)"
+    if not summary.excluded:
+        return "nothing"
+    return f"[yellow]{escape(', '.join(summary.excluded))}[/]: channels matching were not recorded"
 
 
 def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float) -> bool:
@@ -135,16 +160,25 @@ def play(
         "--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")] = None,
     wait: Annotated[float, typer.Option(
         "--wait", help="Seconds to wait for a subscriber on the run's keys before replaying.")] = 5.0,
+    view: Annotated[bool, typer.Option(
+        "--view", help="Also serve what is replayed as a live Foxglove view (see `fleet view`) with the log's "
+                       "time range. It starts paused: the viewer plays, pauses, changes speed and seeks; at the "
+                       "end it keeps serving until Ctrl-C.")] = False,
+    view_host: ViewHost = "127.0.0.1",
+    view_port: ViewPort = DEFAULT_VIEW_PORT,
 ) -> None:
     """Replay a log's recorded messages onto Zenoh with the recorded timing.
 
-    The msgpack payloads go out on their original keys (fleet/<run>/...), not the viz channels.
+    The msgpack payloads go out on their original keys (fleet/<run>/...), not the viz channels, each
+    with its encoding (application/msgpack;fleet.<Type>) and the player's own source id.
 
     Multicast scouting is off: give --connect or --listen to reach the subscribers.
     """
     from fleet import logs
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from fleet.net.zenoh_bus import ZenohBus
 
     if not rate >= 0:  # also NaN
         fail(f"--rate must be >= 0, got {rate}")
@@ -157,8 +191,10 @@ def play(
         fail(f"--topic: {exc}")
     if total == 0:
         fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
-    if not connect and not listen:
+    if not connect and not listen and not view:
         typer.echo("warning: no --connect or --listen endpoint: nothing outside this process can receive", err=True)
+    if view and contents.scenario() is None:
+        fail(f"--view: {path} has no valid scenario record to draw it with")
     try:
         session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
     except RuntimeError as exc:
@@ -174,16 +210,46 @@ def play(
     progress = Progress(*columns, console=Console(stderr=True))
     task = progress.add_task("replay", total=total)
     try:
-        with session:
+        with session, ZenohBus(session) as bus:  # each key with its encoding, each put with its source
             run = (contents.scenario_metadata or {}).get("run")
+            if view:
+                _play_with_view(contents, bus, rate, loop, start, topic, advance, progress, view_host, view_port)
+                return
             if run and wait > 0 and not _wait_for_subscriber(session, Keys(run).all, wait):
                 typer.echo(f"warning: no subscriber on {Keys(run).all} after {wait:g} s; replaying anyway", err=True)
             with progress:
-                logs.play(contents, session.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
+                logs.play(contents, bus.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
     except KeyboardInterrupt:
         typer.echo(f"interrupted after {sent} messages", err=True)
         raise typer.Exit(INTERRUPTED) from None
     typer.echo(f"replayed {sent} messages", err=True)
+
+
+def _play_with_view(contents: logs.LogContents, bus, rate: float, loop: bool, start: float,
+                    topic: list[str] | None, advance, progress, host: str, port: int) -> None:
+    """Replay onto ``bus`` and draw on a Foxglove view whose playback controls drive the player."""
+    from fleet import logs
+    from fleet.view import connection_help
+    from fleet.view.server import FleetView
+
+    scenario = contents.scenario()
+    assert scenario is not None
+    player = logs.Player(logs.replayable(contents, start, topic), rate, loop, hold_at_end=True, paused=True)
+    run = (contents.scenario_metadata or {}).get("run") or contents.path.stem
+    try:
+        fleet_view = FleetView(scenario, run, host, port, player)
+    except RuntimeError as exc:
+        fail(str(exc), FAILED)
+
+    def emit(msg: logs.RecordedMessage) -> None:
+        bus.put(msg.topic, msg.data)
+        fleet_view.feed_recorded(msg)
+
+    with fleet_view:
+        typer.echo(connection_help(fleet_view.url), err=True)
+        typer.echo("paused at the start: play, pause and seek from the viewer; Ctrl-C to stop", err=True)
+        with progress:
+            player.run(emit, advance)
 
 
 def _default_out(path: Path, what: str) -> Path:
@@ -210,14 +276,41 @@ def plot(
         typer.echo(str(p))
 
 
+EXPORT_FORMATS = ("csv", "rosbag2")
+
+
 @bag_app.command()
 def export(
     path: LogPath,
     out: Annotated[Optional[Path], typer.Option(
-        "--out", "-o", help="Directory for the CSV files [default: <log>-csv next to the log].")] = None,
+        "--out", "-o", help="Output directory (default: <log>-csv or <log>-rosbag2 next to the log); "
+                            "for rosbag2 it must not exist yet.")] = None,
+    export_format: Annotated[str, typer.Option(
+        "--format", "-f", metavar="csv|rosbag2", help="csv: CSV files; rosbag2: a ROS 2 bag (MCAP storage).")] = "csv",
 ) -> None:
-    """Export a log to CSV: one file per message type per vessel (truth_A.csv, …) and events.csv."""
+    """Export a log to CSV files or to a ROS 2 bag.
+
+    csv: one file per message type per vessel (truth_A.csv, …), events.csv and clock.csv.
+
+    rosbag2: a new ROS 2 bag directory (MCAP storage) of the true motion, stamped with the simulation time.
+
+    Per vessel: /usv/<id>/odom (nav_msgs/Odometry), /usv/<id>/thrust and /usv/<id>/disturbance (WrenchStamped).
+
+    For the fleet: /tf (world → usv_<id>) and /markers (MarkerArray: hulls, plans, docking lines, the fixed dock).
+    """
     from fleet import logs
+    if export_format not in EXPORT_FORMATS:
+        fail(f"--format {export_format!r}: expected one of {', '.join(EXPORT_FORMATS)}")
+    if export_format == "rosbag2":
+        from fleet.logs.rosbag import export_rosbag2
+        try:
+            bag = export_rosbag2(path, out or _default_out(path, "rosbag2"))
+        except logs.LogError as exc:
+            fail(str(exc))
+        typer.echo(str(bag.path))
+        per_topic = ", ".join(f"{topic} {n}" for topic, n in bag.counts.items())
+        typer.echo(f"{bag.message_count} messages on {len(bag.counts)} topics: {per_topic}")
+        return
     try:
         written = logs.export_csv(path, out or _default_out(path, "csv"))
     except logs.LogError as exc:

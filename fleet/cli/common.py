@@ -10,7 +10,8 @@ from typing import Annotated, NoReturn, Optional
 
 import typer
 
-from fleet.protocol import check_run_id
+from fleet.bus import check_topic_pattern
+from fleet.protocol import COMPRESSIONS, check_run_id
 from fleet.scenario import Scenario, ScenarioError, parse_scenario, scenario_source
 
 BAD_INPUT = 2
@@ -44,6 +45,34 @@ def run_id(value: str, option: str = "--run") -> str:
 def run_option(value: str | None) -> str | None:
     """``--run`` as a command-line option callback: checked when given."""
     return None if value is None else run_id(value)
+
+
+def exclude_option(patterns: list[str] | None) -> list[str]:
+    """``--exclude`` as a command-line option callback: every pattern checked
+    (:func:`fleet.bus.check_topic_pattern`)."""
+    for p in patterns or ():
+        try:
+            check_topic_pattern(p)
+        except ValueError as exc:
+            fail(f"--exclude: {exc}")
+    return list(patterns or ())
+
+
+def compression_option(value: str) -> str:
+    """``--compression`` as a command-line option callback: one of :data:`fleet.protocol.COMPRESSIONS`."""
+    if value not in COMPRESSIONS:
+        fail(f"--compression {value!r}: expected one of {', '.join(COMPRESSIONS)}")
+    return value
+
+
+ExcludeOpt = Annotated[Optional[list[str]], typer.Option(
+    "--exclude", metavar="PATTERN", callback=exclude_option,
+    help="Do not record the channels matching this pattern (repeatable): a Zenoh key expression for the "
+         "wire keys, e.g. 'fleet/*/usv/*/obs' or '**/truth'; one beginning with / for the Foxglove "
+         "channels, e.g. '/viz/**' (which also spares the world drawing them).")]
+CompressionOpt = Annotated[str, typer.Option(
+    "--compression", metavar="|".join(COMPRESSIONS), callback=compression_option,
+    help="Chunk compression of the MCAP log.")]
 
 
 def load(ref: str, solver: str | None = None) -> tuple[Scenario, str]:

@@ -1,8 +1,10 @@
 """``fleet topic list|echo|hz`` and ``fleet ps``: look at a live fleet, as ``ros2 topic`` / ``ros2 node``.
 
 Mounted by :mod:`fleet.cli`: ``app.add_typer(topic_app, name="topic")`` and ``app.command("ps")(ps)``.
-Every command joins the fleet's Zenoh network as a client that connects to the launcher's port
-unless told otherwise. Nothing there → one line on stderr and exit 1; bad input → exit 2.
+Every command joins the fleet's Zenoh network as a client: at the endpoints given, else at the run
+going on (the record its world writes, fleet/net/discovery.py), else at the default endpoint, where
+a router that is no fleet world is refused. Nothing there → one line on stderr and exit 1; bad
+input → exit 2.
 """
 
 from __future__ import annotations
@@ -19,9 +21,9 @@ import zenoh
 
 from fleet.bus import check_key_expr
 from fleet.cli.common import FAILED, fail, run_option
-from fleet.net import live
+from fleet.net import discovery, live
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
-from fleet.protocol import parse_key
+from fleet.protocol import ProcessInfo, parse_key
 
 CONNECT_TIMEOUT_MS = 2000  # fail fast, rather than retry forever in the background
 
@@ -33,7 +35,8 @@ class Mode(str, Enum):
 
 Connect = Annotated[list[str] | None, typer.Option(
     "--connect", "-e", metavar="ENDPOINT",
-    help=f"Zenoh endpoint to connect to (repeatable). Default {DEFAULT_ENDPOINT} unless --listen is given.")]
+    help="Zenoh endpoint to connect to (repeatable). Default: the run going on on this host (the newest, "
+         f"or --run's), else {DEFAULT_ENDPOINT}; a router there that is no fleet world is refused.")]
 Listen = Annotated[list[str] | None, typer.Option(
     "--listen", "-l", metavar="ENDPOINT", help="Zenoh endpoint to listen on (repeatable).")]
 ModeOpt = Annotated[Mode | None, typer.Option(
@@ -51,8 +54,16 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 @contextmanager
 def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None,
-             config: Path | None = None) -> Iterator[zenoh.Session]:
-    endpoints = tuple(connect or ([] if listen or config else [DEFAULT_ENDPOINT]))
+             config: Path | None = None, run: str | None = None) -> Iterator[zenoh.Session]:
+    """A session to the fleet: the given endpoints, else the run going on (the newest, or ``run``;
+    fleet/net/discovery.py), else the default endpoint — never a foreign router by mistake."""
+    chosen = connect or listen or config
+    record = None if chosen else discovery.find_run(run)
+    if record is not None:
+        endpoints = record.connect_endpoints
+        typer.echo(f"run {record.run} ({record.scenario}) at {', '.join(endpoints)}", err=True)
+    else:
+        endpoints = tuple(connect or ([] if listen or config else [DEFAULT_ENDPOINT]))
     if mode is None:
         mode = Mode.client if endpoints or config else Mode.peer
     settings = ZenohSettings(
@@ -69,7 +80,19 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
             fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)", FAILED)
         fail(str(exc).split(" at /")[0], FAILED)  # drop the Rust source location
     with session:
+        if not chosen:
+            reason = discovery.foreign_router(session, record, run, ", ".join(endpoints))
+            if reason is not None:
+                fail(reason, FAILED)
         yield session
+
+
+def _run_of(key_expr: str) -> str | None:
+    """The run a key expression names (``fleet/<run>/…`` with a concrete run), or None."""
+    parts = key_expr.split("/")
+    if len(parts) > 1 and parts[0] == "fleet" and not any(c in parts[1] for c in "*$?#"):
+        return parts[1]
+    return None
 
 
 def _key_expr(value: str) -> str:
@@ -94,20 +117,22 @@ def list_(
 ) -> None:
     """Listen for a while and list every key with its type, rate, bandwidth and publishers.
 
-    Publishers marked (inferred) are named from the key space: Zenoh carries no source by default.
+    A publisher is the Zenoh session its samples say they come from, named with the process that
+    claims it when asked (`fleet ps`): e.g. usv/A (zid 3f1a…); a session no process claims (a
+    `fleet bag play`) shows as its Zenoh id. Samples that carry no source at all (a foreign tool's)
+    are marked (inferred): named from the key space.
     """
     from rich.console import Console
     from rich.table import Table
 
-    with _session(connect, listen, mode, zenoh_config) as session:
+    with _session(connect, listen, mode, zenoh_config, run) as session:
         topics = live.list_topics(session, duration, run)
     if not topics:
         fail(f"no fleet messages on {live.subscription_scope(run)} within {duration:g} s", FAILED)
     table = Table("key", "type", "count", "rate Hz", "bandwidth", "publishers", box=None)
     for t in topics:
-        who = ", ".join(t.publishers)
         table.add_row(t.key, t.msg_type or "?", str(t.count), f"{t.rate_hz:.1f}",
-                      _bandwidth(t.bandwidth_bps), f"{who} (inferred)" if t.publishers_inferred else who)
+                      _bandwidth(t.bandwidth_bps), ", ".join(map(str, t.publishers)))
     Console().print(table)
 
 
@@ -135,7 +160,7 @@ def echo(
     if field is not None and info is not None and field.split(".")[0] not in info.msg_type.model_fields:
         raise typer.BadParameter(f"{info.msg_type.msg_name} has no field {field.split('.')[0]!r}",
                                  param_hint="--field")
-    with _session(connect, listen, mode, zenoh_config) as session:
+    with _session(connect, listen, mode, zenoh_config, _run_of(key_expr)) as session:
         try:
             n = live.echo(session, key_expr, _print_json, once=once, field=field, count=count,
                           first_timeout_s=timeout)
@@ -161,7 +186,7 @@ def hz(
     connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
-    with _session(connect, listen, mode, zenoh_config) as session:
+    with _session(connect, listen, mode, zenoh_config, _run_of(key_expr)) as session:
         try:
             stats = live.measure_rate(session, key_expr, window, duration_s=duration,
                                       first_timeout_s=timeout, on_update=_print_rate)
@@ -180,25 +205,63 @@ def _print_rate(s: live.RateStats) -> None:
 def ps(
     run: Run = None,
     timeout: Annotated[float, typer.Option(
-        "--timeout", min=0.1, metavar="S", help="Wait at most S seconds for every live process to report.")] = 3.0,
+        "--timeout", min=0.1, metavar="S",
+        help="Wait at most S seconds for the answers (they take milliseconds; a process that does not "
+             "answer makes ps wait all of it).")] = 1.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the processes as JSON instead of a table.")] = False,
     connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
-    """Show the live fleet: each world and vessel agent, its phase, attempt, tick and lag.
+    """Ask every world and vessel agent who it is and where it is (like `ros2 node list` / `ps`).
 
-    Lag is the world's tick minus the vessel's latest status tick. Alive means its Zenoh
-    liveliness token is present.
+    One Zenoh query on fleet/<run>/ps/**: each process answers at once from its latest state, even
+    while the lockstep waits for a stopped agent. A process whose liveliness token is present but
+    that does not answer within the timeout is listed as "no answer". Lag is the world's tick minus
+    the vessel's latest observation tick.
     """
     from rich.console import Console
     from rich.table import Table
 
-    with _session(connect, listen, mode, zenoh_config) as session:
+    with _session(connect, listen, mode, zenoh_config, run) as session:
         view = live.live_fleet(session, run, timeout)
     if view.empty:
-        fail(f"no fleet processes alive and no fleet messages on {live.subscription_scope(run)} "
+        keys = live.subscription_scope(run).removesuffix("/**")
+        fail(f"no fleet process answered on {keys}/ps/** and no liveliness token on {keys}/alive/** "
              f"within {timeout:g} s", FAILED)
-    table = Table("process", "run", "alive", "phase", "attempt", "tick", "lag", box=None)
-    for r in view.runs:
-        for p in ((r.world,) if r.world else ()) + r.vessels:
-            table.add_row(p.process, r.run, "yes" if p.alive else "no", *(
-                "-" if x is None else str(x) for x in (p.phase, p.attempt, p.tick, p.lag_ticks)))
+    if as_json:
+        typer.echo(json.dumps([{"run": p.run, "process": p.process, "alive": p.alive,
+                                "info": p.info.model_dump(mode="json") if p.info else None}
+                               for p in view.processes], indent=2))
+        return
+    table = Table("process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "phase", "attempt",
+                  "solve ms", "notes", box=None)
+    for p in view.processes:
+        if p.info is None:
+            table.add_row(p.process, p.run, "no answer", *["-"] * 9, f"token present, no answer within {timeout:g} s")
+            continue
+        i, world_tick = p.info, view.world_tick(p.run)
+        lag = world_tick - i.tick if world_tick is not None and p.process != "world" else None
+        table.add_row(p.process, p.run, i.state if p.alive else f"{i.state} (no token)", str(i.pid), i.host,
+                      f"{i.zid[:8]}…", str(i.tick), f"{i.t:.1f}", *(
+                          "-" if x is None else str(x) for x in (lag, i.phase, i.attempt)),
+                      "-" if i.solve_ms is None else f"{i.solve_ms:.1f}", _notes(i))
     Console().print(table)
+
+
+def _notes(i: ProcessInfo) -> str:
+    """What else a process said: the world its scenario, fleet and log; anyone its bad messages."""
+    notes = []
+    if i.process == "world":
+        notes.append(f"{i.scenario} {i.mode}, {i.alive}/{i.vessels} alive")
+        if i.waiting_for:
+            notes.append(f"waiting for {', '.join(i.waiting_for)}")
+        if i.lost:
+            notes.append(f"lost {', '.join(i.lost)}")
+        if i.late_cmds:
+            notes.append(f"{i.late_cmds} late cmds")
+    elif i.solver_ok is False:
+        notes.append("solver failed")
+    if i.bad_messages:
+        notes.append(f"{i.bad_messages} bad messages")
+    if i.log:
+        notes.append(f"log {i.log}")
+    return ", ".join(notes)

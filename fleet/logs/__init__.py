@@ -10,7 +10,7 @@ Only :mod:`.plot` imports matplotlib; import it where a figure is drawn.
 from fleet.logs.export import export_csv
 from fleet.logs.info import LogInfo, log_info
 from fleet.logs.reader import LogContents, LogError, RecordedMessage, read_log
-from fleet.logs.replay import play, replayable, topic_filter
+from fleet.logs.replay import Player, play, replayable, topic_filter
 
-__all__ = ["LogContents", "LogError", "LogInfo", "RecordedMessage", "export_csv", "log_info", "play",
+__all__ = ["LogContents", "LogError", "LogInfo", "Player", "RecordedMessage", "export_csv", "log_info", "play",
            "read_log", "replayable", "topic_filter"]

@@ -1,11 +1,13 @@
 """``fleet bag info``: what a log holds and what happened in it.
 
 The per-vessel outcome and the event counts come from :mod:`fleet.logs.outcome`, the same code as
-``fleet run``'s summary.
+``fleet run``'s summary. How the log was recorded comes from two places: the chunk compression from
+the chunk records themselves, the exclude patterns from the ``recording`` metadata record.
 """
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -13,7 +15,7 @@ from typing import Any
 
 from fleet.logs.outcome import VesselOutcome, summarise, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
-from fleet.protocol import Event, parse_key, trusted_event
+from fleet.protocol import RECORDING_METADATA, Event, parse_key, trusted_event
 
 
 @dataclass(frozen=True)
@@ -32,6 +34,9 @@ class LogInfo:
     mission_complete: bool
     truncated: bool
     truncation_note: str | None  # what truncation means for this log
+    chunk_compression: dict[str, int]  # "zstd", "lz4" or "none" → chunks, as the chunk records say
+    recorded_compression: str | None  # what the recording record says (None: no such record)
+    excluded: list[str] | None  # patterns of the channels not recorded (None: the log does not say)
 
     @property
     def duration_s(self) -> float:
@@ -48,7 +53,23 @@ class LogInfo:
             "vessels": [asdict(v) for v in self.vessels],
             "events": self.event_counts, "mission_complete": self.mission_complete,
             "truncated": self.truncated, "truncation_note": self.truncation_note,
+            "chunk_compression": self.chunk_compression,
+            "recording": None if self.excluded is None else {"compression": self.recorded_compression,
+                                                             "exclude": self.excluded},
         }
+
+
+def _recording(meta: dict[str, str] | None) -> tuple[str | None, list[str] | None]:
+    """(compression, exclude patterns) of a ``recording`` record; (None, None) if absent or unreadable."""
+    if meta is None or "exclude" not in meta:
+        return None, None
+    try:
+        exclude = json.loads(meta["exclude"])
+    except ValueError:
+        return None, None
+    if not isinstance(exclude, list) or not all(isinstance(p, str) for p in exclude):
+        return None, None
+    return meta.get("compression"), exclude
 
 
 def log_info(path: Path | str) -> LogInfo:
@@ -73,6 +94,7 @@ def log_info(path: Path | str) -> LogInfo:
         else:
             note = (f"last complete message at t = {contents.last_complete_ns / 1e9:.3f} s; anything after it "
                     f"was lost ({contents.damage})")
+    recorded_compression, excluded = _recording(contents.metadata.get(RECORDING_METADATA))
     return LogInfo(
         path=contents.path,
         run=meta.get("run"),
@@ -86,4 +108,7 @@ def log_info(path: Path | str) -> LogInfo:
         mission_complete=mission_complete,
         truncated=contents.truncated,
         truncation_note=note,
+        chunk_compression=contents.chunk_compression,
+        recorded_compression=recorded_compression,
+        excluded=excluded,
     )

@@ -2,23 +2,24 @@
 
 Logs are read with the mcap stream reader, front to back, so a log whose world was killed — no
 summary, maybe half a chunk at the end — still yields every complete message; it is then reported
-``truncated`` with the log time of its last complete message. Nothing here prints.
+``truncated`` with the log time of its last complete message. Chunks are taken apart here (zstd,
+lz4 or uncompressed), so the compression each chunk was written with is known. Nothing here prints.
 """
 
 from __future__ import annotations
 
 import struct
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
 
 import zstandard
-from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Footer, Message as McapMessage, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
+from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
+from mcap.records import Channel, Chunk, Footer, McapRecord, Message as McapMessage, Metadata, Schema
+from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 
-from fleet.protocol import SCENARIO_METADATA, KeyInfo, Message, ProtocolError, decode, parse_key
+from fleet.protocol import COMPRESSIONS, SCENARIO_METADATA, KeyInfo, Message, ProtocolError, decode, parse_key
 from fleet.scenario import Scenario, ScenarioError, parse_scenario
 
 _MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
@@ -65,6 +66,8 @@ class LogContents:
     truncated: bool  # the file ends before its footer (a killed world) or is damaged there
     damage: str | None  # what stopped the reading, when truncated
     last_complete_ns: int | None  # log time of the last complete message
+    # chunk compression as the chunk records say ("zstd", "lz4", "none") → number of chunks read
+    chunk_compression: dict[str, int] = field(default_factory=dict)
 
     @property
     def scenario_metadata(self) -> dict[str, str] | None:
@@ -124,6 +127,23 @@ def _open_checked(path: Path) -> Any:
     return f
 
 
+def _unchunked(records: Iterable[McapRecord], chunk_compression: Counter[str]) -> Iterator[McapRecord]:
+    """The records, with each chunk's taken out of it; counts the chunks by compression."""
+    for record in records:
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        compression = record.compression or "none"
+        if compression not in COMPRESSIONS:
+            raise UnsupportedCompressionError(record.compression)
+        chunk_compression[compression] += 1
+        try:
+            inner = breakup_chunk(record, validate_crc=True)
+        except (zstandard.ZstdError, RuntimeError) as exc:  # lz4.frame raises RuntimeError
+            raise McapError(f"cannot decompress a chunk ({compression}): {exc}") from None
+        yield from inner
+
+
 def read_log(path: Path | str) -> LogContents:
     """Read every complete record of a log, tolerating a truncated end.
 
@@ -138,12 +158,13 @@ def read_log(path: Path | str) -> LogContents:
     metadata: dict[str, dict[str, str]] = {}
     messages: list[RecordedMessage] = []
     counts: Counter[int] = Counter()
+    chunk_compression: Counter[str] = Counter()
     damage: str | None = None
     finished = False
     with _open_checked(path) as f:
-        reader = StreamReader(_ExactReads(f), validate_crcs=True, record_size_limit=2**31)
+        reader = StreamReader(_ExactReads(f), emit_chunks=True, validate_crcs=True, record_size_limit=2**31)
         try:
-            for record in reader.records:
+            for record in _unchunked(reader.records, chunk_compression):
                 if isinstance(record, McapMessage):
                     ch = channels.get(record.channel_id)
                     if ch is None:
@@ -164,7 +185,7 @@ def read_log(path: Path | str) -> LogContents:
                     finished = True
         except EndOfFile:
             damage = "the file ends in the middle of a record (the writer did not finish)"
-        except (McapError, ValueError, struct.error, zstandard.ZstdError) as exc:
+        except (McapError, ValueError, struct.error) as exc:
             if not messages and not channels and not metadata:
                 raise LogError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
             damage = f"damaged data after the last complete record ({type(exc).__name__}: {exc})"
@@ -185,4 +206,5 @@ def read_log(path: Path | str) -> LogContents:
         truncated=damage is not None,
         damage=damage,
         last_complete_ns=max((m.log_time_ns for m in messages), default=None),
+        chunk_compression=dict(chunk_compression),
     )

@@ -1,9 +1,10 @@
 """Inspect a live fleet over Zenoh: the logic behind ``fleet topic …`` and ``fleet ps``.
 
 Functions over an open :class:`zenoh.Session`, without any terminal, so they are tested over real
-loopback peers. Zenoh delivers samples on its own threads; every function here hands them to the
-caller's thread through a queue and waits on it with a deadline, so Ctrl-C works and nothing sleeps
-except the deliberate measurement window.
+loopback peers. Zenoh delivers samples and replies on its own threads; every function here hands
+them to the caller's thread through a queue and waits on it with a deadline, so Ctrl-C works and
+nothing sleeps except the deliberate measurement window. ``fleet ps`` and the names of publishers
+come from the processes' own answers (their queryables on ``fleet/<run>/ps/...``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ from typing import Any
 
 import zenoh
 
-from fleet.protocol import Clock, Keys, ProtocolError, Status, decode, parse_alive_key, parse_key
+from fleet.protocol import (Keys, Message, ProcessInfo, ProtocolError, ScenarioInfo, decode, parse_alive_key,
+                            parse_key)
+
+ASK_SLACK_S = 0.5  # s after a query's own timeout before its end is no longer awaited
 
 def _keys(run: str | None) -> Keys:
     return Keys(run) if run else Keys.every_run()
@@ -35,21 +39,37 @@ def subscription_scope(run: str | None) -> str:
 
 
 @dataclass(frozen=True)
-class TopicStats:
-    """What was seen on one key during a listing window.
+class Source:
+    """Who published on a key: the Zenoh id in the samples' source info, named with the process
+    whose ``fleet ps`` answer claims it. A sample without source info (a foreign tool's) has
+    ``zid=None``: its process is then only inferred from the key space."""
 
-    ``publishers`` are Zenoh ids (from ``sample.source_info``) when the publisher attached source
-    info; zenoh-python 1.x leaves it ``None`` unless the putter sets it, so otherwise they are the
-    process the key space says publishes the key (``world`` or ``usv/<id>``), marked as inferred.
-    """
+    process: str | None  # "world" or "usv/<id>"; None when no process claims the zid
+    zid: str | None
+
+    @property
+    def inferred(self) -> bool:
+        return self.zid is None
+
+    def __str__(self) -> str:
+        if self.zid is None:
+            return f"{self.process} (inferred)"
+        if self.process is None:
+            return self.zid
+        return f"{self.process} (zid {self.zid[:8]}…)"
+
+
+@dataclass(frozen=True)
+class TopicStats:
+    """What was seen on one key during a listing window."""
 
     key: str
     msg_type: str | None  # message name from parse_key; None for a key outside the key space
     count: int
     rate_hz: float
     bandwidth_bps: float  # payload bytes per second
-    publishers: tuple[str, ...]
-    publishers_inferred: bool
+    encodings: tuple[str, ...]  # as the samples carried them, e.g. application/msgpack;fleet.Truth
+    publishers: tuple[Source, ...]
 
 
 def _inferred_publisher(key: str) -> str:
@@ -61,7 +81,8 @@ def _inferred_publisher(key: str) -> str:
     return "world"  # clock, obs, truth and the world's events
 
 
-def _source_zid(sample: zenoh.Sample) -> str | None:
+def source_zid(sample: zenoh.Sample) -> str | None:
+    """The Zenoh id of the session that published ``sample``, if it attached its source info."""
     source = sample.source_info
     if source is None or source.source_id is None:
         return None
@@ -71,42 +92,55 @@ def _source_zid(sample: zenoh.Sample) -> str | None:
 def list_topics(session: zenoh.Session, duration_s: float, run: str | None = None) -> list[TopicStats]:
     """Listen on ``fleet/*/**`` (or ``fleet/<run>/**``) for ``duration_s`` and summarise each key.
 
-    Rate and bandwidth are averaged over the whole window. Sorted by key.
+    Rate and bandwidth are averaged over the whole window. The publishers are named by asking the
+    processes who they are (``fleet ps``) while listening. Sorted by key.
     """
     lock = threading.Lock()
     counts: dict[str, int] = {}
     sizes: dict[str, int] = {}
-    zids: dict[str, set[str]] = {}
+    encodings: dict[str, set[str]] = {}
+    zids: dict[str, set[str | None]] = {}
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
-        zid = _source_zid(sample)
+        zid, encoding = source_zid(sample), str(sample.encoding)
         with lock:
             counts[key] = counts.get(key, 0) + 1
             sizes[key] = sizes.get(key, 0) + len(sample.payload)
-            zids.setdefault(key, set())
-            if zid is not None:
-                zids[key].add(zid)
+            encodings.setdefault(key, set()).add(encoding)
+            zids.setdefault(key, set()).add(zid)
 
+    asking = _Asking(session, _keys(run).ps_all, max(duration_s, 1.0))
     start = time.monotonic()
     with session.declare_subscriber(subscription_scope(run), on_sample):
         time.sleep(duration_s)  # the measurement window itself
     elapsed = max(time.monotonic() - start, 1e-9)
+    names = process_names(_answers(asking.replies(), ProcessInfo))
     with lock:
         stats = []
         for key in sorted(counts):
             info = parse_key(key)
-            inferred = not zids[key]
+            sources = {Source(_inferred_publisher(key), None) if zid is None else Source(names.get(zid), zid)
+                       for zid in zids[key]}
             stats.append(TopicStats(
                 key=key,
                 msg_type=info.msg_type.msg_name if info else None,
                 count=counts[key],
                 rate_hz=counts[key] / elapsed,
                 bandwidth_bps=sizes[key] / elapsed,
-                publishers=(_inferred_publisher(key),) if inferred else tuple(sorted(zids[key])),
-                publishers_inferred=inferred,
+                encodings=tuple(sorted(encodings[key])),
+                publishers=tuple(sorted(sources, key=str)),
             ))
     return stats
+
+
+def process_names(answers: list[ProcessInfo]) -> dict[str, str]:
+    """Zenoh id → the process whose answer claims it (``world``, ``usv/<id>``; several joined by
+    ``+``, as when one session serves more than one)."""
+    names: dict[str, set[str]] = {}
+    for a in answers:
+        names.setdefault(a.zid, set()).add(a.process)
+    return {zid: "+".join(sorted(n)) for zid, n in names.items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -269,114 +303,115 @@ def measure_rate(
 
 
 # ---------------------------------------------------------------------------------------------
-# ps
+# ps: asking the processes (their queryables)
+
+
+class _Asking:
+    """One Zenoh get in flight; its replies wait in a queue until :meth:`replies` collects them.
+
+    ``get`` is ``session.get`` or ``session.liveliness().get`` with the selector bound; the get ends
+    when every queryable has answered or after ``timeout_s``.
+    """
+
+    _END = object()
+
+    def __init__(self, session: zenoh.Session, selector: str, timeout_s: float, *, liveliness: bool = False) -> None:
+        self._q: queue.Queue = queue.Queue()
+        self._deadline = time.monotonic() + timeout_s + ASK_SLACK_S
+        handler = zenoh.handlers.Callback(self._q.put, lambda: self._q.put(self._END))
+        if liveliness:
+            session.liveliness().get(selector, handler, timeout=timeout_s)
+        else:
+            session.get(selector, handler, timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
+
+    def replies(self) -> list[zenoh.Sample]:
+        """The good replies (samples), once the get has ended (or its deadline passed)."""
+        samples = []
+        while (reply := _wait_next(self._q, self._deadline, None)) is not None and reply is not self._END:
+            if reply.ok is not None:
+                samples.append(reply.ok)
+        return samples
+
+
+def _answers(samples: list[zenoh.Sample], msg_type: type[Message]) -> list:
+    """The replies that decode strictly as ``msg_type`` and say what their key says (the same run,
+    and for ``ProcessInfo`` the same process); a bad answer is left out."""
+    good = []
+    for sample in samples:
+        key = str(sample.key_expr)
+        info = parse_key(key)
+        if info is None or info.msg_type is not msg_type:
+            continue
+        try:
+            msg = decode(sample.payload.to_bytes(), msg_type)
+        except ProtocolError:
+            continue
+        process = "world" if info.vessel is None else f"usv/{info.vessel}"
+        if msg.run != info.run or (isinstance(msg, ProcessInfo) and msg.process != process):
+            continue
+        good.append(msg)
+    return good
+
+
+def query_processes(session: zenoh.Session, run: str | None = None, timeout_s: float = 1.0) -> list[ProcessInfo]:
+    """Every process's answer to one ``get("fleet/<run or *>/ps/**")``, within ``timeout_s``;
+    sorted by run, the world first, then the vessels by id."""
+    answers = _answers(_Asking(session, _keys(run).ps_all, timeout_s).replies(), ProcessInfo)
+    return sorted(answers, key=lambda a: _order(a.run, a.process))
+
+
+def fetch_scenario(session: zenoh.Session, run: str | None, timeout_s: float = 1.0) -> list[ScenarioInfo]:
+    """The scenario each live run's world runs (``fleet/<run or *>/scenario``): its name and TOML
+    text, one per run that answered, sorted by run."""
+    by_run: dict[str, ScenarioInfo] = {}
+    for answer in _answers(_Asking(session, _keys(run).scenario, timeout_s).replies(), ScenarioInfo):
+        by_run.setdefault(answer.run, answer)
+    return [by_run[r] for r in sorted(by_run)]
+
+
+def _order(run: str, process: str) -> tuple[str, bool, str]:
+    return run, process != "world", process
 
 
 @dataclass(frozen=True)
 class ProcessView:
-    """One world or vessel agent as seen now. ``tick`` is the world's clock or the vessel's status."""
+    """One world or vessel agent: its answer, and whether its liveliness token is present."""
 
-    process: str  # "world" or "usv/<id>"
-    alive: bool  # its liveliness token is present
-    tick: int | None = None
-    phase: str | None = None
-    attempt: int | None = None
-    lag_ticks: int | None = None  # world tick − this vessel's status tick
-
-
-@dataclass(frozen=True)
-class RunView:
     run: str
-    world: ProcessView | None
-    vessels: tuple[ProcessView, ...]  # sorted by id
+    process: str  # "world" or "usv/<id>"
+    alive: bool
+    info: ProcessInfo | None  # None: its token is present but it did not answer in time
 
 
 @dataclass(frozen=True)
 class FleetView:
-    runs: tuple[RunView, ...] = ()  # sorted by run id
+    processes: tuple[ProcessView, ...] = ()  # by run, the world first, then the vessels by id
 
     @property
     def empty(self) -> bool:
-        return not self.runs
+        return not self.processes
+
+    def world_tick(self, run: str) -> int | None:
+        """The tick of ``run``'s world, if it answered."""
+        return next((p.info.tick for p in self.processes
+                     if p.run == run and p.process == "world" and p.info is not None), None)
 
 
-def live_fleet(session: zenoh.Session, run: str | None = None, timeout_s: float = 3.0) -> FleetView:
-    """Who is alive (liveliness tokens) and how far each vessel is behind the world.
+def live_fleet(session: zenoh.Session, run: str | None = None, timeout_s: float = 1.0) -> FleetView:
+    """Ask every process of ``run`` (or of every run) who it is and where it is, and look for the
+    liveliness tokens at the same time: a process whose token is present but that did not answer
+    within ``timeout_s`` (stopped, or too busy) is listed without an answer.
 
-    Waits until every live process has published (the world its clock, a vessel its status), or
-    ``timeout_s``. Processes seen publishing without a token (e.g. a log replayed onto Zenoh) are
-    listed with ``alive=False``.
+    It returns as soon as every queryable has answered; a process that never answers makes it wait
+    out ``timeout_s``. The answers of the others do not wait for it.
     """
     keys = _keys(run)
-    latest: dict[tuple[str, str], Clock | Status] = {}  # (run, "world" | "usv/<id>") → message
-    alive: set[tuple[str, str]] = set()
-    arrived = threading.Event()
-    lock = threading.Lock()
-
-    def remember(sample: zenoh.Sample) -> None:
-        info = parse_key(str(sample.key_expr))
-        if info is None:
-            return
-        try:
-            msg = decode(sample.payload.to_bytes(), info.msg_type)
-        except ProtocolError:
-            return  # `fleet topic echo` shows bad messages; ps only shows the good ones
-        name = "world" if info.vessel is None else f"usv/{info.vessel}"
-        with lock:
-            latest[(info.run, name)] = msg
-        arrived.set()
-
-    def token(sample: zenoh.Sample) -> None:
+    tokens = _Asking(session, keys.alive_all, timeout_s, liveliness=True)
+    answers = {(a.run, a.process): a for a in query_processes(session, run, timeout_s)}
+    alive = set()
+    for sample in tokens.replies():
         parsed = parse_alive_key(str(sample.key_expr))
-        if parsed is None:
-            return
-        who = (parsed[0], "world" if parsed[1] == "world" else f"usv/{parsed[2]}")
-        with lock:
-            if sample.kind == zenoh.SampleKind.PUT:
-                alive.add(who)
-            else:  # the token was undeclared, or its process vanished
-                alive.discard(who)
-        arrived.set()
-
-    deadline = time.monotonic() + timeout_s
-    with (
-        session.declare_subscriber(keys.clock, remember),
-        session.declare_subscriber(keys.status("*"), remember),
-        session.liveliness().declare_subscriber(keys.alive_all, token, history=True),
-    ):
-        for reply in session.liveliness().get(keys.alive_all, timeout=timeout_s):
-            if reply.ok is not None:
-                token(reply.ok)
-        while True:
-            arrived.clear()
-            with lock:
-                everyone_reported = bool(alive | set(latest)) and alive <= set(latest)
-            left = deadline - time.monotonic()
-            if everyone_reported or left <= 0:
-                break
-            arrived.wait(min(left, 0.25))  # short slices keep Ctrl-C responsive
-    with lock:
-        return _fleet_view(dict(latest), set(alive))
-
-
-def _fleet_view(latest: dict[tuple[str, str], Clock | Status], alive: set[tuple[str, str]]) -> FleetView:
-    runs = []
-    for run_id in sorted({r for r, _ in latest} | {r for r, _ in alive}):
-        clock = latest.get((run_id, "world"))
-        world_tick = clock.tick if clock is not None else None
-        world = None
-        if clock is not None or (run_id, "world") in alive:
-            world = ProcessView("world", (run_id, "world") in alive, world_tick)
-        vessels = []
-        names = {n for r, n in set(latest) | alive if r == run_id and n != "world"}
-        for name in sorted(names):
-            status = latest.get((run_id, name))
-            vessels.append(ProcessView(
-                name, (run_id, name) in alive,
-                tick=status.tick if status else None,
-                phase=status.phase if status else None,
-                attempt=status.attempt if status else None,
-                lag_ticks=world_tick - status.tick if status and world_tick is not None else None,
-            ))
-        runs.append(RunView(run_id, world, tuple(vessels)))
-    return FleetView(tuple(runs))
+        if parsed is not None:
+            alive.add((parsed[0], "world" if parsed[1] == "world" else f"usv/{parsed[2]}"))
+    views = [ProcessView(r, p, (r, p) in alive, answers.get((r, p))) for r, p in set(answers) | alive]
+    return FleetView(tuple(sorted(views, key=lambda v: _order(v.run, v.process))))

@@ -28,6 +28,9 @@ What zenoh 1.10 does with these rules (checked by tests/test_security.py and by 
 - Liveliness: an agent's token needs ``liveliness_token`` (ingress). A liveliness subscriber needs
   ``declare_liveliness_subscriber`` (ingress) and a liveliness query ``liveliness_query`` (ingress);
   both are answered with ``liveliness_token`` messages (egress), not ``reply``.
+- Queries (``fleet ps``): the asker needs ``query`` (ingress) and ``reply`` (egress); an agent's
+  queryable needs ``declare_queryable`` and ``reply`` (ingress) on its own key, and the query reaches
+  it through ``query`` (egress) on a rule that includes the asked expression (``fleet/<run>/ps/**``).
 - A wrong password, an unknown user or no credentials at all: the router closes the link during
   the handshake, so a client's ``zenoh.open`` fails.
 - ``dictionary_file`` is resolved against the router's working directory, not the config file's,
@@ -178,11 +181,17 @@ def grants(scenario: Scenario, run: str) -> list[Grant]:
             # and the world records through one subscriber on fleet/<run>/**: without this, the
             # agent's commands are dropped inside its own process. It reveals key names, no data.
             Grant(u, "hear-subscribers", ("egress",), ("declare_subscriber",), (k.all,)),
+            # `fleet ps`: it answers on its own ps key the queries asked of every process's.
+            Grant(u, "answer-ps", ("ingress",), ("declare_queryable", "reply"), (k.ps_usv(v),)),
+            Grant(u, "asked-ps", ("egress",), ("query",), (k.ps_all,)),
         ]
     out += [
         Grant(OBSERVER_USER, "subscribe", ("ingress",),
               ("declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"), (k.all,)),
         Grant(OBSERVER_USER, "receive", ("egress",), ("put", "liveliness_token"), (k.all,)),
+        # `fleet ps`, and a viewer's question for the scenario
+        Grant(OBSERVER_USER, "ask", ("ingress",), ("query",), (k.ps_all, k.scenario)),
+        Grant(OBSERVER_USER, "answers", ("egress",), ("reply",), (k.ps_all, k.scenario)),
     ]
     return out
 

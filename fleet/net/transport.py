@@ -6,8 +6,11 @@ network and no external router is needed (docs/design.md, "Zenoh").
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import socket
+import threading
+import time
 from dataclasses import dataclass, field
 
 import zenoh
@@ -15,6 +18,8 @@ import zenoh
 
 DEFAULT_PORT = 7447  # also the default of zenohd
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+CONNECT_ATTEMPT_MS = 1000  # one connection attempt of a process that retries while the router starts
+RETRY_S = 0.1  # s between attempts (interruptible)
 
 
 def free_port() -> int:
@@ -28,11 +33,11 @@ def loopback_endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
 
 
-def port_is_free(port: int) -> bool:
-    """Whether a TCP port on 127.0.0.1 can be listened on now."""
+def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether a TCP port on ``host`` can be listened on now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         try:
-            s.bind(("127.0.0.1", port))
+            s.bind((host, port))
         except OSError:
             return False
     return True
@@ -78,3 +83,21 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RuntimeError(f"cannot open Zenoh session ({settings.mode}, connect={list(settings.connect)}, "
                            f"listen={list(settings.listen)}): {first}") from None
+
+
+def connect_retrying(settings: ZenohSettings, timeout_s: float, stop: threading.Event) -> zenoh.Session | None:
+    """A session to a router that may still be starting, retried until ``timeout_s``.
+
+    Returns None when ``stop`` is set first; raises RuntimeError (one line) at the timeout.
+    """
+    attempt = dataclasses.replace(settings, extra={**settings.extra, "connect/timeout_ms": str(CONNECT_ATTEMPT_MS),
+                                                   "connect/exit_on_failure": "true"})
+    deadline = time.monotonic() + timeout_s
+    while not stop.is_set():
+        try:
+            return open_session(attempt)
+        except RuntimeError as exc:
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f"{exc} (for {timeout_s:g} s)") from None
+            stop.wait(RETRY_S)
+    return None

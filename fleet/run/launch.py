@@ -29,6 +29,7 @@ from fleet.net.shell import die_with_parent
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
 from fleet.scenario import Scenario
+from fleet.view import connection_help
 
 STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a stop request
 KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
@@ -36,6 +37,7 @@ WATCH_CONNECT_S = 30.0  # s for the launcher to reach the world's router
 POLL_S = 0.1  # s between looks at the children (and progress refreshes)
 MEMORY_PER_VESSEL_MB = 150  # resident memory of one agent process, measured with some margin
 RESPAWN_INTERVAL_S = 1.0  # s: a crashing agent is started again at most this often
+VIEW_READY_S = 30.0  # s for the live view to reach the router, subscribe and serve
 
 
 def run_id(scenario: Scenario) -> str:
@@ -64,6 +66,9 @@ class Launch:
     endpoint: str
     solver: str | None = None
     respawn: int = 0  # times a crashed agent is started again, per vessel
+    exclude: tuple[str, ...] = ()  # patterns of the channels the world does not record
+    compression: str = "zstd"  # chunk compression of the log
+    view: tuple[str, int] | None = None  # (host, port) of a live view started beside the fleet
 
 
 @dataclass
@@ -74,6 +79,7 @@ class Outcome:
     ended_by: str  # "world finished", "world exited with status N", "world killed by SIGKILL", "interrupted"
     crashed_agents: dict[str, subprocess.Popen] = field(default_factory=dict)  # vessel → its crashed process
     respawned: dict[str, int] = field(default_factory=dict)  # vessel → times started again
+    view_exited: bool = False  # the live view stopped before the run (reported once)
 
 
 def _cli(*args: str) -> list[str]:
@@ -86,12 +92,36 @@ class Fleet:
     def __init__(self, launch: Launch) -> None:
         self.launch = launch
         common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
+        recording = ["--compression", launch.compression, *(f"--exclude={p}" for p in launch.exclude)]
         self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
-                                      "--listen", launch.endpoint, "--quiet"))
+                                      "--listen", launch.endpoint, *recording, "--quiet"))
+        self.view: subprocess.Popen | None = None
+        self.view_url: str | None = None
+        if launch.view is not None:
+            self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
         self._agent_args = {v: _cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet")
                             for v in launch.scenario.ids}
         self.agents = {v: self._spawn(args) for v, args in self._agent_args.items()}
         self.started = {v: time.monotonic() for v in self.agents}
+
+    def _start_view(self, host: str, port: int) -> None:
+        """Start ``fleet view`` and wait for the address it prints once it draws."""
+        launch = self.launch
+        self.view = subprocess.Popen(
+            _cli("view", "--run", launch.run, "--scenario", launch.scenario_ref, "--connect", launch.endpoint,
+                 "--view-host", host, "--view-port", str(port), "--quiet"),
+            preexec_fn=die_with_parent, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+        line: list[str] = []
+        reader = threading.Thread(target=lambda: line.append(self.view.stdout.readline()), daemon=True)
+        reader.start()
+        reader.join(VIEW_READY_S)
+        if not line or not line[0].startswith("ws://"):
+            self.agents = {}
+            self.stop()
+            raise RuntimeError("the live view did not start" + (
+                f" (exit status {self.view.returncode})" if self.view.returncode is not None
+                else f" within {VIEW_READY_S:g} s"))
+        self.view_url = line[0].strip()
 
     def respawn(self, vessel: str) -> None:
         self.agents[vessel] = self._spawn(self._agent_args[vessel])
@@ -102,7 +132,7 @@ class Fleet:
         return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL)
 
     def processes(self) -> list[subprocess.Popen]:
-        return [self.world, *self.agents.values()]
+        return [self.world, *self.agents.values(), *([self.view] if self.view is not None else [])]
 
     def stop(self) -> None:
         """Ask the world to end the run (it closes its log), then everything else; in parallel."""
@@ -163,7 +193,14 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    fleet = Fleet(launch)
+    try:
+        fleet = Fleet(launch)
+    except BaseException:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        raise
+    if fleet.view_url is not None:
+        say(connection_help(fleet.view_url))
     outcome = Outcome(None, "world finished")
     watcher = Watcher(launch)
     session = None
@@ -184,6 +221,9 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -
                 with watcher.lock:
                     bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
                 _look_after_agents(fleet, launch, outcome, say)
+                if fleet.view is not None and fleet.view.poll() is not None and not outcome.view_exited:
+                    outcome.view_exited = True
+                    say(f"the live view exited with status {fleet.view.returncode}; the run goes on")
                 stop.wait(POLL_S)
         if stop.is_set():
             outcome.ended_by = "interrupted"

@@ -1,0 +1,97 @@
+"""``fleet view``: a live Foxglove view of a run (docs/design.md, "Live view").
+
+Mounted by :mod:`fleet.cli` as ``app.command("view")(view)``; ``fleet run --view`` starts it beside
+the fleet and ``fleet bag play --view`` serves a log the same way.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Annotated
+
+import typer
+
+from fleet.cli.common import FAILED, INTERRUPTED, ZenohConfigOpt, fail, load, run_id, zenoh_config_file
+from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
+from fleet.view import connection_help
+
+DEFAULT_VIEW_PORT = 8765  # Foxglove's default WebSocket port
+STARTUP_TIMEOUT_S = 60.0  # s to reach the run's router
+SCENARIO_ASK_S = 2.0  # s for the run's world to answer with its scenario
+
+ViewHost = Annotated[str, typer.Option("--view-host", metavar="HOST", help="Address the view listens on.")]
+ViewPort = Annotated[int, typer.Option(
+    "--view-port", min=0, max=65535, metavar="PORT", help="TCP port of the view (0: any free one).")]
+
+
+def view(
+    run: Annotated[str | None, typer.Option(
+        "--run", help="Run id to draw (default: the run going on on this host, the newest).")] = None,
+    scenario: Annotated[str | None, typer.Option(
+        "--scenario", help="The run's scenario, built-in name or TOML file (default: asked from the run's "
+                           "world): hull size, dock, vessels.")] = None,
+    connect: Annotated[list[str] | None, typer.Option(
+        "--connect", "-e", metavar="ENDPOINT",
+        help=f"Zenoh endpoint of the run's router (repeatable; default: the run's own, else {DEFAULT_ENDPOINT}).")] = None,
+    zenoh_config: ZenohConfigOpt = None,
+    host: ViewHost = "127.0.0.1",
+    port: ViewPort = DEFAULT_VIEW_PORT,
+    quiet: Annotated[bool, typer.Option(help="Print only the view's address, on stdout, once it draws.")] = False,
+) -> None:
+    """Serve a live Foxglove view of a run on ws://HOST:PORT until Ctrl-C.
+
+    Draws the hulls, the body frames, each vessel's reference and predicted path, the events and
+    the fixed dock — the channels the log carries — plus plots of each vessel's tracking error
+    (/viz/usv/<id>/tracking) and thrust (/viz/usv/<id>/thrust). The viewer's clock is the
+    simulation's. With no options it draws the run going on on this host. Waits for the run's
+    router if it is still starting. Once subscribed, prints the
+    view's address (ws://HOST:PORT) as one line on stdout.
+    """
+    from fleet.net.shell import stop_on_signals
+    from fleet.net.transport import connect_retrying
+    from fleet.protocol import Keys
+    from fleet.view.live import watching
+    from fleet.view.server import FleetView
+
+    from fleet.net import discovery, live
+    from fleet.scenario import ScenarioError, parse_scenario
+
+    record = None if connect or zenoh_config else discovery.find_run(run)
+    if run is None and record is None:
+        fail("no run going on on this host: give --run (and --connect for a run elsewhere)")
+    rid = run_id(run if run is not None else record.run)
+    sc = load(scenario)[0] if scenario is not None else None
+    endpoints = tuple(connect or ()) or (record.connect_endpoints if record else
+                                         (() if zenoh_config else (DEFAULT_ENDPOINT,)))
+    settings = ZenohSettings(connect=endpoints, mode="client", config_file=zenoh_config_file(zenoh_config))
+    stop = threading.Event()
+    stop_on_signals(stop)
+    try:
+        session = connect_retrying(settings, STARTUP_TIMEOUT_S, stop)
+    except RuntimeError as exc:
+        fail(str(exc), FAILED)
+    if session is None:
+        raise typer.Exit(INTERRUPTED)
+    if sc is None:
+        answers = live.fetch_scenario(session, rid, SCENARIO_ASK_S)
+        if not answers:
+            session.close()
+            fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario", FAILED)
+        try:
+            sc = parse_scenario(answers[0].toml, f"run {rid}'s scenario")
+        except ScenarioError as exc:
+            session.close()
+            fail(str(exc), FAILED)
+    with session:
+        try:
+            fleet_view = FleetView(sc, rid, host, port)
+        except RuntimeError as exc:
+            fail(str(exc), FAILED)
+        with fleet_view, watching(session, Keys(rid), fleet_view):
+            print(fleet_view.url, flush=True)  # the one line a launcher waits for
+            if not quiet:
+                typer.echo(connection_help(fleet_view.url), err=True)
+            stop.wait()
+        if fleet_view.bad_messages:
+            typer.echo(f"view: {fleet_view.bad_messages} message(s) did not decode and were not drawn", err=True)
+    raise typer.Exit(0)

@@ -1,0 +1,23 @@
+"""The live view: a Foxglove WebSocket server drawing a run as it goes, or a log as it plays.
+
+- :mod:`.server` is the server and its channels (the log's Foxglove channels plus per-vessel plots);
+- :mod:`.plots` derives the tracking-error and thrust plots (pure);
+- :mod:`.live` feeds a view from a run's Zenoh keys.
+
+It is its own process (``fleet view``, or beside ``fleet run --view``), a subscriber like any
+other, so the world stays deterministic. Imports ``foxglove`` (the foxglove-sdk package); nothing
+of a fleet's processes imports this package.
+"""
+
+from pathlib import Path
+
+
+def layout_path() -> Path:
+    """The Foxglove layout that ships with the project: the 3D scene, the plots, the events."""
+    return Path(__file__).with_name("layout.json")
+
+
+def connection_help(url: str) -> str:
+    """What a person does with the view's address."""
+    return (f"live view on {url}: in Foxglove or Lichtblick, Open connection → Foxglove WebSocket → {url}; "
+            f"layout: {layout_path()}")

@@ -1,0 +1,215 @@
+"""The Foxglove WebSocket server that draws one run (docs/design.md, "Live view").
+
+It serves the ``json`` channels the log carries — hulls, plans (reference and predicted path),
+frames, events, the fixed dock — drawn by the same code as the recorder (:func:`world.foxglove.derive`),
+plus per-vessel plots of the tracking error and the thrust (:mod:`fleet.view.plots`). Every
+channel of the run is advertised from the start, so a viewer can open its panels before the first
+tick. The server's clock is the simulation's: it broadcasts the simulated time of what it draws.
+For a log it also offers the log's time range and answers the viewer's play, pause, speed and
+seek controls through a :class:`fleet.logs.replay.Player`.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+from collections import Counter
+from types import TracebackType
+
+import foxglove
+from foxglove.websocket import (Capability, PlaybackCommand, PlaybackControlRequest, PlaybackState,
+                                PlaybackStatus, ServerListener)
+
+from fleet.logs.reader import RecordedMessage
+from fleet.logs.replay import Player
+from fleet.protocol import Clock, Event, Message, ProtocolError, Status, Truth, decode, parse_key
+from fleet.scenario import Scenario
+from fleet.view import plots
+from world import foxglove as viz
+
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765
+DRAWN = (Clock, Truth, Status, Event)  # what the view reads; the clock only moves its time
+DOCK_REDRAW_NS = 1_000_000_000  # the fixed dock is drawn again every simulated second, for late viewers
+
+
+def view_topics(scenario: Scenario) -> dict[str, str]:
+    """Every channel the view of ``scenario`` serves: topic → schema name."""
+    topics = {viz.FRAMES_TOPIC: viz.FRAME_TRANSFORMS, viz.EVENTS_TOPIC: viz.LOG}
+    if viz.SceneSpec.of(scenario).dock is not None:
+        topics[viz.DOCK_TOPIC] = viz.SCENE_UPDATE
+    for v in scenario.ids:
+        topics.update({viz.hull_topic(v): viz.SCENE_UPDATE, viz.plan_topic(v): viz.SCENE_UPDATE,
+                       plots.tracking_topic(v): plots.TRACKING_ERROR, plots.thrust_topic(v): plots.THRUST})
+    return topics
+
+
+def schema_of(name: str) -> dict:
+    """The JSON Schema of a channel's schema name (Foxglove's well-known ones and the plots')."""
+    return viz.SCHEMAS[name] if name in viz.SCHEMAS else plots.SCHEMAS[name]
+
+
+class FleetView:
+    """A Foxglove WebSocket server drawing the run of ``scenario``; use as a context manager.
+
+    :meth:`feed` takes each run message (any thread); ``player``, for a log, is what the viewer's
+    playback controls drive.
+    """
+
+    def __init__(self, scenario: Scenario, run: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+                 player: Player | None = None) -> None:
+        self._spec = viz.SceneSpec.of(scenario)
+        self._plots = plots.TrackingPlots(self._spec.dt_control_s)
+        self._vessels = frozenset(scenario.ids)
+        self._lock = threading.Lock()
+        self._time_ns = -1
+        self._dock_drawn_ns: int | None = None
+        self._player = player
+        self._subscribed = threading.Condition(self._lock)
+        self._subscriptions = 0
+        self.bad_messages = 0
+        self.drawn: Counter[str] = Counter()  # messages logged per channel
+        self._context = foxglove.Context()
+        self._channels = {
+            topic: foxglove.Channel(topic, schema=foxglove.Schema(
+                name=schema, encoding="jsonschema", data=json.dumps(schema_of(schema)).encode()),
+                message_encoding="json", context=self._context)
+            for topic, schema in view_topics(scenario).items()}
+        time_range = player.time_range_ns if player is not None else None
+        try:
+            self._server = foxglove.start_server(
+                name=f"usv-fleet {run}", host=host, port=port, context=self._context,
+                capabilities=[Capability.Time], playback_time_range=time_range,
+                server_listener=_Listener(self))
+        except Exception as exc:  # the SDK raises RuntimeError/OSError variants with multi-line text
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RuntimeError(f"cannot serve the view on {host}:{port}: {first}") from None
+
+        self._host = DEFAULT_HOST if host in ("0.0.0.0", "") else host
+
+    @property
+    def url(self) -> str:
+        """Where a viewer connects: ``ws://host:port``."""
+        return f"ws://{self._host}:{self._server.port}"
+
+    # -- input -------------------------------------------------------------------------------
+
+    def feed_payload(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
+        """Draw one wire message; its time is ``log_time_ns`` (a log) or read from the message (live).
+
+        A payload that does not decode is counted in :attr:`bad_messages` and drawn nowhere.
+        """
+        info = parse_key(key)
+        if info is None or info.msg_type not in DRAWN:
+            return
+        try:
+            msg = decode(payload, info.msg_type)
+        except ProtocolError:
+            with self._lock:
+                self.bad_messages += 1
+            return
+        if info.vessel is not None and info.vessel not in self._vessels:
+            return
+        self.feed(info.vessel, msg, log_time_ns if log_time_ns is not None else self._sim_time_ns(msg))
+
+    def feed(self, vessel: str | None, msg: Message, t_ns: int) -> None:
+        """Draw one decoded run message at simulated time ``t_ns``."""
+        out = viz.derive(self._spec, vessel, msg)
+        with self._lock:
+            if vessel is not None and isinstance(msg, (Truth, Status)):
+                out += self._plots.derive(vessel, msg)
+            if self._spec.dock is not None and (
+                    self._dock_drawn_ns is None or t_ns - self._dock_drawn_ns >= DOCK_REDRAW_NS):
+                self._dock_drawn_ns = t_ns
+                out.append(self._spec.dock)
+            advanced = t_ns > self._time_ns
+            if advanced:
+                self._time_ns = t_ns
+        for m in out:
+            self._channels[m.topic].log(m.message, log_time=t_ns)
+        with self._lock:
+            self.drawn.update(m.topic for m in out)
+        if advanced:
+            self._server.broadcast_time(t_ns)
+
+    def feed_recorded(self, msg: RecordedMessage) -> None:
+        """Draw one message the player plays, at its log time; at the end, tell the viewer so."""
+        self.feed_payload(msg.topic, msg.data, msg.log_time_ns)
+        if self._player is not None and self._player.ended:
+            self.broadcast_playback_state()
+
+    def _sim_time_ns(self, msg: Message) -> int:
+        t = getattr(msg, "t", None)
+        return viz.seconds_to_ns(t if t is not None else msg.tick * self._spec.dt_control_s)
+
+    def wait_subscribed(self, n: int, timeout_s: float) -> bool:
+        """Wait until viewers hold at least ``n`` channel subscriptions; False at the timeout."""
+        with self._subscribed:
+            return self._subscribed.wait_for(lambda: self._subscriptions >= n, timeout_s)
+
+    def _count_subscription(self, change: int) -> None:
+        with self._subscribed:
+            self._subscriptions += change
+            self._subscribed.notify_all()
+
+    # -- playback ------------------------------------------------------------------------------
+
+    def seeked(self) -> None:
+        """After a seek: time may go back, pairs of truth and status start again."""
+        with self._lock:
+            self._plots.reset()
+            self._time_ns = -1
+            self._dock_drawn_ns = None
+
+    def playback_state(self, request_id: str = "", did_seek: bool = False) -> PlaybackState:
+        player = self._player
+        assert player is not None
+        status = (PlaybackStatus.Ended if player.ended else
+                  PlaybackStatus.Paused if player.paused else PlaybackStatus.Playing)
+        return PlaybackState(status=status, current_time=player.position_ns, playback_speed=player.rate or 1.0,
+                             did_seek=did_seek, request_id=request_id)
+
+    def broadcast_playback_state(self) -> None:
+        if self._player is not None:
+            self._server.broadcast_playback_state(self.playback_state())
+
+    # -- lifetime ------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        self._server.stop()
+
+    def __enter__(self) -> FleetView:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+
+class _Listener(ServerListener):
+    """What viewers ask: subscriptions (counted) and playback controls (applied to the player)."""
+
+    def __init__(self, view: FleetView) -> None:
+        self._view = view
+
+    def on_subscribe(self, client: object, channel: object) -> None:
+        self._view._count_subscription(+1)
+
+    def on_unsubscribe(self, client: object, channel: object) -> None:
+        self._view._count_subscription(-1)
+
+    def on_playback_control_request(self, request: PlaybackControlRequest) -> PlaybackState | None:
+        view, player = self._view, self._view._player
+        if player is None:
+            return None  # a live run: nothing to control
+        seek = request.seek_time
+        if seek is not None:
+            player.seek(seek)
+            view.seeked()
+        if request.playback_speed > 0:
+            player.set_rate(request.playback_speed)
+        if request.playback_command == PlaybackCommand.Pause:
+            player.pause()
+        else:
+            player.resume()
+        return view.playback_state(request.request_id, did_seek=seek is not None)

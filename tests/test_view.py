@@ -1,0 +1,349 @@
+"""The live Foxglove view (``fleet view``, ``fleet run --view``, ``fleet bag play --view``).
+
+A WebSocket client written from the protocol (tests/foxglove_client.py, subprotocol
+``foxglove.sdk.v1``) checks that every channel is advertised, subscribes, validates every message
+against the schema its channel advertised, and follows the server's time. Run with ``-s`` for the
+figures. Everything is on loopback.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import signal
+import subprocess
+import sys
+import threading
+from collections import Counter
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+from fleet.logs import Player, read_log, replayable
+from fleet.net.transport import free_port
+from fleet.protocol import Status, Truth
+from fleet.run.inprocess import MemorySink, run_inprocess
+from fleet.scenario import builtin_text, parse_scenario
+from fleet.view import layout_path
+from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
+from fleet.view.server import FleetView, view_topics
+from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
+from world.recorder import Recorder
+
+TIMEOUT_S = 60.0  # generous bound on waits for events; nothing waits for it in a passing test
+ENDED = 3  # PlaybackStatus.Ended on the wire
+
+
+def _short(name: str, t_max: float) -> str:
+    text, n = re.subn(r"(?m)^t_max = [0-9.]+$", f"t_max = {t_max}", builtin_text(name))
+    assert n == 1, name
+    return text
+
+
+def _run(toml: str) -> list[tuple[str, bytes, int]]:
+    sink = MemorySink()
+    run_inprocess(parse_scenario(toml, "test"), "local", sink=sink)
+    return sink.messages
+
+
+def _validate_all(client: FoxgloveClient) -> Counter:
+    """Every received message against its channel's advertised JSON Schema; counts per topic."""
+    validators = {c["topic"]: jsonschema.Draft7Validator(json.loads(c["schema"])) for c in client.channels.values()}
+    for r in client.messages:
+        validators[r.channel["topic"]].validate(r.message)
+    return Counter(r.channel["topic"] for r in client.messages)
+
+
+@pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation"])
+def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
+    toml = _short(name, 3.0)
+    sc = parse_scenario(toml, "test")
+    messages = _run(toml)
+    expected = view_topics(sc)
+    with FleetView(sc, "local", port=0) as view:
+        client = FoxgloveClient.open(view.url, TIMEOUT_S)
+        try:
+            assert client.receive_until(lambda c: set(c.topics()) == set(expected), TIMEOUT_S)
+            assert {t: c["schemaName"] for t, c in client.topics().items()} == expected
+            assert all(c["encoding"] == "json" and c["schemaEncoding"] == "jsonschema"
+                       for c in client.channels.values())
+            assert "time" in client.server_info["capabilities"]
+            client.subscribe_all()
+            assert view.wait_subscribed(len(expected), TIMEOUT_S)
+            feeder = threading.Thread(target=lambda: [view.feed_payload(k, p) for k, p, _ in messages])
+            feeder.start()
+            feeder.join()
+            got_all = client.receive_until(lambda c: len(c.messages) == view.drawn.total()
+                                           and c.times_ns and c.times_ns[-1] == messages[-1][2], TIMEOUT_S)
+        finally:
+            client.close()
+    counts = _validate_all(client)
+    print(f"\n{name}: {len(expected)} channels advertised, {sum(counts.values())} messages received and "
+          f"valid, {len(client.times_ns)} time updates from {client.times_ns[0] / 1e9:.1f} s to "
+          f"{client.times_ns[-1] / 1e9:.1f} s")
+    assert got_all, f"drawn {dict(view.drawn)}, received {dict(counts)}"
+    assert counts == view.drawn and set(counts) == set(expected)  # every message of every channel
+    assert client.times_ns == sorted(set(client.times_ns))  # time only moves forward, once per step
+    assert client.times_ns[-1] == round(sc.sim.t_max * 1e9)
+    assert len(client.times_ns) >= 10
+
+
+def test_tracking_error_is_the_true_pose_minus_the_reference_of_the_same_tick():
+    plots = TrackingPlots(dt_control_s=0.2)
+    truth = Truth(tick=5, t=1.0, state=[1.0, 2.0, 0.1, 0, 0, 0], thrust=[1.0, 2.0, 3.0, 4.0], tau_d=[0, 0, 0],
+                  latched_to=None)
+    status = Status(tick=5, phase="docking", attempt=1, solve_ms=0.3, solver_ok=True, cost=0.0,
+                    ref=[0.97, 2.04, 0.1 - math.radians(1.5)], pred=[], formation_error=0.0)
+    stale = status.model_copy(update={"tick": 4})
+    assert [m.topic for m in plots.derive("A", stale)] == []
+    (thrust,) = plots.derive("A", truth)  # the status of tick 4 does not pair with the truth of tick 5
+    assert thrust.topic == thrust_topic("A") and thrust.message["f3"] == 3.0
+    (error,) = plots.derive("A", status)
+    assert error.topic == tracking_topic("A")
+    assert error.message["x"] == pytest.approx(0.03) and error.message["y"] == pytest.approx(-0.04)
+    assert error.message["distance"] == pytest.approx(0.05)
+    assert error.message["psi_deg"] == pytest.approx(1.5)
+    assert error.message["timestamp"] == {"sec": 1, "nsec": 0}
+
+
+def test_a_log_offers_its_time_range_and_the_viewer_pauses_seeks_and_plays(tmp_path):
+    toml = _short("paper-docking-current", 4.0)
+    sc = parse_scenario(toml, "test")
+    path = tmp_path / "dock.mcap"
+    with Recorder(path, "local", toml, sc.sim.dt_control) as recorder:
+        run_inprocess(sc, "local", sink=recorder)
+    wire = replayable(read_log(path))
+    first_ns, last_ns = wire[0].log_time_ns, wire[-1].log_time_ns
+    seek_ns = 2_000_000_000
+    after_seek = next(m.log_time_ns for m in wire if m.log_time_ns >= seek_ns)
+    player = Player(wire, rate=1.0, hold_at_end=True, paused=True)  # as `fleet bag play --view` starts
+    with FleetView(sc, "local", port=0, player=player) as view:
+        played = threading.Thread(target=player.run, args=(view.feed_recorded,))
+        played.start()
+        client = FoxgloveClient.open(view.url, TIMEOUT_S)
+        try:
+            info = client.server_info
+            assert "playbackControl" in info["capabilities"]
+            start = info["dataStartTime"]["sec"] * 10**9 + info["dataStartTime"]["nsec"]
+            end = info["dataEndTime"]["sec"] * 10**9 + info["dataEndTime"]["nsec"]
+            assert (start, end) == (first_ns, last_ns)
+            assert client.receive_until(lambda c: len(c.channels) == len(view_topics(sc)), TIMEOUT_S)
+            client.subscribe_all()
+            assert view.wait_subscribed(len(view_topics(sc)), TIMEOUT_S)
+            client.control(PAUSE, 1.0, seek_ns, "seek-1")
+            assert client.receive_until(lambda c: any(s["request_id"] == "seek-1" for s in c.playback_states),
+                                        TIMEOUT_S)
+            state = next(s for s in client.playback_states if s["request_id"] == "seek-1")
+            assert state["did_seek"] and state["current_time"] == after_seek
+            client.control(PLAY, 4.0, None, "play-1")
+            assert client.receive_until(lambda c: any(s["status"] == ENDED for s in c.playback_states), TIMEOUT_S)
+            assert client.receive_until(lambda c: c.times_ns and c.times_ns[-1] == last_ns
+                                        and len(c.messages) == view.drawn.total(), TIMEOUT_S)
+        finally:
+            player.stop()
+            played.join()
+            client.close()
+    times = sorted({r.log_time_ns for r in client.messages})
+    print(f"\nlog {first_ns / 1e9:.1f}–{last_ns / 1e9:.1f} s offered; sought to {seek_ns / 1e9:.1f} s; "
+          f"{len(client.messages)} messages from {times[0] / 1e9:.2f} s to {times[-1] / 1e9:.2f} s after the seek")
+    assert times[0] >= after_seek  # nothing from before the seek after it
+    assert times[-1] == last_ns
+    _validate_all(client)
+
+
+class _FakeWall:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def wait(self, s: float) -> bool:
+        self.now += s
+        return False
+
+
+def test_the_player_pauses_seeks_changes_speed_and_holds_at_the_end(tmp_path):
+    from fleet.logs.reader import RecordedMessage
+
+    wire = [RecordedMessage(f"fleet/r/k{i}", "msgpack", "", i * 10**9, i * 10**9, i, b"") for i in range(10)]
+    wall = _FakeWall()
+    player = Player(wire, rate=2.0, clock=wall, wait=wall.wait, hold_at_end=True)
+    seen: list[tuple[int, float]] = []
+
+    def emit(m):
+        seen.append((m.log_time_ns // 10**9, wall.now))
+        if m.log_time_ns == 3 * 10**9:
+            player.seek(7 * 10**9)  # the viewer seeks forward …
+            player.set_rate(1.0)  # … and slows down
+        if m.log_time_ns == 9 * 10**9:
+            player.stop()  # at the end it would hold: stop
+
+    assert player.run(emit) == 7
+    assert [t for t, _ in seen] == [0, 1, 2, 3, 7, 8, 9]
+    assert [w for _, w in seen] == pytest.approx([0.0, 0.5, 1.0, 1.5, 1.5, 2.5, 3.5])  # paced anew after the seek
+    assert player.ended and player.position_ns == 9 * 10**9
+
+
+def test_the_shipped_layout_names_the_views_channels():
+    layout = json.loads(layout_path().read_text())
+    sc = parse_scenario(builtin_text("paper-mission"), "mission")
+    topics = set(view_topics(sc))
+    named = set()
+    for panel in layout["configById"].values():
+        named |= {p["value"].split(".")[0] for p in panel.get("paths", [])}
+        named |= set(panel.get("topics", {}))
+        if "topicToRender" in panel:
+            named.add(panel["topicToRender"])
+    assert named and named - {"/viz/dock"} <= topics, named - topics
+    assert set(layout["configById"]) >= {k for k in json.dumps(layout["layout"]).split('"') if "!" in k}
+
+
+# -- over processes ------------------------------------------------------------------------
+
+
+def _fleet(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fleet", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def _address(stream, pattern: str) -> str:
+    """The first ``ws://…`` address on a line matching ``pattern`` of a child's output."""
+    for line in stream:
+        if re.search(pattern, line):
+            return re.search(r"ws://[0-9.]+:[0-9]+", line).group(0)
+    raise AssertionError(f"no line matching {pattern!r}")
+
+
+@pytest.mark.slow
+def test_fleet_run_with_view_serves_the_run_live_in_simulated_time(tmp_path):
+    scenario = tmp_path / "dock.toml"
+    scenario.write_text(builtin_text("paper-docking-current"))  # 600 s: the test ends it once it has seen enough
+    sc = parse_scenario(scenario.read_text(), "test")
+    launcher = _fleet("run", str(scenario), "--port", str(free_port()), "--runs", str(tmp_path), "--run", "viewed",
+                      "--view", "--view-port", str(free_port()), "--no-progress")
+    try:
+        url = _address(launcher.stderr, "live view on")
+        client = FoxgloveClient.open(url, TIMEOUT_S)
+        try:
+            assert client.receive_until(lambda c: len(c.channels) == len(view_topics(sc)), TIMEOUT_S)
+            client.subscribe_all()
+            assert client.receive_until(lambda c: len(c.times_ns) >= 20 and len(c.messages) >= 50
+                                        and thrust_topic("A") in {r.channel["topic"] for r in c.messages},
+                                        TIMEOUT_S)
+        finally:
+            client.close()
+        launcher.send_signal(signal.SIGINT)
+        assert launcher.wait(TIMEOUT_S) == 130
+    finally:
+        if launcher.poll() is None:
+            launcher.kill()
+        launcher.communicate()
+    counts = _validate_all(client)
+    dt_ns = round(sc.sim.dt_control * 1e9)
+    print(f"\nlive: {len(client.channels)} channels, {sum(counts.values())} messages valid, time "
+          f"{client.times_ns[0] / 1e9:.1f} → {client.times_ns[-1] / 1e9:.1f} s in {len(client.times_ns)} steps")
+    assert client.times_ns == sorted(set(client.times_ns))
+    assert all(t % dt_ns == 0 for t in client.times_ns)  # the simulation's ticks, not the wall clock
+    logged = {m.log_time_ns for m in read_log(tmp_path / "viewed.mcap").messages}
+    assert set(client.times_ns) <= logged  # every time the viewer saw is a time of the run
+    with pytest.raises(OSError):  # nothing is left serving the view
+        FoxgloveClient.open(url, 0)
+
+
+@pytest.mark.slow
+def test_fleet_view_with_no_options_draws_the_run_going_on_with_its_worlds_scenario(tmp_path):
+    from fleet.net import discovery
+
+    scenario = tmp_path / "line.toml"
+    scenario.write_text(builtin_text("paper-formation"))  # the world tells the view its four vessels
+    sc = parse_scenario(scenario.read_text(), "test")
+    launcher = _fleet("run", str(scenario), "--port", str(free_port()), "--runs", str(tmp_path), "--run", "seen",
+                      "--no-progress")
+    viewer = None
+    try:
+        while discovery.find_run("seen") is None:  # the world's record: the run is going on
+            assert launcher.poll() is None
+            threading.Event().wait(0.05)
+        viewer = _fleet("view", "--view-port", str(free_port()))
+        url = viewer.stdout.readline().strip()  # printed once it is subscribed
+        client = FoxgloveClient.open(url, TIMEOUT_S)
+        try:
+            assert client.receive_until(lambda c: set(c.topics()) == set(view_topics(sc)), TIMEOUT_S)
+            client.subscribe_all()
+            assert client.receive_until(lambda c: len(c.times_ns) >= 5, TIMEOUT_S)
+        finally:
+            client.close()
+        viewer.send_signal(signal.SIGTERM)
+        assert viewer.wait(TIMEOUT_S) == 0
+    finally:
+        for proc in (viewer, launcher):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                proc.wait(TIMEOUT_S)
+            if proc is not None:
+                proc.communicate()
+    assert len(client.channels) == 18  # four vessels: the world's scenario, not a default
+
+
+@pytest.mark.slow
+def test_bag_play_with_view_offers_the_logs_range_and_stops_at_ctrl_c(tmp_path):
+    toml = _short("paper-docking-current", 4.0)
+    sc = parse_scenario(toml, "test")
+    path = tmp_path / "dock.mcap"
+    with Recorder(path, "local", toml, sc.sim.dt_control) as recorder:
+        run_inprocess(sc, "local", sink=recorder)
+    times = [m.log_time_ns for m in read_log(path).messages]
+    player = _fleet("bag", "play", str(path), "--view", "--view-port", str(free_port()), "--rate", "0")
+    try:
+        url = _address(player.stderr, "live view on")
+        client = FoxgloveClient.open(url, TIMEOUT_S)
+        try:
+            info = client.server_info
+            assert info["dataStartTime"] == {"sec": 0, "nsec": 0}
+            assert info["dataEndTime"]["sec"] * 10**9 + info["dataEndTime"]["nsec"] == max(times)
+            assert client.receive_until(lambda c: len(c.channels) == len(view_topics(sc)), TIMEOUT_S)
+            client.subscribe_all()
+            client.control(PLAY, 1.0, 1_000_000_000, "from-1s")  # it starts paused: play from 1 s
+            assert client.receive_until(lambda c: c.times_ns and c.times_ns[-1] == max(times), TIMEOUT_S)
+        finally:
+            client.close()
+        assert player.poll() is None  # at the end it keeps serving
+        player.send_signal(signal.SIGINT)
+        assert player.wait(TIMEOUT_S) == 130
+    finally:
+        if player.poll() is None:
+            player.kill()
+        player.communicate()
+    assert min(r.log_time_ns for r in client.messages) == 1_000_000_000
+    assert client.times_ns[0] == 1_000_000_000
+    _validate_all(client)
+
+
+def test_the_view_is_not_imported_by_the_processes_of_a_fleet():
+    code = ("import sys, fleet.cli, vessel_agent.process, world.process; "
+            "print(any(m == 'foxglove' or m.startswith('foxglove.') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+def test_view_help_and_a_taken_port_are_one_line(tmp_path):
+    from typer.testing import CliRunner
+
+    from fleet.cli import app
+
+    result = CliRunner().invoke(app, ["view", "--help"])
+    assert result.exit_code == 0 and "--view-port" in result.output and "tracking" in result.output
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        taken = s.getsockname()[1]
+        result = CliRunner().invoke(app, ["run", "paper-docking-current", "--view", "--view-port", str(taken),
+                                          "--runs", str(tmp_path)])
+    assert result.exit_code == 2
+    assert f"--view-port {taken}: another process is listening" in result.output
+    assert not list(Path(tmp_path).iterdir())
