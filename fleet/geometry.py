@@ -10,6 +10,14 @@ from typing import NamedTuple
 
 from fleet.model import body_to_world, wrap_angle
 
+# Frame names of the logs, the live view and the ROS 2 bags (docs/design.md, "Recording").
+WORLD_FRAME = "world"  # W: x east, y north, z up (m)
+
+
+def body_frame(vessel: str) -> str:
+    """The name of vessel ``vessel``'s body frame B: x forward, y to port, z up."""
+    return f"usv_{vessel}"
+
 
 class Pose(NamedTuple):
     x: float

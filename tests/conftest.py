@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import functools
+import re
 
 import pytest
 
 from fleet.run.inprocess import MemorySink, run_inprocess
-from fleet.scenario import Scenario, load_scenario
+from fleet.scenario import Scenario, builtin_text, load_scenario
 from fleet.logs.outcome import Summary, summarise
 
 
@@ -32,6 +33,13 @@ def _run(name: str) -> tuple[Scenario, tuple[tuple[str, bytes, int], ...]]:
 def inprocess_run():
     """name → (scenario, messages as (key, payload, log_time_ns))."""
     return _run
+
+
+def short_scenario(name: str, t_max: float) -> str:
+    """A built-in scenario's TOML with a shorter ``sim.t_max``."""
+    text, n = re.subn(r"(?m)^t_max = [0-9.]+$", f"t_max = {t_max}", builtin_text(name))
+    assert n == 1, name
+    return text
 
 
 def summary_of(sc: Scenario, messages) -> Summary:

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -43,9 +44,8 @@ def test_a_record_is_found_newest_first_and_withdrawn_by_its_writer_only(tmp_pat
 
 def test_stale_and_damaged_records_are_skipped_and_removed(tmp_path, monkeypatch):
     monkeypatch.setenv("USV_FLEET_RUNTIME", str(tmp_path))
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True, check=True)
-    discovery.publish(_record("killed", int(dead.stdout), 1.0))  # its world was killed: the pid is gone
+    no_process = int(Path("/proc/sys/kernel/pid_max").read_text())  # pids stay below it
+    discovery.publish(_record("killed", no_process, 1.0))  # its world was killed: the pid is gone
     (tmp_path / "damaged.json").write_text("{not json")
     (tmp_path / "wrong.json").write_text(json.dumps({"run": "a/b"}))
     discovery.publish(_record("alive", os.getpid(), 2.0))

@@ -4,9 +4,12 @@ Hypothesis generates a corpus of payloads that no process of the run may accept 
 arbitrary msgpack (huge integers, NaN, deep nesting), forged messages on the world's own keys,
 commands for ticks the run never reaches, keys for unknown vessels, wildcard keys and keys outside
 the key space; a seeded mutator (byte flips, truncations, splices, as coverage fuzzers do) grows it
-to 100 000, and a client of the world's router puts them all while a real world and four agent
-processes run `paper-formation`. Every one must be counted once as a ``bad_message``, no process may crash, and the
-true trajectory must equal the in-process run's, bit for bit. (A well-formed forged observation or
+to 100 000, and a client of the world's router puts them: 90 000 while the world waits for its
+agents, the last 10 000 while a real world and four agent processes run `paper-formation` in
+lockstep (the world counts about 2 000 a second; a run of a few hundred simulated seconds is over in
+a few wall seconds). Every one must be counted once as a ``bad_message`` (the test waits for the
+world's own count in its `fleet ps` answer), no process may crash, and the true trajectory must
+equal the in-process run's, bit for bit. (A well-formed forged observation or
 command of the current tick is what access control stops: `fleet secure`, tests/test_security.py.)
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 
 import random
 
@@ -24,6 +28,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from fleet.logs import read_log
+from fleet.net.live import query_processes
 from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import Clock, Cmd, Event, Keys, ProtocolError, Truth, decode, encode, parse_key
 from fleet.run.inprocess import MemorySink, run_inprocess
@@ -36,7 +41,9 @@ RUN = "fuzz"
 K = Keys(RUN)
 CORPUS = 3000  # Hypothesis examples
 PAYLOADS = 100_000
-T_MAX = 200.0  # s simulated: long enough for every payload to arrive while the run goes on
+T_MAX = 600.0  # s simulated: long enough for the last payloads to be counted while the run goes on
+DURING_THE_RUN = 10_000  # payloads put while the lockstep runs; the others while the world waits
+STARTUP_TIMEOUT_S = 600  # the world waits this long for its agents: the first payloads are counted first
 FAR_TICK = 10**9  # a tick the run never reaches
 
 leaves = st.one_of(st.none(), st.booleans(), st.integers(min_value=-2**63, max_value=2**64 - 1),
@@ -134,7 +141,7 @@ def generate() -> list[tuple[str, bytes]]:
 
 def _scenario(tmp_path) -> str:
     text = builtin_text("paper-formation").replace('name = "paper-formation"', 'name = "fuzzed"')
-    text = text.replace("t_max = 60.0", f"t_max = {T_MAX}")
+    text = text.replace("t_max = 60.0", f"t_max = {T_MAX}\nstartup_timeout = {STARTUP_TIMEOUT_S}")
     path = tmp_path / "fuzzed.toml"
     path.write_text(text)
     return str(path)
@@ -162,25 +169,57 @@ def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_
     world = subprocess.Popen([*FLEET, "world", scenario, "--run", RUN, "--out", str(out), "--listen", endpoint,
                               "--quiet"])
     watcher, fuzzer = _connect(endpoint, world), _connect(endpoint, world)
+    publishers: dict[str, zenoh.Publisher] = {}
+
+    def publisher(key: str) -> zenoh.Publisher:
+        """A publisher of ``key`` once the world's subscriber matches it (a client drops puts that
+        it knows of no subscriber for)."""
+        pub = publishers.get(key)
+        if pub is None:
+            pub = publishers[key] = fuzzer.declare_publisher(
+                key, reliability=zenoh.Reliability.RELIABLE, congestion_control=zenoh.CongestionControl.BLOCK)
+            matched = threading.Event()
+            listener = pub.declare_matching_listener(lambda status: status.matching and matched.set())
+            if pub.matching_status.matching:
+                matched.set()
+            assert matched.wait(60), f"no subscriber matches {key}"
+            listener.undeclare()
+        return pub
+
+    def put_all(batch: list[tuple[str, bytes]]) -> None:
+        for key, payload in batch:
+            publisher(key).put(payload)
+
+    def wait_counted(n: int, state: str) -> None:
+        """A put returns once queued: wait for the world's own count (its `fleet ps` answer)."""
+        while True:
+            assert world.poll() is None, "the world exited before counting every payload: raise T_MAX"
+            (answer,) = [a for a in query_processes(fuzzer, RUN, 5.0) if a.process == "world"] or [None]
+            if answer is not None and answer.bad_messages >= n:
+                assert answer.state == state, f"counted while {answer.state}, not {state}: raise T_MAX"
+                return
+
+    agents: list[subprocess.Popen] = []
     try:
+        before = payloads[:-DURING_THE_RUN]
+        put_all(before)
+        wait_counted(len(before), "waiting")  # no agent yet: the world waits for them
         tap = Tap(watcher, RUN)  # only for the first clock: the fuzzer forges run_finished events
         agents = [subprocess.Popen([*FLEET, "agent", scenario, v, "--run", RUN, "--connect", endpoint])
                   for v in "ABCD"]
         assert tap.first_clock.wait(60), "the run did not start"
         tap.close()
-        publishers: dict[str, zenoh.Publisher] = {}
-        for key, payload in payloads:
-            pub = publishers.get(key)
-            if pub is None:
-                pub = publishers[key] = fuzzer.declare_publisher(
-                    key, reliability=zenoh.Reliability.RELIABLE, congestion_control=zenoh.CongestionControl.BLOCK)
-            pub.put(payload)
-        assert world.poll() is None, "the run ended before every payload was sent: raise T_MAX"
+        put_all(payloads[-DURING_THE_RUN:])
+        wait_counted(len(payloads), "running")
         assert world.wait(600) == 0, "the world crashed"
         assert [a.wait(60) for a in agents] == [0, 0, 0, 0], "an agent crashed"
     finally:
         fuzzer.close()
         watcher.close()
+        for proc in (world, *agents):  # nothing is left running, whatever failed
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
     log = read_log(out)
     assert not log.truncated
     bad = [ev for m, info, ev in log.decoded(Event) if info.vessel is None and ev.kind == "bad_message"]

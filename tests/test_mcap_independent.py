@@ -15,6 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 from fleet.logs import log_info
+from fleet.protocol import RECORDING_METADATA, SCENARIO_METADATA
 from tests.test_recorder import mission_records, write_log
 
 TOOL = Path(__file__).resolve().parents[1] / "tools" / "mcap-verify"
@@ -44,7 +45,7 @@ def test_typescript_reader_counts_equal_log_info(tmp_path):
         assert verified["schemas"][c.topic] == {
             "messageEncoding": c.message_encoding, "schemaName": c.schema_name,
             "schemaEncoding": "jsonschema" if c.schema_name else ""}
-    assert verified["metadata"] == ["scenario"]
+    assert verified["metadata"] == [SCENARIO_METADATA, RECORDING_METADATA]
 
 
 # Chunk record: opcode (1), length (8), message start and end time (8 + 8), uncompressed size (8),

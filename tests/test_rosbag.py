@@ -7,7 +7,6 @@ own reader and deserialiser. Run with ``-s`` to see the measured pose and stamp 
 from __future__ import annotations
 
 import math
-import re
 import subprocess
 import sys
 from collections import Counter, defaultdict
@@ -28,19 +27,13 @@ from fleet.protocol import Status, Truth
 from fleet.run.inprocess import run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from world import foxglove
+from tests.conftest import short_scenario
 from world.recorder import Recorder
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 NS_PER_S = 1_000_000_000
 YAW_TOLERANCE_RAD = 1e-12  # sin/cos of ψ/2 and back
 runner = CliRunner()
-
-
-def _short(name: str, t_max: float) -> str:
-    """A built-in scenario's TOML with a shorter ``sim.t_max``."""
-    text, n = re.subn(r"(?m)^t_max = [0-9.]+$", f"t_max = {t_max}", builtin_text(name))
-    assert n == 1, name
-    return text
 
 
 def _record(path: Path, toml: str, messages=None) -> Path:
@@ -58,13 +51,13 @@ def _record(path: Path, toml: str, messages=None) -> Path:
 @pytest.fixture(scope="module")
 def formation_log(tmp_path_factory) -> Path:
     """Four vessels forming the line for 3 s."""
-    return _record(tmp_path_factory.mktemp("formation") / "formation.mcap", _short("paper-formation", 3.0))
+    return _record(tmp_path_factory.mktemp("formation") / "formation.mcap", short_scenario("paper-formation", 3.0))
 
 
 @pytest.fixture(scope="module")
 def dock_log(tmp_path_factory) -> Path:
     """One vessel on its first attempt at the fixed dock, for 3 s."""
-    return _record(tmp_path_factory.mktemp("dock") / "dock.mcap", _short("paper-docking-current", 3.0))
+    return _record(tmp_path_factory.mktemp("dock") / "dock.mcap", short_scenario("paper-docking-current", 3.0))
 
 
 @pytest.fixture(scope="module")
@@ -272,9 +265,7 @@ def test_the_missions_docking_lines_are_drawn_while_docking_and_removed_after(mi
     assert not any(ns.startswith("usv_D/") for ns, _ in actions)  # the anchor does not dock
 
 
-def test_frame_names_are_those_of_the_foxglove_channels():
-    assert rosbag.WORLD_FRAME == foxglove.WORLD_FRAME
-    assert rosbag.body_frame("A") == foxglove.body_frame("A")
+def test_hulls_are_drawn_as_high_as_on_the_foxglove_channels():
     assert rosbag.HULL_HEIGHT_M == foxglove.HULL_HEIGHT_M
 
 
@@ -299,7 +290,7 @@ def test_a_log_without_a_scenario_or_a_truth_is_refused(tmp_path):
         writer.finish()
     with pytest.raises(LogError, match="no valid recorded scenario"):
         export_rosbag2(bare, tmp_path / "bag")
-    empty = _record(tmp_path / "empty.mcap", _short("paper-formation", 3.0), messages=[])
+    empty = _record(tmp_path / "empty.mcap", short_scenario("paper-formation", 3.0), messages=[])
     with pytest.raises(LogError, match="no truth message to export"):
         export_rosbag2(empty, tmp_path / "bag")
     assert not (tmp_path / "bag").exists()

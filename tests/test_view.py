@@ -30,16 +30,11 @@ from fleet.view import layout_path
 from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
 from fleet.view.server import FleetView, view_topics
 from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
+from tests.conftest import short_scenario
 from world.recorder import Recorder
 
 TIMEOUT_S = 60.0  # generous bound on waits for events; nothing waits for it in a passing test
 ENDED = 3  # PlaybackStatus.Ended on the wire
-
-
-def _short(name: str, t_max: float) -> str:
-    text, n = re.subn(r"(?m)^t_max = [0-9.]+$", f"t_max = {t_max}", builtin_text(name))
-    assert n == 1, name
-    return text
 
 
 def _run(toml: str) -> list[tuple[str, bytes, int]]:
@@ -58,7 +53,7 @@ def _validate_all(client: FoxgloveClient) -> Counter:
 
 @pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation"])
 def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
-    toml = _short(name, 3.0)
+    toml = short_scenario(name, 3.0)
     sc = parse_scenario(toml, "test")
     messages = _run(toml)
     expected = view_topics(sc)
@@ -108,12 +103,18 @@ def test_tracking_error_is_the_true_pose_minus_the_reference_of_the_same_tick():
     assert error.message["timestamp"] == {"sec": 1, "nsec": 0}
 
 
-def test_a_log_offers_its_time_range_and_the_viewer_pauses_seeks_and_plays(tmp_path):
-    toml = _short("paper-docking-current", 4.0)
+def _recorded_dock_run(tmp_path: Path) -> tuple:
+    """(scenario, log) of 4 s of a docking run, recorded by the world's recorder."""
+    toml = short_scenario("paper-docking-current", 4.0)
     sc = parse_scenario(toml, "test")
     path = tmp_path / "dock.mcap"
     with Recorder(path, "local", toml, sc.sim.dt_control) as recorder:
         run_inprocess(sc, "local", sink=recorder)
+    return sc, path
+
+
+def test_a_log_offers_its_time_range_and_the_viewer_pauses_seeks_and_plays(tmp_path):
+    sc, path = _recorded_dock_run(tmp_path)
     wire = replayable(read_log(path))
     first_ns, last_ns = wire[0].log_time_ns, wire[-1].log_time_ns
     seek_ns = 2_000_000_000
@@ -290,11 +291,7 @@ def test_fleet_view_with_no_options_draws_the_run_going_on_with_its_worlds_scena
 
 @pytest.mark.slow
 def test_bag_play_with_view_offers_the_logs_range_and_stops_at_ctrl_c(tmp_path):
-    toml = _short("paper-docking-current", 4.0)
-    sc = parse_scenario(toml, "test")
-    path = tmp_path / "dock.mcap"
-    with Recorder(path, "local", toml, sc.sim.dt_control) as recorder:
-        run_inprocess(sc, "local", sink=recorder)
+    sc, path = _recorded_dock_run(tmp_path)
     times = [m.log_time_ns for m in read_log(path).messages]
     player = _fleet("bag", "play", str(path), "--view", "--view-port", str(free_port()), "--rate", "0")
     try:
@@ -322,6 +319,7 @@ def test_bag_play_with_view_offers_the_logs_range_and_stops_at_ctrl_c(tmp_path):
     _validate_all(client)
 
 
+@pytest.mark.slow
 def test_the_view_is_not_imported_by_the_processes_of_a_fleet():
     code = ("import sys, fleet.cli, vessel_agent.process, world.process; "
             "print(any(m == 'foxglove' or m.startswith('foxglove.') for m in sys.modules))")

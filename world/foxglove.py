@@ -15,11 +15,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from fleet.geometry import WORLD_FRAME, body_frame
 from fleet.model import body_to_world
 from fleet.protocol import Event, Message, Status, Truth
 from fleet.scenario import Scenario
 
-WORLD_FRAME = "world"
 FRAMES_TOPIC = "/viz/frames"
 EVENTS_TOPIC = "/viz/events"
 DOCK_TOPIC = "/viz/dock"
@@ -56,9 +56,6 @@ def hull_topic(vessel: str) -> str:
 def plan_topic(vessel: str) -> str:
     return f"/viz/usv/{vessel}/plan"
 
-
-def body_frame(vessel: str) -> str:
-    return f"usv_{vessel}"
 
 
 # ---------------------------------------------------------------------------------------------

@@ -28,13 +28,12 @@ from typing import Any
 
 import numpy as np
 
-from fleet.geometry import DockingGeometry, Pose, docking_geometry
+from fleet.geometry import WORLD_FRAME, DockingGeometry, Pose, body_frame, docking_geometry
 from fleet.logs.reader import LogContents, LogError, read_log
 from fleet.model import VesselParams, body_force
 from fleet.protocol import Status, Truth
 from fleet.scenario import Scenario
 
-WORLD_FRAME = "world"  # the world frame W: x east, y north, z up (m)
 TF_TOPIC = "/tf"
 MARKERS_TOPIC = "/markers"
 DOCK_NAMESPACE = "dock"
@@ -60,10 +59,6 @@ REFERENCE_COLOUR = (1.0, 0.55, 0.0, 0.9)
 PREDICTION_COLOUR = (0.9, 0.2, 0.6, 0.9)
 DOCK_COLOUR = (0.4, 0.4, 0.4, 0.9)
 
-
-def body_frame(vessel: str) -> str:
-    """The body frame B of ``vessel``: x forward, y to port, z up."""
-    return f"usv_{vessel}"
 
 
 def odometry_topic(vessel: str) -> str:
