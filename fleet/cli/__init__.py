@@ -12,7 +12,8 @@ import typer
 
 from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SolverOpt,
                               ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
-from fleet.cli.view import DEFAULT_VIEW_PORT, ViewHost, ViewPort
+from fleet.cli.view import ViewHost, ViewPort
+from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
 
 app = typer.Typer(
@@ -57,7 +58,7 @@ def run(
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
     view: Annotated[bool, typer.Option("--view", help="Start a live Foxglove view beside the fleet (see `fleet view`).")] = False,
-    view_host: ViewHost = "127.0.0.1",
+    view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Annotated, Optional
 import typer
 
 from fleet.cli.common import FAILED, INTERRUPTED, fail
-from fleet.cli.view import DEFAULT_VIEW_PORT, ViewHost, ViewPort
+from fleet.cli.view import ViewHost, ViewPort
+from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
 
@@ -164,7 +165,7 @@ def play(
         "--view", help="Also serve what is replayed as a live Foxglove view (see `fleet view`) with the log's "
                        "time range. It starts paused: the viewer plays, pauses, changes speed and seeks; at the "
                        "end it keeps serving until Ctrl-C.")] = False,
-    view_host: ViewHost = "127.0.0.1",
+    view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
 ) -> None:
     """Replay a log's recorded messages onto Zenoh with the recorded timing.

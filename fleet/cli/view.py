@@ -13,9 +13,8 @@ import typer
 
 from fleet.cli.common import FAILED, INTERRUPTED, ZenohConfigOpt, fail, load, run_id, zenoh_config_file
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
-from fleet.view import connection_help
+from fleet.view import DEFAULT_HOST, DEFAULT_PORT, connection_help
 
-DEFAULT_VIEW_PORT = 8765  # Foxglove's default WebSocket port
 STARTUP_TIMEOUT_S = 60.0  # s to reach the run's router
 SCENARIO_ASK_S = 2.0  # s for the run's world to answer with its scenario
 
@@ -34,8 +33,8 @@ def view(
         "--connect", "-e", metavar="ENDPOINT",
         help=f"Zenoh endpoint of the run's router (repeatable; default: the run's own, else {DEFAULT_ENDPOINT}).")] = None,
     zenoh_config: ZenohConfigOpt = None,
-    host: ViewHost = "127.0.0.1",
-    port: ViewPort = DEFAULT_VIEW_PORT,
+    host: ViewHost = DEFAULT_HOST,
+    port: ViewPort = DEFAULT_PORT,
     quiet: Annotated[bool, typer.Option(help="Print only the view's address, on stdout, once it draws.")] = False,
 ) -> None:
     """Serve a live Foxglove view of a run on ws://HOST:PORT until Ctrl-C.

@@ -11,6 +11,9 @@ of a fleet's processes imports this package.
 
 from pathlib import Path
 
+DEFAULT_HOST = "127.0.0.1"
+DEFAULT_PORT = 8765  # Foxglove's default WebSocket port
+
 
 def layout_path() -> Path:
     """The Foxglove layout that ships with the project: the 3D scene, the plots, the events."""

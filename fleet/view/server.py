@@ -24,11 +24,9 @@ from fleet.logs.reader import RecordedMessage
 from fleet.logs.replay import Player
 from fleet.protocol import Clock, Event, Message, ProtocolError, Status, Truth, decode, parse_key
 from fleet.scenario import Scenario
-from fleet.view import plots
+from fleet.view import DEFAULT_HOST, DEFAULT_PORT, plots
 from world import foxglove as viz
 
-DEFAULT_HOST = "127.0.0.1"
-DEFAULT_PORT = 8765
 DRAWN = (Clock, Truth, Status, Event)  # what the view reads; the clock only moves its time
 DOCK_REDRAW_NS = 1_000_000_000  # the fixed dock is drawn again every simulated second, for late viewers
 
