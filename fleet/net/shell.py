@@ -10,17 +10,41 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
+import queue
 import signal
 import sys
 import threading
+from collections.abc import Callable
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def setting(stop: threading.Event) -> Callable[[int, object], None]:
+    """A signal handler that sets ``stop``, safe however signals arrive.
+
+    ``Event.set`` takes a lock: a handler calling it can interrupt the same thread inside ``set`` or
+    ``wait`` (a second signal while the first is handled, as the parent-death SIGTERM and a SIGHUP
+    may come together) and wait for that lock forever. So the handler only puts on a
+    ``SimpleQueue`` (whose ``put`` is reentrant) and a daemon thread sets the event.
+    """
+    requests: queue.SimpleQueue[int] = queue.SimpleQueue()
+
+    def relay() -> None:
+        requests.get()
+        stop.set()
+
+    threading.Thread(target=relay, name="stop-on-signal", daemon=True).start()
+    return lambda signum, frame: requests.put_nowait(signum)
+
+
 def stop_on_signals(stop: threading.Event) -> None:
     """SIGINT, SIGTERM and SIGHUP set ``stop``."""
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    handler = setting(stop)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, handler)
 
 
 def die_with_parent() -> None:

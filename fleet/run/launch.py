@@ -25,7 +25,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from fleet.net.shell import die_with_parent
+from fleet.net.shell import STOP_SIGNALS, die_with_parent, setting
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
 from fleet.scenario import Scenario
@@ -192,7 +192,8 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    on_signal = setting(stop)
+    previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
     try:
         fleet = Fleet(launch)
     except BaseException:
