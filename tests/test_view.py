@@ -210,6 +210,19 @@ def _fleet(*args: str, **kwargs) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, **kwargs)
 
 
+def _interrupted(proc: subprocess.Popen) -> int:
+    """Ctrl-C to ``proc``; its exit status."""
+    proc.send_signal(signal.SIGINT)
+    return proc.wait(TIMEOUT_S)
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    """Nothing left running, whatever failed."""
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate()
+
+
 def _address(stream, pattern: str) -> str:
     """The first ``ws://…`` address on a line matching ``pattern`` of a child's output."""
     for line in stream:
@@ -236,12 +249,9 @@ def test_fleet_run_with_view_serves_the_run_live_in_simulated_time(tmp_path):
                                         TIMEOUT_S)
         finally:
             client.close()
-        launcher.send_signal(signal.SIGINT)
-        assert launcher.wait(TIMEOUT_S) == 130
+        assert _interrupted(launcher) == 130
     finally:
-        if launcher.poll() is None:
-            launcher.kill()
-        launcher.communicate()
+        _reap(launcher)
     counts = _validate_all(client)
     dt_ns = round(sc.sim.dt_control * 1e9)
     print(f"\nlive: {len(client.channels)} channels, {sum(counts.values())} messages valid, time "
@@ -308,12 +318,9 @@ def test_bag_play_with_view_offers_the_logs_range_and_stops_at_ctrl_c(tmp_path):
         finally:
             client.close()
         assert player.poll() is None  # at the end it keeps serving
-        player.send_signal(signal.SIGINT)
-        assert player.wait(TIMEOUT_S) == 130
+        assert _interrupted(player) == 130
     finally:
-        if player.poll() is None:
-            player.kill()
-        player.communicate()
+        _reap(player)
     assert min(r.log_time_ns for r in client.messages) == 1_000_000_000
     assert client.times_ns[0] == 1_000_000_000
     _validate_all(client)

@@ -71,17 +71,16 @@ def view(
         fail(str(exc), FAILED)
     if session is None:
         raise typer.Exit(INTERRUPTED)
-    if sc is None:
-        answers = live.fetch_scenario(session, rid, SCENARIO_ASK_S)
-        if not answers:
-            session.close()
-            fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario", FAILED)
-        try:
-            sc = parse_scenario(answers[0].toml, f"run {rid}'s scenario")
-        except ScenarioError as exc:
-            session.close()
-            fail(str(exc), FAILED)
     with session:
+        if sc is None:
+            answers = live.fetch_scenario(session, rid, SCENARIO_ASK_S)
+            if not answers:
+                fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario",
+                     FAILED)
+            try:
+                sc = parse_scenario(answers[0].toml, f"run {rid}'s scenario")
+            except ScenarioError as exc:
+                fail(str(exc), FAILED)
         try:
             fleet_view = FleetView(sc, rid, host, port)
         except RuntimeError as exc:

@@ -123,10 +123,9 @@ class FleetView:
             advanced = t_ns > self._time_ns
             if advanced:
                 self._time_ns = t_ns
+            self.drawn.update(m.topic for m in out)
         for m in out:
             self._channels[m.topic].log(m.message, log_time=t_ns)
-        with self._lock:
-            self.drawn.update(m.topic for m in out)
         if advanced:
             self._server.broadcast_time(t_ns)
 
