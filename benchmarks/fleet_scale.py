@@ -1,7 +1,8 @@
 """How the fleet scales: `fleet run` on formation lines of N vessel processes, measured as a user runs it.
 
 For each N it prints launch to first tick, steady speed (simulated / wall time after the first tick),
-the resident memory of the fleet (summed over the process tree at mid-run, and per vessel process),
+the resident memory of the fleet (summed over the process tree at mid-run, per vessel process, and
+its proportional share, PSS, which counts the pages forked agents share once),
 world and agent CPU per tick (from /proc), and the controller's solve time (median and p99 of the
 log's ``status.solve_ms``); then the in-process runner's speed on the same scenario. Sizes are
 measured in one run, interleaved when repeated; figures are medians. Writes JSON and a scaling plot.
@@ -34,17 +35,21 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 
 
-def _children(pid: int) -> list[int]:
-    out = []
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (the agents are children of the fork server, a child of the launcher)."""
+    parent = {}
     for p in os.listdir("/proc"):
         if p.isdigit():
             try:
                 with open(f"/proc/{p}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
+                    parent[int(p)] = int(f.read().rsplit(")", 1)[1].split()[1])
             except OSError:
                 continue
-            if int(fields[1]) == pid:
-                out.append(int(p))
+    out, frontier = [], [pid]
+    while frontier:
+        kids = [k for k, pp in parent.items() if pp in frontier]
+        out += kids
+        frontier = kids
     return out
 
 
@@ -58,6 +63,15 @@ def _stat(pid: int) -> tuple[float, int] | None:
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / CLK_TCK, int(fields[21]) * PAGE_KB, cmd
+
+
+def _pss_kb(pid: int) -> int:
+    """Proportional set size: resident memory with each shared page divided among its sharers."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            return next(int(line.split()[1]) for line in f if line.startswith("Pss:"))
+    except (OSError, StopIteration):
+        return 0
 
 
 def measure(n: int, t_max: float, workdir: Path) -> dict:
@@ -86,15 +100,16 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
     first.wait(600)
     t_first = time.monotonic()
     total_ticks = round(t_max / 0.2)
-    rss_kb, cpu, cpu_at_start = 0, {}, {}
+    rss_kb, pss_kb, cpu, cpu_at_start = 0, 0, {}, {}
     while proc.poll() is None:
-        kids = _children(proc.pid)
+        kids = _descendants(proc.pid)
         stats = {k: s for k in kids if (s := _stat(k)) is not None}
         for k, s in stats.items():
             cpu_at_start.setdefault(k, s)  # at the first tick: start-up is not per-tick work
             cpu[k] = s
         if ticks and ticks[-1][1] >= total_ticks // 2 and not rss_kb:
             rss_kb = sum(s[1] for s in stats.values())
+            pss_kb = sum(_pss_kb(k) for k in stats)
         time.sleep(0.05)  # sampling the process tree
     out, _ = proc.communicate()
     sub.undeclare()
@@ -102,8 +117,9 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
     t_end = ticks[-1][0]
     # the command line as first seen (a process that has exited has an empty one)
     used = {k: (c - cpu_at_start[k][0], cpu_at_start[k][2]) for k, (c, _, _) in cpu.items()}
-    world_cpu = sum(c for c, cmd in used.values() if "\0world\0" in cmd)
-    agent_cpu = [c for c, cmd in used.values() if "\0agent\0" in cmd]
+    # forked agents carry their command line as one title, started processes as NUL-separated words
+    world_cpu = sum(c for c, cmd in used.values() if " world " in cmd.replace("\0", " "))
+    agent_cpu = [c for c, cmd in used.values() if " agent " in cmd.replace("\0", " ")]
     log = read_log(workdir / f"{run}.mcap")
     solve = [decode(m.data, Status).solve_ms for m in log.messages if m.topic.endswith("/status")]
     return {
@@ -112,6 +128,7 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
         "speed_x": (ticks[-1][1] - ticks[0][1]) * 0.2 / max(t_end - ticks[0][0], 1e-9),
         "fleet_rss_mb": rss_kb / 1024,
         "rss_per_vessel_mb": rss_kb / 1024 / (n + 1),
+        "pss_per_vessel_mb": pss_kb / 1024 / (n + 1),
         "world_cpu_ms_per_tick": 1e3 * world_cpu / total_ticks,
         "agent_cpu_ms_per_tick": 1e3 * statistics.median(agent_cpu) / total_ticks if agent_cpu else float("nan"),
         "solve_ms_median": float(np.median(solve)),
@@ -153,7 +170,7 @@ def main() -> None:
         table.append(row)
     cols = [("vessels", "N", "d"), ("launch_to_first_tick_s", "start s", ".1f"), ("speed_x", "speed ×", ".1f"),
             ("inprocess_speed_x", "in-proc ×", ".1f"), ("fleet_rss_mb", "fleet MB", ".0f"),
-            ("rss_per_vessel_mb", "MB/proc", ".0f"), ("world_cpu_ms_per_tick", "world ms/tick", ".2f"),
+            ("rss_per_vessel_mb", "MB/proc", ".0f"), ("pss_per_vessel_mb", "PSS MB/proc", ".0f"), ("world_cpu_ms_per_tick", "world ms/tick", ".2f"),
             ("agent_cpu_ms_per_tick", "agent ms/tick", ".2f"), ("solve_ms_median", "solve ms", ".3f"),
             ("solve_ms_p99", "p99 ms", ".3f")]
     cols = [c for c in cols if c[0] in table[0]]

@@ -32,6 +32,42 @@ def _pids_of(run: str) -> list[int]:
     return [int(p) for p in ps.stdout.split()]
 
 
+def _family(pid: int) -> list[int]:
+    """Every process below ``pid`` now: the world, the fork server and the agents it forked."""
+    parent = {}
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            try:
+                with open(f"/proc/{p}/stat") as f:
+                    parent[int(p)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+    out, frontier = [], {pid}
+    while frontier:
+        frontier = {k for k, pp in parent.items() if pp in frontier}
+        out += sorted(frontier)
+    return out
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a process that has not exited (an exited one may wait as a zombie until
+    the process that adopted it, here PID 1, reaps it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _all_gone(pids: list[int], bound_s: float = EXIT_BOUND_S) -> float:
+    """Seconds until none of ``pids`` runs any more (polling /proc, as :func:`_gone`)."""
+    t0 = time.monotonic()
+    while left := [p for p in pids if _running(p)]:
+        assert time.monotonic() - t0 < bound_s, f"still running: {left}"
+        time.sleep(0.02)
+    return time.monotonic() - t0
+
+
 def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
     """Seconds until no process of the run is left (waits on each one's exit, polling /proc)."""
     t0 = time.monotonic()
@@ -83,6 +119,13 @@ def _launch(tmp_path: Path, run: str, scenario: str = "paper-mission", *extra: s
     return proc, loopback_endpoint(port)
 
 
+def _stop(proc: subprocess.Popen) -> None:
+    """A launcher a failed check left running: stopped, so that its fleet goes with it."""
+    if proc.poll() is None:
+        proc.terminate()
+        proc.communicate(timeout=60)
+
+
 def _world_pid(run: str) -> int:
     ps = subprocess.run(["pgrep", "-f", "--", f"fleet world .*--run {run} "], capture_output=True, text=True)
     (pid,) = ps.stdout.split()
@@ -109,6 +152,7 @@ def test_kill_9_of_the_world_ends_the_fleet_and_the_summary_says_so(tmp_path):
         print(f"\nkill -9 world: launcher exited after {launcher_s:.2f} s")
     finally:
         watch.close()
+        _stop(proc)
     _gone(run, 1.0)  # fails if any process of the run is left
     assert proc.returncode == 1
     summary = json.loads(out)
@@ -122,11 +166,15 @@ def test_kill_9_of_the_launcher_takes_every_child_with_it(tmp_path):
     try:
         assert watch.reached.wait(120)
         assert len(_pids_of(run)) == 6  # the launcher, the world and 4 agents
+        family = _family(proc.pid)
+        assert len(family) == 7  # the world, the fork server, its resource tracker and 4 agents
         proc.kill()
         proc.wait()
         print(f"\nkill -9 launcher: every child gone after {_gone(run):.2f} s")
+        _all_gone(family)  # the fork server and its tracker too
     finally:
         watch.close()
+        _stop(proc)
     log = read_log(tmp_path / f"{run}.mcap")
     assert not log.truncated  # the world got SIGTERM from the kernel and closed its log
 
@@ -138,14 +186,17 @@ def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, h
     watch = Clocked(endpoint, run, 50, proc)
     try:
         assert watch.reached.wait(120)
+        family = _family(proc.pid)
         t0 = time.monotonic()
         proc.send_signal(getattr(signal, how.split()[0]))
         out, err = proc.communicate(timeout=EXIT_BOUND_S)
         print(f"\n{how}: launcher and children gone after {time.monotonic() - t0:.2f} s")
     finally:
         watch.close()
+        _stop(proc)
     assert proc.returncode == 130
     _gone(run, 1.0)  # fails if any process of the run is left
+    _all_gone(family, 1.0)  # the fork server and its tracker too
     summary = json.loads(out)
     assert summary["ended_by"] == "interrupted" and summary["log_complete"] is True and not summary["ok"]
     finished = [e for e in watch.events if e.kind == "run_finished"]
@@ -162,6 +213,7 @@ def _kill_agent_b(tmp_path: Path, run: str, *extra: str) -> tuple[dict, str]:
         out, err = proc.communicate(timeout=300)
     finally:
         watch.close()
+        _stop(proc)
     return json.loads(out), err
 
 

@@ -36,7 +36,7 @@ from vessel_agent.docking import (
     start_state,
     step_docking,
 )
-from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem
+from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem, obstacle_slots
 
 SETTLED_POSITION = 0.02  # m from the segment's end
 SETTLED_SPEED = 0.02  # m/s
@@ -280,8 +280,9 @@ class Agent:
 
     # 6. solve: the obstacles the NMPC keeps clear of ----------------------------------------------
     def _obstacles(self, seen: Perception) -> np.ndarray | None:
-        """Other vessels to keep clear of, nearest first (not while docking: the host must be reached)."""
-        if self.state.phase not in ("forming", "formed"):
+        """Other vessels to keep clear of, nearest first (not while docking: the host must be reached;
+        none when the problem has no separation constraint, which would ignore them)."""
+        if self.state.phase not in ("forming", "formed") or not obstacle_slots(self.problem):
             return None
         me = seen.me_W
         pts = sorted((np.array([p.x, p.y]) for p in seen.others_W.values()),

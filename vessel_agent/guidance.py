@@ -124,6 +124,8 @@ def repulsion(law: FormationLaw, rel_others_W: Sequence[ArrayLike]) -> np.ndarra
     F_W = np.zeros(2)
     for rel in rel_others_W:
         rel_W = _vec(rel)
+        if abs(rel_W[0]) >= law.Q_star or abs(rel_W[1]) >= law.Q_star:
+            continue  # D ≥ Q*: no push (a cheap test first; most sensed vessels are that far)
         D = float(np.hypot(*rel_W))
         if 0.0 < D < law.Q_star:  # zero at and beyond Q* (eq. 19–21)
             grad_D_W = -rel_W / D  # ∇D_m: unit vector from m to i

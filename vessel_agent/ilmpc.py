@@ -178,13 +178,22 @@ class Ilmpc:
             self._solver = ca.nlpsol("ilmpc", PLUGIN[solver], str(lib), opts)
         else:
             self._solver = ca.nlpsol("ilmpc", PLUGIN[solver], _nlp(pb, L), opts)
+        # The solver reads its inputs from and writes its outputs to these arrays in place (CasADi's
+        # function buffer): converting arrays at every call cost more than a warm-started QP.
+        S = self._solver
+        self._in = {name: np.zeros(S.nnz_in(i)) for i, name in enumerate(S.name_in())}
+        self._out = {name: np.zeros(S.nnz_out(i)) for i, name in enumerate(S.name_out())}
+        self._buffer, self._evaluate = S.buffer()
+        for i, name in enumerate(S.name_in()):
+            self._buffer.set_arg(i, memoryview(self._in[name]))
+        for i, name in enumerate(S.name_out()):
+            self._buffer.set_res(i, memoryview(self._out[name]))
         fmax = pb.params.thrust_max
         n_sl = L.slacks.stop - L.slacks.start
-        self._lbw = np.concatenate([np.full(L.states.stop, -np.inf), np.full(NU * pb.Nc, -fmax), np.zeros(n_sl)])
-        self._ubw = np.concatenate([np.full(L.states.stop, np.inf), np.full(NU * pb.Nc, fmax), np.full(n_sl, np.inf)])
-        self._lbg = np.zeros(L.n_gap + L.n_sep)
-        self._ubg = np.concatenate([np.zeros(L.n_gap), np.full(L.n_sep, np.inf)])
-        self._p = np.zeros(L.n_p)
+        self._in["lbx"][:] = np.concatenate([np.full(L.states.stop, -np.inf), np.full(NU * pb.Nc, -fmax), np.zeros(n_sl)])
+        self._in["ubx"][:] = np.concatenate([np.full(L.states.stop, np.inf), np.full(NU * pb.Nc, fmax), np.full(n_sl, np.inf)])
+        self._in["ubg"][L.n_gap:] = np.inf  # lbg = 0: the gaps are equalities, the separations ≥ 0
+        self._p = self._in["p"]
         self._p[L.model] = [getattr(pb.params, f) for f in MODEL_FIELDS]
         self._p[L.offset] = pb.output_offset
         if L.separation.stop > L.separation.start:
@@ -223,18 +232,18 @@ class Ilmpc:
                 k = min(len(obstacles_W), n_obs)
                 obs[:k] = np.asarray(obstacles_W)[:k]
             p[L.obstacles] = obs.reshape(-1)
-        args = {"x0": self._warm_start(x0), "p": p, "lbx": self._lbw, "ubx": self._ubw, "lbg": self._lbg,
-                "ubg": self._ubg}
-        if self._lam_g0 is not None:
-            args["lam_g0"] = self._lam_g0
+        given, out = self._in, self._out
+        given["x0"][:] = self._warm_start(x0)
+        given["lam_g0"][:] = 0.0 if self._lam_g0 is None else self._lam_g0
         t0 = time.perf_counter()
-        sol = self._solver(**args)
-        w = np.asarray(sol["x"]).ravel()
-        if not np.all(np.isfinite(w)):  # a diverged step: start again from the measured state
-            sol = self._solver(**{**args, "x0": self._cold_start(x0), "lam_g0": 0.0})
-            w = np.asarray(sol["x"]).ravel()
+        self._evaluate()
+        if not np.all(np.isfinite(out["x"])):  # a diverged step: start again from the measured state
+            given["x0"][:] = self._cold_start(x0)
+            given["lam_g0"][:] = 0.0
+            self._evaluate()
         solve_ms = (time.perf_counter() - t0) * 1e3
-        stats = self._solver.stats()
+        w = out["x"].copy()
+        stats = self._buffer.stats()
         # A real-time iteration stops at its budget by design: that is a step done, not a failure.
         ok = bool(stats["success"]) or (stats["return_status"] == "Maximum_Iterations_Exceeded"
                                         and stats["iter_count"] == self._iteration_budget)
@@ -242,11 +251,11 @@ class Ilmpc:
             self._w0, self._lam_g0 = None, None
             return Solution(thrust=np.zeros(NU), pred=np.tile(x0, (pb.Np + 1, 1)), cost=0.0, ok=False,
                             solve_ms=solve_ms)
-        self._w0, self._lam_g0 = w, np.asarray(sol["lam_g"]).ravel()
+        self._w0, self._lam_g0 = w, out["lam_g"].copy()
         X = w[L.states].reshape(pb.Np + 1, NX)
         U = w[L.inputs].reshape(pb.Nc, NU)
         return Solution(thrust=np.clip(U[0], -pb.params.thrust_max, pb.params.thrust_max), pred=X,
-                        cost=float(sol["f"]), ok=ok, solve_ms=solve_ms)
+                        cost=float(out["f"][0]), ok=ok, solve_ms=solve_ms)
 
     def _cold_start(self, x0: np.ndarray) -> np.ndarray:
         """Every node at the measured state, no thrust."""

@@ -28,8 +28,11 @@ from typing import Callable
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, setting
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
+from fleet.run.forkserver import AgentProcess
 from fleet.scenario import Scenario
 from fleet.view import connection_help
+
+Child = subprocess.Popen | AgentProcess  # the world and the view are started, the agents forked
 
 STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a stop request
 KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
@@ -77,7 +80,7 @@ class Outcome:
 
     world_code: int | None  # None: the world never exited by itself (it was killed)
     ended_by: str  # "world finished", "world exited with status N", "world killed by SIGKILL", "interrupted"
-    crashed_agents: dict[str, subprocess.Popen] = field(default_factory=dict)  # vessel → its crashed process
+    crashed_agents: dict[str, Child] = field(default_factory=dict)  # vessel → its crashed process
     respawned: dict[str, int] = field(default_factory=dict)  # vessel → times started again
     view_exited: bool = False  # the live view stopped before the run (reported once)
 
@@ -99,9 +102,9 @@ class Fleet:
         self.view_url: str | None = None
         if launch.view is not None:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
-        self._agent_args = {v: _cli("agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet")
+        self._agent_args = {v: ["agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet"]
                             for v in launch.scenario.ids}
-        self.agents = {v: self._spawn(args) for v, args in self._agent_args.items()}
+        self.agents = {v: AgentProcess(args) for v, args in self._agent_args.items()}
         self.started = {v: time.monotonic() for v in self.agents}
 
     def _start_view(self, host: str, port: int) -> None:
@@ -124,14 +127,14 @@ class Fleet:
         self.view_url = line[0].strip()
 
     def respawn(self, vessel: str) -> None:
-        self.agents[vessel] = self._spawn(self._agent_args[vessel])
+        self.agents[vessel] = AgentProcess(self._agent_args[vessel])
         self.started[vessel] = time.monotonic()
 
     @staticmethod
     def _spawn(args: list[str]) -> subprocess.Popen:
         return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL)
 
-    def processes(self) -> list[subprocess.Popen]:
+    def processes(self) -> list[Child]:
         return [self.world, *self.agents.values(), *([self.view] if self.view is not None else [])]
 
     def stop(self) -> None:
@@ -149,7 +152,7 @@ class Fleet:
         _wait_all(live, KILL_GRACE_S)
 
 
-def _wait_all(procs: list[subprocess.Popen], timeout_s: float) -> None:
+def _wait_all(procs: list[Child], timeout_s: float) -> None:
     """Wait for all of ``procs`` to exit, up to ``timeout_s`` in total (not per process)."""
     deadline = time.monotonic() + timeout_s
     for p in procs:

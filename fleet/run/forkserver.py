@@ -1,0 +1,86 @@
+"""Agent processes forked from one pre-imported parent, so that a fleet starts as fast as it forks.
+
+An agent process spends most of its start-up importing (NumPy, CasADi, Zenoh, the CLI: about 0.7 s
+of CPU each, so 45 s for 64 agents on 2 cores). ``fleet run`` instead starts one fork server
+(:mod:`multiprocessing`'s, started on first use) that imports all of that once; every agent is then
+a fork of it that runs ``fleet agent …`` exactly as the command line would. Each is still its own
+process with its own Zenoh session: nothing Zenoh or CasADi opens exists before the fork.
+
+The children keep the lifecycle of every child of a fleet (docs/design.md, "Lifecycle"): each asks
+for SIGTERM when its parent, the fork server, dies, and the fork server exits when the launcher
+does; :class:`AgentProcess` offers the part of ``subprocess.Popen`` the launcher uses. Each
+child's process title is its command line (``fleet agent SCENARIO VESSEL --run …``), for ``ps``.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import subprocess
+import sys
+
+# What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again).
+PRELOAD = ["fleet.cli", "vessel_agent.process", "vessel_agent.core", "setproctitle"]
+
+_context: multiprocessing.context.BaseContext | None = None
+
+
+def _fork_server() -> multiprocessing.context.BaseContext:
+    global _context
+    if _context is None:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)
+        _context = ctx
+    return _context
+
+
+def _child(argv: list[str]) -> None:
+    """In the forked child: die with the fork server, take the command's title, run the command."""
+    from setproctitle import setproctitle
+
+    from fleet.cli import main
+    from fleet.net.shell import die_with_parent
+
+    die_with_parent()
+    setproctitle(" ".join(["fleet", *argv]))
+    sys.argv = ["fleet", *argv]
+    main()  # exits with the command's status, which becomes the process's exit code
+
+
+class AgentProcess:
+    """``fleet <argv>`` in a fork of the fork server, seen through Popen's ``pid``, ``poll``,
+    ``wait``, ``returncode``, ``send_signal``, ``terminate`` and ``kill``."""
+
+    def __init__(self, argv: list[str]) -> None:
+        self.args = ["fleet", *argv]
+        self._process = _fork_server().Process(target=_child, args=(list(argv),), daemon=True)
+        self._process.start()
+        self.pid = self._process.pid
+
+    @property
+    def returncode(self) -> int | None:
+        """The exit status, or −N when signal N ended it; None while it runs."""
+        return self._process.exitcode
+
+    def poll(self) -> int | None:
+        return self._process.exitcode
+
+    def wait(self, timeout: float | None = None) -> int:
+        self._process.join(timeout)
+        if self._process.exitcode is None:
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return self._process.exitcode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            try:
+                os.kill(self.pid, sig)
+            except ProcessLookupError:  # it has just exited
+                pass
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
