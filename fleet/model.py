@@ -33,6 +33,10 @@ class VesselParams:
         return replace(self, **changes)
 
 
+# The fields of VesselParams the dynamics read (thrust_max only bounds the controller's inputs).
+MODEL_FIELDS = ("a", "b", "m11", "m22", "m33", "Xu", "Yv", "Nr")
+
+
 def body_force(F: Sequence[Any], p: VesselParams) -> list[Any]:
     """τ = B F (eq. 7–8): thrusts in N → [X, Y, N] in the body frame."""
     f1, f2, f3, f4 = F[0], F[1], F[2], F[3]

@@ -15,7 +15,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from fleet.model import VesselParams, rk4_step
+from fleet.model import MODEL_FIELDS, VesselParams, rk4_step
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,6 @@ class Solution:
 
 NX, NU = 6, 4  # state X = [x, y, ψ, u, v, r], input F = [f1, f2, f3, f4]
 NY = 3  # output y = [x, y, ψ]
-MODEL_FIELDS = ("a", "b", "m11", "m22", "m33", "Xu", "Yv", "Nr")  # NLP parameters, so one library serves all
 FAR_AWAY_M = 1e3  # m: where the unused obstacle slots are put (beyond any separation)
 SOLVER_OPTIONS: dict[str, dict] = {  # the sqp entry's max_iter is the problem's sqp_iterations
     "ipopt": {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
@@ -73,7 +72,7 @@ class Layout:
     y_ref: slice  # Np × NY
     e_ilc: slice  # Np × NY
     obstacles: slice  # n_obs × 2
-    model: slice  # MODEL_FIELDS
+    model: slice  # MODEL_FIELDS: NLP parameters, so one library serves every vessel
     offset: slice  # output offset, NY
     separation: slice  # the squared separation distance (when there are obstacles)
     n_gap: int  # equality constraints: the shooting gaps

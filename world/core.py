@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
-from fleet.model import rk4_step, wrap_angle
+from fleet.model import wrap_angle
 from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
 from world import disturbances as dist
-from world.physics import Member, heading_error, integrate_unit, member_state, speed_W
+from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
 
 CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
 THRUST_TOLERANCE = 1e-6  # relative: a command this far beyond the bound is saturated, not rejected
@@ -260,18 +260,15 @@ class World:
         return out
 
     def _integrate(self) -> None:
-        """Integrate [nT, (n+1)T]: lone vessels all at once (numpy), latched units one by one."""
+        """Integrate [nT, (n+1)T]: lone vessels all at once (one call), latched units one by one."""
         sub = self.sc.sim.substeps
         hosts = {vt.latched_to for vt in self.v.values()}
         lone = [i for i, vt in self.v.items() if vt.latched_to is None and i not in hosts]
         if lone:
-            X = list(np.array([self.v[i].state for i in lone]).T)  # six (n,) arrays: the model is elementwise
-            F = list(np.array([self.v[i].thrust for i in lone]).T)
-            tau = list(np.array([self.v[i].tau_d for i in lone]).T)
-            for _ in range(sub):
-                X = rk4_step(X, F, tau, self.p, self.dt / sub, np.cos, np.sin)
-            for k, i in enumerate(lone):
-                self.v[i].state = [float(c[k]) for c in X]
+            X = integrate(self.p, np.array([self.v[i].state for i in lone]), np.array([self.v[i].thrust for i in lone]),
+                          np.array([self.v[i].tau_d for i in lone]), self.dt, sub)
+            for i, x in zip(lone, X.tolist()):
+                self.v[i].state = x
         thrusts = {i: vt.thrust for i, vt in self.v.items()}
         taus = {i: vt.tau_d for i, vt in self.v.items()}
         for i in hosts - {None, FIXED_DOCK}:

@@ -295,6 +295,7 @@ class WorldNode:
             self._publish(k.clock, w.clock(), tick)
             for v, payload in w.observation_payloads().items():
                 self._put(k.obs(v), payload, tick)
+            self._drain()  # the log of the last tick is written while the agents compute this one
             if realtime:
                 self._sleep(max(0.0, t_wall0 + (tick + 1) * period - self._clock()))
                 cmds = self._realtime_cmds(tick)
@@ -305,7 +306,6 @@ class WorldNode:
                 self._publish(k.truth(v), tr, tick)
             for ev in result.events:
                 self.publish(ev)
-            self._drain()
             if progress is not None:
                 progress(w.t, sc.sim.t_max)
             done, mission_ok = w.finished()

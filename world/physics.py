@@ -10,11 +10,15 @@ neglected: the model is meant for the slow manoeuvres of a docked line, not for 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
+import casadi as ca
+import numpy as np
+
 from fleet.geometry import Pose, compose
-from fleet.model import VesselParams, body_force, body_to_world, rk4_step, world_to_body
+from fleet.model import MODEL_FIELDS, VesselParams, body_force, body_to_world, rk4_step, world_to_body
 
 
 @dataclass(frozen=True)
@@ -46,6 +50,35 @@ def member_wrench_R(p: VesselParams, m: Member, thrust: list[float], tau_d_B: li
     return [Xr, Yr, N + m.offset_R.x * Yr - m.offset_R.y * Xr]
 
 
+@functools.lru_cache(maxsize=None)
+def _period(dt: float, substeps: int) -> ca.Function:
+    """(X, F, τ_d, model) → X after dt (s) of ``substeps`` RK4 steps of fleet/model.py with F and
+    τ_d held, as a CasADi function: built from :func:`fleet.model.rk4_step` on symbols, it performs
+    the same floating-point operations in the same order as the Python on floats (so the same
+    numbers, bit for bit), in one call instead of hundreds of interpreted ones."""
+    x, f, tau, q = ca.SX.sym("x", 6), ca.SX.sym("f", 4), ca.SX.sym("tau", 3), ca.SX.sym("p", len(MODEL_FIELDS))
+    p = VesselParams(**dict(zip(MODEL_FIELDS, ca.vertsplit(q))))
+    state = ca.vertsplit(x)
+    for _ in range(substeps):
+        state = rk4_step(state, ca.vertsplit(f), ca.vertsplit(tau), p, dt / substeps, ca.cos, ca.sin)
+    return ca.Function("period", [x, f, tau, q], [ca.vertcat(*state)])
+
+
+@functools.lru_cache(maxsize=None)
+def _period_of(dt: float, substeps: int, n: int) -> ca.Function:
+    return _period(dt, substeps).map(n)
+
+
+def integrate(p: VesselParams, states: np.ndarray, thrusts: np.ndarray, tau_d: np.ndarray, dt: float,
+              substeps: int) -> np.ndarray:
+    """The states (n, 6) of n vessels of parameters ``p`` after dt (s) of ``substeps`` RK4 steps,
+    from states (n, 6) under thrusts (n, 4) and disturbances (n, 3) held over dt."""
+    n = len(states)
+    model = np.array([getattr(p, k) for k in MODEL_FIELDS])
+    out = _period_of(dt, substeps, n)(states.T, thrusts.T, tau_d.T, model)
+    return np.asarray(out).T.reshape(n, 6)
+
+
 def integrate_unit(
     p: VesselParams,
     root_state: list[float],
@@ -58,18 +91,17 @@ def integrate_unit(
     """Root state after dt (s) of RK4 sub-steps; a lone vessel is a unit of one member."""
     if len(members) == 1:
         v = members[0].vessel
-        state = root_state
-        for _ in range(substeps):
-            state = rk4_step(state, thrusts[v], tau_d[v], p, dt / substeps)
-        return state
+        return _one(p, root_state, thrusts[v], tau_d[v], dt, substeps)
     pu = unit_params(p, members)
     wrench = [0.0, 0.0, 0.0]
     for m in members:
         wrench = [a + b for a, b in zip(wrench, member_wrench_R(p, m, thrusts[m.vessel], tau_d[m.vessel]))]
-    state = root_state
-    for _ in range(substeps):
-        state = rk4_step(state, [0.0, 0.0, 0.0, 0.0], wrench, pu, dt / substeps)
-    return state
+    return _one(pu, root_state, [0.0, 0.0, 0.0, 0.0], wrench, dt, substeps)
+
+
+def _one(p: VesselParams, state: list[float], thrust: list[float], tau_d: list[float], dt: float,
+         substeps: int) -> list[float]:
+    return integrate(p, np.array([state]), np.array([thrust]), np.array([tau_d]), dt, substeps)[0].tolist()
 
 
 def member_state(root_state: list[float], m: Member) -> list[float]:
