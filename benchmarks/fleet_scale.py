@@ -30,6 +30,7 @@ from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, ope
 from fleet.protocol import Clock, Status, decode
 from fleet.run.inprocess import run_inprocess
 from fleet.run.studies import line_text
+from fleet.scenario import builtin_text, load_scenario, parse_scenario
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
@@ -74,9 +75,12 @@ def _pss_kb(pid: int) -> int:
         return 0
 
 
-def measure(n: int, t_max: float, workdir: Path) -> dict:
-    scenario = workdir / f"line-{n}.toml"
-    scenario.write_text(line_text(n, t_max))
+def measure(n: int, t_max: float, workdir: Path, text: str | None = None) -> dict:
+    """One `fleet run` of a formation line of n vessels, or of the scenario ``text`` (of n vessels)."""
+    scenario = workdir / f"run-{n}.toml"
+    scenario.write_text(text if text is not None else line_text(n, t_max))
+    if text is not None:
+        t_max = parse_scenario(text).sim.t_max
     port = free_port()
     run = f"scale-{n}-{time.monotonic_ns()}"
     t_launch = time.monotonic()
@@ -99,7 +103,7 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
     sub = session.declare_subscriber(f"fleet/{run}/clock", on_clock)
     first.wait(600)
     t_first = time.monotonic()
-    total_ticks = round(t_max / 0.2)
+    total_ticks = round(t_max / 0.2)  # a mission may end sooner: the per-tick figures count the ticks seen
     rss_kb, pss_kb, cpu, cpu_at_start = 0, 0, {}, {}
     while proc.poll() is None:
         kids = _descendants(proc.pid)
@@ -129,21 +133,20 @@ def measure(n: int, t_max: float, workdir: Path) -> dict:
         "fleet_rss_mb": rss_kb / 1024,
         "rss_per_vessel_mb": rss_kb / 1024 / (n + 1),
         "pss_per_vessel_mb": pss_kb / 1024 / (n + 1),
-        "world_cpu_ms_per_tick": 1e3 * world_cpu / total_ticks,
-        "agent_cpu_ms_per_tick": 1e3 * statistics.median(agent_cpu) / total_ticks if agent_cpu else float("nan"),
+        "world_cpu_ms_per_tick": 1e3 * world_cpu / ticks[-1][1],
+        "agent_cpu_ms_per_tick": 1e3 * statistics.median(agent_cpu) / ticks[-1][1] if agent_cpu else float("nan"),
         "solve_ms_median": float(np.median(solve)),
         "solve_ms_p99": float(np.percentile(solve, 99)),
         "ok": json.loads(out)["ok"] if out.strip() else False,
     }
 
 
-def inprocess_speed(n: int, t_max: float) -> float:
-    from fleet.scenario import parse_scenario
-
-    sc = parse_scenario(line_text(n, t_max), f"line-{n}")
+def inprocess_speed(n: int, t_max: float, text: str | None = None) -> float:
+    """Simulated / wall time of the same run on the in-process runner."""
+    sc = parse_scenario(text if text is not None else line_text(n, t_max), f"run-{n}")
     t0 = time.perf_counter()
-    run_inprocess(sc)
-    return t_max / (time.perf_counter() - t0)
+    result = run_inprocess(sc)
+    return result.t / (time.perf_counter() - t0)
 
 
 def main() -> None:
@@ -154,25 +157,32 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write the figures here")
     ap.add_argument("--plot", type=Path, help="draw the scaling plot here (PNG)")
     ap.add_argument("--no-inprocess", action="store_true", help="skip the in-process runner's figures")
+    ap.add_argument("--scenario", action="append", default=[], metavar="NAME",
+                    help="also measure this built-in scenario, to its own t_max (repeatable), e.g. paper-mission")
     args = ap.parse_args()
-    rows: dict[int, list[dict]] = {n: [] for n in args.sizes}
+    cases = {f"line-{n}": (n, None) for n in args.sizes}
+    for name in args.scenario:
+        sc = load_scenario(name)
+        cases[name] = (len(sc.ids), builtin_text(name))
+    rows: dict[str, list[dict]] = {label: [] for label in cases}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
-            for n in args.sizes:
-                rows[n].append(measure(n, args.t_max, Path(tmp)))
-                print(f"  N={n}: {rows[n][-1]}", file=sys.stderr, flush=True)
+            for label, (n, text) in cases.items():
+                rows[label].append({"run": label, **measure(n, args.t_max, Path(tmp), text)})
+                print(f"  {label}: {rows[label][-1]}", file=sys.stderr, flush=True)
     table = []
-    for n in args.sizes:
-        row = {k: statistics.median(r[k] for r in rows[n]) if k != "ok" else all(r[k] for r in rows[n])
-               for k in rows[n][0]}
+    for label, (n, text) in cases.items():
+        row = {k: statistics.median(r[k] for r in rows[label]) if k not in ("ok", "run") else rows[label][0][k]
+               for k in rows[label][0]}
+        row["ok"] = all(r["ok"] for r in rows[label])
         if not args.no_inprocess:
-            row["inprocess_speed_x"] = inprocess_speed(n, args.t_max)
+            row["inprocess_speed_x"] = inprocess_speed(n, args.t_max, text)
         table.append(row)
-    cols = [("vessels", "N", "d"), ("launch_to_first_tick_s", "start s", ".1f"), ("speed_x", "speed ×", ".1f"),
+    cols = [("run", "run", "s"), ("launch_to_first_tick_s", "start s", ".1f"), ("speed_x", "speed ×", ".1f"),
             ("inprocess_speed_x", "in-proc ×", ".1f"), ("fleet_rss_mb", "fleet MB", ".0f"),
-            ("rss_per_vessel_mb", "MB/proc", ".0f"), ("pss_per_vessel_mb", "PSS MB/proc", ".0f"), ("world_cpu_ms_per_tick", "world ms/tick", ".2f"),
-            ("agent_cpu_ms_per_tick", "agent ms/tick", ".2f"), ("solve_ms_median", "solve ms", ".3f"),
-            ("solve_ms_p99", "p99 ms", ".3f")]
+            ("rss_per_vessel_mb", "MB/proc", ".0f"), ("pss_per_vessel_mb", "PSS MB/proc", ".0f"),
+            ("world_cpu_ms_per_tick", "world ms/tick", ".2f"), ("agent_cpu_ms_per_tick", "agent ms/tick", ".2f"),
+            ("solve_ms_median", "solve ms", ".3f"), ("solve_ms_p99", "p99 ms", ".3f")]
     cols = [c for c in cols if c[0] in table[0]]
     print("  ".join(f"{h:>13}" for _, h, _ in cols))
     for row in table:
@@ -181,7 +191,7 @@ def main() -> None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"t_max_s": args.t_max, "repeat": args.repeat, "rows": table}, indent=2))
     if args.plot:
-        plot(table, args.plot)
+        plot([r for r in table if r["run"].startswith("line-")], args.plot)
         print(args.plot)
 
 

@@ -64,19 +64,35 @@ def _period(dt: float, substeps: int) -> ca.Function:
     return ca.Function("period", [x, f, tau, q], [ca.vertcat(*state)])
 
 
+class _Period:
+    """:func:`_period` for n vessels at once, evaluated in place on arrays (CasADi's function
+    buffer: no conversion of the arrays at each call)."""
+
+    def __init__(self, dt: float, substeps: int, n: int) -> None:
+        fn = _period(dt, substeps).map("period_n", "serial", n, [3], [])  # the model is not repeated
+        # A 6 × n CasADi matrix is stored column by column: the rows of an (n, 6) array in order.
+        self.states, self.thrusts, self.tau_d = np.zeros((n, 6)), np.zeros((n, 4)), np.zeros((n, 3))
+        self.model, self.out = np.zeros(len(MODEL_FIELDS)), np.zeros((n, 6))
+        self._buffer, self.evaluate = fn.buffer()
+        for i, a in enumerate((self.states, self.thrusts, self.tau_d, self.model)):
+            self._buffer.set_arg(i, memoryview(a))
+        self._buffer.set_res(0, memoryview(self.out))
+
+
 @functools.lru_cache(maxsize=None)
-def _period_of(dt: float, substeps: int, n: int) -> ca.Function:
-    return _period(dt, substeps).map(n)
+def _period_of(dt: float, substeps: int, n: int) -> _Period:
+    return _Period(dt, substeps, n)
 
 
 def integrate(p: VesselParams, states: np.ndarray, thrusts: np.ndarray, tau_d: np.ndarray, dt: float,
               substeps: int) -> np.ndarray:
     """The states (n, 6) of n vessels of parameters ``p`` after dt (s) of ``substeps`` RK4 steps,
     from states (n, 6) under thrusts (n, 4) and disturbances (n, 3) held over dt."""
-    n = len(states)
-    model = np.array([getattr(p, k) for k in MODEL_FIELDS])
-    out = _period_of(dt, substeps, n)(states.T, thrusts.T, tau_d.T, model)
-    return np.asarray(out).T.reshape(n, 6)
+    f = _period_of(dt, substeps, len(states))
+    f.states[:], f.thrusts[:], f.tau_d[:] = states, thrusts, tau_d
+    f.model[:] = [getattr(p, k) for k in MODEL_FIELDS]
+    f.evaluate()
+    return f.out.copy()
 
 
 def integrate_unit(
