@@ -11,6 +11,8 @@ import sys
 
 import pytest
 
+from fleet.run.forkserver import PRELOAD
+
 pytestmark = pytest.mark.slow  # each check starts a fresh interpreter
 
 CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.bus"]
@@ -36,6 +38,8 @@ def test_the_contract_scenarios_load_without_the_rest():
 @pytest.mark.parametrize("process", [
     # what `fleet agent` imports on its way to running one vessel
     ["fleet.cli", "vessel_agent.process"],
+    # what the fork server of `fleet run` imports before it forks the agents
+    PRELOAD,
     # what `fleet world` imports
     ["fleet.cli", "world.process"],
 ])
