@@ -4,6 +4,7 @@ latching, contacts and determinism, on small scenarios written inline."""
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -14,7 +15,7 @@ from fleet.protocol import Cmd, Event, Obs, Truth
 from fleet.scenario import parse_scenario
 from fleet.protocol import FIXED_DOCK
 from world.core import World
-from world.physics import Member, integrate_unit, member_state, member_wrench_R, unit_params
+from world.physics import Member, integrate, integrate_unit, member_state, member_wrench_R, unit_params
 
 P = VesselParams()
 
@@ -448,3 +449,38 @@ def test_commands_beyond_the_thrust_bound_are_rejected_and_the_last_one_held():
     assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]
     _, truth, _ = step(w, {"A": None})  # None holds the last command
     assert truth["A"].thrust == [6.0, -6.0, 3.0, 0.0]
+
+
+def test_the_compiled_period_is_the_python_rk4_bit_for_bit():
+    from fleet.model import rk4_step
+
+    rng = np.random.default_rng(3)
+    states = rng.normal(size=(50, 6)) * [10, 10, 3, 1, 0.5, 0.5]
+    thrusts, tau = rng.uniform(-6, 6, size=(50, 4)), rng.normal(size=(50, 3))
+    p = VesselParams(m11=14.0, Nr=0.9)
+    out = integrate(p, states, thrusts, tau, 0.2, 10)
+    for k in range(50):
+        x = list(states[k])
+        for _ in range(10):
+            x = rk4_step(x, list(thrusts[k]), list(tau[k]), p, 0.2 / 10)
+        assert out[k].tolist() == x
+
+
+def test_worlds_in_several_threads_integrate_as_one_alone():
+    """A study may run worlds in threads of one process: each thread evaluates on arrays of its own."""
+    rng = np.random.default_rng(1)
+    cases = [(rng.random((4, 6)), rng.random((4, 4)), rng.random((4, 3))) for _ in range(4)]
+    alone = [integrate(VesselParams(), *c, 0.2, 10) for c in cases]
+    differ: list[int] = []
+
+    def work(k: int) -> None:
+        for _ in range(200):
+            if not np.array_equal(integrate(VesselParams(), *cases[k], 0.2, 10), alone[k]):
+                differ.append(k)
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert differ == []

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import casadi as ca
@@ -79,9 +80,18 @@ class _Period:
         self._buffer.set_res(0, memoryview(self.out))
 
 
-@functools.lru_cache(maxsize=None)
+_building = threading.Lock()
+_per_thread = threading.local()  # a study may run worlds in several threads of one process
+
+
 def _period_of(dt: float, substeps: int, n: int) -> _Period:
-    return _Period(dt, substeps, n)
+    """This thread's evaluator for n vessels (its arrays are its own)."""
+    periods = _per_thread.__dict__.setdefault("periods", {})
+    f = periods.get((dt, substeps, n))
+    if f is None:
+        with _building:
+            f = periods[dt, substeps, n] = _Period(dt, substeps, n)
+    return f
 
 
 def integrate(p: VesselParams, states: np.ndarray, thrusts: np.ndarray, tau_d: np.ndarray, dt: float,

@@ -98,7 +98,7 @@ def run(
               f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
     try:
         outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
-    except RuntimeError as exc:  # the live view did not start: nothing was left running
+    except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
     if not path.exists():
         fail(f"{outcome.ended_by} and wrote no log", FAILED)

@@ -70,9 +70,7 @@ class ZenohBus:
             callback(str(sample.key_expr), sample.payload.to_bytes())
 
         origin = zenoh.Locality.REMOTE if remote else zenoh.Locality.ANY
-        import os
-        handler = zenoh.handlers.Callback(on_sample, indirect=os.environ.get("X_INDIRECT", "1") == "1")
-        self._subs.append(self.session.declare_subscriber(key_expr, handler, allowed_origin=origin))
+        self._subs.append(self.session.declare_subscriber(key_expr, on_sample, allowed_origin=origin))
 
     def serve(self, key: str, answer: Answer) -> None:
         """Answer every query that matches ``key``, whatever its parameters or payload (ignored),

@@ -38,7 +38,7 @@ STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a 
 KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
 WATCH_CONNECT_S = 30.0  # s for the launcher to reach the world's router
 POLL_S = 0.1  # s between looks at the children (and progress refreshes)
-MEMORY_PER_VESSEL_MB = 150  # resident memory of one agent process, measured with some margin
+MEMORY_PER_VESSEL_MB = 60  # a forked agent's share of memory (PSS 17–35 MB measured), with margin
 RESPAWN_INTERVAL_S = 1.0  # s: a crashing agent is started again at most this often
 VIEW_READY_S = 30.0  # s for the live view to reach the router, subscribe and serve
 
@@ -104,7 +104,13 @@ class Fleet:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
         self._agent_args = {v: ["agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet"]
                             for v in launch.scenario.ids}
-        self.agents = {v: AgentProcess(args) for v, args in self._agent_args.items()}
+        self.agents: dict[str, AgentProcess] = {}
+        try:
+            for v, args in self._agent_args.items():
+                self.agents[v] = AgentProcess(args)
+        except (OSError, EOFError) as exc:  # the fork server could not start, or fork failed
+            self.stop()
+            raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         self.started = {v: time.monotonic() for v in self.agents}
 
     def _start_view(self, host: str, port: int) -> None:
