@@ -34,19 +34,8 @@ def _pids_of(run: str) -> list[int]:
 
 def _family(pid: int) -> list[int]:
     """Every process below ``pid`` now: the world, the fork server and the agents it forked."""
-    parent = {}
-    for p in os.listdir("/proc"):
-        if p.isdigit():
-            try:
-                with open(f"/proc/{p}/stat") as f:
-                    parent[int(p)] = int(f.read().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-    out, frontier = [], {pid}
-    while frontier:
-        frontier = {k for k, pp in parent.items() if pp in frontier}
-        out += sorted(frontier)
-    return out
+    children = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [p for child in map(int, children) for p in (child, *_family(child))]
 
 
 def _running(pid: int) -> bool:
