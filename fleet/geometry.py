@@ -6,6 +6,7 @@ A pose is (x, y, ψ): position in m and heading in rad of a frame, expressed in 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import NamedTuple
 
 from fleet.model import body_to_world, wrap_angle
@@ -27,8 +28,14 @@ class Pose(NamedTuple):
 
 def compose(a_W: Pose, b_A: Pose) -> Pose:
     """Pose of frame B in W, from frame A in W and frame B in A."""
-    dx, dy = body_to_world(b_A.x, b_A.y, a_W.psi)
-    return Pose(a_W.x + dx, a_W.y + dy, wrap_angle(a_W.psi + b_A.psi))
+    return compose_all(a_W, (b_A,))[0]
+
+
+def compose_all(a_W: Pose, bs_A: Iterable[tuple[float, float, float]]) -> list[Pose]:
+    """:func:`compose` of A with each pose (x, y, ψ) in A: A's rotation is computed once."""
+    c, s = math.cos(a_W.psi), math.sin(a_W.psi)  # body_to_world's, for every pose
+    return [Pose(a_W.x + (c * x - s * y), a_W.y + (s * x + c * y), wrap_angle(a_W.psi + psi))
+            for x, y, psi in bs_A]
 
 
 def relative(a_W: Pose, b_W: Pose) -> Pose:

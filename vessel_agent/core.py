@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fleet.geometry import DockingGeometry, Pose, compose, docking_geometry
+from fleet.geometry import DockingGeometry, Pose, compose_all, docking_geometry
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import Cmd, Event, InboxEntry, Obs, Status
 from fleet.scenario import Scenario
@@ -154,7 +154,8 @@ class Agent:
     def _perceive(self, obs: Obs) -> Perception:
         nav = np.asarray(obs.nav)
         me = Pose(obs.nav[0], obs.nav[1], obs.nav[2])
-        others = {n.id: compose(me, Pose(n.dx, n.dy, n.dpsi)) for n in obs.neighbours}
+        others = dict(zip((n.id for n in obs.neighbours),
+                          compose_all(me, ((n.dx, n.dy, n.dpsi) for n in obs.neighbours))))
         return Perception(obs.tick, obs.t, nav, others, {e.id: e for e in obs.inbox}, obs.latched_to,
                           self._geometry(others))
 
@@ -175,7 +176,7 @@ class Agent:
             return Guidance(np.zeros(2), 0.0)
         sc, ids, i, me = self.sc, self.sc.ids, self.index, seen.me_W
         slot = np.array(sc.slot(self.id))
-        rel_others = [np.array([p.x, p.y]) - me for p in seen.others_W.values()]
+        rel_others = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - me
         if self.role == "leader":
             err = slot - me
             v = guidance.formation_velocity(self.law, role="leader", rel_others_W=rel_others, slot_error_W=err)

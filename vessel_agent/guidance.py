@@ -122,10 +122,12 @@ def repulsion(law: FormationLaw, rel_others_W: Sequence[ArrayLike]) -> np.ndarra
     D = 0 gives no direction and is left out.
     """
     F_W = np.zeros(2)
-    for rel in rel_others_W:
-        rel_W = _vec(rel)
-        if abs(rel_W[0]) >= law.Q_star or abs(rel_W[1]) >= law.Q_star:
-            continue  # D ≥ Q*: no push (a cheap test first; most sensed vessels are that far)
+    rel = np.asarray(rel_others_W, dtype=float)
+    if rel.size == 0:
+        return F_W
+    if rel.ndim != 2 or rel.shape[1] != 2:
+        raise ValueError(f"expected 2-vectors [x, y], got shape {rel.shape}")
+    for rel_W in rel[np.all(np.abs(rel) < law.Q_star, axis=1)]:  # the others are at D ≥ Q*: no push
         D = float(np.hypot(*rel_W))
         if 0.0 < D < law.Q_star:  # zero at and beyond Q* (eq. 19–21)
             grad_D_W = -rel_W / D  # ∇D_m: unit vector from m to i
