@@ -172,9 +172,9 @@ def main() -> None:
                 print(f"  {label}: {rows[label][-1]}", file=sys.stderr, flush=True)
     table = []
     for label, (n, text) in cases.items():
-        row = {k: statistics.median(r[k] for r in rows[label]) if k not in ("ok", "run") else rows[label][0][k]
-               for k in rows[label][0]}
-        row["ok"] = all(r["ok"] for r in rows[label])
+        row = {"run": label, **{k: statistics.median(r[k] for r in rows[label])
+                                for k in rows[label][0] if k not in ("run", "ok")},
+               "ok": all(r["ok"] for r in rows[label])}
         if not args.no_inprocess:
             row["inprocess_speed_x"] = inprocess_speed(n, args.t_max, text)
         table.append(row)

@@ -86,7 +86,9 @@ _per_thread = threading.local()  # a study may run worlds in several threads of 
 
 def _period_of(dt: float, substeps: int, n: int) -> _Period:
     """This thread's evaluator for n vessels (its arrays are its own)."""
-    periods = _per_thread.__dict__.setdefault("periods", {})
+    periods = getattr(_per_thread, "periods", None)
+    if periods is None:
+        periods = _per_thread.periods = {}
     f = periods.get((dt, substeps, n))
     if f is None:
         with _building:

@@ -21,7 +21,7 @@ import subprocess
 import sys
 
 # What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again).
-PRELOAD = ["fleet.cli", "vessel_agent.process", "vessel_agent.core", "setproctitle"]
+PRELOAD = ["fleet.cli", "vessel_agent.process", "setproctitle"]  # the process imports the agent's core
 
 _context: multiprocessing.context.BaseContext | None = None
 
