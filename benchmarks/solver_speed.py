@@ -17,7 +17,9 @@ import time
 import numpy as np
 
 from fleet.model import VesselParams, rk4_step
+from fleet.scenario import builtin_text, parse_scenario
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, TrackingProblem
+from vessel_agent.paper import tracking_problem
 
 TRUE = VesselParams()
 DT, STEPS = 0.2, 225
@@ -34,11 +36,16 @@ SOLVERS = {"ipopt": ("ipopt", False, 50), "ipopt compiled": ("ipopt", True, 50),
            "sqp compiled": ("sqp", True, 50), "sqp compiled 1 it": ("sqp", True, 1)}
 
 
+def problem(iterations: int) -> TrackingProblem:
+    """Vessel A's problem in paper-docking-mismatch (Xu = 0.1, a 4 cm output offset), as its scenario
+    builds it, with ``iterations`` SQP iterations per step."""
+    text = builtin_text("paper-docking-mismatch") + f"\n[controller]\nsqp_iterations = {iterations}\n"
+    return tracking_problem(parse_scenario(text), "A")
+
+
 def closed_loop(name: str) -> tuple[list[float], np.ndarray]:
     solver, compiled, iterations = SOLVERS[name]
-    problem = TrackingProblem(params=TRUE.with_overrides(Xu=0.1), output_offset=(0.0, 0.04, 0.0),
-                              sqp_iterations=iterations)
-    mpc = Ilmpc(problem, solver, compiled=compiled)
+    mpc = Ilmpc(problem(iterations), solver, compiled=compiled)
     memory = IlcMemory(STEPS)
     times, states = [], []
     for k in range(2):
@@ -59,7 +66,7 @@ def closed_loop(name: str) -> tuple[list[float], np.ndarray]:
 def main(repeat: int) -> None:
     for name, (solver, compiled, _) in SOLVERS.items():
         if compiled:
-            Ilmpc(TrackingProblem(params=TRUE), solver, compiled=True)  # build (or load) it before timing
+            Ilmpc(problem(1), solver, compiled=True)  # build (or load) it before timing
     times: dict[str, list[float]] = {name: [] for name in SOLVERS}
     states = {}
     for _ in range(repeat):

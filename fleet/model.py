@@ -43,6 +43,25 @@ def body_force(F: Sequence[Any], p: VesselParams) -> list[Any]:
     return [f1 + f2, f3 + f4, p.a / 2 * (f1 - f2) + p.b / 2 * (f3 - f4)]
 
 
+def allocate(tau_B: Sequence[float], p: VesselParams) -> tuple[list[float], bool]:
+    """The thrusts that give the body wrench τ = [X, Y, N] (N, N, N·m) by eq. 7–8, saturated.
+
+    The inverse of :func:`body_force`: f1 + f2 = X, f3 + f4 = Y, and N split between the two pairs
+    by the least-squares (minimum-norm) solution of a/2 (f1 − f2) + b/2 (f3 − f4) = N. When a
+    thrust would exceed ±thrust_max, all four are scaled down together, so the wrench keeps its
+    direction. Returns ([f1, f2, f3, f4] in N, whether it was saturated).
+    """
+    X, Y, N = float(tau_B[0]), float(tau_B[1]), float(tau_B[2])
+    ha, hb = p.a / 2, p.b / 2
+    d = N / (ha * ha + hb * hb)  # f1 − f2 = ha·d, f3 − f4 = hb·d
+    F = [(X + ha * d) / 2, (X - ha * d) / 2, (Y + hb * d) / 2, (Y - hb * d) / 2]
+    peak = max(abs(f) for f in F)
+    if peak <= p.thrust_max:
+        return F, False
+    scale = p.thrust_max / peak
+    return [f * scale for f in F], True
+
+
 def vessel_derivative(
     X: Sequence[Any],
     F: Sequence[Any],

@@ -31,7 +31,9 @@ SCENARIO_METADATA = "scenario"  # {run, name, toml}
 # How the world recorded: {compression: one of COMPRESSIONS, exclude: a JSON list of the patterns
 # whose channels it did not record (fleet.bus.topic_matcher)}.
 RECORDING_METADATA = "recording"
-COMPRESSIONS = ("zstd", "lz4", "none")  # chunk compression of a log; "none": uncompressed chunks
+COMPRESSIONS = ("zstd", "lz4", "none")
+# Each vessel's brain: {<vessel id>: JSON {name, source, package, version, params}} (fleet.brains).
+BRAINS_METADATA = "brains"  # chunk compression of a log; "none": uncompressed chunks
 
 Phase = Literal[
     "forming",  # PDE + APF guidance towards the line
@@ -58,12 +60,14 @@ EventKind = Literal[
     "disturbance",
     "mission_complete",
     "run_finished",
+    "brain_error",
 ]
 
 # Who may report what: an agent speaks only of its own docking and of what it received; every
 # other kind is decided by the world. See :func:`trusted_event`.
-AGENT_EVENTS = frozenset({"attempt_started", "attempt_failed", "docking_abandoned", "bad_message"})
-WORLD_EVENTS = frozenset(EventKind.__args__) - {"attempt_started", "attempt_failed", "docking_abandoned"}
+AGENT_EVENTS = frozenset({"attempt_started", "attempt_failed", "docking_abandoned", "bad_message", "brain_error"})
+WORLD_EVENTS = frozenset(EventKind.__args__) - {"attempt_started", "attempt_failed", "docking_abandoned",
+                                                "brain_error"}
 
 Tick = Annotated[int, Field(ge=0)]
 Time = Annotated[float, Field(ge=0.0)]
@@ -155,6 +159,7 @@ class Status(Message):
     # m, distance to its slot relative to its neighbours; 0 when not forming, None when a neighbour
     # it needs is out of sensing range
     formation_error: Annotated[float, Field(ge=0.0)] | None
+    saturated: Annotated[int, Field(ge=0, le=4)] = 0  # thrusts the brain asked beyond ±thrust_max, clipped
 
 
 class Truth(Message):
@@ -215,11 +220,12 @@ class ProcessInfo(Message):
     attempt: Annotated[int, Field(ge=0)] | None
     solve_ms: Annotated[float, Field(ge=0.0)] | None  # its last solve
     solver_ok: bool | None
+    brain: Annotated[str, Field(max_length=200)] | None = None  # the brain deciding for the vessel
 
     @model_validator(mode="after")
     def _fields_of_its_kind(self) -> "ProcessInfo":
         world = ("scenario", "mode", "t_max", "vessels", "alive", "lost", "waiting_for", "late_cmds")
-        agent = ("phase", "attempt", "solve_ms", "solver_ok")
+        agent = ("phase", "attempt", "solve_ms", "solver_ok", "brain")
         required, absent = (world, agent) if self.process == "world" else ((), world + ("log",))
         missing = [f for f in required if getattr(self, f) is None]
         extra = [f for f in absent if getattr(self, f) is not None]

@@ -11,7 +11,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -32,6 +32,14 @@ RK4_STABLE = 2.5  # λ·h below RK4's real-axis stability limit (≈ 2.785), wit
 NonNeg = Annotated[float, Field(ge=0.0)]
 Vec2 = Annotated[tuple[float, float], Field()]
 Vec3 = Annotated[tuple[float, float, float], Field()]
+
+
+Solver = Literal["sqp", "ipopt"]
+SOLVERS: tuple[str, ...] = get_args(Solver)  # the controller's solvers, the default first
+# A brain: a registered name (``paper``) or ``module:Class`` (docs/design.md, "Brains").
+BrainName = Annotated[str, Field(min_length=1, max_length=200,
+                                 pattern=r"^[A-Za-z_][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$")]
+DEFAULT_BRAIN = "paper"
 
 
 class ScenarioError(ValueError):
@@ -96,7 +104,7 @@ class ControllerConfig(_Table):
     Nc: Annotated[int, Field(ge=1, le=100)] = 9  # control horizon; inputs after Nc are held
     Q: tuple[NonNeg, NonNeg, NonNeg] = (50.0, 50.0, 10.0)  # weights on [x, y, ψ] error
     R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
-    solver: Literal["ipopt", "sqp"] = "sqp"
+    solver: Solver = "sqp"
     # sqp: SQP iterations per control step; 1 is a real-time iteration (one warm-started QP),
     # which stays within 0.2 mm of the converged closed loop on the paper's docking cases
     sqp_iterations: Annotated[int, Field(ge=1, le=50)] = 1
@@ -186,6 +194,8 @@ class VesselConfig(_Table):
     id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
     pose: tuple[Coordinate, Coordinate, Coordinate] | None = None  # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
     prediction_model: PredictionModel = PredictionModel()
+    brain: BrainName | None = None  # None: the fleet's (the top-level ``brain``)
+    brain_params: dict[str, Any] | None = None  # merged over the fleet's when the brain is the fleet's
 
     @model_validator(mode="after")
     def _not_reserved(self) -> "VesselConfig":
@@ -264,6 +274,8 @@ class Scenario(_Table):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-.]+$")]
     description: str = ""
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 1
+    brain: BrainName = DEFAULT_BRAIN  # every vessel's, unless its [[vessel]] names its own
+    brain_params: dict[str, Any] = Field(default_factory=dict)  # the fleet brain's parameters
     sim: SimConfig = SimConfig()
     model: ModelConfig = ModelConfig()
     controller: ControllerConfig = ControllerConfig()
@@ -329,6 +341,15 @@ class Scenario(_Table):
 
     def vessel_config(self, vessel: str) -> VesselConfig:
         return next(v for v in self.vessel if v.id == vessel)
+
+    def brain_of(self, vessel: str) -> tuple[str, dict[str, Any]]:
+        """(brain name, its parameters as written) of a vessel: its own ``brain`` or the fleet's;
+        the fleet's ``[brain_params]`` apply to the vessels of the fleet's brain, each vessel's
+        ``[vessel.brain_params]`` over them (key by key)."""
+        v = self.vessel_config(vessel)
+        name = v.brain or self.brain
+        base = dict(self.brain_params) if name == self.brain else {}
+        return name, {**base, **(v.brain_params or {})}
 
     def host_of(self, vessel: str) -> str | None:
         """The vessel that ``vessel`` docks onto in a mission (None if it does not dock).

@@ -1,4 +1,4 @@
-"""The vessel agent's pipeline (vessel_agent.core.Agent) fed hand-made observations: no bus, no world."""
+"""The paper's brain (vessel_agent.paper.PaperBrain) fed hand-made observations: no bus, no world."""
 
 from __future__ import annotations
 
@@ -9,12 +9,17 @@ import pytest
 
 from fleet.protocol import Obs
 from fleet.scenario import parse_scenario
-from vessel_agent.core import Agent
+from fleet.brain import BrainContext, BrainParams
+from vessel_agent.paper import PaperBrain
+
+
+def Agent(sc, vessel: str) -> PaperBrain:
+    return PaperBrain(BrainContext(sc, vessel, BrainParams()))
 
 PORT_PSI = math.pi / 2  # the dock faces north: the port frame P is W turned by 90°
 
 
-def dock_agent() -> Agent:
+def dock_agent() -> PaperBrain:
     sc = parse_scenario(f"""
 name = "north-dock"
 [docking]
@@ -49,7 +54,7 @@ def test_an_attempt_that_ends_adds_its_errors_and_the_next_attempt_reads_them_ba
     ilc.record(5, np.array([0.0, -0.03, 0.001]))
     ilc.finish_attempt()
     window_P = ilc.window(5, 2)
-    from vessel_agent.core import _rotate
+    from vessel_agent.paper import _rotate
 
     back_W = _rotate(window_P[0], PORT_PSI)
     np.testing.assert_allclose(back_W, [0.03, 0.0, 0.001], atol=1e-12)
@@ -72,7 +77,7 @@ id = "C"
 pose = [10.0, 2.0, 0.0]
 """)
     out = Agent(sc, "B").step(obs(0, 5.0, 2.0, 0.0))
-    assert out.status.formation_error is None and out.status.phase == "forming"
+    assert out.formation_error is None and out.phase == "forming"
 
 
 @pytest.mark.parametrize("vessel, docks", [("A", True), ("B", True), ("C", True), ("D", False)])

@@ -165,16 +165,22 @@ def test_bad_recording_options_are_one_line_exit_2_and_launch_nothing(_fleet, tm
     assert not (tmp_path / "runs").exists()
 
 
-def test_the_launcher_passes_the_recording_options_to_the_world(monkeypatch, tmp_path):
+def test_the_launcher_passes_the_recording_options_and_overrides_to_the_world_and_the_scenario_to_the_agents(
+        monkeypatch, tmp_path):
     from fleet.run import launch
-    from fleet.scenario import load_scenario
+    from fleet.run.loading import load
 
     spawned: list[list[str]] = []
+    forked: list = []
     monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(args)))
-    sc = load_scenario("paper-docking-mismatch")
-    launch.Fleet(launch.Launch("paper-docking-mismatch", sc, "r", tmp_path / "r.mcap", "tcp/127.0.0.1:7447",
+    monkeypatch.setattr(launch, "AgentProcess", lambda spec: forked.append(spec))
+    loaded = load("paper-formation", sets=("sim.t_max=1.0",), external=frozenset({"B"}))
+    launch.Fleet(launch.Launch("paper-formation", loaded, "r", tmp_path / "r.mcap", "tcp/127.0.0.1:7447",
                                exclude=("/viz/**", "-odd/**"), compression="lz4"))
-    world, *agents = spawned
+    [world] = spawned
     assert world[world.index("--compression") + 1] == "lz4"
     assert [a for a in world if a.startswith("--exclude")] == ["--exclude=/viz/**", "--exclude=-odd/**"]
-    assert not any(a.startswith(("--exclude", "--compression")) for args in agents for a in args)
+    assert [a for a in world if a.startswith(("--set", "--external"))] == ["--set=sim.t_max=1.0", "--external=B"]
+    assert [s.vessel for s in forked] == ["A", "C", "D"]  # B is the user's
+    assert all(s.scenario_text == loaded.text and "t_max = 1.0" in s.scenario_text and s.run == "r"
+               and s.settings.connect == ("tcp/127.0.0.1:7447",) for s in forked)

@@ -6,10 +6,28 @@ import numpy as np
 import pytest
 
 from fleet.model import VesselParams, rk4_step
+from fleet.scenario import parse_scenario
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, TrackingProblem
+from vessel_agent.paper import tracking_problem
 
 TRUE = VesselParams()
 DT, STEPS = 0.2, 225  # 40 s of line + 5 s held at the port
+
+
+def problem(vessel: str = "", iterations: int = 50) -> TrackingProblem:
+    """The controller's problem of vessel A of the paper's fixed-dock case, as its scenario builds it
+    (``vessel``: more keys of its [[vessel]] table), with the SQP run to convergence by default."""
+    return tracking_problem(parse_scenario(f"""
+name = "dock"
+[controller]
+sqp_iterations = {iterations}
+[docking]
+port = [2.0, 0.0, 0.0]
+[[vessel]]
+id = "A"
+pose = [0.0, 1.0, 0.0]
+{vessel}
+"""), "A")
 
 
 def _line(t: float) -> np.ndarray:
@@ -20,7 +38,7 @@ def _line(t: float) -> np.ndarray:
 
 def closed_loop(problem: TrackingProblem, solver: str, attempts: int, tau_d=(0.0, 0.0, 0.0), ilc=True):
     """Errors (attempts, STEPS, 3) and states of repeated attempts from the line's origin."""
-    mpc = Ilmpc(problem, solver)
+    mpc = Ilmpc(problem, solver, compiled=False)
     memory = IlcMemory(STEPS)
     errors, states = [], []
     for k in range(attempts):
@@ -47,17 +65,18 @@ def _steady(errors: np.ndarray) -> np.ndarray:
     return np.abs(errors[:, 25:190]).max(axis=1)
 
 
-MISMATCH = TrackingProblem(params=TRUE.with_overrides(Xu=0.1), output_offset=(0.0, 0.04, 0.0))
+MISMATCH = problem("prediction_model = { Xu = 0.1, output_offset = [0.0, 0.04, 0.0] }")
+EXACT = problem()
 
 
 def test_plain_mpc_with_an_exact_model_tracks_the_line():
-    errors, _ = closed_loop(TrackingProblem(params=TRUE), "sqp", 1)
+    errors, _ = closed_loop(EXACT, "sqp", 1)
     assert _steady(errors)[0, :2].max() < 1e-3
 
 
 @pytest.mark.parametrize("problem, tau_d, axis", [
     (MISMATCH, (0.0, 0.0, 0.0), 1),
-    (TrackingProblem(params=TRUE), (0.0, -4.1, -0.0375), 1),
+    (EXACT, (0.0, -4.1, -0.0375), 1),
 ])
 def test_ilc_removes_the_repeatable_error_across_attempts(problem, tau_d, axis):
     errors, _ = closed_loop(problem, "sqp", 3, tau_d)
@@ -81,7 +100,7 @@ def test_ipopt_and_sqp_give_the_same_closed_loop_within_1_mm():
 
 @pytest.mark.slow  # runs longer than 2 s
 def test_thrust_stays_within_bounds_far_from_the_reference():
-    mpc = Ilmpc(TrackingProblem(params=TRUE), "sqp")
+    mpc = Ilmpc(EXACT, "sqp", compiled=False)
     y_ref = np.tile([50.0, -30.0, 1.0], (10, 1))
     sol = mpc.solve(np.zeros(6), y_ref)
     assert np.all(np.abs(sol.thrust) <= TRUE.thrust_max + 1e-9)
@@ -101,4 +120,4 @@ def test_ilc_memory_sums_attempts_and_holds_the_last_step():
 
 def test_unknown_solver_is_rejected():
     with pytest.raises(ValueError, match="unknown solver"):
-        Ilmpc(TrackingProblem(params=TRUE), "simplex")
+        Ilmpc(EXACT, "simplex", compiled=False)

@@ -389,7 +389,7 @@ def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_log(tiny_disk):
     bus = MemoryBus()
     with Recorder(path, "full", builtin_text("paper-docking-mismatch"), sc.sim.dt_control) as rec:
         world = WorldNode(bus.session(), sc, "full", AllPresent({"A"}), rec)
-        AgentNode(bus.session(), sc, "full", "A", synchronous=True)
+        AgentNode.of(bus.session(), sc, "full", "A", synchronous=True)
         with pytest.raises(RecorderError) as failure:
             world.run()
     message = str(failure.value)

@@ -61,7 +61,7 @@ def dock_run(t_max: float = 6.0):
     bus, sink = MemoryBus(), MemorySink()
     world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink,
                       scenario_text=builtin_text("paper-docking-mismatch"))
-    agent = AgentNode(bus.session(), sc, RUN, "A", synchronous=True)
+    agent = AgentNode.of(bus.session(), sc, RUN, "A", synchronous=True)
     return sc, bus, sink, world, agent
 
 
@@ -160,7 +160,7 @@ def test_an_out_of_range_thrust_that_arrives_first_does_not_drop_the_valid_comma
     bus, sink = MemoryBus(), MemorySink()
     world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink)
     Intruder(bus, 3, [(K.cmd("A"), cmd(3, thrust=(60.0, 0.0, 0.0, 0.0)))])  # before the agent hears the obs
-    AgentNode(bus.session(), sc, RUN, "A", synchronous=True)
+    AgentNode.of(bus.session(), sc, RUN, "A", synchronous=True)
     result = world.run()
     bad = [e for e in events(sink) if e.kind == "bad_message"]
     assert result.bad_messages == 1 and "cmd.thrust beyond" in bad[0].detail["reason"]
@@ -248,7 +248,7 @@ def test_the_world_answers_who_it_is_and_whom_it_waits_for_before_the_run():
         "uptime_s": 2.5, "tick": 0, "t": 0.0, "bad_messages": 0, "scenario": "paper-formation",
         "mode": "lockstep", "t_max": 1.0, "vessels": 4, "alive": 2, "lost": [], "waiting_for": ["B", "D"],
         "late_cmds": 0, "log": "runs/node.mcap", "phase": None, "attempt": None, "solve_ms": None,
-        "solver_ok": None}
+        "solver_ok": None, "brain": None}
     assert got[K.scenario] == ScenarioInfo(run=RUN, name="paper-formation", toml=text)
 
 
@@ -286,10 +286,10 @@ def test_the_agent_answers_its_phase_attempt_and_last_solve():
     after = answers(bus, K.ps_usv("A"))[K.ps_usv("A")]
     last = [decode(p, Status) for k, p, _ in sink.messages if k == K.status("A")][-1]
     assert after.model_dump(include={"process", "run", "pid", "zid", "state", "tick", "phase", "attempt",
-                                     "solve_ms", "solver_ok", "bad_messages", "log", "scenario"}) == {
+                                     "solve_ms", "solver_ok", "bad_messages", "log", "scenario", "brain"}) == {
         "process": "usv/A", "run": RUN, "pid": os.getpid(), "zid": agent.bus.zid, "state": "finished",
         "tick": last.tick, "phase": last.phase, "attempt": last.attempt, "solve_ms": last.solve_ms,
-        "solver_ok": last.solver_ok, "bad_messages": 0, "log": None, "scenario": None}
+        "solver_ok": last.solver_ok, "bad_messages": 0, "log": None, "scenario": None, "brain": "paper"}
     assert after.zid != world.bus.zid  # each shell answers with its own session's id
 
 

@@ -176,14 +176,21 @@ def formation_velocity(
     else:
         raise ValueError(f"role must be 'leader' or 'follower', got {role!r}")
     # The formation term is bounded first, so that avoidance keeps its authority near others.
-    v_W = _bounded(v_W, law.max_speed)
+    return with_avoidance(law, bounded(v_W, law.max_speed), rel_others_W)
+
+
+def with_avoidance(law: FormationLaw, formation_W: ArrayLike, rel_others_W: Sequence[ArrayLike]) -> np.ndarray:
+    """A formation velocity (m/s in W, already bounded to max_speed) with the avoidance field of
+    eq. 23 added when ``law.apf`` — β F_i + γ F_di from the other sensed vessels — and the sum
+    bounded to vessel_speed (docs/design.md, "Guidance → reference"). Any formation law can use it."""
+    v_W = np.asarray(formation_W, dtype=float)
     if law.apf:
         F_W = repulsion(law, rel_others_W)
         v_W = v_W + law.beta * F_W + law.gamma * rotating_field(law, F_W)  # eq. 23
-    return _bounded(v_W, law.vessel_speed)  # what the vessel can do (docs/design.md, "Guidance → reference")
+    return bounded(v_W, law.vessel_speed)  # what the vessel can do
 
 
-def _bounded(v_W: np.ndarray, limit: float) -> np.ndarray:
+def bounded(v_W: np.ndarray, limit: float) -> np.ndarray:
     """v scaled down to norm ``limit`` if faster, direction kept."""
     speed = float(np.hypot(*v_W))
     return v_W * (limit / speed) if speed > limit else v_W

@@ -20,20 +20,24 @@ from fleet.model import MODEL_FIELDS, VesselParams, rk4_step
 
 @dataclass(frozen=True)
 class TrackingProblem:
-    """eq. 27/29: min Σ_{i=1}^{Np} ‖ŷ(n+i) − y_ref(n+i) + e(n+i)‖²_Q + Σ_{i=0}^{Nc−1} ‖u(n+i)‖²_R."""
+    """eq. 27/29: min Σ_{i=1}^{Np} ‖ŷ(n+i) − y_ref(n+i) + e(n+i)‖²_Q + Σ_{i=0}^{Nc−1} ‖u(n+i)‖²_R.
+
+    Every value comes from the scenario (``vessel_agent.paper.tracking_problem``): ``[controller]``,
+    the vessel's ``prediction_model`` and ``sim.dt_control``; none has a default of its own here.
+    """
 
     params: VesselParams  # the agent's prediction model (possibly mismatched)
-    dt: float = 0.2  # s, sampling time T
-    Np: int = 10  # prediction horizon
-    Nc: int = 9  # control horizon: u(n+i) = u(n+Nc−1) for i ≥ Nc
-    Q: tuple[float, float, float] = (50.0, 50.0, 10.0)
-    R: tuple[float, float, float, float] = (0.01, 0.01, 0.01, 0.01)
-    output_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # prediction-model output error
-    predict_substeps: int = 1
-    sqp_iterations: int = 50  # sqp: iterations per step (1: a real-time iteration)
+    dt: float  # s, sampling time T
+    Np: int  # prediction horizon
+    Nc: int  # control horizon: u(n+i) = u(n+Nc−1) for i ≥ Nc
+    Q: tuple[float, float, float]
+    R: tuple[float, float, float, float]
+    output_offset: tuple[float, float, float]  # prediction-model output error
+    predict_substeps: int
+    sqp_iterations: int  # sqp: iterations per step (1: a real-time iteration)
     # Beyond the paper: keep predicted positions at least `separation` m from up to `max_obstacles`
     # other vessels (soft constraint, slack weighted by `separation_weight`); 0 disables it.
-    separation: float = 0.0
+    separation: float
     max_obstacles: int = 3
     separation_weight: float = 1e4
 
@@ -44,7 +48,7 @@ class Solution:
     pred: np.ndarray  # (Np + 1, 6) predicted states
     cost: float
     ok: bool
-    solve_ms: float
+    solve_ms: float | None  # None: not measured by the tracker (the shell measures the brain's step)
 
 
 NX, NU = 6, 4  # state X = [x, y, ψ, u, v, r], input F = [f1, f2, f3, f4]
@@ -58,7 +62,7 @@ SOLVER_OPTIONS: dict[str, dict] = {  # the sqp entry's max_iter is the problem's
             "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                               "error_on_fail": False}},
 }
-PLUGIN = {"ipopt": "ipopt", "sqp": "sqpmethod"}
+PLUGIN = {"ipopt": "ipopt", "sqp": "sqpmethod"}  # CasADi's plugin of each of fleet.scenario.SOLVERS
 
 
 @dataclass(frozen=True)
@@ -161,11 +165,12 @@ class Ilmpc:
     CasADi's virtual machine; the same problem either way.
     """
 
-    def __init__(self, problem: TrackingProblem, solver: str = "sqp", compiled: bool = False) -> None:
+    def __init__(self, problem: TrackingProblem, solver: str, compiled: bool) -> None:
         if solver not in PLUGIN:
-            raise ValueError(f"unknown solver {solver!r}: expected 'ipopt' or 'sqp'")
+            raise ValueError(f"unknown solver {solver!r}: expected one of {', '.join(PLUGIN)}")
         self.problem = pb = problem
         self.layout = L = Layout.of(pb)
+        self.horizon, self.obstacle_slots = pb.Np, obstacle_slots(pb)  # as a tracker (vessel_agent.paper)
         opts = SOLVER_OPTIONS[solver] if solver == "ipopt" else {**SOLVER_OPTIONS[solver], "max_iter": pb.sqp_iterations}
         self._iteration_budget = pb.sqp_iterations if solver == "sqp" else None
         if compiled:

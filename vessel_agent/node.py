@@ -1,9 +1,13 @@
-"""The vessel agent's shell: observations in, commands, status and events out.
+"""The vessel agent's shell: observations in, the brain's decisions out as commands, status, events.
 
 Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
-wires it to Zenoh. A malformed observation is counted, reported as a ``bad_message`` event on the
-vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises. It
-answers ``fleet ps`` on ``fleet/<run>/ps/usv/<id>`` from its last observation and status.
+wires it to Zenoh. The shell is the same for every brain (:mod:`fleet.brain`): it steps the brain
+once per observation and checks its decision (:func:`fleet.brain.messages`). A malformed observation
+is counted, reported as a ``bad_message`` event on the vessel's own events key (stamped with the last
+tick it knew) and dropped; no callback raises. A brain that raises, or decides what cannot be sent,
+sends nothing: the shell reports a ``brain_error`` event (the traceback on stderr) and stops
+(:attr:`AgentNode.failure`), so the world sees the vessel lost. It answers ``fleet ps`` on
+``fleet/<run>/ps/usv/<id>`` from its last observation and status.
 """
 
 from __future__ import annotations
@@ -11,26 +15,38 @@ from __future__ import annotations
 import os
 import queue
 import socket
+import sys
 import threading
 import time
+import traceback
+from pathlib import Path
 from typing import Callable
 
+from fleet.brain import Brain, messages
+from fleet.brains import fleet_brains
 from fleet.bus import Bus
 from fleet.protocol import Event, Keys, Obs, ProcessInfo, ProtocolError, Status, decode, encode
 from fleet.scenario import Scenario
-from vessel_agent.core import Agent
 
 STOP = object()
 POLL_S = 0.2  # s of wall time between checks of the stop request while no observation comes
 
 
 class AgentNode:
-    """``clock`` (wall time, s) only measures the uptime that ``fleet ps`` shows."""
+    """Steps ``brain`` (named ``brain_name`` in ``fleet ps``) for vessel ``vessel`` of run ``run``.
 
-    def __init__(self, bus: Bus, scenario: Scenario, run: str, vessel: str, synchronous: bool = False,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    ``clock`` (wall time, s) only measures the uptime that ``fleet ps`` shows; ``timer`` (s) the
+    brain's compute time when it does not report its own.
+    """
+
+    def __init__(self, bus: Bus, run: str, vessel: str, brain: Brain, brain_name: str,
+                 synchronous: bool = False, clock: Callable[[], float] = time.monotonic,
+                 timer: Callable[[], float] = time.perf_counter) -> None:
         self.bus, self.keys, self.vessel = bus, Keys(run), vessel
-        self.agent = Agent(scenario, vessel)
+        self.brain, self.brain_name = brain, brain_name
+        self._thrust_max = brain.ctx.model.thrust_max
+        self._timer = timer
+        self.failure: str | None = None  # the brain's error, once it failed (it is then stopped)
         self.bad_messages = 0
         self.finished = threading.Event()
         self.synchronous = synchronous  # in-process: compute inside the bus callback
@@ -42,6 +58,14 @@ class AgentNode:
         bus.subscribe(self.keys.obs(vessel), self._on_obs)
         bus.subscribe(self.keys.events, self._on_world_event)
         bus.serve(self.keys.ps_usv(vessel), lambda: encode(self.process_info()))
+
+    @classmethod
+    def of(cls, bus: Bus, scenario: Scenario, run: str, vessel: str, synchronous: bool = False,
+           beside: Path | None = None) -> "AgentNode":
+        """The node of ``vessel`` with the brain its scenario names (``beside``: the scenario file's
+        folder, for a brain named module:Class); BrainError if it cannot be found."""
+        chosen = fleet_brains(scenario, beside)[vessel]
+        return cls(bus, run, vessel, chosen.build(scenario, vessel), chosen.name, synchronous)
 
     def process_info(self) -> ProcessInfo:
         """This process for ``fleet ps``, from what it last observed and published (it never waits
@@ -55,9 +79,12 @@ class AgentNode:
             scenario=None, mode=None, t_max=None, vessels=None, alive=None, lost=None, waiting_for=None,
             late_cmds=None, log=None,
             phase=status.phase if status else None, attempt=status.attempt if status else None,
-            solve_ms=status.solve_ms if status else None, solver_ok=status.solver_ok if status else None)
+            solve_ms=status.solve_ms if status else None, solver_ok=status.solver_ok if status else None,
+            brain=self.brain_name[:200])
 
     def _on_obs(self, key: str, payload: bytes) -> None:
+        if self.failure is not None:
+            return
         try:
             obs = decode(payload, Obs)
         except ProtocolError as exc:
@@ -89,20 +116,41 @@ class AgentNode:
         self.bus.put(self.keys.vessel_events(self.vessel), encode(ev))
 
     def handle(self, obs: Obs) -> None:
-        out = self.agent.step(obs)
+        """Step the brain on one observation and send its decision: status, events, command."""
+        if self.failure is not None:
+            return
+        t0 = self._timer()
+        try:
+            decision = self.brain.step(obs)
+            cmd, status, events = messages(decision, obs, self.vessel, self._thrust_max,
+                                           (self._timer() - t0) * 1e3)
+        except Exception as exc:  # whatever the brain does wrong stops this agent, nothing else
+            self._brain_failed(obs, exc)
+            return
         k = self.keys
-        self._status = out.status
-        self.bus.put(k.status(self.vessel), encode(out.status))
-        for ev in out.events:
+        self._status = status
+        self.bus.put(k.status(self.vessel), encode(status))
+        for ev in events:
             self._put_event(ev)
-        self.bus.put(k.cmd(self.vessel), encode(out.cmd))
+        self.bus.put(k.cmd(self.vessel), encode(cmd))
+
+    def _brain_failed(self, obs: Obs, exc: Exception) -> None:
+        """Report the brain's error (``brain_error``), its traceback on stderr, and stop."""
+        message = " ".join(str(exc).split()) or type(exc).__name__
+        self.failure = f"brain {self.brain_name} of vessel {self.vessel} failed at tick {obs.tick}: " \
+                       f"{type(exc).__name__}: {message}"
+        traceback.print_exception(exc, file=sys.stderr)
+        self._put_event(Event(tick=obs.tick, t=obs.t, kind="brain_error", vessel=self.vessel,
+                              detail={"brain": self.brain_name[:200], "error": type(exc).__name__,
+                                      "message": message[:500]}))
+        self.wake()
 
     def spin(self, stop: threading.Event) -> None:
         """Process observations until ``stop`` is set (and :meth:`wake` called); always the newest one.
 
         A ``run_finished`` event does not end the loop: anyone could put one; the world's
         liveliness cannot be forged that way."""
-        while not stop.is_set():
+        while not stop.is_set() and self.failure is None:
             try:
                 item = self._obs.get(timeout=POLL_S)
             except queue.Empty:

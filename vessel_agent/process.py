@@ -1,22 +1,29 @@
 """The vessel agent process: Zenoh session, liveliness and signals around :class:`AgentNode`.
 
-The agent lives as long as its world: it connects (retrying while the world's router starts), waits
-for the world's liveliness token, runs, and exits when the world announces the end of the run or
-when the world's token disappears (the world died: within about a second, when the router's link
-drops). SIGINT, SIGTERM and SIGHUP stop it at every stage.
+An agent is started from an :class:`AgentSpec` (plain data: the scenario as run, the run, the
+vessel, how to reach the world), by ``fleet agent`` or forked by ``fleet run``
+(:mod:`fleet.run.forkserver`). It finds and builds its vessel's brain (:mod:`fleet.brains`),
+connects (retrying while the world's router starts), waits for the world's liveliness token, and
+runs until the world's token disappears: at the end of the run, or within about a second when the
+world dies (the router's link drops). A ``run_finished`` event does not end it. It exits early,
+with status 1, when its brain fails. SIGINT, SIGTERM and SIGHUP stop it at every stage.
 """
 
 from __future__ import annotations
 
 import sys
 import threading
+from dataclasses import dataclass
+from pathlib import Path
 
+from fleet.brain import BrainError
+from fleet.brains import fleet_brains
 from fleet.net.presence import WORLD, ZenohPresence
 from fleet.net.shell import stop_on_signals
 from fleet.net.transport import ZenohSettings, connect_retrying, open_session
 from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import Keys
-from fleet.scenario import Scenario
+from fleet.scenario import ScenarioError, parse_scenario
 from vessel_agent.node import AgentNode
 
 # After the world's token goes, its run_finished may still be on its way (a token is a control
@@ -28,6 +35,33 @@ class AgentError(RuntimeError):
     """The agent could not run to the end of the run; the message is one line."""
 
 
+@dataclass(frozen=True)
+class AgentSpec:
+    """What an agent process runs: plain data, handed to a fork as it is (nothing re-read from disk)."""
+
+    scenario_text: str  # the scenario's TOML as run (overrides applied)
+    source: str  # where it came from (a built-in name or a path), for messages and the process title
+    beside: str | None  # the scenario file's folder: a brain named module:Class may sit there
+    run: str
+    vessel: str
+    settings: ZenohSettings
+    quiet: bool = False
+
+    @property
+    def title(self) -> str:
+        """The process's title, as the command line that runs it (``ps``, ``pgrep -f``)."""
+        return f"fleet agent {self.source} {self.vessel} --run {self.run}"
+
+
+def run(spec: AgentSpec) -> int:
+    """Run an agent; its exit status (failures are one line on stderr, status 1)."""
+    try:
+        return main(spec)
+    except AgentError as exc:
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        return 1
+
+
 def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
     """A session to the world's router, retried until ``timeout_s`` (None if stopped first)."""
     try:
@@ -36,8 +70,18 @@ def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
         raise AgentError(str(exc)) from None
 
 
-def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings, quiet: bool = False) -> int:
+def main(spec: AgentSpec) -> int:
     """Run one agent over Zenoh until the run ends; 0 when it ended normally or was stopped."""
+    run, vessel, settings, quiet = spec.run, spec.vessel, spec.settings, spec.quiet
+    try:
+        scenario = parse_scenario(spec.scenario_text, spec.source)
+        chosen = fleet_brains(scenario, Path(spec.beside) if spec.beside else None)[vessel]
+        brain = chosen.build(scenario, vessel)
+    except (ScenarioError, BrainError) as exc:
+        raise AgentError(str(exc)) from None
+    except Exception as exc:  # the brain's constructor is user code
+        raise AgentError(f"brain {scenario.brain_of(vessel)[0]} of vessel {vessel}: cannot be built: "
+                         f"{type(exc).__name__}: {exc}") from None
     keys = Keys(run)
     stop = threading.Event()
     stop_on_signals(stop)
@@ -52,7 +96,7 @@ def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings, qui
     with session, ZenohPresence(session, keys, watch=WORLD) as presence, ZenohBus(session) as bus:
         # Lockstep: answer inside the sample's callback (no hand-off to another thread); realtime:
         # queue them and always compute on the newest.
-        node = AgentNode(bus, scenario, run, vessel, synchronous=scenario.sim.mode == "lockstep")
+        node = AgentNode(bus, run, vessel, brain, chosen.name, synchronous=scenario.sim.mode == "lockstep")
         token = session.liveliness().declare_token(keys.alive_usv(vessel))
         try:
             if not presence.wait_for({WORLD}, timeout, stop):
@@ -71,6 +115,8 @@ def main(scenario: Scenario, run: str, vessel: str, settings: ZenohSettings, qui
             finished = node.finished.wait(FINISH_GRACE_S) if world_lost.is_set() else True
         finally:
             token.undeclare()
+    if node.failure is not None:
+        raise AgentError(node.failure)
     if not finished:
         raise AgentError(f"the world of run {run!r} is gone (its liveliness token vanished)")
     return 0

@@ -11,7 +11,7 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
@@ -30,14 +30,16 @@ class WorldError(RuntimeError):
 
 def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: ZenohSettings,
          progress: Callable[[float, float], None] | None = None, stop: threading.Event | None = None,
-         exclude: Sequence[str] = (), compression: str = "zstd") -> RunResult:
+         exclude: Sequence[str] = (), compression: str = "zstd", brains: Mapping[str, dict] | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
-    (with the recorder's ``exclude`` patterns and chunk ``compression``)."""
+    (with the recorder's ``exclude`` patterns and chunk ``compression``; ``brains``: what the log
+    records of each vessel's brain)."""
     keys = Keys(run)
     stop = stop or threading.Event()
     stop_on_signals(stop)
     try:
-        rec = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude, compression=compression)
+        rec = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude, compression=compression,
+                       brains=brains)
     except (OSError, RecorderError) as exc:
         raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
     with rec:

@@ -31,14 +31,14 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import orjson
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from fleet.bus import topic_matcher
-from fleet.protocol import (COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError, decode,
+from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError, decode,
                             json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
@@ -81,12 +81,15 @@ class Recorder:
         the first that is not a key expression.
     compression
         Chunk compression, one of :data:`fleet.protocol.COMPRESSIONS`.
+    brains
+        What to record of each vessel's brain (:data:`fleet.protocol.BRAINS_METADATA`), if known.
 
     Thread-safe: calls from several threads (e.g. Zenoh callbacks) are serialised by a lock.
     """
 
     def __init__(self, path: Path, run: str, scenario_toml: str, dt_control: float,
-                 flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd") -> None:
+                 flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd",
+                 brains: Mapping[str, dict] | None = None) -> None:
         if not hasattr(Writer, "flush"):
             raise RuntimeError("the recorder needs mcap >= 1.5 (Writer.flush)")
         if not flush_every_s > 0:
@@ -116,6 +119,8 @@ class Recorder:
             self._writer.start(profile="", library=LIBRARY)
             self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
             self._writer.add_metadata(RECORDING_METADATA, {"compression": compression, "exclude": json.dumps(exclude)})
+            if brains is not None:
+                self._writer.add_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
             if self._scene.dock is not None:
                 self._write_viz(self._scene.dock, 0)
             self._writer.flush()  # header, metadata and dock are on disk from the start

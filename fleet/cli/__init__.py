@@ -10,8 +10,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SolverOpt,
-                              ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
+from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SetOpt,
+                              SolverOpt, ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
@@ -51,6 +51,8 @@ def run(
     runs_dir: Annotated[Path, typer.Option("--runs", help="Folder for the MCAP log.")] = Path("runs"),
     port: Annotated[Optional[int], typer.Option(help=f"Loopback TCP port of the world's Zenoh router (default {DEFAULT_ENDPOINT.rsplit(':', 1)[1]}, or a free one if it is taken).")] = None,
     solver: SolverOpt = None,
+    sets: SetOpt = None,
+    external: Annotated[Optional[list[str]], typer.Option("--external", metavar="ID", help="Leave vessel ID to a process you start yourself, in any language (repeatable): the command prints what it needs and waits for its liveliness token up to sim.startup_timeout.")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
     run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
     max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
@@ -74,7 +76,8 @@ def run(
     from fleet.run import launch
     from rich.markup import escape
 
-    sc, _ = load(scenario, solver)
+    loaded = load(scenario, solver, sets, frozenset(external or ()))
+    sc = loaded.scenario
     if port is not None and not 0 < port < 65536:
         fail(f"--port {port}: not a TCP port")
     if port is not None and not port_is_free(port):
@@ -89,13 +92,15 @@ def run(
     endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
     if view and view_port and not port_is_free(view_port, view_host):
         fail(f"--view-port {view_port}: another process is listening on {view_host}:{view_port}")
-    spec = launch.Launch(scenario, sc, rid, path, endpoint, solver, respawn,
-                         tuple(exclude or ()), compression, (view_host, view_port) if view else None)
+    spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
+                         (view_host, view_port) if view else None)
     err = _console(stderr=True)
-    _build_controllers(sc, err)
+    _prepare_brains(loaded, err)
     not_recorded = f" (not recording {escape(', '.join(exclude))})" if exclude else ""
-    err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; "
+    err.print(f"run [bold]{rid}[/bold]: {len(loaded.brains)} vessel process(es) + world on {spec.endpoint}; "
               f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
+    for v in spec.external:
+        err.print(launch.external_help(spec, v), highlight=False, soft_wrap=True)
     try:
         outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
@@ -106,7 +111,7 @@ def run(
     if not any(m.message_encoding == "msgpack" for m in contents.messages):  # the world records from tick 0 on
         when = "before the run started" + (", or every key was excluded" if exclude else "")
         fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
-    summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid)
+    summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid, external=spec.external)
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
         print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),
@@ -123,17 +128,23 @@ def run(
     raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)
 
 
-def _build_controllers(sc, err) -> None:
-    """Compile the controller before the agents start (once: it is cached on disk), with a status line."""
+def _prepare_brains(loaded, err) -> None:
+    """What each brain needs built before the agents start (the paper's compiles its controller, once:
+    it is cached on disk), then each vessel's brain built once, so that a brain that cannot be built
+    is one line before anything starts."""
     from vessel_agent import codegen
-    from vessel_agent.core import build_controllers
 
-    with err.status("compiling the controller (once; cached in "
-                    f"{codegen.cache_dir()}) …", spinner="dots"):
-        try:
-            build_controllers(sc)
-        except codegen.CompileError as exc:
-            fail(str(exc), FAILED)
+    sc = loaded.scenario
+    with err.status(f"preparing the brains (a controller is compiled once, cached in {codegen.cache_dir()}) …",
+                    spinner="dots"):
+        for v, brain in loaded.brains.items():
+            try:
+                brain.found.cls.prepare(brain.context(sc, v))
+                brain.build(sc, v)
+            except codegen.CompileError as exc:
+                fail(str(exc), FAILED)
+            except Exception as exc:  # a brain is user code: whatever it raises is one line
+                fail(f"brain {brain.name} of vessel {v} cannot be built: {type(exc).__name__}: {exc}")
 
 
 def _check_log_folder(runs_dir: Path, path: Path) -> None:
@@ -173,6 +184,8 @@ def world_cmd(
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: router, peer or client.")] = "router",
     zenoh_config: ZenohConfigOpt = None,
     solver: SolverOpt = None,
+    sets: SetOpt = None,
+    external: Annotated[Optional[list[str]], typer.Option("--external", metavar="ID", help="Vessel ID runs an agent of another kind than its scenario's brain (the log records its brain as external; repeatable).")] = None,
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
@@ -184,7 +197,9 @@ def world_cmd(
     from world.process import WorldError, main as world_main
 
     run_id(run_name)
-    sc, text = load(scenario, solver)
+    loaded = load(scenario, solver, sets, frozenset(external or ()))
+    sc = loaded.scenario
+    brain_records = loaded.brain_records()
     default_listen = [DEFAULT_ENDPOINT] if not connect and zenoh_config is None else None
     settings = _settings(connect, listen or default_listen, mode, zenoh_config)
     path = out_path or Path("runs") / f"{run_name}.mcap"
@@ -193,15 +208,16 @@ def world_cmd(
     err = _console(stderr=True)
     try:
         if quiet:
-            result = world_main(sc, text, run_name, path, settings, exclude=exclude or (), compression=compression)
+            result = world_main(sc, loaded.text, run_name, path, settings, exclude=exclude or (),
+                                compression=compression, brains=brain_records)
         else:
             from rich.progress import Progress
 
             with Progress(console=err, transient=True) as bar:
                 task = bar.add_task(f"world {run_name}", total=sc.sim.t_max)
-                result = world_main(sc, text, run_name, path, settings,
+                result = world_main(sc, loaded.text, run_name, path, settings,
                                     progress=lambda t, t_max: bar.update(task, completed=t),
-                                    exclude=exclude or (), compression=compression)
+                                    exclude=exclude or (), compression=compression, brains=brain_records)
     except WorldError as exc:
         fail(str(exc), FAILED)
     if not quiet:
@@ -219,22 +235,27 @@ def agent_cmd(
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",
     zenoh_config: ZenohConfigOpt = None,
     solver: SolverOpt = None,
+    sets: SetOpt = None,
     quiet: Annotated[bool, typer.Option(help="No status line (errors are still printed).")] = False,
 ) -> None:
     """Run one vessel agent alone (for several hosts), until the world ends the run or is gone.
 
-    It keeps trying to reach the world for sim.startup_timeout; Ctrl-C stops it at any stage.
+    Its brain is the scenario's for that vessel (`fleet brains`). It keeps trying to reach the world
+    for sim.startup_timeout; Ctrl-C stops it at any stage. Exit status 1 when its brain fails.
     """
-    from vessel_agent.process import AgentError, main as agent_main
+    from vessel_agent.process import AgentError, AgentSpec, main as agent_main
 
     run_id(run_name)
-    sc, _ = load(scenario, solver)
+    loaded = load(scenario, solver, sets)
+    sc = loaded.scenario
     if vessel not in sc.ids:
         fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
     default_connect = [DEFAULT_ENDPOINT] if zenoh_config is None else None
     settings = _settings(connect or default_connect, listen, mode, zenoh_config)
+    spec = AgentSpec(loaded.text, loaded.source, str(loaded.beside) if loaded.beside else None, run_name, vessel,
+                     settings, quiet)
     try:
-        code = agent_main(sc, run_name, vessel, settings, quiet)
+        code = agent_main(spec)
     except AgentError as exc:
         fail(str(exc), FAILED)
     raise typer.Exit(code)
@@ -242,6 +263,7 @@ def agent_cmd(
 
 def _mount() -> None:
     from fleet.cli.bag import bag_app
+    from fleet.cli.brains import brains, schema
     from fleet.cli.secure import secure
     from fleet.cli.sweep import sweep
     from fleet.cli.topic import ps, topic_app
@@ -250,6 +272,8 @@ def _mount() -> None:
     app.add_typer(bag_app, name="bag", help="Work with MCAP logs: info, play, plot, export.")
     app.add_typer(topic_app, name="topic", help="Inspect live Zenoh topics: list, echo, hz.")
     app.command("ps")(ps)
+    app.command("brains")(brains)
+    app.command("schema")(schema)
     app.command("secure")(secure)
     app.command("sweep")(sweep)
     app.command("view")(view)

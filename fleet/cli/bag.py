@@ -69,7 +69,7 @@ def info(
         ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
         ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
         ("compression", _compression(summary)), ("excluded", _excluded(summary)),
-        ("mission complete", "yes" if summary.mission_complete else "no"),
+        ("brains", _brains(summary)), ("mission complete", "yes" if summary.mission_complete else "no"),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
     ):
         overview.add_row(label, value)
@@ -99,6 +99,20 @@ def info(
         console.print(vessels)
     if summary.event_counts:
         console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
+
+
+def _brains(summary: logs.LogInfo) -> str:
+    """Each vessel's brain, where it came from and its parameters (or that the log does not say)."""
+    from rich.markup import escape
+
+    if summary.brains is None:
+        return "not recorded"
+    lines = []
+    for vessel, b in summary.brains.items():
+        origin = f"{b.get('package')} {b.get('version')}" if b.get("package") else b.get("source")
+        params = ", ".join(f"{k}={json.dumps(v)}" for k, v in (b.get("params") or {}).items())
+        lines.append(f"{vessel}: {b['name']}" + (f" ({origin})" if origin else "") + (f" {{{params}}}" if params else ""))
+    return escape("\n".join(lines))
 
 
 def _compression(summary: logs.LogInfo) -> str:

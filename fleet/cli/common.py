@@ -6,13 +6,15 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, NoReturn, Optional
+from typing import TYPE_CHECKING, Annotated, NoReturn, Optional
 
 import typer
 
 from fleet.bus import check_topic_pattern
 from fleet.protocol import COMPRESSIONS, check_run_id
-from fleet.scenario import Scenario, ScenarioError, parse_scenario, scenario_source
+
+if TYPE_CHECKING:
+    from fleet.run.loading import Loaded
 
 BAD_INPUT = 2
 FAILED = 1
@@ -21,7 +23,11 @@ INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
 Endpoints = Annotated[Optional[list[str]], typer.Option(
     help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable).")]
 SolverOpt = Annotated[Optional[str], typer.Option(
-    help="Override controller.solver: 'ipopt' (the paper's) or 'sqp'.")]
+    help="Override controller.solver: 'ipopt' (the paper's) or 'sqp' (as --set controller.solver=...).")]
+SetOpt = Annotated[Optional[list[str]], typer.Option(
+    "--set", metavar="KEY=VALUE",
+    help="Override a scenario key with a TOML value (repeatable), as `fleet sweep` does with one value: "
+         "e.g. --set 'brain=\"pid\"' --set docking.max_attempts=1.")]
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option(
     "--zenoh-config", metavar="FILE",
     help="Zenoh JSON5 config (TLS, user/password, access control, e.g. from `fleet secure`); its "
@@ -75,18 +81,16 @@ CompressionOpt = Annotated[str, typer.Option(
     help="Chunk compression of the MCAP log.")]
 
 
-def load(ref: str, solver: str | None = None) -> tuple[Scenario, str]:
-    """(scenario, its TOML text) of a built-in name or a file, with ``--solver`` applied."""
+def load(ref: str, solver: str | None = None, sets: list[str] | None = None,
+         external: frozenset[str] = frozenset()) -> "Loaded":
+    """A built-in name or a file as it will run (:func:`fleet.run.loading.load`); bad input (the
+    scenario, an override, a brain, its parameters) is one line and exit 2."""
+    from fleet.run.loading import LoadError, load as load_run
+
     try:
-        text, source = scenario_source(ref)
-        sc = parse_scenario(text, source)
-    except ScenarioError as exc:
+        return load_run(ref, solver, tuple(sets or ()), external)
+    except LoadError as exc:
         fail(str(exc))
-    if solver is not None:
-        if solver not in ("ipopt", "sqp"):
-            fail(f"--solver {solver!r}: expected 'ipopt' or 'sqp'")
-        sc = sc.model_copy(update={"controller": sc.controller.model_copy(update={"solver": solver})})
-    return sc, text
 
 
 def zenoh_config_file(path: Path | None) -> str | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from fleet.logs.outcome import Summary
@@ -21,6 +22,13 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                   f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}")
     if ended_by != "world finished" or log_state != "complete":
         console.print(f"[yellow]ended: {ended_by}; log {log_state}[/yellow]", highlight=False)
+    by_brain: dict[str, list[str]] = {}
+    for v, b in s.brains.items():
+        by_brain.setdefault(b, []).append(v)
+    console.print("brains: " + "; ".join(f"{b} ({' '.join(vs)})" for b, vs in by_brain.items()), highlight=False)
+    for f in s.brain_errors:
+        console.print(f"[red]brain {escape(f.brain)} of vessel {f.vessel} failed at t = {f.t:.1f} s "
+                      f"(tick {f.tick}): {escape(f.error)}: {escape(f.message)}[/red]", highlight=False)
     if s.attempts:
         t = Table(title="Docking attempts (errors over the steady part of the line, after the first 5 s)")
         for col in ("vessel", "try", "start s", "|x| mm", "|y| mm", "|ψ| °", "port mm",

@@ -106,11 +106,13 @@ def sweep(
     if scheduler is not None and not re.fullmatch(r"[a-z][a-z0-9+]*://\S+", scheduler):
         fail(f"--scheduler {scheduler!r}: expected an address like tcp://host:8786")
     overrides = _overrides(sets or [], seeds)
-    sc, text = load(scenario)
+    loaded = load(scenario)
+    sc = loaded.scenario
     try:
-        specs = plan(text, overrides, code_version())
+        specs = plan(loaded.text, overrides, code_version(), str(loaded.beside) if loaded.beside else None)
     except SweepError as exc:
         fail(str(exc))
+    _check_brains(specs, loaded.beside)
     if scheduler is not None:
         try:
             import distributed  # noqa: F401
@@ -127,6 +129,25 @@ def sweep(
              f"--out {folder} to run the other {len(specs) - len(result.rows)}", INTERRUPTED)
     _report(result, [o.key for o in overrides], swept_keys(overrides), folder, list(ROW_COLUMNS))
     raise typer.Exit(FAILED if any(r["error"] for r in result.rows) else 0)
+
+
+def _check_brains(specs, beside: Path | None) -> None:
+    """Every run's brains found and their parameters valid, before any run starts (one line, exit 2)."""
+    from fleet.brain import BrainError
+    from fleet.brains import fleet_brains
+    from fleet.scenario import parse_scenario
+
+    seen = set()
+    for spec in specs:
+        sc = parse_scenario(spec.toml)
+        choice = repr([sc.brain_of(v) for v in sc.ids])
+        if choice in seen:
+            continue
+        seen.add(choice)
+        try:
+            fleet_brains(sc, beside)
+        except BrainError as exc:
+            fail(f"run {spec.index + 1} ({', '.join(f'{k}={v!r}' for k, v in spec.overrides.items())}): {exc}")
 
 
 def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):

@@ -232,17 +232,17 @@ def ps(
                                 "info": p.info.model_dump(mode="json") if p.info else None}
                                for p in view.processes], indent=2))
         return
-    table = Table("process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "phase", "attempt",
+    table = Table("process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "brain", "phase", "attempt",
                   "solve ms", "notes", box=None)
     for p in view.processes:
         if p.info is None:
-            table.add_row(p.process, p.run, "no answer", *["-"] * 9, f"token present, no answer within {timeout:g} s")
+            table.add_row(p.process, p.run, "no answer", *["-"] * 10, f"token present, no answer within {timeout:g} s")
             continue
         i, world_tick = p.info, view.world_tick(p.run)
         lag = world_tick - i.tick if world_tick is not None and p.process != "world" else None
         table.add_row(p.process, p.run, i.state if p.alive else f"{i.state} (no token)", str(i.pid), i.host,
                       f"{i.zid[:8]}…", str(i.tick), f"{i.t:.1f}", *(
-                          "-" if x is None else str(x) for x in (lag, i.phase, i.attempt)),
+                          "-" if x is None else str(x) for x in (lag, i.brain, i.phase, i.attempt)),
                       "-" if i.solve_ms is None else f"{i.solve_ms:.1f}", _notes(i))
     Console().print(table)
 

@@ -59,7 +59,7 @@ def view(
     if run is None and record is None:
         fail("no run going on on this host: give --run (and --connect for a run elsewhere)")
     rid = run_id(run if run is not None else record.run)
-    sc = load(scenario)[0] if scenario is not None else None
+    sc = load(scenario).scenario if scenario is not None else None
     endpoints = tuple(connect or ()) or (record.connect_endpoints if record else
                                          (() if zenoh_config else (DEFAULT_ENDPOINT,)))
     settings = ZenohSettings(connect=endpoints, mode="client", config_file=zenoh_config_file(zenoh_config))

@@ -15,7 +15,7 @@ from typing import Any
 
 from fleet.logs.outcome import VesselOutcome, summarise, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
-from fleet.protocol import RECORDING_METADATA, Event, parse_key, trusted_event
+from fleet.protocol import BRAINS_METADATA, RECORDING_METADATA, Event, parse_key, trusted_event
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,8 @@ class LogInfo:
     chunk_compression: dict[str, int]  # "zstd", "lz4" or "none" → chunks, as the chunk records say
     recorded_compression: str | None  # what the recording record says (None: no such record)
     excluded: list[str] | None  # patterns of the channels not recorded (None: the log does not say)
+    # vessel → {name, source, package, version, params} of its brain (None: the log does not say)
+    brains: dict[str, dict[str, Any]] | None = None
 
     @property
     def duration_s(self) -> float:
@@ -56,6 +58,7 @@ class LogInfo:
             "chunk_compression": self.chunk_compression,
             "recording": None if self.excluded is None else {"compression": self.recorded_compression,
                                                              "exclude": self.excluded},
+            "brains": self.brains,
         }
 
 
@@ -70,6 +73,21 @@ def _recording(meta: dict[str, str] | None) -> tuple[str | None, list[str] | Non
     if not isinstance(exclude, list) or not all(isinstance(p, str) for p in exclude):
         return None, None
     return meta.get("compression"), exclude
+
+
+def _brains(meta: dict[str, str] | None) -> dict[str, dict[str, Any]] | None:
+    """Each vessel's brain from a ``brains`` record; None if absent, a vessel's entry dropped if unreadable."""
+    if meta is None:
+        return None
+    out = {}
+    for vessel, text in meta.items():
+        try:
+            record = json.loads(text)
+        except ValueError:
+            continue
+        if isinstance(record, dict) and isinstance(record.get("name"), str):
+            out[vessel] = record
+    return out
 
 
 def log_info(path: Path | str) -> LogInfo:
@@ -111,4 +129,5 @@ def log_info(path: Path | str) -> LogInfo:
         chunk_compression=contents.chunk_compression,
         recorded_compression=recorded_compression,
         excluded=excluded,
+        brains=_brains(contents.metadata.get(BRAINS_METADATA)),
     )

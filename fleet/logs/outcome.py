@@ -28,6 +28,7 @@ from typing import Iterable
 
 import numpy as np
 
+from fleet.brains import EXTERNAL
 from fleet.geometry import Pose, docking_geometry
 from fleet.model import wrap_angle
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
@@ -85,11 +86,23 @@ class VesselOutcome:
 
 
 @dataclass
+class BrainFailure:
+    """A ``brain_error`` event: the vessel's agent stopped there."""
+
+    vessel: str
+    brain: str
+    tick: int
+    t: float  # s
+    error: str  # the exception's type
+    message: str
+
+
+@dataclass
 class Summary:
     scenario: str
     kind: str
     duration: float
-    ok: bool
+    ok: bool  # the goal was met and no brain failed
     attempts: list[AttemptRow] = field(default_factory=list)
     time_to_formation: float | None = None
     min_distance: float | None = None
@@ -102,13 +115,17 @@ class Summary:
     events: dict[str, int] = field(default_factory=dict)
     vessels: list[VesselOutcome] = field(default_factory=list)
     mission_complete: bool = False
+    brains: dict[str, str] = field(default_factory=dict)  # vessel → the brain named for it
+    brain_errors: list[BrainFailure] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: str | None = None) -> Summary:
-    """Build the summary of a run from its (key, payload) messages (only run ``run``'s, if given)."""
+def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: str | None = None,
+              external: Iterable[str] = ()) -> Summary:
+    """Build the summary of a run from its (key, payload) messages (only run ``run``'s, if given;
+    ``external``: the vessels whose agents were the user's own, their brain ``external``)."""
     truth: dict[str, dict[int, Truth]] = defaultdict(dict)
     status: dict[str, dict[int, Status]] = defaultdict(dict)
     events: list[Event] = []
@@ -131,11 +148,15 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
     counts: dict[str, int] = defaultdict(int)
     for e in events:
         counts[e.kind] += 1
+    failures = [BrainFailure(e.vessel, str(e.detail.get("brain")), e.tick, e.t, str(e.detail.get("error")),
+                             str(e.detail.get("message"))) for e in events if e.kind == "brain_error"]
+    external = set(external)
     s = Summary(scenario=scenario.name, kind=scenario.kind, duration=last_tick * dt,
-                ok=_ok(scenario, events), events=dict(counts), near_misses=counts["near_miss"],
+                ok=_ok(scenario, events) and not failures, events=dict(counts), near_misses=counts["near_miss"],
                 collisions=counts["collision"], late_cmds=counts["late_cmd"],
                 bad_messages=counts["bad_message"], vessels=vessel_outcomes(scenario.ids, events),
-                mission_complete=counts["mission_complete"] > 0)
+                mission_complete=counts["mission_complete"] > 0, brain_errors=failures,
+                brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids})
     if scenario.kind != "dock":
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:

@@ -1,10 +1,12 @@
 """Agent processes forked from one pre-imported parent, so that a fleet starts as fast as it forks.
 
-An agent process spends most of its start-up importing (NumPy, CasADi, Zenoh, the CLI: about 0.7 s
-of CPU each, so 45 s for 64 agents on 2 cores). ``fleet run`` instead starts one fork server
+An agent process spends most of its start-up importing (NumPy, CasADi, Zenoh: about 0.7 s of CPU
+each, so 45 s for 64 agents on 2 cores). ``fleet run`` instead starts one fork server
 (:mod:`multiprocessing`'s, started on first use) that imports all of that once; every agent is then
-a fork of it that runs ``fleet agent …`` exactly as the command line would. Each is still its own
-process with its own Zenoh session: nothing Zenoh or CasADi opens exists before the fork.
+a fork of it that runs :func:`vessel_agent.process.run` on its :class:`~vessel_agent.process.AgentSpec`
+— the scenario as the launcher validated it, nothing re-read from disk, so an agent started again
+(``--respawn``) runs the same scenario as the others. Each is still its own process with its own
+Zenoh session: nothing Zenoh or CasADi opens exists before the fork.
 
 The children keep the lifecycle of every child of a fleet (docs/design.md, "Lifecycle"): each asks
 for SIGTERM when its parent, the fork server, dies, and the fork server exits when the launcher
@@ -20,8 +22,12 @@ import signal
 import subprocess
 import sys
 
-# What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again).
-PRELOAD = ["fleet.cli", "vessel_agent.process", "setproctitle"]  # the process imports the agent's core
+from vessel_agent.process import AgentSpec
+
+# What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again). The
+# agent process module imports the shell and the contract; the built-in brains their numerics.
+PRELOAD = ["vessel_agent.process", "vessel_agent.paper", "vessel_agent.pid", "vessel_agent.consensus",
+           "setproctitle"]
 
 _context: multiprocessing.context.BaseContext | None = None
 
@@ -35,26 +41,25 @@ def _fork_server() -> multiprocessing.context.BaseContext:
     return _context
 
 
-def _child(argv: list[str]) -> None:
-    """In the forked child: die with the fork server, take the command's title, run the command."""
+def _child(spec: AgentSpec) -> None:
+    """In the forked child: die with the fork server, take the command's title, run the agent."""
     from setproctitle import setproctitle
 
-    from fleet.cli import main
     from fleet.net.shell import die_with_parent
+    from vessel_agent.process import run
 
     die_with_parent()
-    setproctitle(" ".join(["fleet", *argv]))
-    sys.argv = ["fleet", *argv]
-    main()  # exits with the command's status, which becomes the process's exit code
+    setproctitle(spec.title)
+    sys.exit(run(spec))  # the agent's status becomes the process's exit code
 
 
 class AgentProcess:
-    """``fleet <argv>`` in a fork of the fork server, seen through Popen's ``pid``, ``poll``,
-    ``wait``, ``returncode``, ``send_signal``, ``terminate`` and ``kill``."""
+    """An agent in a fork of the fork server, seen through Popen's ``pid``, ``poll``, ``wait``,
+    ``returncode``, ``send_signal``, ``terminate`` and ``kill``."""
 
-    def __init__(self, argv: list[str]) -> None:
-        self.args = ["fleet", *argv]
-        self._process = _fork_server().Process(target=_child, args=(list(argv),), daemon=True)
+    def __init__(self, spec: AgentSpec) -> None:
+        self.args = spec.title.split(" ")
+        self._process = _fork_server().Process(target=_child, args=(spec,), daemon=True)
         self._process.start()
         self.pid = self._process.pid
 

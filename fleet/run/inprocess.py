@@ -2,17 +2,19 @@
 
 The deterministic baseline a multi-process run is compared against (bit for bit), and the runner of
 tests and studies. Each node takes its own bus session, as each process opens its own Zenoh session.
+A vessel whose brain failed is gone, as its process would be: the world sees it lost.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 from fleet.bus import MemoryBus
 from fleet.protocol import Message
 from fleet.scenario import Scenario
 from vessel_agent.node import AgentNode
-from world.node import AllPresent, RunResult, Sink, WorldNode
+from world.node import RunResult, Sink, WorldNode
 
 
 class MemorySink:
@@ -25,11 +27,25 @@ class MemorySink:
         self.messages.append((key, payload, log_time_ns))
 
 
+class Running:
+    """The vessels whose agents are still running: those whose brain has not failed."""
+
+    def __init__(self, agents: list[AgentNode]) -> None:
+        self.agents = agents
+
+    def alive(self) -> set[str]:
+        return {a.vessel for a in self.agents if a.failure is None}
+
+
 def run_inprocess(scenario: Scenario, run: str = "local", sink: Sink | None = None,
-                  progress: Callable[[float, float], None] | None = None) -> RunResult:
+                  progress: Callable[[float, float], None] | None = None,
+                  beside: Path | None = None) -> RunResult:
+    """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain named
+    module:Class may sit)."""
     bus = MemoryBus()
-    world = WorldNode(bus.session(), scenario, run, AllPresent(set(scenario.ids)), sink)
-    agents = [AgentNode(bus.session(), scenario, run, v, synchronous=True) for v in scenario.ids]
+    agents: list[AgentNode] = []
+    world = WorldNode(bus.session(), scenario, run, Running(agents), sink)
+    agents += [AgentNode.of(bus.session(), scenario, run, v, synchronous=True, beside=beside) for v in scenario.ids]
     result = world.run(progress)
     unfinished = [a.vessel for a in agents if not a.finished.is_set()]
     if unfinished:

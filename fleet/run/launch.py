@@ -29,8 +29,10 @@ from fleet.net.shell import STOP_SIGNALS, die_with_parent, setting
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
 from fleet.run.forkserver import AgentProcess
+from fleet.run.loading import Loaded
 from fleet.scenario import Scenario
 from fleet.view import connection_help
+from vessel_agent.process import AgentSpec
 
 Child = subprocess.Popen | AgentProcess  # the world and the view are started, the agents forked
 
@@ -62,16 +64,41 @@ def vessel_cap() -> int:
 
 @dataclass(frozen=True)
 class Launch:
-    scenario_ref: str  # built-in name or path, as the processes load it
-    scenario: Scenario
+    scenario_ref: str  # built-in name or path, as the world loads it (with loaded.sets)
+    loaded: Loaded  # the scenario as run, its brains found
     run: str
     out: Path
     endpoint: str
-    solver: str | None = None
     respawn: int = 0  # times a crashed agent is started again, per vessel
     exclude: tuple[str, ...] = ()  # patterns of the channels the world does not record
     compression: str = "zstd"  # chunk compression of the log
     view: tuple[str, int] | None = None  # (host, port) of a live view started beside the fleet
+
+    @property
+    def scenario(self) -> Scenario:
+        return self.loaded.scenario
+
+    @property
+    def external(self) -> tuple[str, ...]:
+        """The vessels whose agents the user starts (``--external``)."""
+        return self.loaded.external
+
+    def agent_spec(self, vessel: str) -> AgentSpec:
+        loaded = self.loaded
+        settings = ZenohSettings(connect=(self.endpoint,), mode="client")
+        return AgentSpec(loaded.text, loaded.source, str(loaded.beside) if loaded.beside else None, self.run,
+                         vessel, settings, quiet=True)
+
+
+def external_help(launch: Launch, vessel: str) -> str:
+    """What the user's process for vessel ``vessel`` needs to take part (docs/design.md, "An agent in
+    any language")."""
+    k, sc = Keys(launch.run), launch.scenario
+    return (f"vessel {vessel} is external: start its agent now (within sim.startup_timeout = "
+            f"{sc.sim.startup_timeout:g} s). Zenoh client of {launch.endpoint}, run {launch.run}: "
+            f"declare the liveliness token {k.alive_usv(vessel)}, subscribe to {k.obs(vessel)}, answer each "
+            f"observation on {k.status(vessel)} then {k.cmd(vessel)} (events: {k.vessel_events(vessel)}); "
+            f"the run ends when {k.alive_world} goes.")
 
 
 @dataclass
@@ -94,20 +121,19 @@ class Fleet:
 
     def __init__(self, launch: Launch) -> None:
         self.launch = launch
-        common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
+        scenario = [launch.scenario_ref, *(f"--set={s}" for s in launch.loaded.sets),
+                    *(f"--external={v}" for v in launch.external)]
         recording = ["--compression", launch.compression, *(f"--exclude={p}" for p in launch.exclude)]
-        self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
+        self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out),
                                       "--listen", launch.endpoint, *recording, "--quiet"))
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
         if launch.view is not None:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
-        self._agent_args = {v: ["agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet"]
-                            for v in launch.scenario.ids}
         self.agents: dict[str, AgentProcess] = {}
         try:
-            for v, args in self._agent_args.items():
-                self.agents[v] = AgentProcess(args)
+            for v in launch.loaded.brains:
+                self.agents[v] = AgentProcess(launch.agent_spec(v))
         except (OSError, EOFError) as exc:  # the fork server could not start, or fork failed
             self.stop()
             raise RuntimeError(f"cannot start the agent processes: {exc}") from None
@@ -133,7 +159,7 @@ class Fleet:
         self.view_url = line[0].strip()
 
     def respawn(self, vessel: str) -> None:
-        self.agents[vessel] = AgentProcess(self._agent_args[vessel])
+        self.agents[vessel] = AgentProcess(self.launch.agent_spec(vessel))
         self.started[vessel] = time.monotonic()
 
     @staticmethod

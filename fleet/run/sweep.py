@@ -63,6 +63,7 @@ class RunSpec:
     overrides: dict[str, Any]
     toml: str
     key: str
+    beside: str | None = None  # the scenario file's folder: a brain named module:Class may sit there
 
 
 def _top_level(text: str, sep: str) -> list[int]:
@@ -242,8 +243,9 @@ def cache_key(toml: str, overrides: dict[str, Any], code_version: str) -> str:
     return hashlib.sha256("\0".join((toml, canonical, code_version)).encode()).hexdigest()
 
 
-def plan(base_toml: str, overrides: list[Override], code_version: str) -> list[RunSpec]:
-    """Every combination of the overrides' values as a validated :class:`RunSpec`, first key slowest.
+def plan(base_toml: str, overrides: list[Override], code_version: str, beside: str | None = None) -> list[RunSpec]:
+    """Every combination of the overrides' values as a validated :class:`RunSpec`, first key slowest
+    (``beside``: the scenario file's folder, for brains named module:Class).
 
     The first invalid combination raises :class:`SweepError` naming the overrides to blame.
     """
@@ -268,7 +270,7 @@ def plan(base_toml: str, overrides: list[Override], code_version: str) -> list[R
         if message is not None:
             raise _blame(data, chosen, message, several)
         key = cache_key(toml, chosen, code_version)
-        specs.append(RunSpec(index, f"{str(name)[:60]}-{key[:12]}", chosen, toml, key))
+        specs.append(RunSpec(index, f"{str(name)[:60]}-{key[:12]}", chosen, toml, key, beside))
     return specs
 
 
@@ -277,3 +279,11 @@ def swept_keys(overrides: list[Override]) -> list[str]:
     swept (seeds are repetitions of the same experiment)."""
     keys = [o.key for o in overrides if len(o.values) > 1]
     return [k for k in keys if k != SEED] or keys
+
+
+def overridden(base_toml: str, overrides: list[Override]) -> str:
+    """The scenario's TOML text with one value per override applied and validated (``fleet run --set``)."""
+    several = next((o.key for o in overrides if len(o.values) != 1), None)
+    if several is not None:
+        raise SweepError(f"--set {several}: one value per key (`fleet sweep` runs several)")
+    return plan(base_toml, overrides, "")[0].toml

@@ -29,7 +29,7 @@ from fleet.run.sweep import RunSpec
 
 KeepLogs = Literal["none", "failed", "all"]
 # The worker's row, in column order; ``key`` (the cache key) is added by :func:`run_sweep`.
-ROW_COLUMNS = ("ok", "error", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
+ROW_COLUMNS = ("ok", "error", "brain", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
                "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
                "solve_ms_p99", "duration_s")
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "duration_s")  # vary from machine to machine
@@ -79,8 +79,11 @@ def outcome_row(summary) -> dict[str, Any]:
         return max(values) if values else None
 
     medians = sorted(a.solve_ms_median for a in summary.attempts)
+    names = set(summary.brains.values())
     return {
-        "ok": summary.ok, "error": "", "attempts": len(summary.attempts),
+        "ok": summary.ok, "error": "",
+        "brain": names.pop() if len(names) == 1 else " ".join(f"{v}:{b}" for v, b in summary.brains.items()),
+        "attempts": len(summary.attempts),
         "captured_attempt": max(captures) if captures and None not in captures else None,
         "err_x_mm": _mm(worst("max_err_x")), "err_y_mm": _mm(worst("max_err_y")),
         "err_psi_deg": worst("max_err_psi_deg"), "min_distance_m": _finite(summary.min_distance),
@@ -112,8 +115,9 @@ def _mcap_bytes(scenario_toml: str, run: str, dt_control: float, messages) -> by
         return path.read_bytes()
 
 
-def run_one(scenario_toml: str, run: str, keep_log: KeepLogs = "none") -> dict[str, Any]:
-    """Run one scenario in process and return its row (:data:`ROW_COLUMNS`).
+def run_one(scenario_toml: str, run: str, keep_log: KeepLogs = "none", beside: str | None = None) -> dict[str, Any]:
+    """Run one scenario in process and return its row (:data:`ROW_COLUMNS`); ``beside``: the
+    scenario file's folder, where a brain named module:Class may sit.
 
     A run that raises is a row with ``ok`` false and the exception in ``error``. With ``keep_log``
     "all" (or "failed" and the run not ok), the row also carries the run's MCAP log as bytes in
@@ -127,7 +131,7 @@ def run_one(scenario_toml: str, run: str, keep_log: KeepLogs = "none") -> dict[s
     sink, scenario = MemorySink(), None
     try:
         scenario = parse_scenario(scenario_toml, run)
-        run_inprocess(scenario, run, sink)
+        run_inprocess(scenario, run, sink, beside=Path(beside) if beside else None)
         row = outcome_row(summarise(scenario, ((k, p) for k, p, _ in sink.messages)))
     except Exception as exc:
         row = {column: None for column in ROW_COLUMNS} | {"ok": False, "error": error_text(exc)}
@@ -178,7 +182,7 @@ def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tup
     # Fresh interpreters: the same start as a Dask worker's, and no fork of a threaded parent.
     pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_interrupts)
     try:
-        futures = {pool.submit(run_one, s.toml, s.run, keep_logs): s for s in specs}
+        futures = {pool.submit(run_one, s.toml, s.run, keep_logs, s.beside): s for s in specs}
         for future in as_completed(futures):
             yield futures[future], _result(future.result)
     except BaseException:  # Ctrl-C, or the sweep stopped taking rows: end the runs under way
@@ -195,7 +199,7 @@ def _dask(specs: list[RunSpec], keep_logs: KeepLogs, address: str) -> Iterator[t
     from distributed import Client, as_completed
 
     with Client(address, timeout="10s") as client:
-        futures = {client.submit(run_one, s.toml, s.run, keep_logs, pure=False): s for s in specs}
+        futures = {client.submit(run_one, s.toml, s.run, keep_logs, s.beside, pure=False): s for s in specs}
         try:
             for future in as_completed(futures):
                 yield futures[future], _result(future.result)

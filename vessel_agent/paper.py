@@ -1,7 +1,13 @@
-"""One vessel's brain: observation in, thruster command and status out (no I/O, no clock).
+"""The paper's brain (``paper``, the default): PDE formation law, APF avoidance, ILMPC, docking machine.
+
+Built from named parts that another brain may reuse one by one (docs/design.md, "Brains"): the
+formation law (:mod:`vessel_agent.guidance`, eq. 16–18), the avoidance field (eq. 19–23, same module),
+the tracker (:class:`vessel_agent.ilmpc.Ilmpc`, eq. 26–30) and the docking state machine
+(:mod:`vessel_agent.docking`). A subclass swaps one: :meth:`PaperBrain.guide` is the formation law,
+:meth:`PaperBrain.make_tracker` the tracker (``pid`` and ``consensus`` do exactly that).
 
 It knows only what it receives: its own navigation state, its neighbours' relative poses in its
-body frame, what they announced over the radio, and its latch sensor. :meth:`Agent.step` reads
+body frame, what they announced over the radio, and its latch sensor. :meth:`PaperBrain.step` reads
 top to bottom as the pipeline of one control period:
 
 1. **perceive** — neighbours' poses in W, announcements, the docking geometry from the host's pose;
@@ -9,20 +15,22 @@ top to bottom as the pipeline of one control period:
 3. **decide** — the phase: formed, readiness (line formed, host ready or abandoned), docking machine;
 4. **reference** — what to track over the horizon in this phase;
 5. **learn** — during an attempt, store this step's tracking error in the ILC memory (eq. 29);
-6. **solve** — the ILMPC (eq. 26–30);
-7. **report** — command, status and events.
+6. **solve** — the tracker (the ILMPC of eq. 26–30);
+7. **report** — the decision: thrust, announcement, and what it logs.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from fleet.geometry import DockingGeometry, Pose, compose_all, docking_geometry
+from fleet.brain import Brain, BrainContext, BrainEvent, Decision, inbox, neighbours_W
+from fleet.geometry import DockingGeometry, Pose, docking_geometry
 from fleet.model import body_to_world, wrap_angle
-from fleet.protocol import Cmd, Event, InboxEntry, Obs, Status
+from fleet.protocol import InboxEntry, Obs
 from fleet.scenario import Scenario
 from vessel_agent import guidance
 from vessel_agent.docking import (
@@ -36,17 +44,22 @@ from vessel_agent.docking import (
     start_state,
     step_docking,
 )
-from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem, obstacle_slots
+from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem
 
 SETTLED_POSITION = 0.02  # m from the segment's end
 SETTLED_SPEED = 0.02  # m/s
 
 
-@dataclass(frozen=True)
-class AgentOutput:
-    cmd: Cmd
-    status: Status
-    events: list[Event]
+class Tracker(Protocol):
+    """What follows the reference: the ILMPC, or any controller with the same step."""
+
+    horizon: int  # Np: the reference covers ticks n … n+Np
+    obstacle_slots: int  # how many other vessels it keeps clear of (0: it takes none)
+
+    def solve(self, x0: np.ndarray, y_ref: np.ndarray, e_ilc: np.ndarray | None = None,
+              obstacles_W: np.ndarray | None = None) -> Solution:
+        """x0 (6,) sensed state; y_ref (Np, 3) at n+1 … n+Np in W; e_ilc (Np, 3) or None; obstacles (k, 2)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -99,22 +112,34 @@ def tracking_problem(sc: Scenario, vessel: str) -> TrackingProblem:
         separation=sc.formation.safe_distance + c.separation_margin if c.separation else 0.0)
 
 
-def build_controllers(sc: Scenario) -> None:
-    """Build (or find in the cache) every compiled controller the scenario's vessels will load."""
-    if sc.controller.compiled:
-        for v in sc.ids:  # one library per structure: the first build serves the others
-            Ilmpc(tracking_problem(sc, v), sc.controller.solver, compiled=True)
+def ilmpc_of(sc: Scenario, vessel: str) -> Ilmpc:
+    """The ILMPC of a vessel, as the scenario's ``[controller]`` configures it."""
+    c = sc.controller
+    return Ilmpc(tracking_problem(sc, vessel), c.solver, compiled=c.compiled)
 
 
-class Agent:
-    """The vessel agent of one USV; `step` is called once per control period."""
+class PaperBrain(Brain):
+    """The paper's: PDE formation law, APF avoidance, ILMPC tracker with ILC, the docking machine.
 
-    def __init__(self, scenario: Scenario, vessel: str) -> None:
-        self.sc = sc = scenario
-        self.id = vessel
-        c = sc.controller
-        self.problem = tracking_problem(sc, vessel)
-        self.mpc = Ilmpc(self.problem, c.solver, compiled=c.compiled)
+    Its configuration is the scenario's own tables ([controller], [formation], [docking]): it has no
+    parameters of its own.
+    """
+
+    @classmethod
+    def prepare(cls, ctx: BrainContext) -> None:
+        """Compile the vessel's controller (once: it is cached on disk), before the agents start."""
+        if ctx.scenario.controller.compiled:
+            ilmpc_of(ctx.scenario, ctx.vessel)
+
+    def make_tracker(self) -> Tracker:
+        """The part that follows the reference: the ILMPC of the scenario's ``[controller]``."""
+        return ilmpc_of(self.sc, self.id)
+
+    def __init__(self, ctx: BrainContext) -> None:
+        super().__init__(ctx)
+        self.sc = sc = ctx.scenario
+        self.id = vessel = ctx.vessel
+        self.mpc = self.make_tracker()
         self.dt = sc.sim.dt_control
         ids = sc.ids
         self.index = ids.index(vessel)
@@ -140,9 +165,9 @@ class Agent:
                            ilc=IlcMemory(rules.attempt_ticks + 1))
 
     # -- one control period --------------------------------------------------------------------
-    def step(self, obs: Obs) -> AgentOutput:
+    def step(self, obs: Obs) -> Decision:
         seen = self._perceive(obs)
-        guided = self._guide(seen)
+        guided = self.guide(seen)
         events = self._decide(seen, guided)
         ref = self._reference(seen, guided)
         self._learn(seen)
@@ -152,11 +177,8 @@ class Agent:
 
     # 1. perceive -----------------------------------------------------------------------------
     def _perceive(self, obs: Obs) -> Perception:
-        nav = np.asarray(obs.nav)
-        me = Pose(obs.nav[0], obs.nav[1], obs.nav[2])
-        others = dict(zip((n.id for n in obs.neighbours),
-                          compose_all(me, ((n.dx, n.dy, n.dpsi) for n in obs.neighbours))))
-        return Perception(obs.tick, obs.t, nav, others, {e.id: e for e in obs.inbox}, obs.latched_to,
+        others = neighbours_W(obs)
+        return Perception(obs.tick, obs.t, np.asarray(obs.nav), others, inbox(obs), obs.latched_to,
                           self._geometry(others))
 
     def _geometry(self, others: dict[str, Pose]) -> DockingGeometry | None:
@@ -171,7 +193,8 @@ class Agent:
         return docking_geometry(host, d.host_port, d.approach, role.host_ahead)
 
     # 2. guide --------------------------------------------------------------------------------
-    def _guide(self, seen: Perception) -> Guidance:
+    def guide(self, seen: Perception) -> Guidance:
+        """The formation law with the avoidance field: the paper's eq. 16–23 (a part to swap)."""
         if self.state.phase not in ("forming", "formed"):
             return Guidance(np.zeros(2), 0.0)
         sc, ids, i, me = self.sc, self.sc.ids, self.index, seen.me_W
@@ -242,7 +265,7 @@ class Agent:
         return Segment(geometry.origin_W, geometry.port_W, self.sc.docking.duration)
 
     def _reference(self, seen: Perception, guided: Guidance) -> Reference:
-        Np, dt, phase, tick, nav = self.problem.Np, self.dt, self.state.phase, seen.tick, seen.nav
+        Np, dt, phase, tick, nav = self.mpc.horizon, self.dt, self.state.phase, seen.tick, seen.nav
         steps = np.arange(Np + 1)
         heading = self.sc.line_heading
         window = None
@@ -283,7 +306,7 @@ class Agent:
     def _obstacles(self, seen: Perception) -> np.ndarray | None:
         """Other vessels to keep clear of, nearest first (not while docking: the host must be reached;
         none when the problem has no separation constraint, which would ignore them)."""
-        if self.state.phase not in ("forming", "formed") or not obstacle_slots(self.problem):
+        if self.state.phase not in ("forming", "formed") or not self.mpc.obstacle_slots:
             return None
         me = seen.me_W
         pts = sorted((np.array([p.x, p.y]) for p in seen.others_W.values()),
@@ -302,17 +325,13 @@ class Agent:
 
     # 7. report -------------------------------------------------------------------------------
     def _report(self, seen: Perception, guided: Guidance, ref: Reference, sol: Solution,
-                events: list[str]) -> AgentOutput:
+                events: list[str]) -> Decision:
         s = self.state
-        docked_to = seen.latched_to if s.phase == "docked" else None
-        cmd = Cmd(tick=seen.tick, thrust=[float(f) for f in sol.thrust], phase=s.phase, attempt=s.attempt,
-                  docked_to=docked_to)
-        status = Status(tick=seen.tick, phase=s.phase, attempt=s.attempt, solve_ms=sol.solve_ms,
-                        solver_ok=sol.ok, cost=sol.cost, ref=[float(v) for v in ref.y_W[0]],
-                        pred=[[float(p[0]), float(p[1])] for p in sol.pred], formation_error=guided.slot_error)
         detail = {"attempt": s.attempt, "phase": s.phase}
-        return AgentOutput(cmd, status, [Event(tick=seen.tick, t=seen.t, kind=k, vessel=self.id, detail=detail)
-                                         for k in events])
+        return Decision(thrust=sol.thrust, phase=s.phase, attempt=s.attempt,
+                        docked_to=seen.latched_to if s.phase == "docked" else None,
+                        ref=ref.y_W[0], pred=sol.pred, cost=sol.cost, solve_ms=sol.solve_ms, solver_ok=sol.ok,
+                        formation_error=guided.slot_error, events=[BrainEvent(k, detail) for k in events])
 
 
 def _rotate(e: np.ndarray, psi: float) -> np.ndarray:

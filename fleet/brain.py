@@ -1,0 +1,200 @@
+"""The brain interface: what decides for one vessel (docs/design.md, "Brains").
+
+A brain is a class, constructed once per vessel with a :class:`BrainContext` (the scenario as run,
+its vessel id, its validated parameters) and stepped once per control period with that vessel's
+observation (:class:`fleet.protocol.Obs`: its own navigation, its neighbours' relative poses in its
+body frame, the radio inbox, the latch sensor — never the truth). It returns a :class:`Decision`:
+the four thrusts, what it announces over the radio, and optionally what it wants logged::
+
+    from fleet.brain import Brain, BrainParams, Decision, neighbours_W
+    from fleet.model import allocate
+
+    class Drift(Brain):
+        '''Thrusters off.'''
+
+        def step(self, obs):
+            return Decision(thrust=(0.0, 0.0, 0.0, 0.0))
+
+A brain is pure: no I/O, no clock, no global state; the same observations give the same decisions.
+Its parameters are a :class:`BrainParams` model of its own (``Params``), validated before anything
+starts. The shells (:mod:`vessel_agent.node`) check every decision: a brain that raises, or returns
+a non-finite or wrongly shaped decision, never sends it. This module imports nothing but the
+contract, so a brain can be written, tested and stepped without a network.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal, Mapping, Sequence
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, model_validator
+
+from fleet.geometry import Pose, compose_all
+from fleet.model import VesselParams
+from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, Phase, Status
+from fleet.scenario import Scenario
+
+# The events a brain may report about itself (the shell adds bad_message and brain_error).
+BrainEventKind = Literal["attempt_started", "attempt_failed", "docking_abandoned"]
+
+
+class BrainError(RuntimeError):
+    """A brain that cannot be found, built or trusted; the message is one line naming the brain."""
+
+
+class BrainParams(BaseModel):
+    """Base of a brain's parameters: strict (a quoted number is an error), immutable, finite.
+
+    TOML arrays arrive as lists and become tuples first (declare them as tuples), as in scenarios.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _arrays_as_tuples(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return data
+
+
+@dataclass(frozen=True)
+class BrainContext:
+    """What a brain may know before the run: the scenario as run, its vessel, its parameters."""
+
+    scenario: Scenario
+    vessel: str
+    params: BrainParams
+
+    @property
+    def model(self) -> VesselParams:
+        """The vessel's own model: the scenario's ``[model]`` with its ``prediction_model`` overrides
+        (possibly mismatched with the true vessel; ``thrust_max`` bounds every thrust)."""
+        sc = self.scenario
+        return sc.vessel_config(self.vessel).prediction_model.params(sc.model.params())
+
+    @property
+    def dt(self) -> float:
+        """s, the control period T: the time between two steps."""
+        return self.scenario.sim.dt_control
+
+
+@dataclass(frozen=True)
+class BrainEvent:
+    """An event the brain reports about itself (``detail`` values: str, bool, int, float, lists)."""
+
+    kind: BrainEventKind
+    detail: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a brain decides in one control period.
+
+    thrust : N, ``[f1, f2, f3, f4]`` (left, right, front, rear); beyond ±thrust_max it is saturated
+        (and counted in the status); non-finite or not four numbers, it is a brain error.
+    phase, attempt, docked_to : what the vessel announces over the radio.
+    ref : [x, y, ψ] in W, the pose it steers to at this tick; None: where it is (no reference).
+    pred : [[x, y], …] in W, its predicted path.   cost : its objective, if any.
+    solve_ms : its own compute time; None: the shell measures the step.   solver_ok : its solver's.
+    formation_error : m from its slot (None: unknown).   events : what it reports about itself.
+    """
+
+    thrust: Sequence[float]
+    phase: Phase = "forming"
+    attempt: int = 0
+    docked_to: str | None = None
+    ref: Sequence[float] | None = None
+    pred: Sequence[Sequence[float]] = ()
+    cost: float = 0.0
+    solve_ms: float | None = None
+    solver_ok: bool = True
+    formation_error: float | None = None
+    events: Sequence[BrainEvent] = ()
+
+
+class Brain(abc.ABC):
+    """Decides for one vessel; subclass it and write :meth:`step` (and ``Params``, if it has any).
+
+    The first line of the class's docstring is its summary in ``fleet brains``.
+    """
+
+    Params: ClassVar[type[BrainParams]] = BrainParams  # no parameters
+
+    def __init__(self, ctx: BrainContext) -> None:
+        self.ctx = ctx
+
+    @classmethod
+    def prepare(cls, ctx: BrainContext) -> None:
+        """Build what the brain needs before the run (a compiled controller, say): called by ``fleet
+        run`` for every vessel of this brain before any agent starts. Nothing by default."""
+
+    @abc.abstractmethod
+    def step(self, obs: Obs) -> Decision:
+        """The decision of one control period, from this period's observation."""
+
+
+# -- what every brain needs from an observation -------------------------------------------------------
+def own_pose_W(obs: Obs) -> Pose:
+    """The vessel's sensed pose in W."""
+    return Pose(obs.nav[0], obs.nav[1], obs.nav[2])
+
+
+def neighbours_B(obs: Obs) -> dict[str, Pose]:
+    """Each sensed vessel's pose in this vessel's body frame B, by id (dx forward, dy to port)."""
+    return {n.id: Pose(n.dx, n.dy, n.dpsi) for n in obs.neighbours}
+
+
+def neighbours_W(obs: Obs) -> dict[str, Pose]:
+    """Each sensed vessel's pose in W, by id (composed with the sensed own pose)."""
+    return dict(zip((n.id for n in obs.neighbours),
+                    compose_all(own_pose_W(obs), ((n.dx, n.dy, n.dpsi) for n in obs.neighbours))))
+
+
+def inbox(obs: Obs) -> dict[str, InboxEntry]:
+    """The latest announcement heard over the radio from each vessel, by id."""
+    return {e.id: e for e in obs.inbox}
+
+
+# -- the shell's side: a decision checked and turned into messages -------------------------------------
+def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
+             measured_ms: float) -> tuple[Cmd, Status, list[Event]]:
+    """The command, status and events of a decision; BrainError (one line) if it cannot be sent.
+
+    Thrusts beyond ±``thrust_max`` are saturated; the status counts how many (``saturated``).
+    """
+    if not isinstance(decision, Decision):
+        raise BrainError(f"step returned {type(decision).__name__}, not a Decision")
+    try:
+        thrust = np.asarray(decision.thrust, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise BrainError(f"thrust is not four numbers: {exc}") from None
+    if thrust.shape != (4,):
+        raise BrainError(f"thrust has shape {thrust.shape}, expected (4,)")
+    if not np.all(np.isfinite(thrust)):
+        raise BrainError(f"thrust is not finite: {thrust.tolist()}")
+    saturated = int(np.count_nonzero(np.abs(thrust) > thrust_max))
+    if saturated:
+        thrust = np.clip(thrust, -thrust_max, thrust_max)
+    ref = obs.nav[:3] if decision.ref is None else [float(v) for v in decision.ref]
+    solve_ms = measured_ms if decision.solve_ms is None else decision.solve_ms
+    try:
+        cmd = Cmd(tick=obs.tick, thrust=[float(f) for f in thrust], phase=decision.phase,
+                  attempt=decision.attempt, docked_to=decision.docked_to)
+        status = Status(tick=obs.tick, phase=decision.phase, attempt=decision.attempt, solve_ms=solve_ms,
+                        solver_ok=decision.solver_ok, cost=decision.cost, ref=ref,
+                        pred=[[float(p[0]), float(p[1])] for p in decision.pred],
+                        formation_error=decision.formation_error, saturated=saturated)
+        events = [Event(tick=obs.tick, t=obs.t, kind=e.kind, vessel=vessel, detail=dict(e.detail))
+                  for e in decision.events]
+    except ValueError as exc:  # pydantic's ValidationError: the first error, on one line
+        first = exc.errors()[0] if hasattr(exc, "errors") else {"loc": (), "msg": str(exc)}
+        where = ".".join(str(p) for p in first["loc"])
+        raise BrainError(f"decision.{where}: {first['msg']}") from None
+    if any(e.kind not in AGENT_EVENTS for e in events):
+        raise BrainError("decision.events: a brain reports only attempt_started, attempt_failed, "
+                         "docking_abandoned")
+    return cmd, status, events
+

@@ -1,0 +1,70 @@
+"""``fleet brains`` (the brains found, with their parameters) and ``fleet schema`` (the messages'
+JSON Schemas). Mounted by :mod:`fleet.cli`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from fleet.cli.common import FAILED, fail
+
+
+def brains(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the brains as JSON on stdout.")] = False,
+) -> None:
+    """List every brain found: the built-ins and those installed packages register (entry-point group
+    usv_fleet.brains), with a one-line summary and their parameters with defaults.
+
+    A scenario names one with `brain = "NAME"` (or `brain = "module:Class"`, the module possibly beside
+    the scenario file) and sets its parameters in [brain_params].
+    """
+    from fleet.brain import BrainError
+    from fleet.brains import describe, find, registered
+
+    found, broken = [], []
+    for name in sorted(registered()):
+        try:
+            found.append(describe(find(name)))
+        except BrainError as exc:  # an installed package whose brain does not load: say so, list the rest
+            broken.append(str(exc))
+    if as_json:
+        print(json.dumps({"brains": found, "errors": broken}, indent=2, default=str))
+    else:
+        from rich.console import Console
+        from rich.markup import escape
+        from rich.table import Table
+
+        table = Table("brain", "summary", "parameters (default)", "from")
+        for b in found:
+            params = "\n".join(f"{p['name']} = {json.dumps(p['default'], default=str)}"
+                               + (f"  ({p['help']})" if p["help"] else "") for p in b["params"]) or "—"
+            origin = f"{b['package']} {b['version']}" if b["package"] else b["source"]
+            table.add_row(b["name"], escape(b["summary"]), escape(params), escape(origin))
+        Console().print(table)
+        for line in broken:
+            Console(stderr=True).print(f"error: {escape(line)}", highlight=False)
+    if broken:
+        raise typer.Exit(FAILED)
+
+
+def schema(
+    out: Annotated[Optional[Path], typer.Option("--out", metavar="DIR", help="Write one <schema name>.json per message into DIR instead of printing them all.")] = None,
+) -> None:
+    """The JSON Schema of every wire message, from the typed models (what the log's schemas hold):
+    for an agent written in another language."""
+    from fleet.protocol import MESSAGE_TYPES, json_schema, schema_name
+
+    schemas = {schema_name(m): json_schema(m) for m in MESSAGE_TYPES.values()}
+    if out is None:
+        print(json.dumps(schemas, indent=2, ensure_ascii=False))
+        return
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        for name, body in schemas.items():
+            (out / f"{name}.json").write_text(json.dumps(body, indent=2, ensure_ascii=False) + "\n")
+    except OSError as exc:
+        fail(f"--out {out}: cannot write: {exc.strerror or exc}")
+    print(f"wrote {len(schemas)} schemas to {out}")
