@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import functools
 import re
+import sys
+from dataclasses import dataclass
 
 import pytest
 
@@ -44,3 +46,29 @@ def short_scenario(name: str, t_max: float) -> str:
 
 def summary_of(sc: Scenario, messages) -> Summary:
     return summarise(sc, ((k, p) for k, p, _ in messages))
+
+
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def _fleet(capsys, monkeypatch):
+    """The ``fleet`` command run in this process: ``_fleet(*args, cwd=None) -> Result``."""
+    from fleet.cli import main
+
+    def invoke(*args: str, cwd=None) -> Result:
+        monkeypatch.setattr(sys, "argv", ["fleet", *args])
+        monkeypatch.setenv("COLUMNS", "200")
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exit_:
+            main()
+        out, err = capsys.readouterr()
+        return Result(exit_.value.code, out, err)
+
+    return invoke

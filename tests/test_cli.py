@@ -5,36 +5,10 @@ The command's entry point runs in this process (nothing here gets as far as star
 
 from __future__ import annotations
 
-import sys
-from dataclasses import dataclass
 
 import pytest
 
-from fleet.cli import main
 from fleet.scenario import builtin_names
-
-
-@dataclass
-class Result:
-    returncode: int
-    stdout: str
-    stderr: str
-
-
-@pytest.fixture
-def _fleet(capsys, monkeypatch):
-    def invoke(*args: str, cwd=None) -> Result:
-        monkeypatch.setattr(sys, "argv", ["fleet", *args])
-        monkeypatch.setenv("COLUMNS", "200")
-        if cwd is not None:
-            monkeypatch.chdir(cwd)
-        capsys.readouterr()
-        with pytest.raises(SystemExit) as exit_:
-            main()
-        out, err = capsys.readouterr()
-        return Result(exit_.value.code, out, err)
-
-    return invoke
 
 
 def test_help_lists_every_verb(_fleet):

@@ -1,5 +1,5 @@
 """Agents forked from the fork server (fleet/run/forkserver.py): the command line's behaviour, status
-and title, and Popen's part of the interface the launcher uses."""
+and title from a spec, and Popen's part of the interface the launcher uses."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ import time
 
 import pytest
 
-from fleet.net.transport import free_port, loopback_endpoint
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint
 from fleet.run.forkserver import AgentProcess
+from fleet.scenario import builtin_text
+from vessel_agent.process import AgentSpec
 
 pytestmark = pytest.mark.slow  # starts the fork server (it imports NumPy, CasADi and Zenoh)
 
@@ -22,22 +24,29 @@ def _title(pid: int) -> str:
         return f.read().replace("\0", " ").strip()
 
 
-def test_a_forked_command_fails_as_the_command_line_does():
-    args = ["agent", "paper-formation", "Z", "--run", "forked"]
+def _spec(vessel: str, run: str, endpoint: str, text: str | None = None) -> AgentSpec:
+    return AgentSpec(text or builtin_text("paper-formation"), "paper-formation", None, run, vessel,
+                     ZenohSettings(connect=(endpoint,), mode="client"), quiet=True)
+
+
+def test_a_forked_agent_fails_as_the_command_line_does(tmp_path):
+    text = builtin_text("paper-formation").replace("t_max = 60.0", "t_max = 60.0\nstartup_timeout = 0.5")
+    (tmp_path / "s.toml").write_text(text)
+    endpoint = loopback_endpoint(free_port())  # nobody listens there
+    cli = subprocess.run([sys.executable, "-m", "fleet", "agent", str(tmp_path / "s.toml"), "A", "--run", "forked",
+                          "--connect", endpoint, "--quiet"], capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 1 and cli.stderr.startswith("error: cannot open Zenoh session")
     # (its message goes to the fork server's stderr, that of whoever started it first)
-    cli = subprocess.run([sys.executable, "-m", "fleet", *args], capture_output=True, text=True, timeout=60)
-    assert "error: vessel 'Z' is not in scenario paper-formation (vessels: A, B, C, D)" in cli.stderr
-    proc = AgentProcess(args)
-    assert proc.wait(60) == cli.returncode == 2
-    assert proc.poll() == 2 and proc.returncode == 2
+    proc = AgentProcess(_spec("A", "forked", endpoint, text))
+    assert proc.wait(60) == cli.returncode == 1
+    assert proc.poll() == 1 and proc.returncode == 1
 
 
 def test_a_forked_agent_has_its_command_line_as_title_and_stops_on_sigterm():
-    args = ["agent", "paper-formation", "A", "--run", "titled", "--connect", loopback_endpoint(free_port()),
-            "--quiet"]
-    proc = AgentProcess(args)  # no router there: it keeps trying to connect, and can be stopped meanwhile
+    spec = _spec("A", "titled", loopback_endpoint(free_port()))
+    proc = AgentProcess(spec)  # no router there: it keeps trying to connect, and can be stopped meanwhile
     deadline = time.monotonic() + 60
-    while _title(proc.pid) != " ".join(["fleet", *args]):  # the child names itself first thing
+    while _title(proc.pid) != "fleet agent paper-formation A --run titled":  # the child names itself first thing
         assert time.monotonic() < deadline, _title(proc.pid)
         time.sleep(0.01)
     assert proc.poll() is None
@@ -51,29 +60,28 @@ def test_a_forked_agent_has_its_command_line_as_title_and_stops_on_sigterm():
 
 
 def test_a_killed_agent_reports_the_signal_as_popen_does():
-    proc = AgentProcess(["agent", "paper-formation", "B", "--run", "killed", "--connect",
-                         loopback_endpoint(free_port()), "--quiet"])
+    proc = AgentProcess(_spec("B", "killed", loopback_endpoint(free_port())))
     os.kill(proc.pid, signal.SIGKILL)
     assert proc.wait(30) == -signal.SIGKILL
 
 
 def test_a_fleet_whose_agents_cannot_be_forked_stops_what_it_started(tmp_path, monkeypatch):
     from fleet.run import launch
-    from fleet.scenario import load_scenario
+    from fleet.run.loading import load
 
     started: list[AgentProcess] = []
 
-    def fork_twice(args: list[str]) -> AgentProcess:
+    def fork_twice(spec: AgentSpec) -> AgentProcess:
         if len(started) == 2:
             raise OSError(11, "Resource temporarily unavailable")  # what fork(2) says at the process limit
-        started.append(AgentProcess(args))
+        started.append(AgentProcess(spec))
         return started[-1]
 
     spawned: list[subprocess.Popen] = []  # the world
     spawn = launch.Fleet._spawn
     monkeypatch.setattr(launch, "AgentProcess", fork_twice)
     monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(spawn(args)) or spawned[-1]))
-    spec = launch.Launch("paper-formation", load_scenario("paper-formation"), "unforked", tmp_path / "u.mcap",
+    spec = launch.Launch("paper-formation", load("paper-formation"), "unforked", tmp_path / "u.mcap",
                          loopback_endpoint(free_port()))
     with pytest.raises(RuntimeError, match=r"^cannot start the agent processes: \[Errno 11\] Resource"):
         launch.Fleet(spec)

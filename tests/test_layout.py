@@ -15,7 +15,8 @@ from fleet.run.forkserver import PRELOAD
 
 pytestmark = pytest.mark.slow  # each check starts a fresh interpreter
 
-CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.bus"]
+CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.bus", "fleet.brain",
+            "fleet.brains"]
 FORBIDDEN_IN_CONTRACT = ["zenoh", "matplotlib", "world", "vessel_agent", "casadi", "mcap", "rich", "typer"]
 
 
@@ -49,3 +50,15 @@ def test_fleet_processes_import_no_plotting_and_no_tables(process):
 
 def test_the_log_readers_do_not_need_zenoh():
     assert _imported_after(["fleet.logs", "fleet.logs.outcome"], ["zenoh", "world", "vessel_agent"]) == []
+
+
+def test_running_fleets_never_imports_the_command_line():
+    """The launcher hands each agent a spec: nothing under fleet/run goes back up to fleet/cli."""
+    modules = ["fleet.run.launch", "fleet.run.forkserver", "fleet.run.inprocess", "fleet.run.loading",
+               "fleet.run.sweep", "fleet.run.sweep_runner", "fleet.run.studies"]
+    assert _imported_after(modules, ["fleet.cli"]) == []
+
+
+def test_a_brain_imports_only_the_contract():
+    """A user's brain module needs nothing of the processes: no Zenoh, no world, no CasADi."""
+    assert _imported_after(["fleet.brain", "fleet.model"], ["zenoh", "world", "vessel_agent", "casadi"]) == []

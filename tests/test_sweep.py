@@ -242,7 +242,7 @@ def test_a_run_is_a_plain_row_of_the_outcome():
     row = run_one(spec.toml, spec.run)
     assert list(row) == list(ROW_COLUMNS)
     assert (row["ok"], row["error"], row["attempts"], row["captured_attempt"]) == (False, "", 1, None)
-    assert row["brain"] == "paper"
+    assert row["brains"] == "paper"
     assert row["err_y_mm"] == pytest.approx(52.8, abs=1.0)  # the paper's ≈ 5.3 cm first attempt
     assert json.loads(json.dumps(row)) == row
 

@@ -29,8 +29,8 @@ from fleet.run.sweep import RunSpec
 
 KeepLogs = Literal["none", "failed", "all"]
 # The worker's row, in column order; ``key`` (the cache key) is added by :func:`run_sweep`.
-ROW_COLUMNS = ("ok", "error", "brain", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
-               "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
+ROW_COLUMNS = ("ok", "error", "brains", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
+               "err_y_mm_by_attempt", "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
                "solve_ms_p99", "duration_s")
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "duration_s")  # vary from machine to machine
 LOG_FIELD = "mcap"  # the row's field carrying a kept log's bytes from the worker; never cached
@@ -64,7 +64,8 @@ def _mm(x: float | None) -> float | None:
 def outcome_row(summary) -> dict[str, Any]:
     """A :class:`fleet.logs.outcome.Summary` as a row of :data:`ROW_COLUMNS` (without ``duration_s``).
 
-    Docking figures are of attempt 1, the worst over the docking vessels (errors in mm and deg);
+    Docking figures are of attempt 1, the worst over the docking vessels (errors in mm and deg), and
+    ``err_y_mm_by_attempt`` the worst |y| error of each attempt in turn;
     ``captured_attempt`` is the attempt of each docking vessel's first capture, the latest over the
     vessels (None if one never captured); solve times (ms) are the median of the attempts' medians
     and the largest attempt p99. Non-finite figures and figures a kind of run lacks are None.
@@ -80,13 +81,16 @@ def outcome_row(summary) -> dict[str, Any]:
 
     medians = sorted(a.solve_ms_median for a in summary.attempts)
     names = set(summary.brains.values())
+    by_attempt = [_mm(max((a.max_err_y for a in summary.attempts if a.attempt == k), default=None))
+                  for k in sorted({a.attempt for a in summary.attempts})]
     return {
         "ok": summary.ok, "error": "",
-        "brain": names.pop() if len(names) == 1 else " ".join(f"{v}:{b}" for v, b in summary.brains.items()),
+        "brains": names.pop() if len(names) == 1 else " ".join(f"{v}:{b}" for v, b in summary.brains.items()),
         "attempts": len(summary.attempts),
         "captured_attempt": max(captures) if captures and None not in captures else None,
         "err_x_mm": _mm(worst("max_err_x")), "err_y_mm": _mm(worst("max_err_y")),
-        "err_psi_deg": worst("max_err_psi_deg"), "min_distance_m": _finite(summary.min_distance),
+        "err_psi_deg": worst("max_err_psi_deg"), "err_y_mm_by_attempt": by_attempt,
+        "min_distance_m": _finite(summary.min_distance),
         "collisions": summary.collisions, "near_misses": summary.near_misses,
         "time_to_formation_s": summary.time_to_formation,
         "solve_ms_median": _finite(medians[len(medians) // 2]) if medians else None,

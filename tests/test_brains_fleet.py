@@ -1,0 +1,122 @@
+"""Brains where a user meets them: real `fleet run`s with a user's brain module, a brain that fails, a
+brain installed from a package, the README's example as written, and a foreign agent (zenoh + msgpack,
+no import of this project) through --external."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from fleet.logs import read_log
+from fleet.net.transport import free_port
+from fleet.run.inprocess import MemorySink, run_inprocess
+from fleet.run.loading import load
+from tests.test_brains import FAILING, write_module
+
+pytestmark = pytest.mark.slow  # real fleets of processes
+
+ROOT = Path(__file__).resolve().parents[1]
+FLEET = [sys.executable, "-m", "fleet"]
+
+
+def readme_blocks() -> tuple[str, str]:
+    """The ```python and ```toml blocks of the README's "Write your own brain"."""
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Write your own brain"):]
+    section = section[:section.index("\n## ", 1)]
+    return (re.search(r"```python\n(.*?)```", section, re.S).group(1),
+            re.search(r"```toml\n(.*?)```", section, re.S).group(1))
+
+
+def fleet(*args: str, cwd: Path, env: dict | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*FLEET, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def truths(path: Path) -> list[tuple[str, bytes]]:
+    """The truths of a log, the run id taken out of the key."""
+    return [(m.topic.split("/", 2)[2], m.data) for m in read_log(path).messages if m.topic.endswith("/truth")]
+
+
+def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
+    brain, scenario = readme_blocks()
+    assert len(brain.splitlines()) <= 40
+    (tmp_path / "mybrain.py").write_text(brain)
+    (tmp_path / "mybrain.toml").write_text(scenario)
+    proc = fleet("run", "mybrain.toml", "--json", "--port", str(free_port()), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["ok"] and summary["brains"] == {"A": "mybrain:GoTo"} and summary["attempts"][0]["captured"]
+    info = json.loads(fleet("bag", "info", "--json", summary["log"], cwd=tmp_path).stdout)
+    assert info["brains"]["A"]["name"] == "mybrain:GoTo"
+    assert info["brains"]["A"]["source"] == f"module {tmp_path / 'mybrain.py'}"
+    assert info["brains"]["A"]["params"]["goal"] == [2.0, 0.0, 0.0]
+
+
+def test_a_brain_that_fails_is_named_in_the_summary_and_the_run_fails(tmp_path):
+    write_module(tmp_path, "failing", FAILING)
+    (tmp_path / "s.toml").write_text(  # A on the paper's brain, B on the failing one
+        'name = "failing"\n[sim]\nt_max = 300.0\n[[vessel]]\nid = "A"\npose = [0.0, 2.0, 0.0]\n'
+        '[[vessel]]\nid = "B"\npose = [10.0, 2.0, 0.0]\nbrain = "failing:Failing"\n')
+    proc = fleet("run", "s.toml", "--json", "--respawn", "1", "--port", str(free_port()), "--runs", "runs",
+                 cwd=tmp_path)
+    assert proc.returncode == 1
+    summary = json.loads(proc.stdout)
+    assert not summary["ok"] and summary["brains"] == {"A": "paper", "B": "failing:Failing"}
+    # the first agent failed at tick 3; the one started again failed at the first tick it saw
+    assert [(f["vessel"], f["brain"], f["error"]) for f in summary["brain_errors"]] == [
+        ("B", "failing:Failing", "RuntimeError")] * 2
+    assert summary["brain_errors"][0]["message"] == "lost its mind at tick 3"
+    assert "RuntimeError: lost its mind at tick 3" in proc.stderr  # the traceback, on the agent's stderr
+    assert "agent B exited with status 1: its vessel drifts, starting it again" in proc.stderr
+    assert "agents started again: B ×1" in proc.stderr
+    info = json.loads(fleet("bag", "info", "--json", summary["log"], cwd=tmp_path).stdout)
+    assert info["events"]["brain_error"] == 2 and info["events"]["vessel_lost"] == 2
+    assert info["events"]["vessel_rejoined"] == 1
+    text = fleet("run", "s.toml", "--port", str(free_port()), "--runs", "runs", "--no-progress", cwd=tmp_path)
+    assert text.returncode == 1
+    assert "brain failing:Failing of vessel B failed at t = 0.6 s (tick 3): RuntimeError: lost its mind" in text.stdout
+
+
+def test_a_brain_installed_from_a_package_is_found_through_its_entry_point(tmp_path):
+    site = tmp_path / "site"
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site),
+                          str(ROOT / "examples" / "station-brain")], capture_output=True, text=True, timeout=300)
+    assert pip.returncode == 0, pip.stderr
+    env = {**__import__("os").environ, "PYTHONPATH": str(site)}
+    listed = json.loads(fleet("brains", "--json", cwd=tmp_path, env=env).stdout)
+    station = next(b for b in listed["brains"] if b["name"] == "station")
+    assert (station["package"], station["version"]) == ("usv-fleet-station", "0.1.0")
+    proc = fleet("run", "paper-docking-mismatch", "--set", 'brain="station"', "--json", "--port", str(free_port()),
+                 "--runs", "runs", cwd=tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["brains"] == {"A": "station"}
+
+
+def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_python_does(tmp_path):
+    port = free_port()
+    launcher = subprocess.Popen([*FLEET, "run", "paper-docking-mismatch", "--external", "A", "--run", "foreign",
+                                 "--port", str(port), "--runs", "runs", "--json"], cwd=tmp_path,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    agent = subprocess.run([sys.executable, str(ROOT / "examples" / "foreign_agent.py"), "--connect",
+                            f"tcp/127.0.0.1:{port}", "--run", "foreign", "--vessel", "A", "--goal", "2", "0", "0"],
+                           capture_output=True, text=True, timeout=300)
+    out, err = launcher.communicate(timeout=300)
+    assert agent.returncode == 0, agent.stderr
+    assert launcher.returncode == 0, err
+    assert "vessel A is external" in err and "fleet/foreign/usv/A/obs" in err
+    summary = json.loads(out)
+    assert summary["ok"] and summary["brains"] == {"A": "external"}
+    # the same PD law as the README's brain, run in process: the same truth, bit for bit
+    brain, _ = readme_blocks()
+    (tmp_path / "mybrain.py").write_text(brain)
+    (tmp_path / "dock.toml").write_text((ROOT / "fleet" / "scenarios" / "paper-docking-mismatch.toml").read_text())
+    loaded = load(str(tmp_path / "dock.toml"), sets=('brain="mybrain:GoTo"', "brain_params={goal=[2.0,0.0,0.0]}"))
+    sink = MemorySink()
+    run_inprocess(loaded.scenario, sink=sink, beside=loaded.beside)
+    python_truths = [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
+    assert truths(tmp_path / "runs" / "foreign.mcap") == python_truths
