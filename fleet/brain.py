@@ -95,7 +95,9 @@ class Decision:
 
     thrust : N, ``[f1, f2, f3, f4]`` (left, right, front, rear); beyond ±thrust_max it is saturated
         (and counted in the status); non-finite or not four numbers, it is a brain error.
-    phase, attempt, docked_to : what the vessel announces over the radio.
+    phase, attempt, docked_to : what the vessel announces over the radio; the world also acts on the
+        phase: it latches a vessel only while it announces ``docking``, and a docking run ends when
+        every docking vessel announces ``docked`` (or ``abandoned``).
     ref : [x, y, ψ] in W, the pose it steers to at this tick; None: where it is (no reference).
     pred : [[x, y], …] in W, its predicted path.   cost : its objective, if any.
     solve_ms : its own compute time; None: the shell measures the step.   solver_ok : its solver's.

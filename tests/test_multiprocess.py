@@ -377,6 +377,7 @@ def test_fleet_ps_lists_the_world_and_every_agent_with_its_fields(live_run):
         assert info["pid"] == live_run.agents[v].pid and info["run"] == live_run.run
         assert info["state"] == "running" and info["phase"] in ("forming", "formed")
         assert info["solve_ms"] > 0 and info["solver_ok"] is True and info["tick"] > 0 and info["scenario"] is None
+        assert info["brain"] == "paper"
 
 
 def test_fleet_topic_list_names_the_real_publishers(live_run):

@@ -65,9 +65,11 @@ def run(
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
-    Writes runs/<run>.mcap and prints the summary: what ended the run and whether the log is
-    complete. Exit status 0 when the scenario's goal is met (mission complete, docking captured,
-    formation reached), 1 otherwise, 2 on bad input, 130 when interrupted. The summary is read from
+    Each vessel's agent runs the brain its scenario names (brain = "...", see `fleet brains`).
+    Writes runs/<run>.mcap and prints the summary: which brains ran, what ended the run and whether
+    the log is complete. Exit status 0 when the scenario's goal is met (mission complete, docking
+    captured, formation reached) and no brain failed, 1 otherwise, 2 on bad input (a scenario, an
+    override, a brain or its parameters), 130 when interrupted. The summary is read from
     the log: keys left out with --exclude are left out of it too.
     """
     from fleet.logs import read_log
