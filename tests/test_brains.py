@@ -272,3 +272,28 @@ def test_the_json_schemas_in_docs_are_those_of_the_messages(_fleet, tmp_path):
     assert written == sorted(p.name for p in docs.iterdir()) and "fleet.Obs.json" in written
     for name in written:
         assert json.loads((docs / name).read_text()) == json.loads((tmp_path / name).read_text()), name
+
+
+# -- the built-in baselines -----------------------------------------------------------------------------------
+@pytest.mark.slow  # two to three in-process runs of a minute or more simulated
+@pytest.mark.parametrize("brain", ["pid", "consensus"])
+def test_the_baselines_form_the_paper_line_without_a_collision(brain):
+    from fleet.run.loading import load
+
+    sc = load("paper-formation", sets=(f'brain="{brain}"',)).scenario
+    sink = MemorySink()
+    result = run_inprocess(sc, sink=sink)
+    summary = summarise(sc, ((k, p) for k, p, _ in sink.messages))
+    assert result.reason == "goal met" and summary.ok and summary.time_to_formation is not None
+    assert summary.collisions == 0 and summary.brains == dict.fromkeys("ABCD", brain)
+
+
+@pytest.mark.slow
+def test_pid_docks_in_the_mismatch_case():
+    from fleet.run.loading import load
+
+    sc = load("paper-docking-mismatch", sets=('brain="pid"',)).scenario
+    sink = MemorySink()
+    run_inprocess(sc, sink=sink)
+    summary = summarise(sc, ((k, p) for k, p, _ in sink.messages))
+    assert summary.ok and any(a.captured for a in summary.attempts)
