@@ -246,12 +246,34 @@ def test_a_brain_that_fails_stops_its_agent_and_its_vessel_drifts(tmp_path, caps
 # -- the command line ------------------------------------------------------------------------------------
 @pytest.mark.parametrize("setting, message", [
     ('--set=brain="nope"', "error: unknown brain 'nope': registered are consensus, paper, pid"),
+    ('--set=brain="bad_brains:Forgetful"', "error: vessel A: brain 'bad_brains:Forgetful': Forgetful.__init__ must call "
+                                     "super().__init__(ctx)"),
+    ('--set=brain="bad_brains:Broken"', "error: brain bad_brains:Broken of vessel A cannot be built: ValueError: no dock"),
     ('--set=brain="gone:Brain"', "error: brain 'gone:Brain': cannot import gone: ModuleNotFoundError"),
-    ('--set=brain="fine:function"', "error: brain 'fine:function': <function function at"),
+    ('--set=brain="bad_brains:function"', "error: brain 'bad_brains:function': <function function at"),
     ('--set=brain_params={kp="1"}', "error: vessel A: brain 'pid': brain_params.kp: Input should be a valid number"),
 ])
 def test_a_bad_brain_is_one_line_exit_2_before_anything_starts(_fleet, tmp_path, setting, message):
-    write_module(tmp_path, "fine", "def function(ctx):\n    pass\n")
+    write_module(tmp_path, "bad_brains", """
+        from fleet.brain import Brain
+
+        def function(ctx):
+            pass
+
+        class Forgetful(Brain):
+            def __init__(self, ctx):
+                self.gain = 1.0
+
+            def step(self, obs):
+                pass
+
+        class Broken(Brain):
+            def __init__(self, ctx):
+                raise ValueError("no dock")
+
+            def step(self, obs):
+                pass
+        """)
     (tmp_path / "s.toml").write_text(DOCK.format(brain='brain = "pid"', t_max=5.0))
     proc = _fleet("run", "s.toml", setting, "--runs", "runs", cwd=tmp_path)
     assert proc.returncode == 2 and proc.stderr.startswith(message) and proc.stderr.count("\n") == 1

@@ -134,6 +134,7 @@ def _prepare_brains(loaded, err) -> None:
     """What each brain needs built before the agents start (the paper's compiles its controller, once:
     it is cached on disk), then each vessel's brain built once, so that a brain that cannot be built
     is one line before anything starts."""
+    from fleet.brain import BrainError
     from vessel_agent import codegen
 
     sc = loaded.scenario
@@ -145,6 +146,8 @@ def _prepare_brains(loaded, err) -> None:
                 brain.build(sc, v)
             except codegen.CompileError as exc:
                 fail(str(exc), FAILED)
+            except BrainError as exc:
+                fail(f"vessel {v}: {exc}")
             except Exception as exc:  # a brain is user code: whatever it raises is one line
                 fail(f"brain {brain.name} of vessel {v} cannot be built: {type(exc).__name__}: {exc}")
 
