@@ -32,6 +32,9 @@ SCENARIO_METADATA = "scenario"  # {run, name, toml}
 # whose channels it did not record (fleet.bus.topic_matcher)}.
 RECORDING_METADATA = "recording"
 COMPRESSIONS = ("zstd", "lz4", "none")  # chunk compression of a log; "none": uncompressed chunks
+# What the world rejected is recorded as it came, apart: on the channel ``/rejected/<key>``, a topic
+# that no key of the key space begins with, so that no reader of the wire channels takes it for one.
+REJECTED_PREFIX = "/rejected/"
 
 Phase = Literal[
     "forming",  # PDE + APF guidance towards the line
@@ -388,6 +391,14 @@ class Keys:
         """The world's queryable: the :class:`ScenarioInfo` of the run."""
         return f"{self.prefix}/scenario"
 
+    def moved(self, key: str) -> str | None:
+        """A key of any run as this run's (``fleet/<other>/usv/A/truth`` → ``fleet/<run>/usv/A/truth``);
+        None for a key outside ``fleet/<run>/``."""
+        parts = key.split("/", 2)
+        if len(parts) < 3 or parts[0] != ROOT:
+            return None
+        return f"{self.prefix}/{parts[2]}"
+
 
 VESSEL_LEAVES: dict[str, type[Message]] = {"obs": Obs, "cmd": Cmd, "status": Status, "truth": Truth,
                                            "events": Event}
@@ -427,12 +438,47 @@ def parse_key(key: str) -> KeyInfo | None:
 QUERYABLE_TYPES: tuple[type[Message], ...] = (ProcessInfo, ScenarioInfo)
 
 
+def rejected_topic(key: str) -> str:
+    """The log channel of the messages the world rejected on ``key``: ``/rejected/<key>``."""
+    return REJECTED_PREFIX + key
+
+
+def is_rejected_topic(topic: str) -> bool:
+    return topic.startswith(REJECTED_PREFIX)
+
+
 def trusted_event(info: KeyInfo, event: Event) -> bool:
     """Whether an event came from the process entitled to it: the world on ``fleet/<run>/events``,
     a vessel's agent on its own ``usv/<id>/events`` about itself."""
     if info.vessel is None:
         return event.kind in WORLD_EVENTS
     return event.kind in AGENT_EVENTS and event.vessel == info.vessel
+
+
+class FirstOfTick:
+    """What a vessel's agent says counts once per tick (docs/design.md, "The wire"): its command, its
+    status and each kind of its events, for the tick being computed, the first of its kind.
+
+    The world keeps one for the run, and a live view one for what it draws. Not thread-safe: the
+    caller serialises :meth:`take`.
+    """
+
+    def __init__(self) -> None:
+        self._taken: dict[tuple[str, str], int] = {}  # (vessel, what) → tick of the last one taken
+
+    def take(self, vessel: str, msg: Cmd | Status | Event, tick: int, late: bool = False) -> str | None:
+        """None if ``msg`` counts (it is then taken), else why not. ``tick`` is the tick being
+        computed; ``late``: ``msg``'s tick is one the world reported the vessel late for, whose
+        answer may still come."""
+        what = msg.kind if isinstance(msg, Event) else msg.msg_name
+        if msg.tick != tick and not late:
+            return f"{what} for tick {msg.tick} at tick {tick}"
+        last = self._taken.get((vessel, what), -1)
+        if msg.tick <= last:  # ticks only move on: a late answer counts only before the next tick's
+            return f"a second {what} for tick {msg.tick}" if msg.tick == last else \
+                f"{what} for tick {msg.tick} after one for tick {last}"
+        self._taken[(vessel, what)] = msg.tick
+        return None
 
 
 def parse_alive_key(key: str) -> tuple[str, str, str | None] | None:

@@ -7,16 +7,15 @@ the key space; a seeded mutator (byte flips, truncations, splices, as coverage f
 to 100 000, and a client of the world's router puts them: 90 000 while the world waits for its
 agents, the last 10 000 while a real world and four agent processes run `paper-formation` in
 lockstep (the world counts about 2 000 a second; a run of a few hundred simulated seconds is over in
-a few wall seconds). Every one must be counted once as a ``bad_message`` (the test waits for the
-world's own count in its `fleet ps` answer), no process may crash, and the true trajectory must
-equal the in-process run's, bit for bit. (A well-formed forged observation or
+a few wall seconds). Every one must be counted once in the log's ``bad_message`` events (the test
+waits for the world's own count in its `fleet ps` answer), no process may crash, and the true
+trajectory must equal the in-process run's, bit for bit. (A well-formed forged observation or
 command of the current tick is what access control stops: `fleet secure`, tests/test_security.py.)
 """
 
 from __future__ import annotations
 
 import subprocess
-import sys
 import threading
 
 import random
@@ -28,15 +27,15 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from fleet.logs import read_log
+from fleet.logs.outcome import bad_messages
 from fleet.net.live import query_processes
 from fleet.net.transport import free_port, loopback_endpoint
-from fleet.protocol import Clock, Cmd, Event, Keys, ProtocolError, Truth, decode, encode, parse_key
+from fleet.protocol import Clock, Cmd, Event, Keys, ProtocolError, decode, encode, is_rejected_topic, parse_key
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
-from tests.test_multiprocess import Tap, _connect
+from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
-FLEET = [sys.executable, "-m", "fleet"]
 RUN = "fuzz"
 K = Keys(RUN)
 CORPUS = 3000  # Hypothesis examples
@@ -147,16 +146,17 @@ def _scenario(tmp_path) -> str:
     return str(path)
 
 
+def _decodes(payload: bytes, msg_type) -> bool:
+    try:
+        decode(payload, msg_type)
+    except ProtocolError:
+        return False
+    return True
+
+
 def _truths(messages) -> list[tuple[str, bytes]]:
-    out = []
-    for key, payload in messages:
-        if key.endswith("/truth"):
-            try:
-                decode(payload, Truth)
-            except ValueError:
-                continue  # a fuzzed payload, logged as it came
-            out.append((key.split("/", 2)[2], payload))
-    return out
+    """The truths without their run id (the log's accepted channels: the forged ones are kept apart)."""
+    return [(key.split("/", 2)[2], payload) for key, payload in messages if key.endswith("/truth")]
 
 
 def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_path):
@@ -168,7 +168,7 @@ def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_
     endpoint, out = loopback_endpoint(free_port()), tmp_path / "fuzz.mcap"
     world = subprocess.Popen([*FLEET, "world", scenario, "--run", RUN, "--out", str(out), "--listen", endpoint,
                               "--quiet"])
-    watcher, fuzzer = _connect(endpoint, world), _connect(endpoint, world)
+    watcher, fuzzer = connect(endpoint, world), connect(endpoint, world)
     publishers: dict[str, zenoh.Publisher] = {}
 
     def publisher(key: str) -> zenoh.Publisher:
@@ -223,11 +223,16 @@ def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_
     log = read_log(out)
     assert not log.truncated
     bad = [ev for m, info, ev in log.decoded(Event) if info.vessel is None and ev.kind == "bad_message"]
-    print(f"\n{len(payloads)} payloads on {len({k for k, _ in payloads})} keys: {len(bad)} counted as bad_message")
-    assert len(bad) == len(payloads)
+    # The agents report each garbage observation on their own events key; the world takes one report
+    # of a kind per tick, for the tick it computes, and counts the others, kept apart, as bad too.
+    reports = sum(1 for m in log.messages if is_rejected_topic(m.topic) and "/usv/" in m.topic
+                  and m.topic.endswith("/events") and _decodes(m.data, Event))
+    print(f"\n{len(payloads)} payloads on {len({k for k, _ in payloads})} keys and {reports} agents' reports "
+          f"refused: {bad_messages(bad)} counted in {len(bad)} bad_message events")
+    assert bad_messages(bad) == len(payloads) + reports
     sink = MemorySink()
     run_inprocess(parse_scenario(open(scenario).read(), scenario), sink=sink)
     clean = _truths((k, p) for k, p, _ in sink.messages)
-    fuzzed = _truths((m.topic, m.data) for m in log.messages)
+    fuzzed = _truths((m.topic, m.data) for m in log.wire)
     assert len(clean) == 4 * round(T_MAX / 0.2)
     assert fuzzed == clean

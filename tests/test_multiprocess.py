@@ -11,7 +11,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections import Counter
@@ -21,53 +20,12 @@ from pathlib import Path
 import pytest
 
 from fleet.logs import read_log
-from fleet.protocol import Clock, Event, Keys, Truth, decode
+from fleet.protocol import REJECTED_PREFIX, Clock, Event, Keys, Truth, decode
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
+from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
-FLEET = [sys.executable, "-m", "fleet"]
-
-
-def _connect(endpoint: str, world: subprocess.Popen, timeout: float = 30.0):
-    """A client session to the world's router, once it accepts connections."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        assert world.poll() is None, "the world exited before accepting connections"
-        try:
-            return open_session(ZenohSettings(connect=(endpoint,), mode="client"))
-        except RuntimeError:
-            continue  # the router is not listening yet: the failed attempt itself took time
-    raise TimeoutError(f"no router at {endpoint}")
-
-
-class Tap:
-    """An independent subscriber on fleet/<run>/** that keeps every sample."""
-
-    def __init__(self, session, run: str) -> None:
-        self.samples: list[tuple[str, bytes]] = []
-        self.lock = threading.Lock()
-        self.first_clock = threading.Event()
-        self.finished = threading.Event()
-        keys = Keys(run)
-        self._sub = session.declare_subscriber(keys.all, self._on_sample)
-
-    def _on_sample(self, sample) -> None:
-        key, payload = str(sample.key_expr), sample.payload.to_bytes()
-        with self.lock:
-            self.samples.append((key, payload))
-        if key.endswith("/clock"):
-            self.first_clock.set()
-        if key.endswith("/events"):
-            try:
-                if decode(payload, Event).kind == "run_finished":
-                    self.finished.set()
-            except ValueError:
-                pass
-
-    def close(self) -> None:
-        self._sub.undeclare()
-
 
 def _world_and_agents(scenario: str, run: str, out: Path, endpoint: str, vessels: list[str]):
     world = subprocess.Popen([*FLEET, "world", scenario, "--run", run, "--out", str(out),
@@ -84,7 +42,7 @@ def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process
     run, endpoint = "mp-dock", loopback_endpoint(free_port())
     out = tmp_path / "run.mcap"
     world, start_agents = _world_and_agents("paper-docking-mismatch", run, out, endpoint, ["A"])
-    session = _connect(endpoint, world)
+    session = connect(endpoint, world)
     try:
         tap = Tap(session, run)
         agents = start_agents()
@@ -98,7 +56,8 @@ def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process
         session.close()
     log = read_log(out)
     assert not log.truncated
-    recorded = Counter((m.topic, m.data) for m in log.messages if m.message_encoding == "msgpack")
+    recorded = Counter((m.topic.removeprefix(REJECTED_PREFIX), m.data)  # the malformed command too, kept apart
+                       for m in log.messages if m.message_encoding == "msgpack")
     seen = Counter(tap.samples)
     missing = seen - recorded
     assert not missing, f"{sum(missing.values())} messages seen on Zenoh are not in the MCAP"
@@ -223,7 +182,7 @@ def test_a_stalled_agent_is_late_and_a_killed_agent_is_lost(tmp_path):
     scenario = _scenario_file(tmp_path, "stall", "t_max = 300.0\ncmd_timeout = 0.5")
     run, endpoint = "stall", loopback_endpoint(free_port())
     world, start_agents = _world_and_agents(scenario, run, tmp_path / "stall.mcap", endpoint, ["A"])
-    session = _connect(endpoint, world)
+    session = connect(endpoint, world)
     late, lost = threading.Event(), threading.Event()
 
     def on_event(sample) -> None:
@@ -293,7 +252,7 @@ def live_run(tmp_path_factory):
     scenario.write_text(builtin_text("paper-formation").replace("t_max = 60.0", "t_max = 3000.0\ncmd_timeout = 60.0"))
     run, endpoint, log = "ps-live", loopback_endpoint(free_port()), tmp / "live.mcap"
     world, start_agents = _world_and_agents(str(scenario), run, log, endpoint, list("ABCD"))
-    session = _connect(endpoint, world)
+    session = connect(endpoint, world)
     tap = Tap(session, run)
     agents = dict(zip("ABCD", start_agents()))
     try:

@@ -11,7 +11,6 @@ from __future__ import annotations
 import json
 import shlex
 import subprocess
-import sys
 import threading
 import time
 from collections import Counter
@@ -27,10 +26,9 @@ from fleet.net import live
 from fleet.net.security import OBSERVER_USER, USERS_FILE, vessel_user
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
-from tests.test_multiprocess import Tap
+from tests.wire import FLEET, Tap
 
 pytestmark = pytest.mark.slow
-FLEET = [sys.executable, "-m", "fleet"]
 
 
 def _secure(tmp_path: Path, scenario: str, run: str, endpoint: str) -> tuple[Path, dict[str, list[str]]]:

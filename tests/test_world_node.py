@@ -11,11 +11,13 @@ import pytest
 
 from fleet.bus import MemoryBus
 from fleet.logs.outcome import summarise
-from fleet.protocol import Cmd, Event, Keys, Obs, ProcessInfo, ScenarioInfo, Status, Truth, decode, encode
+from fleet.protocol import (REJECTED_PREFIX, Cmd, Event, Keys, Obs, ProcessInfo, ScenarioInfo, Status, Truth, decode,
+                            encode, is_rejected_topic, parse_key)
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, load_scenario
 from vessel_agent.node import AgentNode
-from world.node import AllPresent, WorldNode
+from fleet.logs.outcome import bad_messages
+from world.node import REJECTED_BYTES_PER_TICK, AllPresent, WorldNode
 
 RUN = "node"
 K = Keys(RUN)
@@ -70,16 +72,13 @@ def events(sink: MemorySink) -> list[Event]:
 
 
 def truths(sink: MemorySink) -> list[bytes]:
-    """The truths in the log that are truths (a forged, malformed one is logged too, as it came)."""
-    out = []
-    for k, p, _ in sink.messages:
-        if k.endswith("/truth"):
-            try:
-                decode(p, Truth)
-            except ValueError:
-                continue
-            out.append(p)
-    return out
+    """The world's truths in the log (a forged one is logged apart, on /rejected/<key>)."""
+    return [p for k, p, _ in sink.messages if parse_key(k) is not None and k.endswith("/truth")]
+
+
+def rejected(sink: MemorySink) -> list[tuple[str, bytes]]:
+    """What the world kept apart: (the key it came on, the payload as it came)."""
+    return [(k.removeprefix(REJECTED_PREFIX), p) for k, p, _ in sink.messages if is_rejected_topic(k)]
 
 
 def clean_truths(t_max: float = 6.0) -> list[bytes]:
@@ -189,11 +188,12 @@ HOSTILE = [
 ]
 
 
-def test_every_hostile_payload_is_counted_once_and_the_truth_is_unchanged():
+def test_every_hostile_payload_is_counted_once_and_kept_apart_and_the_truth_is_unchanged():
     sc, bus, sink, world, _ = dock_run()
     Intruder(bus, 3, HOSTILE)
     result = world.run()
     assert result.bad_messages == len(HOSTILE)
+    assert rejected(sink) == HOSTILE  # as they came, on channels no reader of the wire keys reads
     assert truths(sink) == clean_truths()
     assert result.reason != "interrupted" and result.ticks == 30  # the forged run_finished ended nothing
     # the log time of every message is the world's own clock, whatever the payload says
@@ -201,6 +201,69 @@ def test_every_hostile_payload_is_counted_once_and_the_truth_is_unchanged():
     # the outcome counts only what each process may report
     s = summarise(sc, ((k, p) for k, p, _ in sink.messages))
     assert s.vessels[0].attempts_started == 1 and s.vessels[0].latches == 0
+
+
+def accepted(sink: MemorySink) -> list:
+    """What the world accepted and published but its events, the statuses without their solve time."""
+    def same(key: str, payload: bytes):
+        return decode(payload, Status).model_copy(update={"solve_ms": 0}) if key.endswith("/status") else payload
+
+    return [(k, same(k, p), t) for k, p, t in sink.messages if not is_rejected_topic(k) and k != K.events]
+
+
+def status(tick: int, phase: str = "docked") -> bytes:
+    return encode(Status(tick=tick, phase=phase, attempt=1, solve_ms=1.0, solver_ok=True, cost=0.0,
+                         ref=[0.0, 1.0, 0.0], pred=[], formation_error=0.0))
+
+
+def own_event(tick: int, kind: str = "attempt_started") -> bytes:
+    return encode(Event(tick=tick, t=tick * 0.2, kind=kind, vessel="A", detail={}))
+
+
+@pytest.mark.parametrize("forged", [(K.status("A"), status(1)), (K.status("A"), status(9)),
+                                    (K.status("A"), status(3)),  # a second one for the tick
+                                    (K.vessel_events("A"), own_event(1)), (K.vessel_events("A"), own_event(9))])
+def test_a_status_or_own_event_of_another_tick_or_a_second_one_is_counted_and_kept_apart(forged):
+    """What a vessel says counts like its commands: for the tick being computed, the first of its kind."""
+    sc, bus, sink, world, _ = dock_run()
+    _, _, clean, clean_world, _ = dock_run()
+    clean_world.run()
+    Intruder(bus, 3, [forged, forged])  # after the agent's own answer of tick 3
+    result = world.run()
+    assert result.bad_messages == 2 and rejected(sink) == [forged, forged]
+    assert accepted(sink) == accepted(clean)
+
+
+def test_a_late_agents_status_of_the_tick_it_was_late_for_still_counts():
+    sc = short("paper-docking-mismatch", 1.0, mode="realtime")
+    clock, bus, sink = FakeClock(), MemoryBus(), MemorySink()
+    world = WorldNode(bus.session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
+    Intruder(bus, 2, [(K.status("A"), status(1, "forming")), (K.cmd("A"), cmd(1)),  # tick 1's answer, late
+                      (K.status("A"), status(1, "forming"))])  # and a second one: not
+    result = world.run()
+    assert result.bad_messages == 1 and rejected(sink) == [(K.status("A"), status(1, "forming"))]
+    assert (K.status("A"), status(1, "forming")) in [(k, p) for k, p, _ in sink.messages]
+
+
+def test_a_flood_is_counted_in_the_log_and_published_a_key_a_second():
+    """10 000 bad messages in one tick: every one counted; one bad_message event per key at once, then
+    one summing the rest a second later (on the node's clock); the payloads kept within the budget."""
+    sc, bus, sink, world, _ = dock_run()
+    sent = [(k.format(i), p) for i in range(5000) for k, p in [(K.cmd("A"), b"\xc1" * 300), (f"{K.prefix}/x{{}}", b"\x80")]]
+    Intruder(bus, 3, sent)
+    live: list[Event] = []
+    watcher = bus.session()
+    watcher.subscribe(K.events, lambda k, p: live.append(decode(p, Event)), remote=True)
+    result = world.run()
+    published = [e for e in live if e.kind == "bad_message"]
+    assert result.bad_messages == 10_000 and bad_messages(published) == 10_000
+    assert [(e.detail["key"], e.detail["count"]) for e in published] == [
+        (K.cmd("A"), 1), (f"{K.prefix}/x0", 1), (K.cmd("A"), 4999), (f"{K.prefix}/x1", 4999)]
+    assert [decode(p, Event) for k, p, _ in sink.messages if k == K.events] == live  # the log: what was published
+    kept = rejected(sink)
+    assert sum(len(p) for _, p in kept) <= REJECTED_BYTES_PER_TICK < sum(len(p) for _, p in sent)
+    unseen = iter(sent)
+    assert len(kept) > 3000 and all(m in unseen for m in kept)  # as they came, in order, until the budget
 
 
 def test_the_agent_counts_a_bad_observation_at_the_tick_it_knew():

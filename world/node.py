@@ -5,10 +5,14 @@ Transport-agnostic: it talks through a :class:`fleet.bus.Bus`, learns who is ali
 :mod:`world.process` wires it to Zenoh. It trusts nothing it receives (docs/design.md, "The wire"):
 
 - the log time of a message is the world's own tick when the message arrived, never the payload's;
-- a command counts only if it is stamped with the tick being computed, for a vessel of the run,
-  first of its tick and within the thrust bound; any other is a ``bad_message`` that replaces nothing;
+- a vessel's command, status or event counts only if it is stamped with the tick being computed,
+  for a vessel of the run and the first of its kind that tick (a command also within the thrust
+  bound); any other is a ``bad_message`` that replaces nothing;
+- only the world publishes on its own keys (clock, observations, truths, its events);
 - every payload that is not what its key should carry from its sender is counted once as a
-  ``bad_message``; no callback raises.
+  ``bad_message`` and recorded apart, on ``/rejected/<key>``; no callback raises;
+- what is published live of the bad messages is bounded: one ``bad_message`` event per key at once,
+  then at most one a second summing the others (``count``); the log holds them all.
 
 It answers ``fleet ps`` on ``fleet/<run>/ps/world`` and gives the scenario as run on
 ``fleet/<run>/scenario``, from what the run loop last stored: an answer never waits for the loop.
@@ -25,13 +29,15 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import (QUERYABLE_TYPES, Cmd, Event, Keys, Message, ProcessInfo, ProtocolError,
-                            ScenarioInfo, Status, decode, encode, parse_key, trusted_event)
+from fleet.protocol import (QUERYABLE_TYPES, Cmd, Event, FirstOfTick, Keys, Message, ProcessInfo, ProtocolError,
+                            ScenarioInfo, Status, decode, encode, parse_key, rejected_topic, trusted_event)
 from fleet.scenario import Scenario
 from world.core import World
 
 NS_PER_S = 1_000_000_000
 PRESENCE_POLL_S = 0.05  # s of wall time between liveliness checks while waiting for commands
+BAD_MESSAGE_EVENT_S = 1.0  # s of wall time: after a key's bad_message event, the next sums those since
+REJECTED_BYTES_PER_TICK = 1 << 20  # rejected payloads held for the log per tick; beyond: counted, not kept
 
 EndReason = Literal["goal met", "goal not met", "time limit", "interrupted"]
 
@@ -71,6 +77,16 @@ class RunResult:
 _REMOTE_TYPES: tuple[type[Message], ...] = (Cmd, Status, Event)
 
 
+@dataclass
+class _Tally:
+    """The bad messages on one key since its last published ``bad_message`` event (at ``since``)."""
+
+    since: float  # wall time, s
+    count: int = 0
+    key: str = ""  # the first of them: its key and why it was bad
+    reason: str = ""
+
+
 @dataclass(frozen=True)
 class LoopState:
     """Where the run loop is, as ``fleet ps`` shows it: replaced whole, read from any thread."""
@@ -104,10 +120,13 @@ class WorldNode:
         self._dt_ns = round(scenario.sim.dt_control * NS_PER_S)
         self._ids = set(scenario.ids)
         self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
+        self._taken = FirstOfTick()  # what each vessel said that counts
         self._cond = threading.Condition()
         # (key, payload, log tick, decoded message or None) to record: the world's own at their
-        # tick, remote ones at arrival
+        # tick, remote ones at arrival (the rejected ones on /rejected/<key>)
         self._inbound: deque[tuple[str, bytes, int, Message | None]] = deque()
+        self._rejected_bytes = 0  # of the rejected payloads queued since the last write of the log
+        self._tallies: dict[str, _Tally] = {}  # bad messages not yet published, by key
         self._reported_late: set[tuple[str, int]] = set()  # (vessel, tick) reported as late_cmd
         self.bad_messages = 0
         self.late_cmds = 0
@@ -140,15 +159,16 @@ class WorldNode:
 
     # -- inbound ---------------------------------------------------------------------------------
     def _on_remote(self, key: str, payload: bytes) -> None:
-        """Every message another process puts under fleet/<run>/: queue it for the log, check it."""
+        """Every message another process puts under fleet/<run>/: check it, queue it for the log."""
         tick = self.world.tick
         try:
             reason, msg = self._check(key, payload, tick)
         except Exception as exc:  # a callback never raises: whatever went wrong is the payload's fault
             reason, msg = f"unreadable: {type(exc).__name__}: {exc}", None
-        self._inbound.append((key, payload, tick, msg if reason is None else None))
-        if reason is not None:
-            self._bad(key, reason)
+        if reason is None:
+            self._inbound.append((key, payload, tick, msg))
+        else:
+            self._reject(key, payload, tick, reason)
 
     def _check(self, key: str, payload: bytes, tick: int) -> tuple[str | None, Message | None]:
         """(None, the message) if it is acceptable (a command is then taken), else (why it is bad, None)."""
@@ -167,38 +187,74 @@ class WorldNode:
             return str(exc), None
         if isinstance(msg, Event) and not trusted_event(info, msg):
             return f"{msg.kind} from {key} is not that process's to report", None
-        if isinstance(msg, Cmd):
-            reason = self._take_cmd(info.vessel, msg, tick)
-            if reason is not None:
-                return reason, None
-        return None, msg
+        reason = self._take(info.vessel, msg, tick)
+        return (reason, None) if reason is not None else (None, msg)
 
-    def _take_cmd(self, vessel: str, cmd: Cmd, tick: int) -> str | None:
-        if (vessel, cmd.tick) in self._reported_late:  # the answer of an agent already reported late
-            self._reported_late.discard((vessel, cmd.tick))
-            return None
-        if cmd.tick != tick:
-            return f"cmd for tick {cmd.tick} at tick {tick}"
-        reason = self.world.command_error(vessel, cmd)
-        if reason is not None:
+    def _take(self, vessel: str, msg: Cmd | Status | Event, tick: int) -> str | None:
+        """Why a vessel's message does not count (:class:`FirstOfTick`), or None: it counts, and a
+        command is applied this tick — unless it is the late answer of an agent already reported
+        late, which is only recorded."""
+        if isinstance(msg, Cmd) and (reason := self.world.command_error(vessel, msg)) is not None:
             return reason
         with self._cond:
-            held = self._cmds.get(vessel)
-            if held is not None and held.tick == tick:
-                return f"a second cmd for tick {tick}"
-            self._cmds[vessel] = cmd
-            self._cond.notify_all()
-        return None
+            late = (vessel, msg.tick) in self._reported_late
+            reason = self._taken.take(vessel, msg, tick, late)
+            if reason is None and isinstance(msg, Cmd):
+                if late:
+                    self._reported_late.discard((vessel, msg.tick))
+                else:
+                    self._cmds[vessel] = msg
+                    self._cond.notify_all()
+        return reason
 
-    def _bad(self, key: str, reason: str) -> None:
+    def _reject(self, key: str, payload: bytes, tick: int, reason: str) -> None:
+        """Count a bad message, keep it apart for the log (within the tick's budget) and publish a
+        ``bad_message`` event about it now, or sum it into the next one of its key."""
         info = parse_key(key)
-        vessel = info.vessel if info is not None and info.vessel in self._ids else None
+        known = info is not None and (info.vessel is None or info.vessel in self._ids)
+        topic = key if known else ""  # keys outside the run's key space share one tally: they are unbounded
         with self._cond:
             self.bad_messages += 1
-        self._publish_event("bad_message", vessel, {"key": key[:200], "reason": reason[:500]})
+            keep = self._rejected_bytes + len(payload) <= REJECTED_BYTES_PER_TICK
+            if keep:
+                self._rejected_bytes += len(payload)
+                self._inbound.append((rejected_topic(key), payload, tick, None))
+            now, tally = self._clock(), self._tallies.get(topic)
+            publish = tally is None or (tally.count == 0 and now - tally.since >= BAD_MESSAGE_EVENT_S)
+            if publish:
+                self._tallies[topic] = _Tally(now)
+            else:
+                if tally.count == 0:
+                    tally.key, tally.reason = key, reason
+                tally.count += 1
+        if publish:
+            self._publish_bad(key, reason, 1)
+
+    def _publish_tallies(self, every: bool = False) -> None:
+        """Publish the sum of each key's bad messages whose last event is a second old (``every``:
+        all of them, at the end of the run)."""
+        due = []
+        with self._cond:
+            now = self._clock()
+            for topic, tally in list(self._tallies.items()):
+                if every or now - tally.since >= BAD_MESSAGE_EVENT_S:
+                    if tally.count:
+                        due.append(tally)
+                        self._tallies[topic] = _Tally(now)
+                    else:
+                        del self._tallies[topic]
+        for tally in due:
+            self._publish_bad(tally.key, tally.reason, tally.count)
+
+    def _publish_bad(self, key: str, reason: str, count: int) -> None:
+        info = parse_key(key)
+        vessel = info.vessel if info is not None and info.vessel in self._ids else None
+        self._publish_event("bad_message", vessel, {"key": key[:200], "reason": reason[:500], "count": count})
 
     def _drain(self) -> None:
         """Hand the messages so far to the sink, in order (only the run loop's thread writes the log)."""
+        with self._cond:
+            self._rejected_bytes = 0
         while self._inbound:
             key, payload, tick, msg = self._inbound.popleft()
             if self.sink is not None:
@@ -292,6 +348,7 @@ class WorldNode:
             tick = w.tick
             self._set_loop_state("running")
             self._check_rejoin()
+            self._publish_tallies()
             self._publish(k.clock, w.clock(), tick)
             for v, payload in w.observation_payloads().items():
                 self._put(k.obs(v), payload, tick)
@@ -316,6 +373,7 @@ class WorldNode:
                              else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:
             self._publish_event("mission_complete", None, {})
+        self._publish_tallies(every=True)
         self._publish_event("run_finished", None, {"ok": mission_ok, "interrupted": interrupted, "reason": reason})
         self._drain()
         self._set_loop_state("finished")

@@ -103,10 +103,10 @@ def run(
     if not path.exists():
         fail(f"{outcome.ended_by} and wrote no log", FAILED)
     contents = read_log(path)
-    if not any(m.message_encoding == "msgpack" for m in contents.messages):  # the world records from tick 0 on
+    if not contents.wire:  # the world records from tick 0 on
         when = "before the run started" + (", or every key was excluded" if exclude else "")
         fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
-    summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid)
+    summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), rid)
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
         print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),

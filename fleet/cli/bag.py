@@ -13,11 +13,12 @@ from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
-from fleet.cli.common import FAILED, INTERRUPTED, fail
+from fleet.cli.common import FAILED, INTERRUPTED, fail, run_option
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
+from fleet.net import discovery
 from fleet.net.transport import ZenohSettings, open_session
-from fleet.protocol import Keys
+from fleet.protocol import REJECTED_PREFIX, Keys, is_rejected_topic
 
 if TYPE_CHECKING:  # imported where used: the processes of a fleet import this module too
     import zenoh
@@ -70,6 +71,7 @@ def info(
         ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
         ("compression", _compression(summary)), ("excluded", _excluded(summary)),
         ("mission complete", "yes" if summary.mission_complete else "no"),
+        ("bad messages", _bad_messages(summary)),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
     ):
         overview.add_row(label, value)
@@ -99,6 +101,12 @@ def info(
         console.print(vessels)
     if summary.event_counts:
         console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
+
+
+def _bad_messages(summary: logs.LogInfo) -> str:
+    """How many messages the world rejected, and how many of them the log keeps apart."""
+    kept = sum(c.count for c in summary.channels if is_rejected_topic(c.topic))
+    return f"{summary.bad_messages}" + (f" ({kept} kept apart on {REJECTED_PREFIX}<key>)" if kept else "")
 
 
 def _compression(summary: logs.LogInfo) -> str:
@@ -167,11 +175,18 @@ def play(
                        "end it keeps serving until Ctrl-C.")] = False,
     view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
+    new_run: Annotated[Optional[str], typer.Option(
+        "--run", metavar="NEW_ID", callback=run_option,
+        help="Replay onto fleet/NEW_ID/... instead of the log's own run id (--topic still matches the "
+             "recorded keys).")] = None,
 ) -> None:
     """Replay a log's recorded messages onto Zenoh with the recorded timing.
 
-    The msgpack payloads go out on their original keys (fleet/<run>/...), not the viz channels, each
-    with its encoding (application/msgpack;fleet.<Type>) and the player's own source id.
+    The msgpack payloads the world published or accepted go out on their original keys
+    (fleet/<run>/..., or fleet/NEW_ID/... with --run), not the viz channels nor what the world
+    rejected, each with its encoding (application/msgpack;fleet.<Type>) and the player's own source
+    id. A run id that is live (its world's liveliness token, or its record on this host) is refused:
+    give --run with a new id.
 
     Multicast scouting is off: give --connect or --listen to reach the subscribers.
     """
@@ -200,6 +215,10 @@ def play(
         session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
     except RuntimeError as exc:
         fail(str(exc))
+    run = new_run or (contents.scenario_metadata or {}).get("run")
+    if run and discovery.run_is_live(session, run):
+        session.close()
+        fail(f"run {run} is live: replaying onto it would mix the log with it; give --run NEW_ID")
     sent = 0
 
     def advance(done: int, per_pass: int) -> None:
@@ -212,23 +231,24 @@ def play(
     task = progress.add_task("replay", total=total)
     try:
         with session, ZenohBus(session) as bus:  # each key with its encoding, each put with its source
-            run = (contents.scenario_metadata or {}).get("run")
+            onto = Keys(new_run).moved if new_run else None
+            put = bus.put if onto is None else lambda key, payload: bus.put(onto(key) or key, payload)
             if view:
-                _play_with_view(contents, bus, rate, loop, start, topic, advance, progress, view_host, view_port)
+                _play_with_view(contents, put, rate, loop, start, topic, advance, progress, view_host, view_port)
                 return
             if run and wait > 0 and not _wait_for_subscriber(session, Keys(run).all, wait):
                 typer.echo(f"warning: no subscriber on {Keys(run).all} after {wait:g} s; replaying anyway", err=True)
             with progress:
-                logs.play(contents, bus.put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
+                logs.play(contents, put, rate=rate, loop=loop, start=start, topics=topic, progress=advance)
     except KeyboardInterrupt:
         typer.echo(f"interrupted after {sent} messages", err=True)
         raise typer.Exit(INTERRUPTED) from None
     typer.echo(f"replayed {sent} messages", err=True)
 
 
-def _play_with_view(contents: logs.LogContents, bus, rate: float, loop: bool, start: float,
+def _play_with_view(contents: logs.LogContents, put, rate: float, loop: bool, start: float,
                     topic: list[str] | None, advance, progress, host: str, port: int) -> None:
-    """Replay onto ``bus`` and draw on a Foxglove view whose playback controls drive the player."""
+    """Replay with ``put`` and draw on a Foxglove view whose playback controls drive the player."""
     from fleet import logs
     from fleet.view import connection_help
     from fleet.view.server import FleetView
@@ -243,7 +263,7 @@ def _play_with_view(contents: logs.LogContents, bus, rate: float, loop: bool, st
         fail(str(exc), FAILED)
 
     def emit(msg: logs.RecordedMessage) -> None:
-        bus.put(msg.topic, msg.data)
+        put(msg.topic, msg.data)
         fleet_view.feed_recorded(msg)
 
     with fleet_view:

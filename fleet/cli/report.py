@@ -53,7 +53,8 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                                f"{p.start:.0f}–{p.end:.0f}" for p in tl.phases)
             t.add_row(tl.vessel, phases, str(tl.attempts), tl.outcome)
         console.print(t)
-    extra = {k: v for k, v in s.events.items() if k in ("late_cmd", "bad_message", "vessel_lost")}
+    extra = {k: v for k, v in (("late_cmd", s.late_cmds), ("bad_message", s.bad_messages),
+                               ("vessel_lost", s.events.get("vessel_lost", 0))) if v}
     if extra:
         console.print("[yellow]" + ", ".join(f"{k}: {v}" for k, v in extra.items()) + "[/yellow]")
     console.print(f"log: {log} ({log_state})", highlight=False)

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from fleet.logs.outcome import VesselOutcome, summarise, vessel_outcomes
+from fleet.logs.outcome import VesselOutcome, bad_messages, summarise, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
 from fleet.protocol import RECORDING_METADATA, Event, parse_key, trusted_event
 
@@ -31,6 +31,7 @@ class LogInfo:
     channels: list[ChannelInfo]
     vessels: list[VesselOutcome]
     event_counts: dict[str, int]  # trusted events only (fleet.logs.outcome)
+    bad_messages: int  # what the bad_message events stand for; those the world rejected are on /rejected/<key>
     mission_complete: bool
     truncated: bool
     truncation_note: str | None  # what truncation means for this log
@@ -51,7 +52,8 @@ class LogInfo:
             "messages": self.message_count,
             "channels": [asdict(c) for c in self.channels],
             "vessels": [asdict(v) for v in self.vessels],
-            "events": self.event_counts, "mission_complete": self.mission_complete,
+            "events": self.event_counts, "bad_messages": self.bad_messages,
+            "mission_complete": self.mission_complete,
             "truncated": self.truncated, "truncation_note": self.truncation_note,
             "chunk_compression": self.chunk_compression,
             "recording": None if self.excluded is None else {"compression": self.recorded_compression,
@@ -78,15 +80,16 @@ def log_info(path: Path | str) -> LogInfo:
     meta = contents.scenario_metadata or {}
     scenario = contents.scenario()
     times = [m.log_time_ns for m in contents.messages]
-    wire = [(m.topic, m.data) for m in contents.messages if m.message_encoding == "msgpack"]
+    wire = [(m.topic, m.data) for m in contents.wire]
     if scenario is not None:
         summary = summarise(scenario, wire, meta.get("run"))
         vessels, kinds, mission_complete = summary.vessels, summary.events, summary.mission_complete
+        bad = summary.bad_messages
     else:  # no usable scenario record: the events alone
         events = [ev for rec, info, ev in contents.decoded(Event) if trusted_event(info, ev)]
         ids = list(dict.fromkeys(i.vessel for i in map(parse_key, (k for k, _ in wire)) if i and i.vessel))
         vessels, kinds = vessel_outcomes(ids, events), dict(Counter(ev.kind for ev in events))
-        mission_complete = "mission_complete" in kinds
+        mission_complete, bad = "mission_complete" in kinds, bad_messages(events)
     note = None
     if contents.truncated:
         if contents.last_complete_ns is None:
@@ -105,6 +108,7 @@ def log_info(path: Path | str) -> LogInfo:
         channels=contents.channels,
         vessels=vessels,
         event_counts=dict(kinds),
+        bad_messages=bad,
         mission_complete=mission_complete,
         truncated=contents.truncated,
         truncation_note=note,

@@ -11,11 +11,14 @@ time to formation, the closest pair, near misses and collisions. For missions: a
 Per vessel (:class:`VesselOutcome`): attempts started and failed, the first latch, abandoned, lost,
 collisions and near misses, from the events.
 
-Events count only from the process entitled to them (:func:`fleet.protocol.trusted_event`): a
-forged ``attempt_started`` on the world's key, or one vessel's event on another's key, is ignored.
+It reads what the world published or accepted, on the keys of the run: what it rejected is recorded
+on ``/rejected/<key>`` (:data:`fleet.protocol.REJECTED_PREFIX`), which no key of the key space is, and
+so never counts here. Events count only from the process entitled to them
+(:func:`fleet.protocol.trusted_event`): one vessel's event on another's key is ignored.
 Event ``detail`` read here: ``latched`` — ``to`` the host, ``attempt`` the attempt number;
 ``position_error`` its distance from the port; ``collision`` / ``near_miss`` — ``other`` the second
-vessel; ``run_finished`` — ``ok``. A log written by another tool may lack them: they are then unknown.
+vessel; ``run_finished`` — ``ok``; ``bad_message`` — ``count``, the bad messages it stands for (1 when
+absent). A log written by another tool may lack them: they are then unknown.
 """
 
 from __future__ import annotations
@@ -134,7 +137,8 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
     s = Summary(scenario=scenario.name, kind=scenario.kind, duration=last_tick * dt,
                 ok=_ok(scenario, events), events=dict(counts), near_misses=counts["near_miss"],
                 collisions=counts["collision"], late_cmds=counts["late_cmd"],
-                bad_messages=counts["bad_message"], vessels=vessel_outcomes(scenario.ids, events),
+                bad_messages=bad_messages(events),
+                vessels=vessel_outcomes(scenario.ids, events),
                 mission_complete=counts["mission_complete"] > 0)
     if scenario.kind != "dock":
         _formation_figures(scenario, truth, status, events, s)
@@ -142,6 +146,15 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
         s.attempts = _attempt_rows(scenario, truth, status, events)
         s.timeline = _timeline(scenario, status, events, last_tick * dt)
     return s
+
+
+def bad_messages(events: Iterable[Event]) -> int:
+    """How many bad messages the ``bad_message`` events stand for (the world sums a flood's)."""
+    def count(ev: Event) -> int:
+        n = ev.detail.get("count")
+        return n if isinstance(n, int) and not isinstance(n, bool) and n > 0 else 1
+
+    return sum(count(ev) for ev in events if ev.kind == "bad_message")
 
 
 def _detail_str(event: Event, name: str) -> str | None:

@@ -19,7 +19,8 @@ from mcap.exceptions import EndOfFile, McapError, UnsupportedCompressionError
 from mcap.records import Channel, Chunk, Footer, McapRecord, Message as McapMessage, Metadata, Schema
 from mcap.stream_reader import MAGIC_SIZE, StreamReader, breakup_chunk
 
-from fleet.protocol import COMPRESSIONS, SCENARIO_METADATA, KeyInfo, Message, ProtocolError, decode, parse_key
+from fleet.protocol import (COMPRESSIONS, SCENARIO_METADATA, KeyInfo, Message, ProtocolError, decode,
+                            is_rejected_topic, parse_key)
 from fleet.scenario import Scenario, ScenarioError, parse_scenario
 
 _MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
@@ -83,11 +84,16 @@ class LogContents:
         except ScenarioError:
             return None
 
+    @property
+    def wire(self) -> list[RecordedMessage]:
+        """What the world published or accepted, on the keys it came on: the msgpack channels but
+        those of what it rejected (``/rejected/<key>``), in file order. Every reader of a run reads these."""
+        return [m for m in self.messages if m.message_encoding == "msgpack" and not is_rejected_topic(m.topic)]
+
     def decoded(self, msg_type: type[Message]) -> Iterator[tuple[RecordedMessage, KeyInfo, Message]]:
-        """Messages of one type on key-space channels, strictly decoded; invalid payloads are skipped."""
-        for rec in self.messages:
-            if rec.message_encoding != "msgpack":
-                continue
+        """Messages of one type on the key-space channels the world accepted, strictly decoded;
+        invalid payloads are skipped."""
+        for rec in self.wire:
             info = parse_key(rec.topic)
             if info is None or info.msg_type is not msg_type:
                 continue

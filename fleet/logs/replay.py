@@ -29,10 +29,10 @@ def topic_filter(topics: list[str] | None) -> Callable[[str], bool]:
 
 
 def replayable(contents: LogContents, start_s: float = 0.0, topics: list[str] | None = None) -> list[RecordedMessage]:
-    """The recorded wire messages (msgpack channels, not the viz json) to replay, in log-time order,
-    from ``start_s`` seconds after the first message on."""
+    """The recorded wire messages (:attr:`LogContents.wire`: not the viz json, not what the world
+    rejected) to replay, in log-time order, from ``start_s`` seconds after the first message on."""
     wanted = topic_filter(topics)
-    wire = [m for m in contents.messages if m.message_encoding == "msgpack" and wanted(m.topic)]
+    wire = [m for m in contents.wire if wanted(m.topic)]
     wire.sort(key=lambda m: m.log_time_ns)  # stable: same-time messages keep their recorded order
     if not wire or start_s <= 0:
         return wire

@@ -120,6 +120,20 @@ def find_run(run: str | None) -> RunRecord | None:
     return None
 
 
+def world_alive(session: zenoh.Session, run: str | None) -> bool:
+    """Whether the world of ``run`` (of any run, if None) holds its liveliness token, as seen through
+    ``session`` (waits up to :data:`WORLD_CHECK_S`)."""
+    keys = Keys(run) if run else Keys.every_run()
+    replies = session.liveliness().get(keys.alive_world, timeout=WORLD_CHECK_S)
+    return any(r.ok is not None for r in replies)
+
+
+def run_is_live(session: zenoh.Session, run: str) -> bool:
+    """Whether run ``run`` is going on: its world's record on this host, or its world's token behind
+    ``session``."""
+    return find_run(run) is not None or world_alive(session, run)
+
+
 def foreign_router(session: zenoh.Session, record: RunRecord | None, run: str | None, where: str) -> str | None:
     """Why the router ``session`` reached is not the fleet's (None if it is), in one line.
 
@@ -133,9 +147,7 @@ def foreign_router(session: zenoh.Session, record: RunRecord | None, run: str | 
             return None
         return (f"the Zenoh router at {where} is not run {record.run}'s world (its Zenoh id is "
                 f"{', '.join(sorted(routers)) or 'unknown'}, the world's is {record.zid})")
-    keys = Keys(run) if run else Keys.every_run()
-    replies = session.liveliness().get(keys.alive_world, timeout=WORLD_CHECK_S)
-    if any(r.ok is not None for r in replies):
+    if world_alive(session, run):
         return None
     whose = f"run {run}" if run else "any fleet run"
     return (f"the Zenoh router at {where} serves no world of {whose} (a zenohd or ROS 2 router?): "

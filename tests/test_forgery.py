@@ -1,0 +1,223 @@
+"""Forged messages change nothing a run reports: a client of a real `fleet run`'s router puts
+well-formed messages that the world must reject, and the summary, `--json`, the exit status and
+`fleet bag info` equal a clean run's; `fleet bag play` refuses to replay onto a live run.
+
+The scenario fails by design (paper-docking-mismatch with one attempt): forged events that claimed
+a capture, a collision or a goal met would show.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from fleet.logs import play, read_log
+from fleet.net.live import query_processes
+from fleet.net.transport import free_port, loopback_endpoint
+from fleet.protocol import Clock, Event, Keys, Status, decode, encode, is_rejected_topic
+from fleet.scenario import builtin_text
+from tests.wire import FLEET, connect
+
+pytestmark = pytest.mark.slow
+RUN = "forged"
+K = Keys(RUN)
+TIMEOUT_S = 300
+
+
+@dataclass
+class Report:
+    code: int
+    summary: dict  # fleet run --json
+    info: dict  # fleet bag info --json
+    log: Path
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory) -> str:
+    path = tmp_path_factory.mktemp("scenario") / "once.toml"
+    text = builtin_text("paper-docking-mismatch").replace("max_attempts = 3", "max_attempts = 1")
+    assert "max_attempts = 1" in text
+    path.write_text(text)
+    return str(path)
+
+
+def fleet_run(scenario: str, runs: Path, forge: Callable[[object], None] | None = None) -> Report:
+    """`fleet run` of ``scenario``; ``forge(session)`` puts what it likes from a client of its router
+    (on its own thread, until the run ends)."""
+    port = free_port()
+    proc = subprocess.Popen([*FLEET, "run", scenario, "--json", "--no-progress", "--port", str(port),
+                             "--runs", str(runs), "--run", RUN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    session = connect(loopback_endpoint(port), proc, TIMEOUT_S) if forge is not None else None
+    try:
+        if session is not None:
+            forge(session)
+        out, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if session is not None:
+            session.close()
+    log = runs / f"{RUN}.mcap"
+    info = subprocess.run([*FLEET, "bag", "info", str(log), "--json"], capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
+    assert info.returncode == 0, info.stderr
+    assert out, err
+    return Report(proc.returncode, json.loads(out), json.loads(info.stdout), log)
+
+
+@pytest.fixture(scope="module")
+def clean(scenario, tmp_path_factory) -> Report:
+    report = fleet_run(scenario, tmp_path_factory.mktemp("clean"))
+    assert report.code == 1 and not report.summary["ok"] and report.summary["bad_messages"] == 0
+    assert [(a["attempt"], a["captured"]) for a in report.summary["attempts"]] == [(1, False)]
+    return report
+
+
+def reported(report: Report) -> dict:
+    """What a run reports, without what a forger may add (bad messages, the channels of what the
+    world rejected and the events drawn of them) and the machine's timings."""
+    s = {k: v for k, v in report.summary.items() if k not in ("bad_messages", "log")}
+    s["events"] = {k: n for k, n in s["events"].items() if k != "bad_message"}
+    s["attempts"] = [{k: v for k, v in a.items() if not k.startswith("solve_ms")} for a in s["attempts"]]
+    info = {k: v for k, v in report.info.items() if k not in ("path", "messages", "bad_messages", "channels")}
+    info["events"] = {k: n for k, n in info["events"].items() if k != "bad_message"}
+    info["channels"] = {c["topic"]: c["count"] for c in report.info["channels"]
+                        if not is_rejected_topic(c["topic"]) and c["topic"] not in (K.events, "/viz/events")}
+    return {"exit": report.code, "summary": s, "info": info}
+
+
+def rejected(report: Report) -> dict[str, int]:
+    return {c["topic"]: c["count"] for c in report.info["channels"] if is_rejected_topic(c["topic"])}
+
+
+def on_clocks(session, from_tick: int, put: Callable[[int], None]):
+    """A subscriber calling ``put(tick)`` for each of the run's clocks from ``from_tick`` on (on
+    Zenoh's thread), until it is closed."""
+    def on_clock(sample) -> None:
+        tick = decode(sample.payload.to_bytes(), Clock).tick
+        if tick >= from_tick:
+            put(tick)
+
+    return session.declare_subscriber(K.clock, on_clock)
+
+
+def world_event(kind: str, tick: int, vessel: str | None, **detail) -> bytes:
+    return encode(Event(tick=tick, t=tick * 0.2, kind=kind, vessel=vessel, detail=detail))
+
+
+def until_finished(session, then: Callable[[], None] = lambda: None) -> None:
+    """Return once the world has published its run_finished; ``then()`` is called as it arrives."""
+    finished = threading.Event()
+
+    def on_event(sample) -> None:
+        if decode(sample.payload.to_bytes(), Event).kind == "run_finished":
+            then()
+            finished.set()
+
+    with session.declare_subscriber(K.events, on_event, allowed_origin=zenoh.Locality.REMOTE):
+        assert finished.wait(TIMEOUT_S), "the run did not finish"
+
+
+def test_forged_world_events_change_nothing_the_run_reports(scenario, clean, tmp_path):
+    """Item: a capture, a collision, a goal met and a stream of run_finished {ok: true} on the
+    world's events key, from a client of its router."""
+    def forge(session) -> None:
+        forged = {"latched": world_event("latched", 10, "A", to="dock", attempt=1, position_error=0.001),
+                  "collision": world_event("collision", 10, "A", other="dock", distance=0.1),
+                  "mission_complete": world_event("mission_complete", 10, None)}
+        done = threading.Event()
+
+        def put(tick: int) -> None:
+            if not done.is_set():
+                done.set()
+                for payload in forged.values():
+                    session.put(K.events, payload)
+            session.put(K.events, world_event("run_finished", tick, None, ok=True, interrupted=False,
+                                              reason="goal met"))
+
+        with on_clocks(session, 10, put):
+            until_finished(session, then=lambda: put(0))  # and one more, as the world closes its log
+
+    forged = fleet_run(scenario, tmp_path, forge)
+    assert reported(forged) == reported(clean)
+    assert forged.summary["bad_messages"] >= 4 and rejected(forged)[f"/rejected/{K.events}"] >= 4
+    assert forged.info["bad_messages"] == forged.summary["bad_messages"]
+
+
+def test_forged_statuses_and_vessel_events_of_other_ticks_change_nothing(scenario, clean, tmp_path):
+    """Item: a vessel's status of a past tick ("docked" at tick 1) and of a future one, and its own
+    events of a past tick, put at every tick."""
+    docked = dict(phase="docked", attempt=1, solve_ms=1.0, solver_ok=True, cost=0.0, ref=[0.0, 1.0, 0.0],
+                  pred=[], formation_error=0.0)
+
+    def forge(session) -> None:
+        def put(tick: int) -> None:
+            session.put(K.status("A"), encode(Status(tick=1, **docked)))
+            session.put(K.status("A"), encode(Status(tick=tick + 5, **docked)))
+            session.put(K.vessel_events("A"), world_event("attempt_started", 1, "A"))
+
+        with on_clocks(session, 2, put):
+            until_finished(session)
+
+    forged = fleet_run(scenario, tmp_path, forge)
+    assert reported(forged) == reported(clean)
+    assert forged.summary["timeline"] == clean.summary["timeline"]
+    kept = rejected(forged)
+    assert kept[f"/rejected/{K.status('A')}"] >= 2 * 200 and kept[f"/rejected/{K.vessel_events('A')}"] >= 200
+
+
+def test_a_replay_of_the_worlds_own_keys_onto_the_live_run_changes_nothing(scenario, clean, tmp_path):
+    """Item: what `fleet bag play` put onto a live run of the same id before it refused to — the
+    log's clock, truths and events, at once — is rejected and kept apart; nothing is doubled."""
+    replay = read_log(clean.log)
+    world_keys = [K.clock, K.events, K.truth("*")]
+    replayed = sum(1 for m in replay.wire if m.topic in (K.clock, K.events) or m.topic.endswith("/truth"))
+
+    def forge(session) -> None:
+        started = threading.Event()
+        with on_clocks(session, 2, lambda tick: started.set()):
+            assert started.wait(TIMEOUT_S)
+        assert play(replay, session.put, rate=0, topics=world_keys) == replayed
+
+    forged = fleet_run(scenario, tmp_path, forge)
+    assert reported(forged) == reported(clean)
+    assert forged.info["channels"] != clean.info["channels"]
+    assert sum(rejected(forged).values()) == forged.summary["bad_messages"] == replayed
+
+
+def test_bag_play_refuses_a_live_run_id_and_replays_under_a_new_one(clean, tmp_path):
+    scenario = tmp_path / "waiting.toml"
+    scenario.write_text(builtin_text("paper-docking-mismatch").replace("t_max = 300.0",
+                                                                       "t_max = 300.0\nstartup_timeout = 600.0"))
+    endpoint = loopback_endpoint(free_port())
+    world = subprocess.Popen([*FLEET, "world", str(scenario), "--run", RUN, "--out", str(tmp_path / "w.mcap"),
+                              "--listen", endpoint, "--quiet"], stdout=subprocess.DEVNULL)
+    session = connect(endpoint, world)
+    moved = threading.Event()
+    sub = session.declare_subscriber("fleet/moved/usv/A/truth", lambda s: moved.set())
+    try:
+        refused = subprocess.run([*FLEET, "bag", "play", str(clean.log), "--connect", endpoint, "--rate", "0"],
+                                 capture_output=True, text=True, timeout=TIMEOUT_S)
+        replayed = subprocess.run([*FLEET, "bag", "play", str(clean.log), "--connect", endpoint, "--rate", "0",
+                                   "--wait", "0", "--run", "moved"], capture_output=True, text=True, timeout=TIMEOUT_S)
+        assert moved.wait(TIMEOUT_S), "nothing was replayed under the new run id"
+        (answer,) = [a for a in query_processes(session, RUN, 10) if a.process == "world"]
+    finally:
+        sub.undeclare()
+        session.close()
+        world.send_signal(signal.SIGINT)
+        world.wait(TIMEOUT_S)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert refused.stderr.startswith(f"error: run {RUN} is live") and "--run NEW_ID" in refused.stderr
+    assert replayed.returncode == 0, replayed.stderr
+    assert f"replayed {len(read_log(clean.log).wire)} messages" in replayed.stderr
+    assert answer.bad_messages == 0  # neither reached the live run's keys
