@@ -23,11 +23,12 @@ import pytest
 
 from fleet.logs import Player, read_log, replayable
 from fleet.net.transport import free_port
-from fleet.protocol import Status, Truth
+from fleet.protocol import Clock, Event, Keys, Status, Truth, parse_key
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from fleet.view import layout_path
 from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
+from fleet.view.live import Admission
 from fleet.view.server import FleetView, view_topics
 from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
 from tests.conftest import short_scenario
@@ -67,7 +68,7 @@ def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
             assert "time" in client.server_info["capabilities"]
             client.subscribe_all()
             assert view.wait_subscribed(len(expected), TIMEOUT_S)
-            feeder = threading.Thread(target=lambda: [view.feed_payload(k, p) for k, p, _ in messages])
+            feeder = threading.Thread(target=lambda: [view.feed_payload(k, p, t) for k, p, t in messages])
             feeder.start()
             feeder.join()
             got_all = client.receive_until(lambda c: len(c.messages) == view.drawn.total()
@@ -352,3 +353,48 @@ def test_view_help_and_a_taken_port_are_one_line(tmp_path):
     assert result.exit_code == 2
     assert f"--view-port {taken}: another process is listening" in result.output
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_the_live_view_draws_only_what_the_world_would_count():
+    """The world's keys from the world's session only; a vessel's status and events as the world
+    takes them, for the tick of the world's last clock, the first of their kind."""
+    keys, world, agent, forger = Keys("seen"), "a1", "b2", "c3"
+    truth = Truth(tick=5, t=1.0, state=[0.0] * 6, thrust=[0.0] * 4, tau_d=[0.0] * 3, latched_to=None)
+
+    def status(tick: int) -> Status:
+        return Status(tick=tick, phase="docked", attempt=1, solve_ms=1.0, solver_ok=True, cost=0.0,
+                      ref=[0.0, 0.0, 0.0], pred=[], formation_error=0.0)
+
+    def event(kind: str, tick: int = 5, vessel: str | None = "A") -> Event:
+        return Event(tick=tick, t=tick * 0.2, kind=kind, vessel=vessel, detail={})
+
+    heard = [  # (key, message, its source's Zenoh id, drawn)
+        (keys.clock, Clock(tick=99, t=19.8, mode="lockstep"), forger, False),
+        (keys.clock, Clock(tick=5, t=1.0, mode="lockstep"), world, True),
+        (keys.truth("A"), truth, forger, False),
+        (keys.truth("A"), truth, world, True),
+        (keys.events, event("mission_complete", vessel=None), forger, False),
+        (keys.events, event("latched"), None, False),  # no source info
+        (keys.events, event("near_miss"), world, True),
+        (keys.status("A"), status(1), agent, False),  # a past tick
+        (keys.status("A"), status(5), agent, True),
+        (keys.status("A"), status(5), forger, False),  # a second one
+        (keys.vessel_events("A"), event("latched"), agent, False),  # not the agent's to report
+        (keys.vessel_events("A"), event("attempt_started"), agent, True),
+    ]
+    admission = Admission(world)
+    assert [admission.admits(parse_key(k), m, source) for k, m, source, _ in heard] == [d for *_, d in heard]
+
+
+@pytest.mark.slow
+def test_fleet_view_of_a_run_that_is_not_there_says_what_it_waits_for():
+    viewer = _fleet("view", "--run", "nowhere", "--view-port", str(free_port()))
+    try:
+        first: list[str] = []
+        reader = threading.Thread(target=lambda: first.append(viewer.stderr.readline()), daemon=True)
+        reader.start()
+        reader.join(TIMEOUT_S)
+        assert _interrupted(viewer) == 130
+    finally:
+        _reap(viewer)
+    assert first and first[0].startswith("view: waiting for run nowhere's world at tcp/127.0.0.1:7447"), first

@@ -7,6 +7,7 @@ the fleet and ``fleet bag play --view`` serves a log the same way.
 from __future__ import annotations
 
 import threading
+import time
 from typing import Annotated
 
 import typer
@@ -17,6 +18,7 @@ from fleet.view import DEFAULT_HOST, DEFAULT_PORT, connection_help
 
 STARTUP_TIMEOUT_S = 60.0  # s to reach the run's router
 SCENARIO_ASK_S = 2.0  # s for the run's world to answer with its scenario
+WORLD_LOOK_S = 0.2  # s between looks for the run's world while it is not there
 
 ViewHost = Annotated[str, typer.Option("--view-host", metavar="HOST", help="Address the view listens on.")]
 ViewPort = Annotated[int, typer.Option(
@@ -43,8 +45,8 @@ def view(
     the fixed dock — the channels the log carries — plus plots of each vessel's tracking error
     (/viz/usv/<id>/tracking) and thrust (/viz/usv/<id>/thrust). The viewer's clock is the
     simulation's. With no options it draws the run going on on this host. Waits for the run's
-    router if it is still starting. Once subscribed, prints the
-    view's address (ws://HOST:PORT) as one line on stdout.
+    router and world if they are still starting (saying so on stderr), and draws only what the world
+    would count. Once subscribed, prints the view's address (ws://HOST:PORT) as one line on stdout.
     """
     from fleet.net.shell import stop_on_signals
     from fleet.net.transport import connect_retrying
@@ -65,6 +67,10 @@ def view(
     settings = ZenohSettings(connect=endpoints, mode="client", config_file=zenoh_config_file(zenoh_config))
     stop = threading.Event()
     stop_on_signals(stop)
+    where = ", ".join(endpoints) or f"the endpoints of {zenoh_config}"
+    if not quiet:
+        typer.echo(f"view: waiting for run {rid}'s world at {where} (up to {STARTUP_TIMEOUT_S:g} s)", err=True)
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
     try:
         session = connect_retrying(settings, STARTUP_TIMEOUT_S, stop)
     except RuntimeError as exc:
@@ -72,6 +78,11 @@ def view(
     if session is None:
         raise typer.Exit(INTERRUPTED)
     with session:
+        while (world := live.world_zid(session, rid)) is None:  # what the view draws comes from it
+            if time.monotonic() >= deadline:
+                fail(f"no world of run {rid} at {where} within {STARTUP_TIMEOUT_S:g} s", FAILED)
+            if stop.wait(WORLD_LOOK_S):
+                raise typer.Exit(INTERRUPTED)
         if sc is None:
             answers = live.fetch_scenario(session, rid, SCENARIO_ASK_S)
             if not answers:
@@ -85,7 +96,7 @@ def view(
             fleet_view = FleetView(sc, rid, host, port)
         except RuntimeError as exc:
             fail(str(exc), FAILED)
-        with fleet_view, watching(session, Keys(rid), fleet_view):
+        with fleet_view, watching(session, Keys(rid), fleet_view, world):
             print(fleet_view.url, flush=True)  # the one line a launcher waits for
             if not quiet:
                 typer.echo(connection_help(fleet_view.url), err=True)

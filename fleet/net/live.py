@@ -360,6 +360,14 @@ def query_processes(session: zenoh.Session, run: str | None = None, timeout_s: f
     return sorted(answers, key=lambda a: _order(a.run, a.process))
 
 
+def world_zid(session: zenoh.Session, run: str, timeout_s: float = 1.0) -> str | None:
+    """The Zenoh id of ``run``'s world, from its ``fleet ps`` answer (None if none came within
+    ``timeout_s``); when several processes answer on its key, the one that is this session's router."""
+    claims = [a.zid for a in _answers(_Asking(session, Keys(run).ps_world, timeout_s).replies(), ProcessInfo)]
+    routers = {str(z) for z in session.info.routers_zid()}
+    return next((z for z in claims if z in routers), claims[0] if claims else None)
+
+
 def fetch_scenario(session: zenoh.Session, run: str | None, timeout_s: float = 1.0) -> list[ScenarioInfo]:
     """The scenario each live run's world runs (``fleet/<run or *>/scenario``): its name and TOML
     text, one per run that answered, sorted by run."""

@@ -1,17 +1,22 @@
 """Feed a :class:`~fleet.view.server.FleetView` from a run's Zenoh keys.
 
 The view subscribes only to what it draws: the clock, the truths, the statuses and the events —
-not the observations and commands, which are most of a run's traffic.
+not the observations and commands, which are most of a run's traffic. It draws what the world would
+count (docs/design.md, "Live view"): on the world's own keys only what the world's session
+published, and of a vessel's statuses and events what :class:`fleet.protocol.FirstOfTick` takes
+for the tick of the world's last clock.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 
 import zenoh
 
-from fleet.protocol import Keys
+from fleet.net.live import source_zid
+from fleet.protocol import Clock, Event, FirstOfTick, KeyInfo, Keys, Message, Truth, trusted_event
 from fleet.view.server import FleetView
 
 
@@ -20,11 +25,40 @@ def drawn_keys(keys: Keys) -> list[str]:
     return [keys.clock, keys.events, keys.usv("*", "truth"), keys.usv("*", "status"), keys.usv("*", "events")]
 
 
+class Admission:
+    """Which of the run's samples a live view draws, given the Zenoh id of the world's session.
+
+    Thread-safe: Zenoh delivers samples on several threads."""
+
+    def __init__(self, world_zid: str) -> None:
+        self._world = world_zid
+        self._lock = threading.Lock()
+        self._tick = 0  # of the world's last clock: the tick being computed
+        self._taken = FirstOfTick()
+
+    def admits(self, info: KeyInfo, msg: Message, source: str | None) -> bool:
+        """Whether to draw ``msg``, which came on a key ``info`` names from the session ``source``."""
+        with self._lock:
+            if info.vessel is None or isinstance(msg, Truth):  # the clock, the truths, the world's events
+                if source != self._world:
+                    return False
+                if isinstance(msg, Clock):
+                    self._tick = msg.tick
+                return True
+            if isinstance(msg, Event) and not trusted_event(info, msg):
+                return False
+            return self._taken.take(info.vessel, msg, self._tick) is None
+
+
 @contextmanager
-def watching(session: zenoh.Session, keys: Keys, view: FleetView) -> Iterator[None]:
-    """Draw every message of the run on ``view`` while the context is open."""
+def watching(session: zenoh.Session, keys: Keys, view: FleetView, world_zid: str) -> Iterator[None]:
+    """Draw the run's messages on ``view`` (those :class:`Admission` admits) while the context is open."""
+    admission = Admission(world_zid)
+
     def on_sample(sample: zenoh.Sample) -> None:
-        view.feed_payload(str(sample.key_expr), sample.payload.to_bytes())
+        decoded = view.decode(str(sample.key_expr), sample.payload.to_bytes())
+        if decoded is not None and admission.admits(*decoded, source_zid(sample)):
+            view.feed(decoded[0].vessel, decoded[1], view.sim_time_ns(decoded[1]))
 
     subs = [session.declare_subscriber(expr, on_sample) for expr in drawn_keys(keys)]
     try:

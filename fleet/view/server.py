@@ -22,7 +22,7 @@ from foxglove.websocket import (Capability, PlaybackCommand, PlaybackControlRequ
 
 from fleet.logs.reader import RecordedMessage
 from fleet.logs.replay import Player
-from fleet.protocol import Clock, Event, Message, ProtocolError, Status, Truth, decode, parse_key
+from fleet.protocol import Clock, Event, KeyInfo, Message, ProtocolError, Status, Truth, decode, parse_key
 from fleet.scenario import Scenario
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT, plots
 from world import foxglove as viz
@@ -92,23 +92,26 @@ class FleetView:
 
     # -- input -------------------------------------------------------------------------------
 
-    def feed_payload(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
-        """Draw one wire message; its time is ``log_time_ns`` (a log) or read from the message (live).
+    def decode(self, key: str, payload: bytes) -> tuple[KeyInfo, Message] | None:
+        """A wire message the view draws, decoded with what its key names; None for any other.
 
-        A payload that does not decode is counted in :attr:`bad_messages` and drawn nowhere.
+        A payload that does not decode is counted in :attr:`bad_messages`.
         """
         info = parse_key(key)
-        if info is None or info.msg_type not in DRAWN:
-            return
+        if info is None or info.msg_type not in DRAWN or (info.vessel is not None and info.vessel not in self._vessels):
+            return None
         try:
-            msg = decode(payload, info.msg_type)
+            return info, decode(payload, info.msg_type)
         except ProtocolError:
             with self._lock:
                 self.bad_messages += 1
-            return
-        if info.vessel is not None and info.vessel not in self._vessels:
-            return
-        self.feed(info.vessel, msg, log_time_ns if log_time_ns is not None else self._sim_time_ns(msg))
+            return None
+
+    def feed_payload(self, key: str, payload: bytes, log_time_ns: int) -> None:
+        """Draw one recorded wire message at its log time."""
+        decoded = self.decode(key, payload)
+        if decoded is not None:
+            self.feed(decoded[0].vessel, decoded[1], log_time_ns)
 
     def feed(self, vessel: str | None, msg: Message, t_ns: int) -> None:
         """Draw one decoded run message at simulated time ``t_ns``."""
@@ -135,7 +138,8 @@ class FleetView:
         if self._player is not None and self._player.ended:
             self.broadcast_playback_state()
 
-    def _sim_time_ns(self, msg: Message) -> int:
+    def sim_time_ns(self, msg: Message) -> int:
+        """The simulated time of a live message: its ``t``, or its tick's."""
         t = getattr(msg, "t", None)
         return viz.seconds_to_ns(t if t is not None else msg.tick * self._spec.dt_control_s)
 
