@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -20,6 +23,7 @@ import pytest
 from fleet.logs import read_log
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from fleet.protocol import Clock, Event, Keys, Truth, decode
+from tests.conftest import short_scenario
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
@@ -236,6 +240,46 @@ def test_sigint_reaches_a_world_waiting_for_its_agents(tmp_path):
     world.send_signal(signal.SIGINT)
     assert world.wait(EXIT_BOUND_S) == 130
     print(f"\nSIGINT to a waiting world: exited after {time.monotonic() - t0:.2f} s")
+    assert not (tmp_path / "lonely.mcap").exists()  # a run that never started leaves no log
+
+
+def test_a_world_whose_port_is_taken_listens_on_a_free_one_and_says_where(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = loopback_endpoint(taken.getsockname()[1])
+        world = subprocess.Popen([*FLEET, "world", "paper-mission", "--run", "moved", "--out", str(tmp_path / "m.mcap"),
+                                  "--listen", endpoint, "--or-free-port", "--quiet"], stdout=subprocess.PIPE, text=True)
+        try:
+            (moved,) = world.stdout.readline().split()  # printed once it listens
+            assert moved != endpoint and moved.startswith("tcp/127.0.0.1:")
+            Clocked(moved, "moved", 0, world).close()  # its router is there: it waits for its agents
+        finally:
+            world.send_signal(signal.SIGINT)
+            assert world.wait(EXIT_BOUND_S) == 130
+
+
+def test_four_runs_started_together_on_the_default_port_all_complete(tmp_path):
+    """Each world binds 7447 or a free port itself (no check-then-bind), and each launcher starts
+    its agents where its own world listens. `benchmarks/concurrent_runs.py` runs rounds of these."""
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(short_scenario("paper-formation", 21.0))  # the line forms at 19.8 s: the goal is met
+    together = threading.Barrier(4)
+
+    def run(i: int) -> subprocess.CompletedProcess:
+        together.wait()
+        return subprocess.run([*FLEET, "run", str(scenario), "--no-progress", "--runs", str(tmp_path),
+                               "--run", f"together-{i}"], capture_output=True, text=True, timeout=600)
+
+    with ThreadPoolExecutor(4) as pool:
+        runs = list(pool.map(run, range(4)))
+    assert [r.returncode for r in runs] == [0, 0, 0, 0], [r.stderr[-300:] for r in runs]
+    endpoints = {re.search(r"world on (tcp/[0-9.]+:[0-9]+)", r.stderr).group(1) for r in runs}
+    assert len(endpoints) == 4
+    for i in range(4):
+        log = read_log(tmp_path / f"together-{i}.mcap")
+        finished = [ev for _, _, ev in log.decoded(Event) if ev.kind == "run_finished"]
+        assert not log.truncated and finished[0].detail["ok"] is True
 
 
 def test_sigint_reaches_an_agent_still_connecting():

@@ -2,7 +2,8 @@
 
 SIGINT and SIGTERM stop it at every stage: while it opens its session, while it waits for the agents
 (the wait wakes up at once) and while it runs (the run ends after the tick in progress, and the log is
-closed with its summary). Failures are raised as :class:`WorldError` with one line naming the cause.
+closed with its summary). Its log is created when the run starts, so a world that never started
+leaves none. Failures are raised as :class:`WorldError` with one line naming the cause.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Callable, Sequence
 from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
 from fleet.net.shell import stop_on_signals
-from fleet.net.transport import ZenohSettings, open_session
+from fleet.net.transport import ZenohSettings, open_listening
 from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import Keys
 from fleet.scenario import Scenario
@@ -30,40 +31,50 @@ class WorldError(RuntimeError):
 
 def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: ZenohSettings,
          progress: Callable[[float, float], None] | None = None, stop: threading.Event | None = None,
-         exclude: Sequence[str] = (), compression: str = "zstd") -> RunResult:
+         exclude: Sequence[str] = (), compression: str = "zstd", move_if_taken: bool = False,
+         listening: Callable[[tuple[str, ...]], None] | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
-    (with the recorder's ``exclude`` patterns and chunk ``compression``)."""
+    (with the recorder's ``exclude`` patterns and chunk ``compression``).
+
+    With ``move_if_taken`` the router moves to a free port when the first listening endpoint's is
+    taken (:func:`fleet.net.transport.open_listening`); ``listening(endpoints)`` is told where it
+    listens, once it does. The log is created when the run starts: a world that stops or fails
+    before leaves none.
+    """
     keys = Keys(run)
     stop = stop or threading.Event()
     stop_on_signals(stop)
     try:
-        rec = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude, compression=compression)
-    except (OSError, RecorderError) as exc:
-        raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
-    with rec:
+        session, endpoints = open_listening(settings, move_if_taken)
+    except RuntimeError as exc:
+        raise WorldError(str(exc)) from None
+    with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
+        node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out))
+        node.stop_requested = stop
+        token = session.liveliness().declare_token(keys.alive_world)
+        if endpoints:  # tools find the run here (fleet/net/discovery.py)
+            discovery.publish(discovery.RunRecord(
+                run, tuple(endpoints), str(session.zid()), os.getpid(), scenario.name, str(out), time.time()))
+            if listening is not None:
+                listening(endpoints)
         try:
-            session = open_session(settings)
-        except RuntimeError as exc:
-            raise WorldError(str(exc)) from None
-        with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
-            node = WorldNode(bus, scenario, run, presence, rec, scenario_text=scenario_text, log=str(out))
-            node.stop_requested = stop
-            token = session.liveliness().declare_token(keys.alive_world)
-            if settings.listen:  # tools find the run here (fleet/net/discovery.py)
-                discovery.publish(discovery.RunRecord(
-                    run, tuple(settings.listen), str(session.zid()), os.getpid(), scenario.name, str(out), time.time()))
+            if not presence.wait_for(set(scenario.ids), scenario.sim.startup_timeout, stop):
+                if stop.is_set():
+                    return RunResult(0, 0.0, False, 0, 0, interrupted=True, reason="interrupted")
+                missing = sorted(set(scenario.ids) - presence.alive())
+                raise WorldError(f"agents not alive after {scenario.sim.startup_timeout:g} s: "
+                                 f"{', '.join(missing)}")
             try:
-                if not presence.wait_for(set(scenario.ids), scenario.sim.startup_timeout, stop):
-                    if stop.is_set():
-                        return RunResult(0, 0.0, False, 0, 0, interrupted=True, reason="interrupted")
-                    missing = sorted(set(scenario.ids) - presence.alive())
-                    raise WorldError(f"agents not alive after {scenario.sim.startup_timeout:g} s: "
-                                     f"{', '.join(missing)}")
+                node.sink = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude,
+                                     compression=compression)
+            except (OSError, RecorderError) as exc:
+                raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
+            with node.sink:
                 try:
                     return node.run(progress)
                 except RecorderError as exc:
                     raise WorldError(str(exc)) from None
-            finally:
-                if settings.listen:
-                    discovery.withdraw(run)
-                token.undeclare()
+        finally:
+            if endpoints:
+                discovery.withdraw(run)
+            token.undeclare()

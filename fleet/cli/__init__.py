@@ -70,7 +70,7 @@ def run(
     """
     from fleet.logs import read_log
     from fleet.logs.outcome import summarise
-    from fleet.net.transport import loopback_endpoint, pick_endpoint, port_is_free
+    from fleet.net.transport import loopback_endpoint, port_is_free
     from fleet.run import launch
     from rich.markup import escape
 
@@ -86,7 +86,7 @@ def run(
     rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
-    endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
+    endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
     if view and view_port and not port_is_free(view_port, view_host):
         fail(f"--view-port {view_port}: another process is listening on {view_host}:{view_port}")
     spec = launch.Launch(scenario, sc, rid, path, endpoint, solver, respawn,
@@ -94,10 +94,11 @@ def run(
     err = _console(stderr=True)
     _build_controllers(sc, err)
     not_recorded = f" (not recording {escape(', '.join(exclude))})" if exclude else ""
-    err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on {spec.endpoint}; "
-              f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
     try:
-        outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
+        outcome = launch.supervise(
+            spec, progress and not as_json, lambda line: err.print(line, highlight=False),
+            started=lambda endpoint: err.print(f"run [bold]{rid}[/bold]: {len(sc.ids)} vessel process(es) + world on "
+                                               f"{endpoint}; log {path}{not_recorded}", highlight=False, soft_wrap=True))
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
     if not path.exists():
@@ -176,10 +177,14 @@ def world_cmd(
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
+    or_free_port: Annotated[bool, typer.Option(
+        "--or-free-port", help="If the first --listen port is taken, listen on a free port of the same address.")] = False,
 ) -> None:
     """Run the world process alone (for several hosts): waits for every agent, then runs.
 
-    Ctrl-C (or SIGTERM) stops it at any stage; a running world ends its run and closes its log.
+    Once its router listens it prints the endpoints it listens on, as one line on stdout. The log is
+    created when the run starts. Ctrl-C (or SIGTERM) stops it at any stage; a running world ends
+    its run and closes its log.
     """
     from world.process import WorldError, main as world_main
 
@@ -191,17 +196,18 @@ def world_cmd(
     if path.exists():
         fail(f"{path} exists: choose another --run or --out")
     err = _console(stderr=True)
+    options = dict(exclude=exclude or (), compression=compression, move_if_taken=or_free_port,
+                   listening=lambda endpoints: print(" ".join(endpoints), flush=True))  # what a launcher waits for
     try:
         if quiet:
-            result = world_main(sc, text, run_name, path, settings, exclude=exclude or (), compression=compression)
+            result = world_main(sc, text, run_name, path, settings, **options)
         else:
             from rich.progress import Progress
 
             with Progress(console=err, transient=True) as bar:
                 task = bar.add_task(f"world {run_name}", total=sc.sim.t_max)
                 result = world_main(sc, text, run_name, path, settings,
-                                    progress=lambda t, t_max: bar.update(task, completed=t),
-                                    exclude=exclude or (), compression=compression)
+                                    progress=lambda t, t_max: bar.update(task, completed=t), **options)
     except WorldError as exc:
         fail(str(exc), FAILED)
     if not quiet:

@@ -22,10 +22,14 @@ CONNECT_ATTEMPT_MS = 1000  # one connection attempt of a process that retries wh
 RETRY_S = 0.1  # s between attempts (interruptible)
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
+MOVE_ATTEMPTS = 10  # free ports a listener that must move tries, in case another process takes one first
+ADDRESS_IN_USE = "Address already in use"  # in the error of a Zenoh listener whose port is taken
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port on ``host`` (an IPv4 or IPv6 address) that is free now."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
         return s.getsockname()[1]
 
 
@@ -43,11 +47,6 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
-def pick_endpoint(port: int | None) -> str:
-    """The given port, else the default one if it is free, else any free loopback port."""
-    if port is None:
-        port = DEFAULT_PORT if port_is_free(DEFAULT_PORT) else free_port()
-    return loopback_endpoint(port)
 
 
 @dataclass(frozen=True)
@@ -83,6 +82,31 @@ def open_session(settings: ZenohSettings) -> zenoh.Session:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise RuntimeError(f"cannot open Zenoh session ({settings.mode}, connect={list(settings.connect)}, "
                            f"listen={list(settings.listen)}): {first}") from None
+
+
+def open_listening(settings: ZenohSettings, move_if_taken: bool = False) -> tuple[zenoh.Session, tuple[str, ...]]:
+    """A session listening on ``settings.listen``, and the endpoints it listens on.
+
+    With ``move_if_taken``, when the first endpoint's port is taken the session listens on a free
+    port of the same host instead: the session binds it itself, and tries another if a process
+    takes it first (no check-then-bind). Raises RuntimeError (one line) otherwise.
+    """
+    try:
+        return open_session(settings), settings.listen
+    except RuntimeError as exc:
+        if not (move_if_taken and settings.listen and ADDRESS_IN_USE in str(exc)):
+            raise
+        taken = exc
+    protocol, address = settings.listen[0].split("/", 1)
+    host = address.rsplit(":", 1)[0]
+    for _ in range(MOVE_ATTEMPTS):
+        listen = (f"{protocol}/{host}:{free_port(host.strip('[]'))}", *settings.listen[1:])
+        try:
+            return open_session(dataclasses.replace(settings, listen=listen)), listen
+        except RuntimeError as exc:
+            if ADDRESS_IN_USE not in str(exc):
+                raise
+    raise taken
 
 
 def connect_retrying(settings: ZenohSettings, timeout_s: float, stop: threading.Event) -> zenoh.Session | None:

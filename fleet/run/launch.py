@@ -1,8 +1,9 @@
 """``fleet run``: start the world and one agent process per vessel over Zenoh, supervise, summarise.
 
 The world opens a Zenoh router session listening on one loopback port (multicast scouting off, no
-external router needed); every agent and the launcher connect to it. The launcher owns its children
-(docs/design.md, "Lifecycle"):
+external router needed) — the default one, or a free one it binds itself if that is taken — and
+prints where; the launcher reads it, and every agent, the view and the launcher connect there. The
+launcher owns its children (docs/design.md, "Lifecycle"):
 
 - each child dies with the launcher, however the launcher dies (Linux parent-death signal);
 - SIGINT, SIGTERM or SIGHUP to the launcher stop the world, which ends the run after the tick in
@@ -26,7 +27,7 @@ from pathlib import Path
 from typing import Callable
 
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, setting
-from fleet.net.transport import ZenohSettings, open_session
+from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
 from fleet.run.forkserver import AgentProcess
 from fleet.scenario import Scenario
@@ -41,6 +42,7 @@ POLL_S = 0.1  # s between looks at the children (and progress refreshes)
 MEMORY_PER_VESSEL_MB = 60  # a forked agent's share of memory (PSS 17–35 MB measured), with margin
 RESPAWN_INTERVAL_S = 1.0  # s: a crashing agent is started again at most this often
 VIEW_READY_S = 30.0  # s for the live view to reach the router, subscribe and serve
+WORLD_READY_S = 60.0  # s for the world to start and listen
 
 
 def run_id(scenario: Scenario) -> str:
@@ -66,7 +68,7 @@ class Launch:
     scenario: Scenario
     run: str
     out: Path
-    endpoint: str
+    endpoint: str | None  # where the world listens; None: the default port, or a free one if it is taken
     solver: str | None = None
     respawn: int = 0  # times a crashed agent is started again, per vessel
     exclude: tuple[str, ...] = ()  # patterns of the channels the world does not record
@@ -96,15 +98,18 @@ class Fleet:
         self.launch = launch
         common = ["--run", launch.run] + (["--solver", launch.solver] if launch.solver else [])
         recording = ["--compression", launch.compression, *(f"--exclude={p}" for p in launch.exclude)]
-        self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out),
-                                      "--listen", launch.endpoint, *recording, "--quiet"))
+        self.agents: dict[str, AgentProcess] = {}
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
+        listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
+        self.world = self._spawn(_cli("world", launch.scenario_ref, *common, "--out", str(launch.out), *listen,
+                                      *recording, "--quiet"), stdout=subprocess.PIPE)
+        # where it listens: the first endpoint of the line it prints (it prints no more on the pipe)
+        self.endpoint = self._ready_line(self.world, WORLD_READY_S, "the world").split()[0]
         if launch.view is not None:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
-        self._agent_args = {v: ["agent", launch.scenario_ref, v, *common, "--connect", launch.endpoint, "--quiet"]
+        self._agent_args = {v: ["agent", launch.scenario_ref, v, *common, "--connect", self.endpoint, "--quiet"]
                             for v in launch.scenario.ids}
-        self.agents: dict[str, AgentProcess] = {}
         try:
             for v, args in self._agent_args.items():
                 self.agents[v] = AgentProcess(args)
@@ -116,29 +121,35 @@ class Fleet:
     def _start_view(self, host: str, port: int) -> None:
         """Start ``fleet view`` and wait for the address it prints once it draws."""
         launch = self.launch
-        self.view = subprocess.Popen(
-            _cli("view", "--run", launch.run, "--scenario", launch.scenario_ref, "--connect", launch.endpoint,
-                 "--view-host", host, "--view-port", str(port), "--quiet"),
-            preexec_fn=die_with_parent, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+        self.view = self._spawn(
+            _cli("view", "--run", launch.run, "--scenario", launch.scenario_ref, "--connect", self.endpoint,
+                 "--view-host", host, "--view-port", str(port), "--quiet"), stdout=subprocess.PIPE)
+        self.view_url = self._ready_line(self.view, VIEW_READY_S, "the live view")
+
+    def _ready_line(self, child: subprocess.Popen, timeout_s: float, what: str) -> str:
+        """The line ``child`` prints on its stdout once it is ready; if none comes within
+        ``timeout_s``, stop everything started so far and raise RuntimeError (one line)."""
         line: list[str] = []
-        reader = threading.Thread(target=lambda: line.append(self.view.stdout.readline()), daemon=True)
+        reader = threading.Thread(target=lambda: line.append(child.stdout.readline()), daemon=True)
         reader.start()
-        reader.join(VIEW_READY_S)
-        if not line or not line[0].startswith("ws://"):
-            self.agents = {}
-            self.stop()
-            raise RuntimeError("the live view did not start" + (
-                f" (exit status {self.view.returncode})" if self.view.returncode is not None
-                else f" within {VIEW_READY_S:g} s"))
-        self.view_url = line[0].strip()
+        reader.join(timeout_s)
+        if line and line[0].strip():
+            return line[0].strip()
+        try:
+            code = child.wait(KILL_GRACE_S) if line else None  # it closed its stdout: it is exiting
+        except subprocess.TimeoutExpired:
+            code = None
+        self.stop()
+        raise RuntimeError(f"{what} did not start" + (f" (exit status {code})" if code is not None
+                                                      else f" within {timeout_s:g} s"))
 
     def respawn(self, vessel: str) -> None:
         self.agents[vessel] = AgentProcess(self._agent_args[vessel])
         self.started[vessel] = time.monotonic()
 
     @staticmethod
-    def _spawn(args: list[str]) -> subprocess.Popen:
-        return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL)
+    def _spawn(args: list[str], stdout: int | None = None) -> subprocess.Popen:
+        return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL, stdout=stdout, text=True)
 
     def processes(self) -> list[Child]:
         return [self.world, *self.agents.values(), *([self.view] if self.view is not None else [])]
@@ -171,12 +182,12 @@ def _wait_all(procs: list[Child], timeout_s: float) -> None:
 class Watcher:
     """Follows the run's clock and events from the launcher's own Zenoh session."""
 
-    def __init__(self, launch: Launch) -> None:
+    def __init__(self, run: str, endpoint: str) -> None:
         self.t = 0.0
         self.last_event = ""
         self.lock = threading.Lock()
-        self.keys = Keys(launch.run)
-        self.settings = ZenohSettings(connect=(launch.endpoint,), mode="client",
+        self.keys = Keys(run)
+        self.settings = ZenohSettings(connect=(endpoint,), mode="client",
                                       extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"})
 
     def on_clock(self, sample) -> None:
@@ -195,8 +206,10 @@ class Watcher:
                 self.last_event = f"{ev.t:6.1f} s  {ev.kind}" + (f" {ev.vessel}" if ev.vessel else "")
 
 
-def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -> Outcome:
-    """Start the fleet, show progress until the world exits, and leave no process behind."""
+def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
+              started: Callable[[str], None] = lambda endpoint: None) -> Outcome:
+    """Start the fleet (``started(endpoint)`` once it is, with where the world listens), show
+    progress until the world exits, and leave no process behind."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -209,10 +222,11 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None]) -
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         raise
+    started(fleet.endpoint)
     if fleet.view_url is not None:
         say(connection_help(fleet.view_url))
     outcome = Outcome(None, "world finished")
-    watcher = Watcher(launch)
+    watcher = Watcher(launch.run, fleet.endpoint)
     session = None
     subs = []
     try:
