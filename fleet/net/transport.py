@@ -38,8 +38,12 @@ def loopback_endpoint(port: int) -> str:
 
 
 def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
-    """Whether a TCP port on ``host`` can be listened on now."""
+    """Whether a TCP port on ``host`` can be listened on now: nothing listens there.
+
+    It binds as a listener does, with ``SO_REUSEADDR`` (Zenoh's and the view's listeners set it), so
+    the connections of a run that just ended on the port, lingering in TIME_WAIT, do not hold it."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((host, port))
         except OSError:
