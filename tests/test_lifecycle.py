@@ -24,6 +24,7 @@ from fleet.logs import read_log
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from fleet.protocol import Clock, Event, Keys, Truth, decode
 from tests.conftest import short_scenario
+from tests.wire import all_gone, descendants
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
@@ -34,31 +35,6 @@ def _pids_of(run: str) -> list[int]:
     """Processes whose command line names the run (world and agents are started with --run <run>)."""
     ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
     return [int(p) for p in ps.stdout.split()]
-
-
-def _family(pid: int) -> list[int]:
-    """Every process below ``pid`` now: the world, the fork server and the agents it forked."""
-    children = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
-    return [p for child in map(int, children) for p in (child, *_family(child))]
-
-
-def _running(pid: int) -> bool:
-    """Whether ``pid`` is a process that has not exited (an exited one may wait as a zombie until
-    the process that adopted it, here PID 1, reaps it)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
-def _all_gone(pids: list[int], bound_s: float = EXIT_BOUND_S) -> float:
-    """Seconds until none of ``pids`` runs any more (polling /proc, as :func:`_gone`)."""
-    t0 = time.monotonic()
-    while left := [p for p in pids if _running(p)]:
-        assert time.monotonic() - t0 < bound_s, f"still running: {left}"
-        time.sleep(0.02)
-    return time.monotonic() - t0
 
 
 def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
@@ -159,12 +135,12 @@ def test_kill_9_of_the_launcher_takes_every_child_with_it(tmp_path):
     try:
         assert watch.reached.wait(120)
         assert len(_pids_of(run)) == 6  # the launcher, the world and 4 agents
-        family = _family(proc.pid)
+        family = descendants(proc.pid)
         assert len(family) == 7  # the world, the fork server, its resource tracker and 4 agents
         proc.kill()
         proc.wait()
         print(f"\nkill -9 launcher: every child gone after {_gone(run):.2f} s")
-        _all_gone(family)  # the fork server and its tracker too
+        all_gone(family, EXIT_BOUND_S)  # the fork server and its tracker too
     finally:
         watch.close()
         _stop(proc)
@@ -179,7 +155,7 @@ def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, h
     watch = Clocked(endpoint, run, 50, proc)
     try:
         assert watch.reached.wait(120)
-        family = _family(proc.pid)
+        family = descendants(proc.pid)
         t0 = time.monotonic()
         proc.send_signal(getattr(signal, how.split()[0]))
         out, err = proc.communicate(timeout=EXIT_BOUND_S)
@@ -189,7 +165,7 @@ def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, h
         _stop(proc)
     assert proc.returncode == 130
     _gone(run, 1.0)  # fails if any process of the run is left
-    _all_gone(family, 1.0)  # the fork server and its tracker too
+    all_gone(family, 1.0)  # the fork server and its tracker too
     summary = json.loads(out)
     assert summary["ended_by"] == "interrupted" and summary["log_complete"] is True and not summary["ok"]
     finished = [e for e in watch.events if e.kind == "run_finished"]

@@ -7,9 +7,12 @@ import csv
 import dataclasses
 import json
 import math
+import os
 import re
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -26,6 +29,7 @@ from fleet.run.sweep_runner import (
     run_sweep,
 )
 from fleet.scenario import builtin_text, parse_scenario
+from tests.wire import FLEET, all_gone, descendants, running
 
 FOUR_DRAWN = 'vessel=[{id="A"},{id="B"},{id="C"},{id="D"}]'  # no poses: drawn from [start] by the seed
 SHORT_FORMATION = ["--set", "sim.t_max=3.0", "--set", FOUR_DRAWN]
@@ -331,3 +335,33 @@ def test_the_command_module_imports_nothing_heavy():
             "'matplotlib', 'rich.progress', 'fleet.run.sweep_runner') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and proc.stdout.split() == [], proc.stderr + proc.stdout
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_sweep_takes_its_pool_workers_with_it(tmp_path):
+    """The workers ask for SIGTERM when the sweep dies, however it dies (as fleet run's children do)."""
+    sweep = subprocess.Popen([*FLEET, "sweep", "paper-formation", "--set", "sim.t_max=20.0", "--set", FOUR_DRAWN,
+                              "--seeds", "1..40", "--jobs", "2", "--out", str(tmp_path)],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: list[int] = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(workers := [p for p in descendants(sweep.pid) if b"spawn_main" in _cmdline(p)]) < 2:
+            assert sweep.poll() is None and time.monotonic() < deadline, "the pool did not start"
+            time.sleep(0.05)  # another process's children: nothing to wait on
+        sweep.kill()
+        sweep.wait()
+        print(f"\nkill -9 of the sweep: its {len(workers)} workers exited after {all_gone(workers, 30):.2f} s")
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+        for pid in (p for p in workers if running(p)):  # whatever failed, nothing is left running
+            os.kill(pid, signal.SIGKILL)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read()
+    except OSError:
+        return b""

@@ -1,4 +1,5 @@
-"""What the tests of real runs share: the command line, a client of a world's router, a tap on a run.
+"""What the tests of real runs share: the command line, a client of a world's router, a tap on a run,
+the processes below a process.
 
 A client connects on loopback (multicast scouting off) once the router listens, and the tests wait
 on what it hears — liveliness, samples, process exit — never on fixed sleeps.
@@ -56,3 +57,29 @@ class Tap:
 
     def close(self) -> None:
         self._sub.undeclare()
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` now (a launcher's world, fork server and agents; a sweep's pool)."""
+    children = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [p for child in map(int, children) for p in (child, *descendants(child))]
+
+
+def running(pid: int) -> bool:
+    """Whether ``pid`` is a process that has not exited (an exited one may wait as a zombie until
+    the process that adopted it, here PID 1, reaps it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def all_gone(pids: list[int], bound_s: float) -> float:
+    """Seconds until none of ``pids`` runs any more; fails after ``bound_s``. It polls /proc: there
+    is no event to wait on for another process's exit."""
+    t0 = time.monotonic()
+    while left := [p for p in pids if running(p)]:
+        assert time.monotonic() - t0 < bound_s, f"still running: {left}"
+        time.sleep(0.02)
+    return time.monotonic() - t0

@@ -47,15 +47,17 @@ def stop_on_signals(stop: threading.Event) -> None:
         signal.signal(sig, handler)
 
 
-def die_with_parent() -> None:
-    """In a freshly forked child: SIGTERM when the parent process dies (Linux; elsewhere nothing).
+def die_with_parent(parent: int | None = None) -> None:
+    """In a freshly started child: SIGTERM when the parent process dies (Linux; elsewhere nothing).
 
     Meant as ``subprocess.Popen(preexec_fn=die_with_parent)``; it also covers a parent that died
-    before the call (the child is then already adopted by another process).
+    before the call (the child is then already adopted by another process). ``parent`` is the pid of
+    the process that started this one, when the call comes later than the fork (a pool worker's
+    initializer); by default the parent at the call.
     """
     if not sys.platform.startswith("linux"):
         return
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else parent
     libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
     libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     if os.getppid() != parent:

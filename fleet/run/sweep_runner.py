@@ -25,6 +25,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
 
+from fleet.net.shell import die_with_parent
 from fleet.run.sweep import RunSpec
 
 KeepLogs = Literal["none", "failed", "all"]
@@ -165,10 +166,13 @@ def _wants_log(keep_logs: KeepLogs, row: dict[str, Any]) -> bool:
     return keep_logs == "all" or (keep_logs == "failed" and not row["ok"])
 
 
-def _ignore_interrupts() -> None:
+def _start_worker(sweep: int) -> None:
     """A pool worker leaves Ctrl-C to the sweep, which stops it (a worker that caught it would go
-    on with the runs queued for it)."""
+    on with the runs queued for it), and dies with the sweep (pid ``sweep``) however the sweep
+    dies, ``kill -9`` and before the worker has started included (the parent-death signal of
+    :func:`fleet.net.shell.die_with_parent`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent(sweep)
 
 
 def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tuple[RunSpec, dict[str, Any]]]:
@@ -176,7 +180,8 @@ def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tup
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # Fresh interpreters: the same start as a Dask worker's, and no fork of a threaded parent.
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_interrupts)
+    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_start_worker,
+                               initargs=(os.getpid(),))
     try:
         futures = {pool.submit(run_one, s.toml, s.run, keep_logs): s for s in specs}
         for future in as_completed(futures):
