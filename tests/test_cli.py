@@ -5,8 +5,11 @@ The command's entry point runs in this process (nothing here gets as far as star
 
 from __future__ import annotations
 
+import io
+import json
 import sys
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import pytest
 
@@ -170,11 +173,50 @@ def test_the_launcher_passes_the_recording_options_to_the_world(monkeypatch, tmp
     from fleet.scenario import load_scenario
 
     spawned: list[list[str]] = []
-    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(args)))
+
+    def spawn(args: list[str], stdout=None) -> SimpleNamespace:
+        spawned.append(args)
+        return SimpleNamespace(stdout=io.StringIO("tcp/127.0.0.1:7447\n"))  # a world says where it listens
+
+    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(spawn))
+    monkeypatch.setattr(launch, "AgentProcess", spawned.append)
     sc = load_scenario("paper-docking-mismatch")
     launch.Fleet(launch.Launch("paper-docking-mismatch", sc, "r", tmp_path / "r.mcap", "tcp/127.0.0.1:7447",
                                exclude=("/viz/**", "-odd/**"), compression="lz4"))
     world, *agents = spawned
+    assert agents == [["agent", "paper-docking-mismatch", "A", "--run", "r", "--connect", "tcp/127.0.0.1:7447",
+                       "--quiet"]]
     assert world[world.index("--compression") + 1] == "lz4"
     assert [a for a in world if a.startswith("--exclude")] == ["--exclude=/viz/**", "--exclude=-odd/**"]
     assert not any(a.startswith(("--exclude", "--compression")) for args in agents for a in args)
+
+
+def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_after_the_goal(_fleet, tmp_path,
+                                                                                             monkeypatch):
+    """A log that says the goal was met, from a world that then exited with status 1: `ok` is false
+    in the table and the JSON alike, and the exit status 1."""
+    import fleet.cli
+    from fleet.run import launch
+    from fleet.run.inprocess import run_inprocess
+    from fleet.scenario import parse_scenario
+    from tests.conftest import short_scenario
+    from world.recorder import Recorder
+
+    toml = short_scenario("paper-formation", 21.0)  # the line forms at 19.8 s: the goal is met
+    scenario = tmp_path / "line.toml"
+    scenario.write_text(toml)
+
+    def supervise(spec, show_progress, say, started=lambda endpoint: None) -> launch.Outcome:
+        sc = parse_scenario(toml, "line")
+        with Recorder(spec.out, spec.run, toml, sc.sim.dt_control) as recorder:
+            assert run_inprocess(sc, spec.run, recorder).mission_ok
+        return launch.Outcome(1, "world exited with status 1")
+
+    monkeypatch.setattr(launch, "supervise", supervise)
+    monkeypatch.setattr(fleet.cli, "_build_controllers", lambda sc, err: None)
+    as_json = _fleet("run", str(scenario), "--json", "--runs", str(tmp_path), "--run", "failed-after")
+    table = _fleet("run", str(scenario), "--runs", str(tmp_path), "--run", "failed-again")
+    assert as_json.returncode == table.returncode == 1
+    assert json.loads(as_json.stdout)["ok"] is False and json.loads(as_json.stdout)["ended_by"] == (
+        "world exited with status 1")
+    assert "goal not met" in table.stdout and "goal met" not in table.stdout.replace("goal not met", "")

@@ -65,7 +65,8 @@ def run(
 
     Writes runs/<run>.mcap and prints the summary: what ended the run and whether the log is
     complete. Exit status 0 when the scenario's goal is met (mission complete, docking captured,
-    formation reached), 1 otherwise, 2 on bad input, 130 when interrupted. The summary is read from
+    formation reached) and the world exited cleanly — what the summary's ok says — 1 otherwise, 2
+    on bad input, 130 when interrupted. The summary is read from
     the log: keys left out with --exclude are left out of it too.
     """
     from fleet.logs import read_log
@@ -108,6 +109,7 @@ def run(
         when = "before the run started" + (", or every key was excluded" if exclude else "")
         fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
     summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), rid)
+    summary.ok = summary.ok and outcome.world_code == 0  # what the exit status, the table and --json say
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
         print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),
@@ -121,7 +123,7 @@ def run(
                   highlight=False)
     if outcome.ended_by == "interrupted":
         raise typer.Exit(INTERRUPTED)
-    raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)
+    raise typer.Exit(0 if summary.ok else FAILED)
 
 
 def _build_controllers(sc, err) -> None:

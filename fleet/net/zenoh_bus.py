@@ -43,31 +43,37 @@ class _Publisher:
 
 class ZenohBus:
     """Publishers are declared once per key, reliable and blocking (nothing is dropped), with the
-    key's encoding and their source info; a queryable answers with the key's encoding too."""
+    key's encoding and their source info; a queryable answers with the key's encoding too.
+
+    Closing races the callbacks of samples still arriving: once :meth:`close` has begun, a sample
+    is not handed to its callback and a put does nothing, quietly; a put and the undeclaring of
+    the publishers exclude each other (a publisher undeclared while it puts raised in Zenoh)."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self.session = session
         self.zid = str(session.zid())
         self._pubs: dict[str, _Publisher] = {}
-        self._declaring = threading.Lock()
+        self._putting = threading.RLock()  # reentrant: a local subscriber's callback may put inside a put
+        self._closed = False
         self._subs: list[zenoh.Subscriber] = []
         self._queryables: list[zenoh.Queryable] = []
 
     def put(self, key: str, payload: bytes) -> None:
-        pub = self._pubs.get(key)
-        if pub is None:
-            with self._declaring:
-                pub = self._pubs.get(key)
-                if pub is None:
-                    pub = self._pubs[key] = _Publisher(self.session.declare_publisher(
-                        key, encoding=encoding_for(key), reliability=zenoh.Reliability.RELIABLE,
-                        congestion_control=zenoh.CongestionControl.BLOCK,
-                        express=True))  # lockstep is request-reply: no batching delay
-        pub.put(payload)
+        with self._putting:
+            if self._closed:
+                return
+            pub = self._pubs.get(key)
+            if pub is None:
+                pub = self._pubs[key] = _Publisher(self.session.declare_publisher(
+                    key, encoding=encoding_for(key), reliability=zenoh.Reliability.RELIABLE,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    express=True))  # lockstep is request-reply: no batching delay
+            pub.put(payload)
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
-            callback(str(sample.key_expr), sample.payload.to_bytes())
+            if not self._closed:
+                callback(str(sample.key_expr), sample.payload.to_bytes())
 
         origin = zenoh.Locality.REMOTE if remote else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key_expr, on_sample, allowed_origin=origin))
@@ -98,15 +104,18 @@ class ZenohBus:
                 if r.ok is not None]
 
     def close(self) -> None:
-        for q in self._queryables:
+        with self._putting:
+            self._closed = True
+        for q in self._queryables:  # not under the lock: a callback in progress may be waiting for it
             q.undeclare()
         for s in self._subs:
             s.undeclare()
-        for p in self._pubs.values():
-            p.publisher.undeclare()
         self._queryables.clear()
         self._subs.clear()
-        self._pubs.clear()
+        with self._putting:
+            for p in self._pubs.values():
+                p.publisher.undeclare()
+            self._pubs.clear()
 
     def __enter__(self) -> "ZenohBus":
         return self
