@@ -220,3 +220,24 @@ def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_aft
     assert json.loads(as_json.stdout)["ok"] is False and json.loads(as_json.stdout)["ended_by"] == (
         "world exited with status 1")
     assert "goal not met" in table.stdout and "goal met" not in table.stdout.replace("goal not met", "")
+
+
+def test_a_controller_cache_that_cannot_be_used_anywhere_is_one_line_and_launches_nothing(_fleet, tmp_path,
+                                                                                          monkeypatch):
+    import os
+    import tempfile
+
+    from vessel_agent import codegen
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    (tmp_path / f"usv-fleet-cache-{os.getuid()}").mkdir(mode=0o777)
+    (tmp_path / f"usv-fleet-cache-{os.getuid()}").chmod(0o777)  # the fallback is not private either
+    monkeypatch.setenv("USV_FLEET_CACHE", "/proc/1/cache")
+    codegen._usable.cache_clear()
+    try:
+        result = _fleet("run", "paper-docking-mismatch", "--runs", str(tmp_path / "runs"), "--run", "nocache")
+    finally:
+        codegen._usable.cache_clear()
+    assert result.returncode == 1 and result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith("error: the controller cache /proc/1/cache cannot be used")
+    assert not (tmp_path / "runs" / "nocache.mcap").exists()

@@ -5,34 +5,83 @@ and its options, the CasADi version, the source of the model and of the controll
 parameters are NLP parameters, so one library serves every vessel, mismatched models included. The
 first process to need a library builds it under a file lock; the others wait for it and load it.
 
-The cache lives in ``$USV_FLEET_CACHE`` or else ``$XDG_CACHE_HOME/usv-fleet`` (``~/.cache/usv-fleet``).
-The C compiler is ``$CC`` or ``cc``.
+The cache lives in ``$USV_FLEET_CACHE`` or else ``$XDG_CACHE_HOME/usv-fleet`` (``~/.cache/usv-fleet``);
+when that folder cannot be used (a file, a folder one may not write, ``/proc``…), in a private
+folder of the temporary directory, and one line on stderr says so. The C compiler is ``$CC`` or ``cc``.
 """
 
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared")
+CACHE_ENV = "USV_FLEET_CACHE"
 
 
 class CompileError(RuntimeError):
     """The controller could not be compiled; the message is one line."""
 
 
-def cache_dir() -> Path:
-    root = os.environ.get("USV_FLEET_CACHE")
+def configured_cache_dir() -> Path:
+    """Where the cache is meant to be: ``$USV_FLEET_CACHE``, else ``$XDG_CACHE_HOME/usv-fleet``."""
+    root = os.environ.get(CACHE_ENV)
     if root:
         return Path(root)
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "usv-fleet"
+
+
+def cache_dir() -> Path:
+    """The folder the compiled controllers are kept in: the configured one if it can be used, else
+    a private folder of the temporary directory (said once per process, in one line on stderr).
+
+    Raises
+    ------
+    CompileError
+        Neither can be used; the message is one line.
+    """
+    return _usable(configured_cache_dir())
+
+
+@functools.cache
+def _usable(configured: Path) -> Path:
+    problem = _unusable(configured)
+    if problem is None:
+        return configured
+    fallback = Path(tempfile.gettempdir()) / f"usv-fleet-cache-{os.getuid()}"
+    fallback_problem = _unusable(fallback, private=True)
+    if fallback_problem is not None:
+        raise CompileError(f"the controller cache {configured} cannot be used ({problem}), nor {fallback} "
+                           f"({fallback_problem}): set {CACHE_ENV} to a folder you may write")
+    print(f"warning: the controller cache {configured} cannot be used ({problem}); using {fallback}",
+          file=sys.stderr, flush=True)
+    return fallback
+
+
+def _unusable(folder: Path, private: bool = False) -> str | None:
+    """Why compiled controllers cannot be kept in ``folder`` (None if they can). A ``private``
+    folder must also be this user's alone: libraries are loaded from it."""
+    try:
+        if private:
+            folder.mkdir(mode=0o700, exist_ok=True)
+        (folder / "controllers").mkdir(parents=True, exist_ok=True)
+        info = folder.stat()
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+    if not os.access(folder / "controllers", os.W_OK | os.X_OK):
+        return "not writable"
+    if private and (info.st_uid != os.getuid() or info.st_mode & 0o077):
+        return "not this user's alone"
+    return None
 
 
 def compiler() -> str | None:
@@ -51,7 +100,6 @@ def key_of(structure: dict[str, Any], sources: list[Path]) -> str:
 def library(key: str, generate: Callable[[Path], None]) -> Path:
     """The compiled library for ``key``, built by ``generate(c_file)`` and the C compiler if absent."""
     folder = cache_dir() / "controllers"
-    folder.mkdir(parents=True, exist_ok=True)
     name = f"controller_{key}"  # a C identifier: CasADi names the generated code after the file
     lib = folder / f"{name}.so"
     if lib.exists():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -131,8 +132,12 @@ def _build_controllers(sc, err) -> None:
     from vessel_agent import codegen
     from vessel_agent.core import build_controllers
 
-    with err.status("compiling the controller (once; cached in "
-                    f"{codegen.cache_dir()}) …", spinner="dots"):
+    try:
+        folder = codegen.cache_dir()
+    except codegen.CompileError as exc:
+        fail(str(exc), FAILED)
+    os.environ[codegen.CACHE_ENV] = str(folder)  # the agents load it from there, without a word
+    with err.status(f"compiling the controller (once; cached in {folder}) …", spinner="dots"):
         try:
             build_controllers(sc)
         except codegen.CompileError as exc:
@@ -141,8 +146,6 @@ def _build_controllers(sc, err) -> None:
 
 def _check_log_folder(runs_dir: Path, path: Path) -> None:
     """The log can be written, before any process starts: the folder, writable, no such log yet."""
-    import os
-
     try:
         runs_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -241,9 +244,11 @@ def agent_cmd(
         fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
     default_connect = [DEFAULT_ENDPOINT] if zenoh_config is None else None
     settings = _settings(connect or default_connect, listen, mode, zenoh_config)
+    from vessel_agent.codegen import CompileError
+
     try:
         code = agent_main(sc, run_name, vessel, settings, quiet)
-    except AgentError as exc:
+    except (AgentError, CompileError) as exc:
         fail(str(exc), FAILED)
     raise typer.Exit(code)
 
