@@ -309,6 +309,16 @@ def test_cli_export_and_plot(mission, tmp_path):
     assert (path.parent / "mission-plots" / "trajectories.png").is_file()
 
 
+@pytest.mark.parametrize("command", ["export", "plot"])
+def test_cli_export_and_plot_into_an_existing_file_are_one_line_and_exit_2(mission, tmp_path, command):
+    path, _ = mission
+    taken = tmp_path / "taken"
+    taken.write_text("a file, not a folder")
+    line = _one_line_error(runner.invoke(bag_app, [command, str(path), "--out", str(taken)]))
+    assert line == f"error: {taken}: exists and is not a folder"
+    assert taken.read_text() == "a file, not a folder"
+
+
 @pytest.mark.slow
 def test_cli_play_onto_zenoh(mission):
     path, records = mission

@@ -8,7 +8,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
-from fleet.logs.reader import read_log
+from fleet.logs.reader import LogError, read_log
 from fleet.protocol import MESSAGE_TYPES, Event, Message
 
 # Column suffixes of the fixed-length vectors of the messages.
@@ -34,12 +34,29 @@ def flatten(msg: Message) -> dict[str, Any]:
     return row
 
 
+def output_folder(outdir: Path | str) -> Path:
+    """``outdir``, created if need be, to write an export or figures into.
+
+    Raises
+    ------
+    LogError
+        It cannot be: a file of that name, no permission (one line).
+    """
+    outdir = Path(outdir)
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise LogError(f"{outdir}: exists and is not a folder") from None
+    except OSError as exc:
+        raise LogError(f"{outdir}: cannot create the folder: {exc.strerror or exc}") from None
+    return outdir
+
+
 def export_csv(path: Path | str, outdir: Path | str) -> list[Path]:
     """Write one CSV per message type per vessel (``truth_A.csv``, …), plus ``events.csv`` and
     ``clock.csv``; the first column is the log time in s. Returns the files written."""
     contents = read_log(path)
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    outdir = output_folder(outdir)
     rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for msg_type in MESSAGE_TYPES.values():
         for rec, info, msg in contents.decoded(msg_type):

@@ -25,6 +25,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
+from fleet.logs.export import output_folder
 from fleet.logs.reader import LogContents, read_log
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import Status, Truth
@@ -202,8 +203,7 @@ def _tracking(vessel: str, attempts: dict[int, np.ndarray], out: Path) -> Path:
 def plot_log(path: Path | str, outdir: Path | str) -> list[Path]:
     """Write the figures the log has data for into ``outdir``; return their paths."""
     contents = read_log(path)
-    outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    outdir = output_folder(outdir)
     scenario = contents.scenario()
     tracks = _tracks(contents)
     written: list[Path] = []
