@@ -228,12 +228,12 @@ app.command("ps")(ps)
 runner = CliRunner()
 
 
-WIDE = {"COLUMNS": "250"}  # a table as wide as it needs
+PIPED = {"COLUMNS": "80"}  # not a terminal (as in `fleet ps | grep`): whole rows, whatever the width said
 
 
 def test_cli_topic_list(fleet):
     endpoint, infos = fleet
-    result = runner.invoke(app, ["topic", "list", "--run", RUN, "--duration", "1", "-e", endpoint], env=WIDE)
+    result = runner.invoke(app, ["topic", "list", "--run", RUN, "--duration", "1", "-e", endpoint], env=PIPED)
     assert result.exit_code == 0, result.output
     rows = {line.split()[0]: line.strip() for line in result.stdout.splitlines()[1:]}
     assert set(rows) == set(PUBLISHED)
@@ -264,7 +264,7 @@ def test_cli_topic_hz(fleet_endpoint):
 
 def test_cli_ps(fleet):
     endpoint, infos = fleet
-    result = runner.invoke(app, ["ps", "--connect", endpoint], env=WIDE)
+    result = runner.invoke(app, ["ps", "--connect", endpoint], env=PIPED)
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert lines[0].split() == ["process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "phase",

@@ -26,9 +26,9 @@ RunOpt = Annotated[str, typer.Option("--run", help="Run id: the <run> of the key
 
 def _console(stderr: bool = False):
     """Tables are read in terminals and in logs: never narrower than the attempt table needs."""
-    from rich.console import Console
+    from fleet.cli.report import console
 
-    return Console(stderr=stderr, width=max(Console().width, 100))
+    return console(stderr, min_width=100)
 
 
 @app.command("scenarios")

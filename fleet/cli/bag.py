@@ -51,7 +51,7 @@ def info(
     A killed world's log is summarised up to its last complete message and marked truncated.
     """
     from fleet import logs
-    from rich.console import Console
+    from fleet.cli import report
     from rich.table import Table
 
     try:
@@ -61,7 +61,7 @@ def info(
     if as_json:
         typer.echo(json.dumps(summary.to_dict(), indent=2, default=str))
         return
-    console = Console()
+    console = report.console()
     overview = Table.grid(padding=(0, 2))
     overview.add_column(style="bold", no_wrap=True)
     overview.add_column(overflow="fold")

@@ -1,4 +1,4 @@
-"""Human-readable run summaries (rich tables) for ``fleet run``."""
+"""Human-readable tables: the console every verb prints them on, and ``fleet run``'s summaries."""
 
 from __future__ import annotations
 
@@ -9,6 +9,16 @@ from rich.table import Table
 
 from fleet.logs.outcome import Summary
 from fleet.scenario import Scenario
+
+
+UNWRAPPED = 100_000  # columns of a console that is no terminal: a row is printed whole
+
+
+def console(stderr: bool = False, min_width: int = 0) -> Console:
+    """The console tables are printed on: a terminal's width (at least ``min_width``); elsewhere —
+    a pipe, a file — rows are printed whole, so that ``fleet ps | grep usv/B`` finds them."""
+    terminal = Console(stderr=stderr)
+    return Console(stderr=stderr, width=max(terminal.width, min_width) if terminal.is_terminal else UNWRAPPED)
 
 
 def _mm(v: float) -> str:

@@ -171,8 +171,9 @@ def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
 
 
 def _report(result, override_keys: list[str], keys: list[str], folder: Path, row_columns: list[str]) -> None:
-    from rich.console import Console
     from rich.markup import escape
+
+    from fleet.cli import report
 
     from fleet.run.sweep_report import (
         SUMMARY_COLUMNS,
@@ -187,7 +188,7 @@ def _report(result, override_keys: list[str], keys: list[str], folder: Path, row
     parquet = write_parquet(folder / "results.parquet", result.rows, columns)
     groups = summarise_groups(result.rows, keys)
     write_csv(folder / "summary.csv", [g.as_row() for g in groups], list(SUMMARY_COLUMNS))
-    console = Console(width=max(Console().width, 120))
+    console = report.console(min_width=120)
     _print_summary(groups, console)
     plots = plot_sweep(result.rows, keys, folder / "plots")
     failed = [r for r in result.rows if r["error"]]

@@ -122,7 +122,7 @@ def list_(
     `fleet bag play`) shows as its Zenoh id. Samples that carry no source at all (a foreign tool's)
     are marked (inferred): named from the key space.
     """
-    from rich.console import Console
+    from fleet.cli.report import console
     from rich.table import Table
 
     with _session(connect, listen, mode, zenoh_config, run) as session:
@@ -133,7 +133,7 @@ def list_(
     for t in topics:
         table.add_row(t.key, t.msg_type or "?", str(t.count), f"{t.rate_hz:.1f}",
                       _bandwidth(t.bandwidth_bps), ", ".join(map(str, t.publishers)))
-    Console().print(table)
+    console().print(table)
 
 
 def _bandwidth(bps: float) -> str:
@@ -218,7 +218,7 @@ def ps(
     that does not answer within the timeout is listed as "no answer". Lag is the world's tick minus
     the vessel's latest observation tick.
     """
-    from rich.console import Console
+    from fleet.cli.report import console
     from rich.table import Table
 
     with _session(connect, listen, mode, zenoh_config, run) as session:
@@ -244,7 +244,7 @@ def ps(
                       f"{i.zid[:8]}…", str(i.tick), f"{i.t:.1f}", *(
                           "-" if x is None else str(x) for x in (lag, i.phase, i.attempt)),
                       "-" if i.solve_ms is None else f"{i.solve_ms:.1f}", _notes(i))
-    Console().print(table)
+    console().print(table)
 
 
 def _notes(i: ProcessInfo) -> str:
