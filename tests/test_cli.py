@@ -117,11 +117,26 @@ def test_hostile_scenario_files_are_one_line_and_exit_2(_fleet, tmp_path, conten
     assert len(lines) == 1 and message in lines[0], proc.stderr
 
 
-def test_more_vessels_than_the_machine_holds_are_refused(_fleet, tmp_path):
+def test_more_vessels_than_the_limit_are_refused_naming_the_limit_that_applied(_fleet, tmp_path, monkeypatch):
+    from fleet.run import launch
+
     text = 'name = "big"\n' + "".join(f'[[vessel]]\nid = "V{i}"\n' for i in range(6))
     (tmp_path / "big.toml").write_text(text.replace('name = "big"\n', 'name = "big"\n[start]\nbox = [0, 0, 40, 40]\n'))
-    proc = _fleet("run", str(tmp_path / "big.toml"), "--max-vessels", "4", "--runs", str(tmp_path / "runs"))
-    assert proc.returncode == 2 and "more than the 4 processes" in proc.stderr
+    given = _fleet("run", str(tmp_path / "big.toml"), "--max-vessels", "4", "--runs", str(tmp_path / "runs"))
+    assert given.returncode == 2 and given.stderr.count("\n") == 1
+    assert "big has 6 vessels, more than --max-vessels 4" in given.stderr and "machine" not in given.stderr
+    monkeypatch.setattr(launch, "vessel_cap", lambda: 5)
+    measured = _fleet("run", str(tmp_path / "big.toml"), "--runs", str(tmp_path / "runs"))
+    assert measured.returncode == 2
+    assert "more than the 5 processes this machine's free memory holds (--max-vessels to change)" in measured.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("value", ["-1", "0"])
+def test_a_max_vessels_below_one_is_refused(_fleet, tmp_path, value):
+    proc = _fleet("run", "paper-formation", "--max-vessels", value, "--runs", str(tmp_path / "runs"))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "Invalid value for '--max-vessels': Input should be greater than or equal to 1" in proc.stderr
     assert not (tmp_path / "runs").exists()
 
 

@@ -54,7 +54,7 @@ def run(
     solver: SolverOpt = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
     run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
-    max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
+    max_vessels: Annotated[Optional[int], typer.Option(min=1, help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
     respawn: Annotated[int, typer.Option(min=0, max=100, help="Start a crashed agent again, up to this many times per vessel (at most once a second); it rejoins with an empty ILC memory.")] = 0,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
@@ -83,8 +83,9 @@ def run(
         fail(f"--port {port}: another process is listening on 127.0.0.1:{port}")
     cap = launch.vessel_cap() if max_vessels is None else max_vessels
     if len(sc.ids) > cap:
-        fail(f"{sc.name} has {len(sc.ids)} vessels, more than the {cap} processes this machine can hold "
-             "(--max-vessels to change)")
+        limit = (f"the {cap} processes this machine's free memory holds (--max-vessels to change)"
+                 if max_vessels is None else f"--max-vessels {cap}")
+        fail(f"{sc.name} has {len(sc.ids)} vessels, more than {limit}")
     rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
