@@ -212,7 +212,8 @@ def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_aft
     in the table and the JSON alike, and the exit status 1."""
     import fleet.cli
     from fleet.run import launch
-    from fleet.run.inprocess import run_inprocess
+    from fleet.protocol import Keys
+    from fleet.run.inprocess import MemorySink, run_inprocess
     from fleet.scenario import parse_scenario
     from tests.conftest import short_scenario
     from world.recorder import Recorder
@@ -220,11 +221,13 @@ def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_aft
     toml = short_scenario("paper-formation", 21.0)  # the line forms at 19.8 s: the goal is met
     scenario = tmp_path / "line.toml"
     scenario.write_text(toml)
+    sc, good = parse_scenario(toml, "line"), MemorySink()
+    assert run_inprocess(sc, "good", good).mission_ok
 
     def supervise(spec, show_progress, say, started=lambda endpoint: None) -> launch.Outcome:
-        sc = parse_scenario(toml, "line")
-        with Recorder(spec.out, spec.run, toml, sc.sim.dt_control) as recorder:
-            assert run_inprocess(sc, spec.run, recorder).mission_ok
+        with Recorder(spec.out, spec.run, toml, sc.sim.dt_control) as recorder:  # the good run's log, as spec.run's
+            for key, payload, t in good.messages:
+                recorder.record(Keys(spec.run).moved(key), payload, t)
         return launch.Outcome(1, "world exited with status 1")
 
     monkeypatch.setattr(launch, "supervise", supervise)
