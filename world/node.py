@@ -212,17 +212,17 @@ class WorldNode:
         ``bad_message`` event about it now, or sum it into the next one of its key."""
         info = parse_key(key)
         known = info is not None and (info.vessel is None or info.vessel in self._ids)
-        topic = key if known else ""  # keys outside the run's key space share one tally: they are unbounded
+        under = key if known else ""  # keys outside the run's key space share one tally: they are unbounded
         with self._cond:
             self.bad_messages += 1
             keep = self._rejected_bytes + len(payload) <= REJECTED_BYTES_PER_TICK
             if keep:
                 self._rejected_bytes += len(payload)
                 self._inbound.append((rejected_topic(key), payload, tick, None))
-            now, tally = self._clock(), self._tallies.get(topic)
+            now, tally = self._clock(), self._tallies.get(under)
             publish = tally is None or (tally.count == 0 and now - tally.since >= BAD_MESSAGE_EVENT_S)
             if publish:
-                self._tallies[topic] = _Tally(now)
+                self._tallies[under] = _Tally(now)
             else:
                 if tally.count == 0:
                     tally.key, tally.reason = key, reason
@@ -236,13 +236,13 @@ class WorldNode:
         due = []
         with self._cond:
             now = self._clock()
-            for topic, tally in list(self._tallies.items()):
+            for under, tally in list(self._tallies.items()):
                 if every or now - tally.since >= BAD_MESSAGE_EVENT_S:
                     if tally.count:
                         due.append(tally)
-                        self._tallies[topic] = _Tally(now)
+                        self._tallies[under] = _Tally(now)
                     else:
-                        del self._tallies[topic]
+                        del self._tallies[under]
         for tally in due:
             self._publish_bad(tally.key, tally.reason, tally.count)
 

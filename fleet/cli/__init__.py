@@ -67,8 +67,8 @@ def run(
     Writes runs/<run>.mcap and prints the summary: what ended the run and whether the log is
     complete. Exit status 0 when the scenario's goal is met (mission complete, docking captured,
     formation reached) and the world exited cleanly — what the summary's ok says — 1 otherwise, 2
-    on bad input, 130 when interrupted. The summary is read from
-    the log: keys left out with --exclude are left out of it too.
+    on bad input, 130 when interrupted. The summary is read from the log: keys left out with
+    --exclude are left out of it too.
     """
     from fleet.logs import read_log
     from fleet.logs.outcome import summarise
@@ -237,6 +237,7 @@ def agent_cmd(
 
     It keeps trying to reach the world for sim.startup_timeout; Ctrl-C stops it at any stage.
     """
+    from vessel_agent.codegen import CompileError
     from vessel_agent.process import AgentError, main as agent_main
 
     run_id(run_name)
@@ -245,8 +246,6 @@ def agent_cmd(
         fail(f"vessel {vessel!r} is not in scenario {sc.name} (vessels: {', '.join(sc.ids)})")
     default_connect = [DEFAULT_ENDPOINT] if zenoh_config is None else None
     settings = _settings(connect or default_connect, listen, mode, zenoh_config)
-    from vessel_agent.codegen import CompileError
-
     try:
         code = agent_main(sc, run_name, vessel, settings, quiet)
     except (AgentError, CompileError) as exc:

@@ -8,6 +8,7 @@ lz4 or uncompressed), so the compression each chunk was written with is known. N
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
@@ -84,7 +85,7 @@ class LogContents:
         except ScenarioError:
             return None
 
-    @property
+    @functools.cached_property
     def wire(self) -> list[RecordedMessage]:
         """What the world published or accepted, on the keys it came on: the msgpack channels but
         those of what it rejected (``/rejected/<key>``), in file order. Every reader of a run reads these."""

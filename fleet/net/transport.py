@@ -20,8 +20,6 @@ DEFAULT_PORT = 7447  # also the default of zenohd
 DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
 CONNECT_ATTEMPT_MS = 1000  # one connection attempt of a process that retries while the router starts
 RETRY_S = 0.1  # s between attempts (interruptible)
-
-
 MOVE_ATTEMPTS = 10  # free ports a listener that must move tries, in case another process takes one first
 ADDRESS_IN_USE = "Address already in use"  # in the error of a Zenoh listener whose port is taken
 
@@ -49,8 +47,6 @@ def port_is_free(port: int, host: str = "127.0.0.1") -> bool:
         except OSError:
             return False
     return True
-
-
 
 
 @dataclass(frozen=True)
