@@ -5,6 +5,9 @@ The command's entry point runs in this process (nothing here gets as far as star
 
 from __future__ import annotations
 
+import io
+import json
+from types import SimpleNamespace
 
 import pytest
 
@@ -88,11 +91,26 @@ def test_hostile_scenario_files_are_one_line_and_exit_2(_fleet, tmp_path, conten
     assert len(lines) == 1 and message in lines[0], proc.stderr
 
 
-def test_more_vessels_than_the_machine_holds_are_refused(_fleet, tmp_path):
+def test_more_vessels_than_the_limit_are_refused_naming_the_limit_that_applied(_fleet, tmp_path, monkeypatch):
+    from fleet.run import launch
+
     text = 'name = "big"\n' + "".join(f'[[vessel]]\nid = "V{i}"\n' for i in range(6))
     (tmp_path / "big.toml").write_text(text.replace('name = "big"\n', 'name = "big"\n[start]\nbox = [0, 0, 40, 40]\n'))
-    proc = _fleet("run", str(tmp_path / "big.toml"), "--max-vessels", "4", "--runs", str(tmp_path / "runs"))
-    assert proc.returncode == 2 and "more than the 4 processes" in proc.stderr
+    given = _fleet("run", str(tmp_path / "big.toml"), "--max-vessels", "4", "--runs", str(tmp_path / "runs"))
+    assert given.returncode == 2 and given.stderr.count("\n") == 1
+    assert "big has 6 vessels, more than --max-vessels 4" in given.stderr and "machine" not in given.stderr
+    monkeypatch.setattr(launch, "vessel_cap", lambda: 5)
+    measured = _fleet("run", str(tmp_path / "big.toml"), "--runs", str(tmp_path / "runs"))
+    assert measured.returncode == 2
+    assert "more than the 5 processes this machine's free memory holds (--max-vessels to change)" in measured.stderr
+    assert not (tmp_path / "runs").exists()
+
+
+@pytest.mark.parametrize("value", ["-1", "0"])
+def test_a_max_vessels_below_one_is_refused(_fleet, tmp_path, value):
+    proc = _fleet("run", "paper-formation", "--max-vessels", value, "--runs", str(tmp_path / "runs"))
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
+    assert "Invalid value for '--max-vessels': Input should be greater than or equal to 1" in proc.stderr
     assert not (tmp_path / "runs").exists()
 
 
@@ -146,10 +164,15 @@ def test_the_launcher_passes_the_recording_options_and_overrides_to_the_world_an
 
     spawned: list[list[str]] = []
     forked: list = []
-    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(args)))
-    monkeypatch.setattr(launch, "AgentProcess", lambda spec: forked.append(spec))
+
+    def spawn(args: list[str], stdout=None) -> SimpleNamespace:
+        spawned.append(args)
+        return SimpleNamespace(stdout=io.StringIO("tcp/127.0.0.1:7451\n"))  # a world says where it listens
+
+    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(spawn))
+    monkeypatch.setattr(launch, "AgentProcess", forked.append)
     loaded = load("paper-formation", sets=("sim.t_max=1.0",), external=frozenset({"B"}))
-    launch.Fleet(launch.Launch("paper-formation", loaded, "r", tmp_path / "r.mcap", "tcp/127.0.0.1:7447",
+    launch.Fleet(launch.Launch("paper-formation", loaded, "r", tmp_path / "r.mcap", None,
                                exclude=("/viz/**", "-odd/**"), compression="lz4"))
     [world] = spawned
     assert world[world.index("--compression") + 1] == "lz4"
@@ -157,4 +180,59 @@ def test_the_launcher_passes_the_recording_options_and_overrides_to_the_world_an
     assert [a for a in world if a.startswith(("--set", "--external"))] == ["--set=sim.t_max=1.0", "--external=B"]
     assert [s.vessel for s in forked] == ["A", "C", "D"]  # B is the user's
     assert all(s.scenario_text == loaded.text and "t_max = 1.0" in s.scenario_text and s.run == "r"
-               and s.settings.connect == ("tcp/127.0.0.1:7447",) for s in forked)
+               and s.settings.connect == ("tcp/127.0.0.1:7451",) for s in forked)  # where the world listens
+
+
+def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_after_the_goal(_fleet, tmp_path,
+                                                                                             monkeypatch):
+    """A log that says the goal was met, from a world that then exited with status 1: `ok` is false
+    in the table and the JSON alike, and the exit status 1."""
+    import fleet.cli
+    from fleet.run import launch
+    from fleet.protocol import Keys
+    from fleet.run.inprocess import MemorySink, run_inprocess
+    from fleet.scenario import parse_scenario
+    from tests.conftest import short_scenario
+    from world.recorder import Recorder
+
+    toml = short_scenario("paper-formation", 21.0)  # the line forms at 19.8 s: the goal is met
+    scenario = tmp_path / "line.toml"
+    scenario.write_text(toml)
+    sc, good = parse_scenario(toml, "line"), MemorySink()
+    assert run_inprocess(sc, "good", good).mission_ok
+
+    def supervise(spec, show_progress, say, started=lambda endpoint: None) -> launch.Outcome:
+        with Recorder(spec.out, spec.run, toml, sc.sim.dt_control) as recorder:  # the good run's log, as spec.run's
+            for key, payload, t in good.messages:
+                recorder.record(Keys(spec.run).moved(key), payload, t)
+        return launch.Outcome(1, "world exited with status 1")
+
+    monkeypatch.setattr(launch, "supervise", supervise)
+    monkeypatch.setattr(fleet.cli, "_prepare_brains", lambda loaded, err: None)
+    as_json = _fleet("run", str(scenario), "--json", "--runs", str(tmp_path), "--run", "failed-after")
+    table = _fleet("run", str(scenario), "--runs", str(tmp_path), "--run", "failed-again")
+    assert as_json.returncode == table.returncode == 1
+    assert json.loads(as_json.stdout)["ok"] is False and json.loads(as_json.stdout)["ended_by"] == (
+        "world exited with status 1")
+    assert "goal not met" in table.stdout and "goal met" not in table.stdout.replace("goal not met", "")
+
+
+def test_a_controller_cache_that_cannot_be_used_anywhere_is_one_line_and_launches_nothing(_fleet, tmp_path,
+                                                                                          monkeypatch):
+    import os
+    import tempfile
+
+    from vessel_agent import codegen
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    (tmp_path / f"usv-fleet-cache-{os.getuid()}").mkdir(mode=0o777)
+    (tmp_path / f"usv-fleet-cache-{os.getuid()}").chmod(0o777)  # the fallback is not private either
+    monkeypatch.setenv("USV_FLEET_CACHE", "/proc/1/cache")
+    codegen._usable.cache_clear()
+    try:
+        result = _fleet("run", "paper-docking-mismatch", "--runs", str(tmp_path / "runs"), "--run", "nocache")
+    finally:
+        codegen._usable.cache_clear()
+    assert result.returncode == 1 and result.stderr.count("\n") == 1, result.stderr
+    assert result.stderr.startswith("error: the controller cache /proc/1/cache cannot be used")
+    assert not (tmp_path / "runs" / "nocache.mcap").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -25,9 +26,9 @@ RunOpt = Annotated[str, typer.Option("--run", help="Run id: the <run> of the key
 
 def _console(stderr: bool = False):
     """Tables are read in terminals and in logs: never narrower than the attempt table needs."""
-    from rich.console import Console
+    from fleet.cli.report import console
 
-    return Console(stderr=stderr, width=max(Console().width, 100))
+    return console(stderr, min_width=100)
 
 
 @app.command("scenarios")
@@ -55,7 +56,7 @@ def run(
     external: Annotated[Optional[list[str]], typer.Option("--external", metavar="ID", help="Leave vessel ID to a process you start yourself, in any language (repeatable): the command prints what it needs and waits for its liveliness token up to sim.startup_timeout.")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress bar on stderr.")] = True,
     run_name: Annotated[Optional[str], typer.Option("--run", help="Run id (default <scenario>-<UTC time to the ms>-<random>).")] = None,
-    max_vessels: Annotated[Optional[int], typer.Option(help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
+    max_vessels: Annotated[Optional[int], typer.Option(min=1, help="Most vessel processes to start (default: what this machine's free memory holds).")] = None,
     respawn: Annotated[int, typer.Option(min=0, max=100, help="Start a crashed agent again, up to this many times per vessel (at most once a second); it rejoins with an empty ILC memory.")] = 0,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
@@ -68,13 +69,14 @@ def run(
     Each vessel's agent runs the brain its scenario names (brain = "...", see `fleet brains`).
     Writes runs/<run>.mcap and prints the summary: which brains ran, what ended the run and whether
     the log is complete. Exit status 0 when the scenario's goal is met (mission complete, docking
-    captured, formation reached) and no brain failed, 1 otherwise, 2 on bad input (a scenario, an
-    override, a brain or its parameters), 130 when interrupted. The summary is read from
-    the log: keys left out with --exclude are left out of it too.
+    captured, formation reached), no brain failed and the world exited cleanly — what the summary's
+    ok says — 1 otherwise, 2 on bad input (a scenario, an override, a brain or its parameters), 130
+    when interrupted. The summary is read from the log: keys left out with --exclude are left out of
+    it too.
     """
     from fleet.logs import read_log
     from fleet.logs.outcome import summarise
-    from fleet.net.transport import loopback_endpoint, pick_endpoint, port_is_free
+    from fleet.net.transport import loopback_endpoint, port_is_free
     from fleet.run import launch
     from rich.markup import escape
 
@@ -86,12 +88,13 @@ def run(
         fail(f"--port {port}: another process is listening on 127.0.0.1:{port}")
     cap = launch.vessel_cap() if max_vessels is None else max_vessels
     if len(sc.ids) > cap:
-        fail(f"{sc.name} has {len(sc.ids)} vessels, more than the {cap} processes this machine can hold "
-             "(--max-vessels to change)")
+        limit = (f"the {cap} processes this machine's free memory holds (--max-vessels to change)"
+                 if max_vessels is None else f"--max-vessels {cap}")
+        fail(f"{sc.name} has {len(sc.ids)} vessels, more than {limit}")
     rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
-    endpoint = loopback_endpoint(port) if port is not None else pick_endpoint(None)
+    endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
     if view and view_port and not port_is_free(view_port, view_host):
         fail(f"--view-port {view_port}: another process is listening on {view_host}:{view_port}")
     spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
@@ -99,21 +102,26 @@ def run(
     err = _console(stderr=True)
     _prepare_brains(loaded, err)
     not_recorded = f" (not recording {escape(', '.join(exclude))})" if exclude else ""
-    err.print(f"run [bold]{rid}[/bold]: {len(loaded.brains)} vessel process(es) + world on {spec.endpoint}; "
-              f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
-    for v in spec.external:
-        err.print(launch.external_help(spec, v), highlight=False, soft_wrap=True)
+
+    def started(endpoint: str) -> None:
+        err.print(f"run [bold]{rid}[/bold]: {len(loaded.brains)} vessel process(es) + world on {endpoint}; "
+                  f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
+        for v in spec.external:
+            err.print(launch.external_help(spec, v, endpoint), highlight=False, soft_wrap=True)
+
     try:
-        outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False))
+        outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False),
+                                   started=started)
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
     if not path.exists():
         fail(f"{outcome.ended_by} and wrote no log", FAILED)
     contents = read_log(path)
-    if not any(m.message_encoding == "msgpack" for m in contents.messages):  # the world records from tick 0 on
+    if not contents.wire:  # the world records from tick 0 on
         when = "before the run started" + (", or every key was excluded" if exclude else "")
         fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
-    summary = summarise(sc, ((m.topic, m.data) for m in contents.messages), rid, external=spec.external)
+    summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), rid, external=spec.external)
+    summary.ok = summary.ok and outcome.world_code == 0  # what the exit status, the table and --json say
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
         print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),
@@ -127,7 +135,7 @@ def run(
                   highlight=False)
     if outcome.ended_by == "interrupted":
         raise typer.Exit(INTERRUPTED)
-    raise typer.Exit(0 if summary.ok and outcome.world_code == 0 else FAILED)
+    raise typer.Exit(0 if summary.ok else FAILED)
 
 
 def _prepare_brains(loaded, err) -> None:
@@ -137,8 +145,13 @@ def _prepare_brains(loaded, err) -> None:
     from fleet.brain import BrainError
     from vessel_agent import codegen
 
+    try:
+        folder = codegen.cache_dir()
+    except codegen.CompileError as exc:
+        fail(str(exc), FAILED)
+    os.environ[codegen.CACHE_ENV] = str(folder)  # the agents load it from there, without a word
     sc = loaded.scenario
-    with err.status(f"preparing the brains (a controller is compiled once, cached in {codegen.cache_dir()}) …",
+    with err.status(f"preparing the brains (a controller is compiled once, cached in {folder}) …",
                     spinner="dots"):
         for v, brain in loaded.brains.items():
             try:
@@ -154,8 +167,6 @@ def _prepare_brains(loaded, err) -> None:
 
 def _check_log_folder(runs_dir: Path, path: Path) -> None:
     """The log can be written, before any process starts: the folder, writable, no such log yet."""
-    import os
-
     try:
         runs_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -194,35 +205,39 @@ def world_cmd(
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
+    or_free_port: Annotated[bool, typer.Option(
+        "--or-free-port", help="If the first --listen port is taken, listen on a free port of the same address.")] = False,
 ) -> None:
     """Run the world process alone (for several hosts): waits for every agent, then runs.
 
-    Ctrl-C (or SIGTERM) stops it at any stage; a running world ends its run and closes its log.
+    Once its router listens it prints the endpoints it listens on, as one line on stdout. The log is
+    created when the run starts. Ctrl-C (or SIGTERM) stops it at any stage; a running world ends
+    its run and closes its log.
     """
     from world.process import WorldError, main as world_main
 
     run_id(run_name)
     loaded = load(scenario, solver, sets, frozenset(external or ()))
-    sc = loaded.scenario
-    brain_records = loaded.brain_records()
+    sc, text = loaded.scenario, loaded.text
     default_listen = [DEFAULT_ENDPOINT] if not connect and zenoh_config is None else None
     settings = _settings(connect, listen or default_listen, mode, zenoh_config)
     path = out_path or Path("runs") / f"{run_name}.mcap"
     if path.exists():
         fail(f"{path} exists: choose another --run or --out")
     err = _console(stderr=True)
+    options = dict(exclude=exclude or (), compression=compression, move_if_taken=or_free_port,
+                   listening=lambda endpoints: print(" ".join(endpoints), flush=True),  # what a launcher waits for
+                   brains=loaded.brain_records())
     try:
         if quiet:
-            result = world_main(sc, loaded.text, run_name, path, settings, exclude=exclude or (),
-                                compression=compression, brains=brain_records)
+            result = world_main(sc, text, run_name, path, settings, **options)
         else:
             from rich.progress import Progress
 
             with Progress(console=err, transient=True) as bar:
                 task = bar.add_task(f"world {run_name}", total=sc.sim.t_max)
-                result = world_main(sc, loaded.text, run_name, path, settings,
-                                    progress=lambda t, t_max: bar.update(task, completed=t),
-                                    exclude=exclude or (), compression=compression, brains=brain_records)
+                result = world_main(sc, text, run_name, path, settings,
+                                    progress=lambda t, t_max: bar.update(task, completed=t), **options)
     except WorldError as exc:
         fail(str(exc), FAILED)
     if not quiet:
@@ -248,6 +263,7 @@ def agent_cmd(
     Its brain is the scenario's for that vessel (`fleet brains`). It keeps trying to reach the world
     for sim.startup_timeout; Ctrl-C stops it at any stage. Exit status 1 when its brain fails.
     """
+    from vessel_agent.codegen import CompileError
     from vessel_agent.process import AgentError, AgentSpec, main as agent_main
 
     run_id(run_name)
@@ -261,7 +277,7 @@ def agent_cmd(
                      settings, quiet)
     try:
         code = agent_main(spec)
-    except AgentError as exc:
+    except (AgentError, CompileError) as exc:
         fail(str(exc), FAILED)
     raise typer.Exit(code)
 

@@ -1,4 +1,4 @@
-"""Human-readable run summaries (rich tables) for ``fleet run``."""
+"""Human-readable tables: the console every verb prints them on, and ``fleet run``'s summaries."""
 
 from __future__ import annotations
 
@@ -10,6 +10,16 @@ from rich.table import Table
 
 from fleet.logs.outcome import Summary
 from fleet.scenario import Scenario
+
+
+UNWRAPPED = 100_000  # columns of a console that is no terminal: a row is printed whole
+
+
+def console(stderr: bool = False, min_width: int = 0) -> Console:
+    """The console tables are printed on: a terminal's width (at least ``min_width``); elsewhere —
+    a pipe, a file — rows are printed whole, so that ``fleet ps | grep usv/B`` finds them."""
+    terminal = Console(stderr=stderr)
+    return Console(stderr=stderr, width=max(terminal.width, min_width) if terminal.is_terminal else UNWRAPPED)
 
 
 def _mm(v: float) -> str:
@@ -61,7 +71,8 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                                f"{p.start:.0f}–{p.end:.0f}" for p in tl.phases)
             t.add_row(tl.vessel, phases, str(tl.attempts), tl.outcome)
         console.print(t)
-    extra = {k: v for k, v in s.events.items() if k in ("late_cmd", "bad_message", "vessel_lost")}
+    extra = {k: v for k, v in (("late_cmd", s.late_cmds), ("bad_message", s.bad_messages),
+                               ("vessel_lost", s.events.get("vessel_lost", 0))) if v}
     if extra:
         console.print("[yellow]" + ", ".join(f"{k}: {v}" for k, v in extra.items()) + "[/yellow]")
     console.print(f"log: {log} ({log_state})", highlight=False)

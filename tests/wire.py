@@ -1,0 +1,85 @@
+"""What the tests of real runs share: the command line, a client of a world's router, a tap on a run,
+the processes below a process.
+
+A client connects on loopback (multicast scouting off) once the router listens, and the tests wait
+on what it hears — liveliness, samples, process exit — never on fixed sleeps.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+from fleet.net.transport import ZenohSettings, open_session
+from fleet.protocol import Event, Keys, decode
+
+FLEET = [sys.executable, "-m", "fleet"]
+
+
+def connect(endpoint: str, process: subprocess.Popen, timeout: float = 30.0):
+    """A client session to the router at ``endpoint`` of ``process`` (a world or a launcher), once it
+    accepts connections."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert process.poll() is None, "the process exited before accepting connections"
+        try:
+            return open_session(ZenohSettings(connect=(endpoint,), mode="client"))
+        except RuntimeError:
+            continue  # the router is not listening yet: the failed attempt itself took time
+    raise TimeoutError(f"no router at {endpoint}")
+
+
+class Tap:
+    """An independent subscriber on fleet/<run>/** that keeps every sample."""
+
+    def __init__(self, session, run: str) -> None:
+        self.samples: list[tuple[str, bytes]] = []
+        self.lock = threading.Lock()
+        self.first_clock = threading.Event()
+        self.finished = threading.Event()
+        keys = Keys(run)
+        self._sub = session.declare_subscriber(keys.all, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        with self.lock:
+            self.samples.append((key, payload))
+        if key.endswith("/clock"):
+            self.first_clock.set()
+        if key.endswith("/events"):
+            try:
+                if decode(payload, Event).kind == "run_finished":
+                    self.finished.set()
+            except ValueError:
+                pass
+
+    def close(self) -> None:
+        self._sub.undeclare()
+
+
+def descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` now (a launcher's world, fork server and agents; a sweep's pool)."""
+    children = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
+    return [p for child in map(int, children) for p in (child, *descendants(child))]
+
+
+def running(pid: int) -> bool:
+    """Whether ``pid`` is a process that has not exited (an exited one may wait as a zombie until
+    the process that adopted it, here PID 1, reaps it)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def all_gone(pids: list[int], bound_s: float) -> float:
+    """Seconds until none of ``pids`` runs any more; fails after ``bound_s``. It polls /proc: there
+    is no event to wait on for another process's exit."""
+    t0 = time.monotonic()
+    while left := [p for p in pids if running(p)]:
+        assert time.monotonic() - t0 < bound_s, f"still running: {left}"
+        time.sleep(0.02)
+    return time.monotonic() - t0
