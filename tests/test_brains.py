@@ -204,12 +204,12 @@ FAILING = """
         how: str = "raise"
 
     class Failing(Brain):
-        '''Holds still, then fails at a chosen tick.'''
+        '''Pushes ahead, and fails at a chosen tick.'''
         Params = FailParams
 
         def step(self, obs):
             p = self.ctx.params
-            if obs.tick >= p.at_tick:
+            if obs.tick == p.at_tick:
                 if p.how == "raise":
                     raise RuntimeError(f"lost its mind at tick {obs.tick}")
                 return Decision(thrust=[math.nan, 0.0, 0.0, 0.0], phase="docking", attempt=1)

@@ -59,24 +59,23 @@ def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
 
 def test_a_brain_that_fails_is_named_in_the_summary_and_the_run_fails(tmp_path):
     write_module(tmp_path, "failing", FAILING)
-    (tmp_path / "s.toml").write_text(  # A on the paper's brain, B on the failing one
-        'name = "failing"\n[sim]\nt_max = 300.0\n[[vessel]]\nid = "A"\npose = [0.0, 2.0, 0.0]\n'
+    # A on the paper's brain, B on the failing one; long enough for B to be started again and rejoin
+    (tmp_path / "s.toml").write_text(
+        'name = "failing"\n[sim]\nt_max = 1500.0\n[[vessel]]\nid = "A"\npose = [0.0, 2.0, 0.0]\n'
         '[[vessel]]\nid = "B"\npose = [10.0, 2.0, 0.0]\nbrain = "failing:Failing"\n')
     proc = fleet("run", "s.toml", "--json", "--respawn", "1", "--port", str(free_port()), "--runs", "runs",
                  cwd=tmp_path)
     assert proc.returncode == 1
     summary = json.loads(proc.stdout)
     assert not summary["ok"] and summary["brains"] == {"A": "paper", "B": "failing:Failing"}
-    # the first agent failed at tick 3; the one started again failed at the first tick it saw
-    assert [(f["vessel"], f["brain"], f["error"]) for f in summary["brain_errors"]] == [
-        ("B", "failing:Failing", "RuntimeError")] * 2
-    assert summary["brain_errors"][0]["message"] == "lost its mind at tick 3"
+    assert [(f["vessel"], f["brain"], f["tick"], f["error"], f["message"]) for f in summary["brain_errors"]] == [
+        ("B", "failing:Failing", 3, "RuntimeError", "lost its mind at tick 3")]
     assert "RuntimeError: lost its mind at tick 3" in proc.stderr  # the traceback, on the agent's stderr
     assert "agent B exited with status 1: its vessel drifts, starting it again" in proc.stderr
     assert "agents started again: B ×1" in proc.stderr
     info = json.loads(fleet("bag", "info", "--json", summary["log"], cwd=tmp_path).stdout)
-    assert info["events"]["brain_error"] == 2 and info["events"]["vessel_lost"] == 2
-    assert info["events"]["vessel_rejoined"] == 1
+    # the agent started again joins later than tick 3, so its brain goes on to the end
+    assert (info["events"]["brain_error"], info["events"]["vessel_lost"], info["events"]["vessel_rejoined"]) == (1, 1, 1)
     text = fleet("run", "s.toml", "--port", str(free_port()), "--runs", "runs", "--no-progress", cwd=tmp_path)
     assert text.returncode == 1
     assert "brain failing:Failing of vessel B failed at t = 0.6 s (tick 3): RuntimeError: lost its mind" in text.stdout
