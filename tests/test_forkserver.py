@@ -72,7 +72,8 @@ def test_a_fleet_whose_agents_cannot_be_forked_stops_what_it_started(tmp_path, m
     spawned: list[subprocess.Popen] = []  # the world
     spawn = launch.Fleet._spawn
     monkeypatch.setattr(launch, "AgentProcess", fork_twice)
-    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(lambda args: spawned.append(spawn(args)) or spawned[-1]))
+    monkeypatch.setattr(launch.Fleet, "_spawn", staticmethod(
+        lambda args, stdout=None: spawned.append(spawn(args, stdout)) or spawned[-1]))
     spec = launch.Launch("paper-formation", load_scenario("paper-formation"), "unforked", tmp_path / "u.mcap",
                          loopback_endpoint(free_port()))
     with pytest.raises(RuntimeError, match=r"^cannot start the agent processes: \[Errno 11\] Resource"):

@@ -15,10 +15,10 @@ command of the current tick is what access control stops: `fleet secure`, tests/
 
 from __future__ import annotations
 
+import random
 import subprocess
 import threading
-
-import random
+from collections import Counter
 
 import msgpack
 import pytest
@@ -30,7 +30,8 @@ from fleet.logs import read_log
 from fleet.logs.outcome import bad_messages
 from fleet.net.live import query_processes
 from fleet.net.transport import free_port, loopback_endpoint
-from fleet.protocol import Clock, Cmd, Event, Keys, ProtocolError, decode, encode, is_rejected_topic, parse_key
+from fleet.protocol import (REJECTED_PREFIX, Clock, Cmd, Event, Keys, ProtocolError, decode, encode, is_rejected_topic,
+                            parse_key)
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from tests.wire import FLEET, Tap, connect
@@ -146,6 +147,13 @@ def _scenario(tmp_path) -> str:
     return str(path)
 
 
+def _tallied_under(key: str) -> str:
+    """What the world sums a bad message of ``key`` under (world/node.py): its key, or one tally
+    for the keys outside the run's key space."""
+    info = parse_key(key)
+    return key if info is not None and (info.vessel is None or info.vessel in VESSELS) else "outside"
+
+
 def _decodes(payload: bytes, msg_type) -> bool:
     try:
         decode(payload, msg_type)
@@ -223,13 +231,21 @@ def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_
     log = read_log(out)
     assert not log.truncated
     bad = [ev for m, info, ev in log.decoded(Event) if info.vessel is None and ev.kind == "bad_message"]
+    counted = Counter()
+    for ev in bad:
+        counted[_tallied_under(ev.detail["key"])] += bad_messages([ev])
+    sent = Counter(_tallied_under(k) for k, _ in payloads)
     # The agents report each garbage observation on their own events key; the world takes one report
-    # of a kind per tick, for the tick it computes, and counts the others, kept apart, as bad too.
-    reports = sum(1 for m in log.messages if is_rejected_topic(m.topic) and "/usv/" in m.topic
-                  and m.topic.endswith("/events") and _decodes(m.data, Event))
-    print(f"\n{len(payloads)} payloads on {len({k for k, _ in payloads})} keys and {reports} agents' reports "
-          f"refused: {bad_messages(bad)} counted in {len(bad)} bad_message events")
-    assert bad_messages(bad) == len(payloads) + reports
+    # of a kind per tick, for the tick it computes, and counts the others as bad too (kept apart, as
+    # many as the log's budget for a tick holds).
+    refused = Counter(m.topic.removeprefix(REJECTED_PREFIX) for m in log.messages if is_rejected_topic(m.topic)
+                      and m.topic.endswith("/events") and "/usv/" in m.topic and _decodes(m.data, Event))
+    print(f"\n{len(payloads)} payloads on {len({k for k, _ in payloads})} keys, and {sum(refused.values())} agents' "
+          f"reports refused: {bad_messages(bad)} counted in {len(bad)} bad_message events")
+    reported_on = {K.vessel_events(v) for v in VESSELS}
+    assert {k: n for k, n in counted.items() if k not in reported_on} == \
+        {k: n for k, n in sent.items() if k not in reported_on}  # every payload, once
+    assert all(counted[k] >= sent[k] + refused[k] for k in reported_on)
     sink = MemorySink()
     run_inprocess(parse_scenario(open(scenario).read(), scenario), sink=sink)
     clean = _truths((k, p) for k, p, _ in sink.messages)

@@ -128,6 +128,7 @@ class WorldNode:
         self._rejected_bytes = 0  # of the rejected payloads queued since the last write of the log
         self._tallies: dict[str, _Tally] = {}  # bad messages not yet published, by key
         self._reported_late: set[tuple[str, int]] = set()  # (vessel, tick) reported as late_cmd
+        self._over = False  # the run has ended: what comes after is not part of it
         self.bad_messages = 0
         self.late_cmds = 0
         self.stop_requested = threading.Event()
@@ -166,7 +167,9 @@ class WorldNode:
         except Exception as exc:  # a callback never raises: whatever went wrong is the payload's fault
             reason, msg = f"unreadable: {type(exc).__name__}: {exc}", None
         if reason is None:
-            self._inbound.append((key, payload, tick, msg))
+            with self._cond:
+                if not self._over:
+                    self._inbound.append((key, payload, tick, msg))
         else:
             self._reject(key, payload, tick, reason)
 
@@ -214,6 +217,8 @@ class WorldNode:
         known = info is not None and (info.vessel is None or info.vessel in self._ids)
         under = key if known else ""  # keys outside the run's key space share one tally: they are unbounded
         with self._cond:
+            if self._over:
+                return
             self.bad_messages += 1
             keep = self._rejected_bytes + len(payload) <= REJECTED_BYTES_PER_TICK
             if keep:
@@ -223,12 +228,11 @@ class WorldNode:
             publish = tally is None or (tally.count == 0 and now - tally.since >= BAD_MESSAGE_EVENT_S)
             if publish:
                 self._tallies[under] = _Tally(now)
+                self._publish_bad(key, reason, 1)  # under the lock: queued for the log before the run's end
             else:
                 if tally.count == 0:
                     tally.key, tally.reason = key, reason
                 tally.count += 1
-        if publish:
-            self._publish_bad(key, reason, 1)
 
     def _publish_tallies(self, every: bool = False) -> None:
         """Publish the sum of each key's bad messages whose last event is a second old (``every``:
@@ -373,6 +377,8 @@ class WorldNode:
                              else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:
             self._publish_event("mission_complete", None, {})
+        with self._cond:
+            self._over = True  # from here on, what arrives is neither counted nor recorded
         self._publish_tallies(every=True)
         self._publish_event("run_finished", None, {"ok": mission_ok, "interrupted": interrupted, "reason": reason})
         self._drain()
