@@ -22,7 +22,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Protocol
+from typing import Callable, Generator, Literal, Protocol
 
 from fleet.bus import Bus
 from fleet.protocol import (QUERYABLE_TYPES, Cmd, Event, Keys, Message, ProcessInfo, ProtocolError,
@@ -282,6 +282,20 @@ class WorldNode:
         return cmds
 
     def run(self, progress: Callable[[float, float], None] | None = None) -> RunResult:
+        """Run to the end: :meth:`ticks` with nothing stepping in between."""
+        ticks = self.ticks(progress)
+        while True:
+            try:
+                next(ticks)
+            except StopIteration as end:
+                return end.value
+
+    def ticks(self, progress: Callable[[float, float], None] | None = None) -> Generator[int, bool | None, RunResult]:
+        """The run loop, one tick at a time; its return value is the run's :class:`RunResult`.
+
+        It yields each tick once its observations are out and before it collects the tick's commands:
+        there, a caller in this process puts its own vessels' commands on the bus (``fleet.envs``), and
+        ``send(True)`` ends the run at that tick, unstepped."""
         w, k, sc = self.world, self.keys, self.sc
         realtime = sc.sim.mode == "realtime"
         period = sc.sim.dt_control / sc.sim.realtime_scale
@@ -296,6 +310,8 @@ class WorldNode:
             for v, payload in w.observation_payloads().items():
                 self._put(k.obs(v), payload, tick)
             self._drain()  # the log of the last tick is written while the agents compute this one
+            if (yield tick):
+                break
             if realtime:
                 self._sleep(max(0.0, t_wall0 + (tick + 1) * period - self._clock()))
                 cmds = self._realtime_cmds(tick)
