@@ -27,7 +27,7 @@ from vessel_agent.process import AgentSpec
 # What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again). The
 # agent process module imports the shell and the contract; the built-in brains their numerics.
 PRELOAD = ["vessel_agent.process", "vessel_agent.paper", "vessel_agent.pid", "vessel_agent.consensus",
-           "setproctitle"]
+           "vessel_agent.policy", "setproctitle"]
 
 _context: multiprocessing.context.BaseContext | None = None
 

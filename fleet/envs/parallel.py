@@ -1,0 +1,225 @@
+"""The PettingZoo environment: the vessels a learner drives, in the fleet's lockstep (docs/design.md,
+"Environments").
+
+Each agent is a controlled vessel (its id); the others run their scenario's brains in the same
+lockstep. One step is one control period (``sim.dt_control``) for every vessel. Observations and
+actions are those of :class:`vessel_agent.policy.Encoding`, rewards those of
+:mod:`fleet.envs.rewards`. The episode ends for every agent at once: it terminates on a collision of
+a controlled vessel or when the run's goal is decided before ``sim.t_max`` (every docking vessel
+docked, or given up), and is truncated at ``sim.t_max``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from fleet.envs import rewards as rw
+from fleet.envs.episode import Episode
+from fleet.run.loading import LoadError, load
+from fleet.run.sweep import overridden, parse_set
+from fleet.scenario import Scenario, parse_scenario
+from vessel_agent.policy import ActionKind, Encoding
+from world.recorder import Recorder
+
+SEED_END = 2**63 - 1  # a scenario's seed is in [0, 2⁶³ − 1]
+EPISODE = "{episode}"  # in ``record``: the episode's number (0, 1, …)
+
+
+class EnvOptions(BaseModel):
+    """The options of an environment, validated once (an unknown or wrong one: one line naming it)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    action: ActionKind = "thrust"  # or "wrench": [X, Y, N] in B through the thrust allocation
+    neighbours: int | None = Field(None, ge=0)  # neighbour slots of the observation (None: every other vessel)
+    rewards: rw.RewardWeights = rw.RewardWeights()
+    overrides: tuple[str, ...] = ()  # scenario overrides, KEY=VALUE as `fleet run --set` takes them
+    record: str | Path | None = None  # an MCAP log per episode; "{episode}" in it: the episode's number
+
+    @model_validator(mode="before")
+    @classmethod
+    def _lists_as_tuples(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("overrides"), list):
+            return {**data, "overrides": tuple(data["overrides"])}
+        return data
+
+
+def options_of(given: dict[str, Any]) -> EnvOptions:
+    try:
+        return EnvOptions.model_validate(given)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        msg = "unknown option" if err["type"] == "extra_forbidden" else err["msg"]
+        raise ValueError(f"option {where}: {msg}") from None
+
+
+def episode_seed(seed: int | None, rng: np.random.Generator | None,
+                 default: int) -> tuple[int, np.random.Generator]:
+    """The seed of the next episode and the generator of the episodes after it: the seed given; with
+    none, the scenario's own for the first episode, then seeds drawn from the generator."""
+    if seed is not None:
+        return seed, np.random.default_rng(seed)
+    if rng is None:
+        return default, np.random.default_rng(default)
+    return int(rng.integers(0, SEED_END)), rng
+
+
+class FleetParallelEnv(ParallelEnv):
+    """A scenario's vessels as PettingZoo agents (see :func:`fleet.envs.parallel_env`)."""
+
+    metadata = {"name": "usv_fleet_v0", "render_modes": []}
+
+    def __init__(self, scenario: str = "paper-formation", controlled: str | Sequence[str] | None = None,
+                 **options: Any) -> None:
+        self.options = options_of(options)
+        try:
+            self._loaded = loaded = load(scenario, sets=self.options.overrides)
+        except LoadError as exc:
+            raise ValueError(str(exc)) from None
+        sc = loaded.scenario
+        if sc.sim.mode != "lockstep":
+            raise ValueError(f"{loaded.source}: sim.mode {sc.sim.mode!r}: an environment steps in lockstep")
+        chosen = sc.ids if controlled is None else [controlled] if isinstance(controlled, str) else list(controlled)
+        unknown = [v for v in chosen if v not in sc.ids]
+        if unknown or not chosen or len(set(chosen)) != len(chosen):
+            raise ValueError(f"controlled {chosen!r}: name distinct vessels of {sc.name} "
+                             f"(vessels: {', '.join(sc.ids)})")
+        self.possible_agents = [v for v in sc.ids if v in chosen]
+        self.agents: list[str] = []
+        self.encodings = {v: Encoding(sc, v, self.options.neighbours, self.options.action) for v in self.possible_agents}
+        self.tasks = {v: rw.task_of(sc, v) for v in self.possible_agents}
+        self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
+        self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)
+                               for v, e in self.encodings.items()}
+        self.np_random: np.random.Generator | None = None
+        self.episodes = 0  # started so far
+        self.episode: Episode | None = None
+        self._recorder: Recorder | None = None
+
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario as loaded (overrides applied), before any episode's seed."""
+        return self._loaded.scenario
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    # -- episodes ----------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start an episode: the scenario with its ``seed`` set to ``seed`` (see :func:`episode_seed`);
+        ``options`` are not used."""
+        self.close()
+        s, self.np_random = episode_seed(seed, self.np_random, self.scenario.seed)
+        sc, text = self._seeded(s)
+        run = f"{sc.name}-episode-{self.episodes}"
+        self._recorder = self._record(run, text, sc)
+        self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder)
+        self.episodes += 1
+        self.agents = list(self.possible_agents)
+        self._obs = self.episode.observations()
+        states = self._states()
+        self._distance = {v: rw.port_distance(sc, v, states) for v in self.agents if self.tasks[v] == "docking"}
+        t = self.episode.world.t
+        return ({v: self.encodings[v].observe(self._obs[v]) for v in self.agents},
+                {v: {"t": t, "seed": s} for v in self.agents})
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        ep = self.episode
+        if ep is None or ep.result is not None or not self.agents:
+            raise RuntimeError("the episode is over: call reset() first")
+        missing = [v for v in self.agents if v not in actions]
+        if missing:
+            raise ValueError(f"no action for {', '.join(missing)}")
+        ep.step({v: self.encodings[v].decide(actions[v], self._obs[v]) for v in self.agents}, self._obs)
+        sc, dt = ep.sc, ep.sc.sim.dt_control
+        collisions = {v: 0 for v in self.agents}
+        latched = set()
+        for e in ep.events:
+            if e.kind == "collision":
+                for v in (e.vessel, e.detail.get("other")):
+                    if v in collisions:
+                        collisions[v] += 1
+            elif e.kind == "latched" and e.vessel in collisions:
+                latched.add(e.vessel)
+        collided = any(collisions.values())
+        if collided:
+            ep.end()
+        states = self._states()
+        rewards, infos = {}, {}
+        for v in self.agents:
+            terms = rw.terms(sc, v, states, collisions[v], v in latched, self._distance.get(v))
+            if v in self._distance:
+                self._distance[v] = rw.port_distance(sc, v, states)
+            rewards[v] = rw.reward(self.options.rewards, terms, dt)
+            infos[v] = {"t": ep.world.t, "terms": terms}
+        terminated, truncated = self._ending(collided)
+        self._obs = ep.observations()
+        obs = {v: self.encodings[v].observe(self._obs[v]) for v in self.agents}
+        agents = self.agents
+        if ep.result is not None:
+            self.agents = []
+            self._close_log()
+        return (obs, rewards, {v: terminated for v in agents}, {v: truncated for v in agents}, infos)
+
+    def _ending(self, collided: bool) -> tuple[bool, bool]:
+        """(terminated, truncated): a collision of a controlled vessel, or the run's end with its goal
+        decided before sim.t_max, terminates; the end of the time (a formation's end) truncates."""
+        result = self.episode.result
+        if collided or result is None:
+            return collided, False
+        timed_out = result.reason == "time limit" or self.episode.sc.kind == "formation"
+        return not timed_out, timed_out
+
+    def close(self) -> None:
+        """End the episode in progress (its log, if recorded, is closed and complete)."""
+        if self.episode is not None:
+            self.episode.end()
+        self.agents = []
+        self._close_log()
+
+    def render(self) -> None:
+        """Nothing to render: record an episode (``record``) and play it in a viewer."""
+
+    # -- helpers -----------------------------------------------------------------------------------
+    def _states(self) -> dict[str, list[float]]:
+        return {v: vt.state for v, vt in self.episode.world.v.items()}
+
+    def _seeded(self, seed: int) -> tuple[Scenario, str]:
+        """The scenario with its seed set to ``seed``, and its TOML as run."""
+        loaded = self._loaded
+        if seed == loaded.scenario.seed:
+            return loaded.scenario, loaded.text
+        try:
+            text = overridden(loaded.text, [parse_set(f"seed={seed}")])
+            return parse_scenario(text, loaded.source), text
+        except ValueError as exc:  # SweepError, ScenarioError: one line naming the seed
+            raise ValueError(f"reset(seed={seed}): {exc}") from None
+
+    def _record(self, run: str, text: str, sc: Scenario) -> Recorder | None:
+        if self.options.record is None:
+            return None
+        path = Path(str(self.options.record).replace(EPISODE, str(self.episodes)))
+        brains = {v: b.record() for v, b in self._loaded.brains.items() if v not in self.possible_agents}
+        brains |= {v: {"name": "env", "source": "fleet.envs: the learner's actions", "package": None, "version": None,
+                       "params": {"action": self.options.action, "neighbours": self.options.neighbours}}
+                   for v in self.possible_agents}
+        try:
+            return Recorder(path, run, text, sc.sim.dt_control, brains={v: brains[v] for v in sc.ids})
+        except FileExistsError:
+            raise ValueError(f"record: {path} exists (a log is never overwritten; put {EPISODE} in the path "
+                             "to record every episode)") from None
+
+    def _close_log(self) -> None:
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None

@@ -1,0 +1,97 @@
+"""The rewards of the environments, per task (docs/design.md, "Environments"): pure, from the truth.
+
+A controlled vessel's task is ``docking`` if it docks (a fixed dock, or a host in a mission's
+order), else ``formation``. After the control period from nT to (n+1)T, with T = ``sim.dt_control``
+and the true poses at (n+1)T:
+
+- formation: r = −T (w_slot e_slot + w_separation e_sep) − w_collision c, where e_slot is the
+  distance from its slot w^d(α) (m; the world's own formation criterion) and e_sep the sum over the
+  other vessels (but its host or its docker) of how far they are inside ``formation.safe_distance``
+  (m);
+- docking: r = −T (w_cross_track e_ct + w_heading e_ψ) + w_progress (d(n) − d(n+1)) + w_latch l −
+  w_collision c, where e_ct is the distance from the docking line (through its origin and the port,
+  m), e_ψ the heading error to the port's heading (rad), d the distance to the port (m), l = 1 in the
+  period it latches;
+
+c is the number of collisions it started in the period. The weights are :class:`RewardWeights`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal, Mapping, Sequence
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from fleet.geometry import DockingGeometry, Pose, docking_geometry
+from fleet.model import wrap_angle
+from fleet.scenario import Scenario
+
+Task = Literal["formation", "docking"]
+
+
+class RewardWeights(BaseModel):
+    """The weights of the reward terms (each ≥ 0); any left out takes its default."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    slot: float = Field(1.0, ge=0.0, description="per m from its slot, per s (formation)")
+    separation: float = Field(10.0, ge=0.0, description="per m inside the safe distance of another, per s (formation)")
+    cross_track: float = Field(1.0, ge=0.0, description="per m off the docking line, per s (docking)")
+    heading: float = Field(1.0, ge=0.0, description="per rad from the port's heading, per s (docking)")
+    progress: float = Field(1.0, ge=0.0, description="per m closer to the port (docking)")
+    latch: float = Field(10.0, ge=0.0, description="once, in the period it latches (docking)")
+    collision: float = Field(10.0, ge=0.0, description="per collision it starts (both)")
+
+
+def task_of(sc: Scenario, vessel: str) -> Task:
+    return "docking" if sc.kind == "dock" or sc.host_of(vessel) is not None else "formation"
+
+
+def true_geometry(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]]) -> DockingGeometry:
+    """The docking line of a docking vessel from the true poses: the fixed dock, or its host's."""
+    d = sc.docking
+    if sc.kind == "dock":
+        return docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
+    host = Pose(*states[sc.host_of(vessel)][:3])
+    return docking_geometry(host, d.host_port, d.approach, sc.host_is_ahead(vessel))
+
+
+def port_distance(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]]) -> float:
+    """m from the vessel's centre to its port (true poses)."""
+    port = true_geometry(sc, vessel, states).port_W
+    x, y = states[vessel][:2]
+    return math.hypot(x - port.x, y - port.y)
+
+
+def terms(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]], collisions: int,
+          latched: bool = False, previous_distance: float | None = None) -> dict[str, float]:
+    """The reward's terms for one control period (their units in the module's formulas): what the
+    weights multiply, keyed by the weights' names."""
+    x, y, psi = states[vessel][:3]
+    if task_of(sc, vessel) == "formation":
+        sx, sy = sc.slot(vessel)
+        safe = sc.formation.safe_distance
+        exempt = {sc.host_of(vessel)} | {v for v in sc.ids if sc.host_of(v) == vessel}
+        intrusion = sum(max(0.0, safe - math.hypot(x - s[0], y - s[1]))
+                        for v, s in states.items() if v != vessel and v not in exempt)
+        return {"slot": math.hypot(x - sx, y - sy), "separation": intrusion, "collision": float(collisions)}
+    geo = true_geometry(sc, vessel, states)
+    o, p = geo.origin_W, geo.port_W
+    length = math.hypot(p.x - o.x, p.y - o.y)
+    distance = math.hypot(x - p.x, y - p.y)
+    # |(q − O) × (P − O)| / |P − O|; a line of no length is its port
+    cross = abs((x - o.x) * (p.y - o.y) - (y - o.y) * (p.x - o.x)) / length if length > 0 else distance
+    progress = 0.0 if previous_distance is None else previous_distance - distance
+    return {"cross_track": cross, "heading": abs(wrap_angle(psi - p.psi)), "progress": progress,
+            "latch": float(latched), "collision": float(collisions)}
+
+
+# How each term enters the reward: −T·w (a rate), +w or −w (once).
+_PER_SECOND = {"slot", "separation", "cross_track", "heading"}
+_SIGN = {"progress": 1.0, "latch": 1.0, "collision": -1.0}
+
+
+def reward(weights: RewardWeights, terms_: Mapping[str, float], dt: float) -> float:
+    """r of one control period of length ``dt`` (s) from its :func:`terms`."""
+    return sum((-dt if k in _PER_SECOND else _SIGN[k]) * getattr(weights, k) * v for k, v in terms_.items())
