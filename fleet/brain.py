@@ -25,6 +25,7 @@ contract, so a brain can be written, tested and stepped without a network.
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Mapping, Sequence
 
@@ -173,15 +174,16 @@ def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
         raise BrainError(f"thrust is not four numbers: {exc}") from None
     if thrust.shape != (4,):
         raise BrainError(f"thrust has shape {thrust.shape}, expected (4,)")
-    if not np.all(np.isfinite(thrust)):
-        raise BrainError(f"thrust is not finite: {thrust.tolist()}")
-    saturated = int(np.count_nonzero(np.abs(thrust) > thrust_max))
+    forces = thrust.tolist()  # four numbers: plain floats are quicker to check than an array
+    if not all(math.isfinite(f) for f in forces):
+        raise BrainError(f"thrust is not finite: {forces}")
+    saturated = sum(abs(f) > thrust_max for f in forces)
     if saturated:
-        thrust = np.clip(thrust, -thrust_max, thrust_max)
+        forces = [min(max(f, -thrust_max), thrust_max) for f in forces]
     ref = obs.nav[:3] if decision.ref is None else [float(v) for v in decision.ref]
     solve_ms = measured_ms if decision.solve_ms is None else decision.solve_ms
     try:
-        cmd = Cmd(tick=obs.tick, thrust=[float(f) for f in thrust], phase=decision.phase,
+        cmd = Cmd(tick=obs.tick, thrust=forces, phase=decision.phase,
                   attempt=decision.attempt, docked_to=decision.docked_to)
         status = Status(tick=obs.tick, phase=decision.phase, attempt=decision.attempt, solve_ms=solve_ms,
                         solver_ok=decision.solver_ok, cost=decision.cost, ref=ref,

@@ -71,7 +71,7 @@ def test_a_brain_module_beside_the_scenario_is_found(tmp_path):
 
 
 @pytest.mark.parametrize("module, name, message", [
-    (None, "nope", "unknown brain 'nope': registered are consensus, paper, pid"),
+    (None, "nope", "unknown brain 'nope': registered are consensus, paper, pid, policy"),
     ("raises", "raises:B", "brain 'raises:B': cannot import raises: ZeroDivisionError: division by zero"),
     ("fine", "fine:missing", "brain 'fine:missing': module fine has no missing"),
     ("fine", "fine:function", "brain 'fine:function': <function function at"),
@@ -245,7 +245,7 @@ def test_a_brain_that_fails_stops_its_agent_and_its_vessel_drifts(tmp_path, caps
 
 # -- the command line ------------------------------------------------------------------------------------
 @pytest.mark.parametrize("setting, message", [
-    ('--set=brain="nope"', "error: unknown brain 'nope': registered are consensus, paper, pid"),
+    ('--set=brain="nope"', "error: unknown brain 'nope': registered are consensus, paper, pid, policy"),
     ('--set=brain="gone:Brain"', "error: brain 'gone:Brain': cannot import gone: ModuleNotFoundError"),
     ('--set=brain="fine:function"', "error: brain 'fine:function': <function function at"),
     ('--set=brain_params={kp="1"}', "error: vessel A: brain 'pid': brain_params.kp: Input should be a valid number"),
@@ -260,7 +260,7 @@ def test_a_bad_brain_is_one_line_exit_2_before_anything_starts(_fleet, tmp_path,
 
 def test_fleet_brains_lists_every_brain_with_its_parameters(_fleet):
     listed = json.loads(_fleet("brains", "--json").stdout)
-    assert {b["name"] for b in listed["brains"]} >= {"paper", "pid", "consensus"} and listed["errors"] == []
+    assert {b["name"] for b in listed["brains"]} >= {"paper", "pid", "consensus", "policy"} and listed["errors"] == []
     table = _fleet("brains").stdout
     assert "k_c = 0.6" in table and "kp = 0.8" in table
 

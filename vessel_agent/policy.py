@@ -69,6 +69,7 @@ OWN = ("x", "y", "psi", "u", "v", "r", "slot.present", "slot.dx", "slot.dy", "do
 PER_NEIGHBOUR = ("sensed", "dx", "dy", "dpsi", "heard", *(f"phase.{p}" for p in PHASES), "attempt", "docked")
 _BOUND = {"psi": math.pi, "dpsi": math.pi, "port_dpsi": math.pi}  # |angle| ≤ π; masks and one-hots in [0, 1]
 _MASKS = ("present", "latched", "sensed", "heard", "docked")
+_ONE_HOT = {p: [float(p == q) for q in PHASES] for p in PHASES}
 
 
 def line_neighbours(scenario: Scenario, vessel: str) -> list[str]:
@@ -167,7 +168,7 @@ class Encoding:
             if e is None:
                 out += [0.0] * (len(PER_NEIGHBOUR) - 4)
             else:
-                out += [1.0, *(float(e.phase == ph) for ph in PHASES), float(e.attempt), float(e.docked_to is not None)]
+                out += [1.0, *_ONE_HOT[e.phase], float(e.attempt), float(e.docked_to is not None)]
         return np.array(out, dtype=np.float32)
 
     def decide(self, action: Any, obs: Obs) -> Decision:

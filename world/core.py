@@ -115,6 +115,9 @@ class World:
         np.fill_diagonal(seen, False)
         sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
         noisy_axes = np.flatnonzero(sd > 0)
+        if not len(noisy_axes):  # no noise to draw: every vessel's sums (+ 0.0) at once, as lists
+            seen_rows = seen.tolist()
+            rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
         out = {}
         for a, (i, vt) in enumerate(self.v.items()):
             nav = list(vt.state)
@@ -126,13 +129,17 @@ class World:
                         nav[:3] = [a_ + float(self.rng.normal(0.0, sd_)) if sd_ > 0 else a_
                                    for a_, sd_ in zip(nav[:3], d.value)]
             nav[2] = wrap_angle(nav[2])
-            cols = np.flatnonzero(seen[a])
-            noise = np.zeros((len(cols), 3))
-            if len(noisy_axes) and len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
-                noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
-            dx = (rel_x[a, cols] + noise[:, 0]).tolist()
-            dy = (rel_y[a, cols] + noise[:, 1]).tolist()
-            dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
+            if not len(noisy_axes):
+                cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
+                dx, dy, dpsi = ([m[a][b] for b in cols] for m in rel)
+            else:
+                cols = np.flatnonzero(seen[a])
+                noise = np.zeros((len(cols), 3))
+                if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
+                    noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
+                dx = (rel_x[a, cols] + noise[:, 0]).tolist()
+                dy = (rel_y[a, cols] + noise[:, 1]).tolist()
+                dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
             out[i] = encode_obs(self.tick, self.t, nav, zip([ids[b] for b in cols], dx, dy, dpsi),
                                 list(self.inbox[i].values()), vt.latched_to)
         return out
@@ -334,7 +341,8 @@ class World:
         ids = sorted(self.v)
         xy = np.array([self.v[i].state[:2] for i in ids])
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-        near = {(ids[a], ids[b]) for a, b in zip(*np.nonzero(np.triu(d < reach, k=1)))}
+        rows, cols = np.nonzero(d < reach)
+        near = {(ids[a], ids[b]) for a, b in zip(rows.tolist(), cols.tolist()) if a < b}
         return sorted(near | self.close_pairs | self.touching_pairs)
 
     def _contacts(self) -> list[Event]:

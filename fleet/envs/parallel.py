@@ -128,7 +128,7 @@ class FleetParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._obs = self.episode.observations()
         states = self._states()
-        self._distance = {v: rw.port_distance(sc, v, states) for v in self.agents if self.tasks[v] == "docking"}
+        self._distance = {v: rw.terms(sc, v, states, 0)["distance"] for v in self.agents if self.tasks[v] == "docking"}
         t = self.episode.world.t
         return ({v: self.encodings[v].observe(self._obs[v]) for v in self.agents},
                 {v: {"t": t, "seed": s} for v in self.agents})
@@ -158,8 +158,8 @@ class FleetParallelEnv(ParallelEnv):
         rewards, infos = {}, {}
         for v in self.agents:
             terms = rw.terms(sc, v, states, collisions[v], v in latched, self._distance.get(v))
-            if v in self._distance:
-                self._distance[v] = rw.port_distance(sc, v, states)
+            if "distance" in terms:
+                self._distance[v] = terms["distance"]
             rewards[v] = rw.reward(self.options.rewards, terms, dt)
             infos[v] = {"t": ep.world.t, "terms": terms}
         terminated, truncated = self._ending(collided)

@@ -57,17 +57,11 @@ def true_geometry(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float
     return docking_geometry(host, d.host_port, d.approach, sc.host_is_ahead(vessel))
 
 
-def port_distance(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]]) -> float:
-    """m from the vessel's centre to its port (true poses)."""
-    port = true_geometry(sc, vessel, states).port_W
-    x, y = states[vessel][:2]
-    return math.hypot(x - port.x, y - port.y)
-
-
 def terms(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]], collisions: int,
           latched: bool = False, previous_distance: float | None = None) -> dict[str, float]:
-    """The reward's terms for one control period (their units in the module's formulas): what the
-    weights multiply, keyed by the weights' names."""
+    """The reward's terms for one control period (their units in the module's formulas), keyed by the
+    weights' names; a docking vessel's also hold ``distance``, d(n+1), for the next period's progress
+    (``previous_distance``: d(n); None: no progress counted)."""
     x, y, psi = states[vessel][:3]
     if task_of(sc, vessel) == "formation":
         sx, sy = sc.slot(vessel)
@@ -84,7 +78,7 @@ def terms(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]], coll
     cross = abs((x - o.x) * (p.y - o.y) - (y - o.y) * (p.x - o.x)) / length if length > 0 else distance
     progress = 0.0 if previous_distance is None else previous_distance - distance
     return {"cross_track": cross, "heading": abs(wrap_angle(psi - p.psi)), "progress": progress,
-            "latch": float(latched), "collision": float(collisions)}
+            "latch": float(latched), "collision": float(collisions), "distance": distance}
 
 
 # How each term enters the reward: −T·w (a rate), +w or −w (once).
@@ -94,4 +88,5 @@ _SIGN = {"progress": 1.0, "latch": 1.0, "collision": -1.0}
 
 def reward(weights: RewardWeights, terms_: Mapping[str, float], dt: float) -> float:
     """r of one control period of length ``dt`` (s) from its :func:`terms`."""
-    return sum((-dt if k in _PER_SECOND else _SIGN[k]) * getattr(weights, k) * v for k, v in terms_.items())
+    return sum((-dt if k in _PER_SECOND else _SIGN[k]) * getattr(weights, k) * v
+               for k, v in terms_.items() if k != "distance")

@@ -1,0 +1,337 @@
+"""The environments (fleet.envs) and the policy brain, in process: the encoding, the Farama checkers,
+determinism, seeds, rewards and endings, recording, and the truth of a policy's episode against the
+in-process runner with the policy as the vessels' brain."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test
+
+import fleet.envs
+from fleet.brain import BrainError
+from fleet.envs import rewards as rw
+from fleet.envs.single import REGISTERED, VesselEnv
+from fleet.logs import read_log
+from fleet.logs.info import log_info
+from fleet.model import body_force
+from fleet.protocol import InboxEntry, Neighbour, Obs
+from fleet.run.inprocess import MemorySink, run_inprocess
+from fleet.run.loading import load
+from fleet.scenario import load_scenario
+from vessel_agent.policy import OWN, PER_NEIGHBOUR, PHASES, Encoding, PolicyBrain, load_policy
+
+SIX = "examples/six-vessel-mission.toml"
+# What check_env says of every environment here by design: actions are thrusts in N (the issue's
+# [−thrust_max, thrust_max], not [−1, 1]), and positions and speeds have no bound.
+BY_DESIGN = ("symmetric and normalized", "minimum value is -infinity", "maximum value is infinity")
+
+# Policies in the environments' encoding (action "wrench"): PD laws to the port and to the slot.
+POLICIES = f'''
+import numpy as np
+OWN = {OWN!r}
+I = {{name: k for k, name in enumerate(OWN)}}
+
+def to_port(obs):
+    return np.array([1.5 * obs[I["dock.port_dx"]] - 8.0 * obs[I["u"]], 1.5 * obs[I["dock.port_dy"]] - 8.0 * obs[I["v"]],
+                     2.0 * obs[I["dock.port_dpsi"]] - 1.5 * obs[I["r"]]])
+
+def to_slot(obs):
+    return np.array([1.0 * obs[I["slot.dx"]] - 6.0 * obs[I["u"]], 1.0 * obs[I["slot.dy"]] - 6.0 * obs[I["v"]],
+                     -0.5 * obs[I["psi"]] - 1.0 * obs[I["r"]]])
+
+def wrong_shape(obs):
+    return np.zeros(2)
+'''
+
+
+@pytest.fixture
+def policies(tmp_path, monkeypatch):
+    """The module ``envpolicies`` (POLICIES) on the path."""
+    (tmp_path / "envpolicies.py").write_text(POLICIES)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield "envpolicies"
+
+
+def checked(check, *args, **kwargs):
+    """Run a Farama checker; any warning but those BY_DESIGN fails the test."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check(*args, **kwargs)
+    unexpected = [str(w.message) for w in caught if not any(b in str(w.message) for b in BY_DESIGN)]
+    assert unexpected == []
+
+
+def truths(messages) -> list[tuple[str, bytes]]:
+    """(key without the run id, payload) of every truth, in log order."""
+    return [(key.split("/", 2)[2], payload) for key, payload, *_ in messages if key.endswith("/truth")]
+
+
+def log_messages(path) -> list[tuple[str, bytes]]:
+    return [(m.topic, m.data) for m in read_log(path).messages]
+
+
+def drive(env, policy, seed=None):
+    """One whole episode of a parallel env with ``policy`` for every agent; the steps' returns."""
+    obs, _ = env.reset(seed=seed)
+    steps = []
+    while env.agents:
+        step = env.step({v: policy(obs[v]) for v in env.agents})
+        obs = step[0]
+        steps.append(step)
+    return steps
+
+
+# -- the encoding ----------------------------------------------------------------------------------
+def test_the_observation_is_in_its_documented_order_with_neighbours_in_line_order():
+    sc = load_scenario("paper-formation")  # A B C D
+    enc = Encoding(sc, "B")
+    assert enc.neighbours == ["A", "C", "D"]  # the nearest in the line first, the lower of a tie first
+    assert enc.names[:len(OWN)] == OWN and len(enc.names) == len(OWN) + 3 * len(PER_NEIGHBOUR)
+    obs = Obs(tick=3, t=0.6, nav=[6.0, 9.0, math.pi / 2, 0.1, -0.2, 0.3],
+              neighbours=[Neighbour(id="C", dx=1.0, dy=-2.0, dpsi=0.5)],  # A and D out of sensing range
+              inbox=[InboxEntry(id="A", tick=2, phase="formed", attempt=0, docked_to=None)], latched_to=None)
+    o = dict(zip(enc.names, enc.observe(obs).tolist()))
+    assert [o[k] for k in ("x", "y", "psi", "u", "v", "r")] == pytest.approx([6.0, 9.0, math.pi / 2, 0.1, -0.2, 0.3])
+    # B's slot w^d(1/3) = (10/3, 2) from (6, 9), heading north: 7 m astern, 8/3 m to port
+    assert o["slot.present"] == 1.0
+    assert (o["slot.dx"], o["slot.dy"]) == pytest.approx((-7.0, 6.0 - 10.0 / 3), abs=1e-6)
+    assert o["dock.present"] == 0.0 and o["latched"] == 0.0 and o["t"] == pytest.approx(0.6)
+    assert [o[f"neighbour[0].{f}"] for f in ("sensed", "heard", "phase.formed", "phase.forming")] == [0.0, 1.0, 1.0, 0.0]
+    assert [o[f"neighbour[1].{f}"] for f in ("sensed", "dx", "dy", "dpsi", "heard")] == [1.0, 1.0, -2.0, 0.5, 0.0]
+    assert sum(o[f"neighbour[2].{f}"] for f in PER_NEIGHBOUR) == 0.0  # D: neither sensed nor heard
+    space = fleet.envs.parallel_env("paper-formation").observation_space("B")
+    assert enc.observe(obs) in space and space.shape == (len(enc.names),)
+
+
+def test_the_docking_line_is_seen_in_the_vessels_frame():
+    sc = load_scenario("paper-docking-current")  # port (2, 0, 0), origin (0, 1)
+    enc = Encoding(sc, "A")
+    obs = Obs(tick=0, t=0.0, nav=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
+    o = dict(zip(enc.names, enc.observe(obs).tolist()))
+    assert [o[k] for k in ("dock.present", "dock.port_dx", "dock.port_dy", "dock.port_dpsi", "dock.origin_dx",
+                           "dock.origin_dy", "slot.present")] == [1.0, 2.0, -1.0, 0.0, 0.0, 0.0, 0.0]
+    assert enc.size == len(OWN)  # alone: no neighbour slots
+
+
+def test_a_decision_says_what_the_rule_says_and_a_wrench_goes_through_the_allocation():
+    sc = load_scenario("paper-docking-current")
+    enc = Encoding(sc, "A", action="wrench")
+    obs = Obs(tick=0, t=0.0, nav=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
+    d = enc.decide([2.0, 1.0, 0.1], obs)
+    assert d.phase == "docking" and d.attempt == 1 and [e.kind for e in d.events] == ["attempt_started"]
+    assert body_force(d.thrust, enc.model) == pytest.approx([2.0, 1.0, 0.1])  # the wrench asked for
+    assert max(map(abs, enc.decide([30.0, 0.0, 0.0], obs).thrust)) == pytest.approx(6.0)  # scaled to fit
+    assert list(d.ref) == [0.0, 1.0, 0.0]  # the docking line's origin at t = 0
+    later = obs.model_copy(update={"tick": 5, "t": 20.0})
+    assert enc.decide([0.0, 0.0, 0.0], later).events == [] and list(enc.decide([0, 0, 0], later).ref) == [1.0, 0.5, 0.0]
+    latched = obs.model_copy(update={"latched_to": "dock"})
+    assert (enc.decide([0, 0, 0], latched).phase, enc.decide([0, 0, 0], latched).docked_to) == ("docked", "dock")
+    with pytest.raises(ValueError, match=r"a wrench action has shape \(3,\), not \(4,\)"):
+        enc.decide([0.0] * 4, obs)
+    formation = Encoding(load_scenario("paper-formation"), "A")
+    at_slot = Obs(tick=1, t=0.2, nav=[0.05, 2.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
+    assert formation.decide([0.0] * 4, at_slot).phase == "formed"
+    assert formation.decide([0.0] * 4, at_slot.model_copy(update={"nav": [1.0, 2.0, 0, 0, 0, 0]})).phase == "forming"
+
+
+# -- the Farama checkers ----------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id", sorted(REGISTERED))
+def test_every_registered_environment_passes_check_env(env_id):
+    env = gymnasium.make(env_id)
+    checked(check_env, env.unwrapped)
+    env.close()
+
+
+@pytest.mark.parametrize("scenario, controlled", [(SIX, None), ("paper-formation", None),
+                                                   ("paper-formation", ["A", "D"]), ("paper-docking-current", None)])
+def test_the_parallel_environment_passes_parallel_api_test(scenario, controlled):
+    env = fleet.envs.parallel_env(scenario, controlled, overrides=("sim.t_max=30.0",))
+    checked(parallel_api_test, env, num_cycles=100)
+    env.close()
+
+
+@pytest.mark.slow  # a thousand steps of six vessels
+def test_the_six_vessel_parallel_environment_passes_parallel_api_test_over_a_whole_episode():
+    env = fleet.envs.parallel_env(SIX)
+    assert env.possible_agents == ["A", "B", "C", "D", "E", "F"]
+    checked(parallel_api_test, env, num_cycles=1000)
+
+
+# -- seeds and determinism ---------------------------------------------------------------------------
+def test_reset_sets_the_scenarios_seed():
+    env = fleet.envs.parallel_env(SIX)
+    poses = lambda obs: [o[:3].tolist() for o in obs.values()]  # noqa: E731
+    expected = lambda seed: [v.pose for v in load(SIX, sets=(f"seed={seed}",)).scenario.vessel]  # noqa: E731
+    first, _ = env.reset()
+    assert poses(first) == [pytest.approx(p, abs=1e-6) for p in expected(3)]  # the file's own seed: what `fleet run` plays
+    seeded, info = env.reset(seed=11)
+    assert poses(seeded) == [pytest.approx(p, abs=1e-6) for p in expected(11)] and info["A"]["seed"] == 11
+    assert poses(seeded) != poses(first)
+
+
+def test_the_same_seed_and_actions_give_the_same_observations_bit_for_bit():
+    def episode(seed: int):
+        env = fleet.envs.parallel_env(SIX, overrides=("sim.t_max=20.0", "sensing.noise_position=0.05"))
+        rng = np.random.default_rng(0)  # the same actions
+        obs, _ = env.reset(seed=seed)
+        out = [np.stack([obs[v] for v in env.possible_agents]).tobytes()]
+        while env.agents:
+            obs, rewards, *_ = env.step({v: rng.uniform(-1.0, 1.0, 4) for v in env.agents})
+            out.append(np.stack([obs[v] for v in obs]).tobytes() + np.array(list(rewards.values())).tobytes())
+        return out
+
+    a, b, other = episode(7), episode(7), episode(8)
+    assert len(a) > 50 and a == b
+    assert a[1:] != other[1:]  # the sensing noise is the seed's
+
+
+def test_reset_without_a_seed_draws_the_next_episodes_seed_from_the_last_one():
+    env = fleet.envs.parallel_env(SIX)
+    env.reset(seed=5)
+    _, info_a = env.reset()
+    env.reset(seed=5)
+    _, info_b = env.reset()
+    assert info_a["A"]["seed"] == info_b["A"]["seed"] != 5
+
+
+# -- the episode as the fleet plays it -----------------------------------------------------------------
+@pytest.mark.parametrize("scenario, controlled, policy, sets", [
+    ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0",)),
+    ("paper-formation", ["B"], "to_slot", ("sim.t_max=8.0",)),
+    ("paper-formation", ["A", "B", "C", "D"], "to_slot", ("sim.t_max=5.0",)),  # before B and C meet
+])
+def test_a_policys_episode_has_the_truth_of_the_run_with_the_policy_as_brain(policies, tmp_path, scenario,
+                                                                               controlled, policy, sets):
+    act = load_policy(f"{policies}:{policy}")
+    env = fleet.envs.parallel_env(scenario, controlled, action="wrench", overrides=sets,
+                                  record=str(tmp_path / "episode.mcap"))
+    steps = drive(env, act, seed=1)
+    params = f'{{policy="{policies}:{policy}", action="wrench"}}'
+    brains = [f'vessel[{load(scenario).scenario.ids.index(v)}].brain="policy"' for v in controlled] + \
+             [f"vessel[{load(scenario).scenario.ids.index(v)}].brain_params={params}" for v in controlled]
+    loaded = load(scenario, sets=sets + tuple(brains))
+    sink = MemorySink()
+    result = run_inprocess(loaded.scenario, sink=sink)
+    episode = log_messages(tmp_path / "episode.mcap")
+    assert truths(episode) == truths(sink.messages) and len(truths(episode)) == result.ticks * len(loaded.scenario.ids)
+    terminated = steps[-1][2][controlled[0]]
+    assert terminated == (scenario == "paper-docking-mismatch")  # the PD law latches; the formations time out
+    assert result.reason == ("goal met" if terminated else "time limit")
+
+
+def test_the_policy_brain_names_its_policy_when_it_cannot_be_found(policies):
+    sc = load("paper-docking-current", sets=('brain="policy"', 'brain_params={policy="nowhere:act"}'))
+    vb = sc.brains["A"]
+    with pytest.raises(BrainError, match="^brain 'policy': cannot import nowhere: ModuleNotFoundError"):
+        PolicyBrain.prepare(vb.context(sc.scenario, "A"))
+    with pytest.raises(BrainError, match=f"^brain 'policy': module {policies} has no absent$"):
+        load_policy(f"{policies}:absent")
+
+
+def test_a_policy_of_the_wrong_shape_is_a_brain_error_and_its_vessel_is_lost(policies, capsys):
+    loaded = load("paper-docking-current", sets=('brain="policy"', f'brain_params={{policy="{policies}:wrong_shape"}}',
+                                                 "sim.t_max=2.0"))
+    sink = MemorySink()
+    result = run_inprocess(loaded.scenario, sink=sink)
+    assert result.lost == ["A"] and "ValueError: a thrust action has shape (4,), not (2,)" in capsys.readouterr().err
+
+
+# -- rewards and endings ----------------------------------------------------------------------------
+def test_the_docking_terms_are_the_distances_to_the_line_and_the_port():
+    sc = load_scenario("paper-docking-current")  # origin (0, 1), port (2, 0, 0)
+    states = {"A": [1.0, 1.0, 0.1, 0, 0, 0]}
+    t = rw.terms(sc, "A", states, collisions=0, latched=False, previous_distance=1.5)
+    assert t["cross_track"] == pytest.approx(1.0 / math.sqrt(5.0))  # |(1, 0) × (2, −1)| / √5
+    assert t["heading"] == pytest.approx(0.1) and t["distance"] == pytest.approx(math.sqrt(2.0))
+    assert t["progress"] == pytest.approx(1.5 - math.sqrt(2.0))
+    w = rw.RewardWeights(cross_track=2.0, heading=3.0, progress=4.0, latch=5.0)
+    assert rw.reward(w, {**t, "latch": 1.0}, 0.2) == pytest.approx(
+        -0.2 * (2.0 / math.sqrt(5.0) + 0.3) + 4.0 * (1.5 - math.sqrt(2.0)) + 5.0)
+
+
+def test_the_formation_terms_are_the_slot_error_and_the_intrusions():
+    sc = load_scenario("paper-formation")  # slots (0, 2), (10/3, 2), (20/3, 2), (10, 2); safe 1 m
+    states = {"A": [0.0, 2.0, 0, 0, 0, 0], "B": [0.5, 2.0, 0, 0, 0, 0], "C": [20 / 3, 2.0, 0, 0, 0, 0],
+              "D": [10.0, 5.0, 0, 0, 0, 0]}
+    t = rw.terms(sc, "A", states, collisions=1)
+    assert t == pytest.approx({"slot": 0.0, "separation": 0.5, "collision": 1.0})
+    assert rw.reward(rw.RewardWeights(), t, 0.2) == pytest.approx(-0.2 * 10.0 * 0.5 - 10.0)
+    assert rw.terms(sc, "D", states, 0)["slot"] == pytest.approx(3.0)
+
+
+def test_the_rewards_weights_are_options():
+    obs = lambda **o: drive(fleet.envs.parallel_env("paper-formation", ["A"], **o), lambda x: np.zeros(4))  # noqa: E731
+    plain, doubled = obs(overrides=("sim.t_max=10.0",)), obs(overrides=("sim.t_max=10.0",), rewards={"slot": 2.0, "separation": 20.0})
+    assert [s[1]["A"] for s in doubled] == pytest.approx([2.0 * s[1]["A"] for s in plain])
+
+
+def test_a_collision_ends_the_episode_for_every_agent_and_the_log_says_so(tmp_path):
+    # A drives straight into B, which lies 1.5 m ahead; C and D hold still
+    env = fleet.envs.parallel_env("paper-formation", record=str(tmp_path / "crash.mcap"),
+                                  overrides=("vessel[1].pose=[2.0, 4.0, 0.0]",))
+    steps = drive(env, lambda o: np.array([6.0, 6.0, 0.0, 0.0]) if o[0] < 1.0 else np.zeros(4))
+    obs, rewards, terminated, truncated, infos = steps[-1]
+    assert terminated == dict.fromkeys("ABCD", True) and not any(truncated.values()) and env.agents == []
+    assert infos["A"]["terms"]["collision"] == 1.0 and infos["B"]["terms"]["collision"] == 1.0
+    assert rewards["A"] < -10.0 < rewards["C"]  # the collision's weight, once
+    info = log_info(tmp_path / "crash.mcap")
+    assert info.event_counts["collision"] == 1 and not info.truncated
+    with pytest.raises(RuntimeError, match=r"the episode is over: call reset\(\) first"):
+        env.step({})
+
+
+def test_a_latch_is_rewarded_and_the_episode_terminates_as_the_run_ends(policies):
+    env = fleet.envs.parallel_env("paper-docking-mismatch", action="wrench", overrides=("sim.t_max=60.0",))
+    steps = drive(env, load_policy(f"{policies}:to_port"))
+    latch = [k for k, s in enumerate(steps) if s[4]["A"]["terms"]["latch"]]
+    assert len(latch) == 1 and latch[0] == len(steps) - 2  # the run ends once the vessel says it is docked
+    assert steps[latch[0]][1]["A"] > 9.0 and steps[-1][2] == {"A": True} and steps[-1][3] == {"A": False}
+
+
+def test_the_time_limit_truncates():
+    steps = drive(fleet.envs.parallel_env("paper-docking-current", overrides=("sim.t_max=2.0",)), lambda o: np.zeros(4))
+    assert len(steps) == 10 and steps[-1][2] == {"A": False} and steps[-1][3] == {"A": True}
+    assert steps[-1][4]["A"]["t"] == pytest.approx(2.0)
+
+
+# -- recording ---------------------------------------------------------------------------------------
+def test_episodes_are_recorded_as_run_logs_numbered_and_never_overwritten(tmp_path):
+    env = VesselEnv("paper-formation", "B", overrides=("sim.t_max=2.0",), record=str(tmp_path / "ep-{episode}.mcap"))
+    for seed in (1, 2):
+        env.reset(seed=seed)
+        while not env.step(np.zeros(4))[3]:
+            pass
+    info = log_info(tmp_path / "ep-1.mcap")
+    assert info.scenario_name == "paper-formation" and not info.truncated and info.duration_s == pytest.approx(2.0)
+    assert info.brains["B"]["name"] == "env" and info.brains["A"]["name"] == "paper"
+    assert "seed = 2" in read_log(tmp_path / "ep-1.mcap").scenario_metadata["toml"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ep-0.mcap", "ep-1.mcap"]
+    once = VesselEnv("paper-formation", "B", record=str(tmp_path / "ep-0.mcap"))
+    with pytest.raises(ValueError, match=r"record: .*ep-0.mcap exists \(a log is never overwritten; put \{episode\}"):
+        once.reset()
+
+
+# -- options ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("kwargs, message", [
+    ({"neighbors": 2}, "^option neighbors: unknown option$"),
+    ({"rewards": {"slott": 1.0}}, "^option rewards.slott: unknown option$"),
+    ({"rewards": {"slot": -1.0}}, "^option rewards.slot: Input should be greater than or equal to 0$"),
+    ({"action": "force"}, "^option action: Input should be 'thrust' or 'wrench'$"),
+    ({"controlled": ["A", "Z"]}, r"^controlled \['A', 'Z'\]: name distinct vessels of paper-formation"),
+    ({"overrides": ("sim.mode=\"realtime\"",)}, "^paper-formation: sim.mode 'realtime': an environment steps in lockstep$"),
+    ({"overrides": ("sim.t_maxx=3",)}, "unknown key 'sim.t_maxx'"),
+])
+def test_a_wrong_option_is_one_line_naming_it(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        fleet.envs.parallel_env("paper-formation", **kwargs)
+
+
+def test_the_wrench_action_space_bounds_the_body_force():
+    space = fleet.envs.parallel_env("paper-formation", action="wrench").action_space("A")
+    assert space.low.tolist() == [-12.0, -12.0, pytest.approx(-6.0 * 1.35)] and space.shape == (3,)

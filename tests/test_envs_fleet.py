@@ -1,0 +1,53 @@
+"""Train in process, deploy in the fleet: an episode of the environment driven by a policy has the
+truth of a real `fleet run` whose vessels run that policy as their brain ``policy``; a recorded episode
+is a log that `fleet bag info` reads."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import fleet.envs
+from fleet.net.transport import free_port
+from fleet.run.loading import load
+from tests.test_brains_fleet import truths
+from tests.test_envs import POLICIES, drive
+from vessel_agent.policy import load_policy
+
+pytestmark = pytest.mark.slow  # real fleets of processes
+
+FLEET = [sys.executable, "-m", "fleet"]
+
+
+@pytest.mark.parametrize("scenario, controlled, policy, sets", [
+    ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0",)),  # it latches: the run's goal is met
+    ("paper-formation", ["B"], "to_slot", ("sim.t_max=8.0",)),  # A, C and D on the paper's brain
+])
+def test_an_episode_has_the_truth_of_the_fleet_run_with_the_policy_as_brain(tmp_path, monkeypatch, scenario,
+                                                                            controlled, policy, sets):
+    (tmp_path / "envpolicies.py").write_text(POLICIES)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    env = fleet.envs.parallel_env(scenario, controlled, action="wrench", overrides=sets,
+                                  record=str(tmp_path / "episode.mcap"))
+    steps = drive(env, load_policy(f"envpolicies:{policy}"), seed=1)
+    ids = load(scenario).scenario.ids
+    brain = [f'--set=vessel[{ids.index(v)}].brain="policy"' for v in controlled]
+    params = [f'--set=vessel[{ids.index(v)}].brain_params={{policy="envpolicies:{policy}", action="wrench"}}'
+              for v in controlled]
+    proc = subprocess.run([*FLEET, "run", scenario, *(f"--set={s}" for s in sets), *brain, *params, "--json",
+                           "--port", str(free_port()), "--runs", str(tmp_path / "runs")],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    summary = json.loads(proc.stdout)
+    assert summary["brains"] == {v: "policy" if v in controlled else "paper" for v in ids}
+    assert truths(Path(summary["log"])) == truths(tmp_path / "episode.mcap")
+    assert steps[-1][2][controlled[0]] == summary["ok"] == (scenario == "paper-docking-mismatch")
+    info = json.loads(subprocess.run([*FLEET, "bag", "info", "--json", str(tmp_path / "episode.mcap")],
+                                     capture_output=True, text=True, timeout=120).stdout)
+    assert info["brains"][controlled[0]]["name"] == "env" and not info["truncated"]
+    assert info["events"].get("latched", 0) == (1 if summary["ok"] else 0)
