@@ -69,6 +69,9 @@ class World:
         self.touching_pairs: set[tuple[str, str]] = set()
         self.formation_reached = False
         self.tick = 0
+        s = sc.sensing  # the std of the relative sensing's noise [x, y, ψ], and the axes that have any
+        self._sensing_sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
+        self._noisy_axes = np.flatnonzero(self._sensing_sd > 0)
         self._obs = self._sense()
 
     @property
@@ -102,19 +105,20 @@ class World:
     def _sense(self) -> dict[str, bytes]:
         """Sense every vessel's observation now (draws the sensor noise, vessel by vessel) and encode
         it (``protocol.encode_obs``: the same bytes as ``encode(Obs)``, without building objects)."""
-        s = self.sc.sensing
         ids = list(self.v)
-        state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
-        x, y, psi = state[:, 0], state[:, 1], state[:, 2]
-        # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
-        c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
-        dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
-        rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-        rel_psi = _wrap(psi[None, :] - psi[:, None])
-        seen = np.hypot(rel_x, rel_y) <= s.range
-        np.fill_diagonal(seen, False)
-        sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
-        noisy_axes = np.flatnonzero(sd > 0)
+        sd, noisy_axes = self._sensing_sd, self._noisy_axes
+        if len(ids) > 1:
+            state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
+            x, y, psi = state[:, 0], state[:, 1], state[:, 2]
+            # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
+            c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
+            dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
+            rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
+            rel_psi = _wrap(psi[None, :] - psi[:, None])
+            seen = np.hypot(rel_x, rel_y) <= self.sc.sensing.range
+            np.fill_diagonal(seen, False)
+        else:  # alone: nobody to see
+            seen, rel_x, rel_y, rel_psi = np.zeros((1, 1), dtype=bool), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1))
         if not len(noisy_axes):  # no noise to draw: every vessel's sums (+ 0.0) at once, as lists
             seen_rows = seen.tolist()
             rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
@@ -338,6 +342,8 @@ class World:
     def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
         """Pairs (in sorted order) whose centres are within ``reach`` (two hulls farther apart cannot
         touch, nor be a near miss), and the pairs that were close or touching (to see them part)."""
+        if len(self.v) < 2:
+            return sorted(self.close_pairs | self.touching_pairs)
         ids = sorted(self.v)
         xy = np.array([self.v[i].state[:2] for i in ids])
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
