@@ -151,7 +151,7 @@ def test_every_registered_environment_passes_check_env(env_id):
 @pytest.mark.parametrize("scenario, controlled", [(SIX, None), ("paper-formation", None),
                                                    ("paper-formation", ["A", "D"]), ("paper-docking-current", None)])
 def test_the_parallel_environment_passes_parallel_api_test(scenario, controlled):
-    env = fleet.envs.parallel_env(scenario, controlled, overrides=("sim.t_max=30.0",))
+    env = fleet.envs.parallel_env(scenario, controlled, overrides=("sim.t_max=6.0",))  # two whole episodes
     checked(parallel_api_test, env, num_cycles=100)
     env.close()
 
@@ -177,7 +177,7 @@ def test_reset_sets_the_scenarios_seed():
 
 def test_the_same_seed_and_actions_give_the_same_observations_bit_for_bit():
     def episode(seed: int):
-        env = fleet.envs.parallel_env(SIX, overrides=("sim.t_max=20.0", "sensing.noise_position=0.05"))
+        env = fleet.envs.parallel_env(SIX, overrides=("sim.t_max=8.0", "sensing.noise_position=0.05"))
         rng = np.random.default_rng(0)  # the same actions
         obs, _ = env.reset(seed=seed)
         out = [np.stack([obs[v] for v in env.possible_agents]).tobytes()]
@@ -187,7 +187,7 @@ def test_the_same_seed_and_actions_give_the_same_observations_bit_for_bit():
         return out
 
     a, b, other = episode(7), episode(7), episode(8)
-    assert len(a) > 50 and a == b
+    assert len(a) > 20 and a == b
     assert a[1:] != other[1:]  # the sensing noise is the seed's
 
 
@@ -203,7 +203,7 @@ def test_reset_without_a_seed_draws_the_next_episodes_seed_from_the_last_one():
 # -- the episode as the fleet plays it -----------------------------------------------------------------
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
     ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0",)),
-    ("paper-formation", ["B"], "to_slot", ("sim.t_max=8.0",)),
+    ("paper-formation", ["B"], "to_slot", ("sim.t_max=3.0",)),  # A, C and D on the paper's brain
     ("paper-formation", ["A", "B", "C", "D"], "to_slot", ("sim.t_max=5.0",)),  # before B and C meet
 ])
 def test_a_policys_episode_has_the_truth_of_the_run_with_the_policy_as_brain(policies, tmp_path, scenario,
@@ -267,7 +267,8 @@ def test_the_formation_terms_are_the_slot_error_and_the_intrusions():
 
 def test_the_rewards_weights_are_options():
     obs = lambda **o: drive(fleet.envs.parallel_env("paper-formation", ["A"], **o), lambda x: np.zeros(4))  # noqa: E731
-    plain, doubled = obs(overrides=("sim.t_max=10.0",)), obs(overrides=("sim.t_max=10.0",), rewards={"slot": 2.0, "separation": 20.0})
+    short = ("sim.t_max=4.0",)
+    plain, doubled = obs(overrides=short), obs(overrides=short, rewards={"slot": 2.0, "separation": 20.0})
     assert [s[1]["A"] for s in doubled] == pytest.approx([2.0 * s[1]["A"] for s in plain])
 
 

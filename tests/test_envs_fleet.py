@@ -51,3 +51,12 @@ def test_an_episode_has_the_truth_of_the_fleet_run_with_the_policy_as_brain(tmp_
                                      capture_output=True, text=True, timeout=120).stdout)
     assert info["brains"][controlled[0]]["name"] == "env" and not info["truncated"]
     assert info["events"].get("latched", 0) == (1 if summary["ok"] else 0)
+
+
+def test_the_training_example_writes_a_policy_that_runs_in_the_fleet(tmp_path):
+    proc = subprocess.run([sys.executable, "examples/train_docking.py", "--out", str(tmp_path), "--iterations", "1",
+                           "--population", "4", "--elite", "2"], capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr
+    assert "the episode's truth bit for bit: yes" in proc.stdout
+    assert {"docking_policy.py", "learning.csv", "learning.png", "episode.mcap"} <= {p.name for p in tmp_path.iterdir()}

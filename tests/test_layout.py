@@ -48,6 +48,15 @@ def test_fleet_processes_import_no_plotting_and_no_tables(process):
     assert _imported_after(process, ["matplotlib", "rich.table", "fleet.logs.plot"]) == []
 
 
+def test_the_fleets_processes_and_the_policy_brain_need_no_learning_library():
+    """The environments' extra is optional: a fleet, its brain `policy` included, runs without it."""
+    assert _imported_after(PRELOAD + ["world.process"], ["gymnasium", "pettingzoo", "fleet.envs"]) == []
+
+
+def test_the_environments_never_import_the_command_line():
+    assert _imported_after(["fleet.envs"], ["fleet.cli"]) == []
+
+
 def test_the_log_readers_do_not_need_zenoh():
     assert _imported_after(["fleet.logs", "fleet.logs.outcome"], ["zenoh", "world", "vessel_agent"]) == []
 

@@ -39,7 +39,7 @@ class RewardWeights(BaseModel):
     separation: float = Field(10.0, ge=0.0, description="per m inside the safe distance of another, per s (formation)")
     cross_track: float = Field(1.0, ge=0.0, description="per m off the docking line, per s (docking)")
     heading: float = Field(1.0, ge=0.0, description="per rad from the port's heading, per s (docking)")
-    progress: float = Field(1.0, ge=0.0, description="per m closer to the port (docking)")
+    progress: float = Field(10.0, ge=0.0, description="per m closer to the port (docking)")
     latch: float = Field(10.0, ge=0.0, description="once, in the period it latches (docking)")
     collision: float = Field(10.0, ge=0.0, description="per collision it starts (both)")
 
