@@ -17,7 +17,7 @@ import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
-from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Obs, Truth, decode, encode_obs
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
@@ -61,7 +61,7 @@ class World:
         self.rng = np.random.default_rng(sc.seed)
         self.v: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
-        # radio entries are InboxEntry dumps: checked once when made, encoded as they are
+        # radio entries are InboxEntry dumps of the commands the shell decoded strictly, encoded as they are
         self.outbox: list[tuple[int, str, str, dict]] = []  # (deliver tick, from, to, entry)
         self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.v}
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
@@ -107,7 +107,11 @@ class World:
         it (``protocol.encode_obs``: the same bytes as ``encode(Obs)``, without building objects)."""
         ids = list(self.v)
         sd, noisy_axes = self._sensing_sd, self._noisy_axes
-        if len(ids) > 1:
+        # without noise to draw (or alone), every vessel's sums (+ 0.0) at once, as lists
+        as_lists = not len(noisy_axes) or len(ids) == 1
+        if len(ids) == 1:  # alone: nobody to see
+            seen_rows, rel = [[False]], ([[0.0]], [[0.0]], [[0.0]])
+        else:
             state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
             x, y, psi = state[:, 0], state[:, 1], state[:, 2]
             # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
@@ -117,11 +121,9 @@ class World:
             rel_psi = _wrap(psi[None, :] - psi[:, None])
             seen = np.hypot(rel_x, rel_y) <= self.sc.sensing.range
             np.fill_diagonal(seen, False)
-        else:  # alone: nobody to see
-            seen, rel_x, rel_y, rel_psi = np.zeros((1, 1), dtype=bool), np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1))
-        if not len(noisy_axes):  # no noise to draw: every vessel's sums (+ 0.0) at once, as lists
-            seen_rows = seen.tolist()
-            rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
+            if as_lists:
+                seen_rows = seen.tolist()
+                rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
         out = {}
         for a, (i, vt) in enumerate(self.v.items()):
             nav = list(vt.state)
@@ -133,7 +135,7 @@ class World:
                         nav[:3] = [a_ + float(self.rng.normal(0.0, sd_)) if sd_ > 0 else a_
                                    for a_, sd_ in zip(nav[:3], d.value)]
             nav[2] = wrap_angle(nav[2])
-            if not len(noisy_axes):
+            if as_lists:
                 cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
                 dx, dy, dpsi = ([m[a][b] for b in cols] for m in rel)
             else:
@@ -182,8 +184,9 @@ class World:
             if vt.phase == "docking" and cmd.phase == "returning" and vt.latched_to == FIXED_DOCK:
                 vt.latched_to, vt.offset_H = None, None  # rehearsal: the dock releases the vessel
             vt.phase, vt.attempt = cmd.phase, cmd.attempt
-            self._announce(i, InboxEntry(id=i, tick=self.tick, phase=cmd.phase, attempt=cmd.attempt,
-                                         docked_to=cmd.docked_to).model_dump())
+            # an InboxEntry's dump, in its fields' order, of a command the shell has strictly decoded
+            self._announce(i, {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt,
+                               "docked_to": cmd.docked_to})
         self._deliver()
         return events
 
