@@ -246,7 +246,7 @@ def test_a_policy_of_the_wrong_shape_is_a_brain_error_and_its_vessel_is_lost(pol
 def test_the_docking_terms_are_the_distances_to_the_line_and_the_port():
     sc = load_scenario("paper-docking-current")  # origin (0, 1), port (2, 0, 0)
     states = {"A": [1.0, 1.0, 0.1, 0, 0, 0]}
-    t = rw.terms(sc, "A", states, collisions=0, latched=False, previous_distance=1.5)
+    t = rw.Task.of(sc, "A").terms(states, collisions=0, latched=False, previous_distance=1.5)
     assert t["cross_track"] == pytest.approx(1.0 / math.sqrt(5.0))  # |(1, 0) × (2, −1)| / √5
     assert t["heading"] == pytest.approx(0.1) and t["distance"] == pytest.approx(math.sqrt(2.0))
     assert t["progress"] == pytest.approx(1.5 - math.sqrt(2.0))
@@ -255,14 +255,22 @@ def test_the_docking_terms_are_the_distances_to_the_line_and_the_port():
         -0.2 * (2.0 / math.sqrt(5.0) + 0.3) + 4.0 * (1.5 - math.sqrt(2.0)) + 5.0)
 
 
+def test_a_docking_vessel_may_come_close_to_its_host_only():
+    sc = load_scenario("paper-mission")  # order C, B, A: C docks onto D, B onto C, A onto B
+    assert [rw.Task.of(sc, v).kind for v in sc.ids] == ["docking", "docking", "docking", "formation"]
+    assert rw.Task.of(sc, "B").exempt == {"A", "C"} and rw.Task.of(sc, "D").exempt == {"C"}
+    states = {v: [10.0 * k, 0.0, 0.0, 0, 0, 0] for k, v in enumerate(sc.ids)} | {"C": [9.5, 0.0, 0.0, 0, 0, 0]}
+    assert rw.Task.of(sc, "D").terms(states, 0)["separation"] == 0.0  # C, its docker, 0.5 m from it
+
+
 def test_the_formation_terms_are_the_slot_error_and_the_intrusions():
     sc = load_scenario("paper-formation")  # slots (0, 2), (10/3, 2), (20/3, 2), (10, 2); safe 1 m
     states = {"A": [0.0, 2.0, 0, 0, 0, 0], "B": [0.5, 2.0, 0, 0, 0, 0], "C": [20 / 3, 2.0, 0, 0, 0, 0],
               "D": [10.0, 5.0, 0, 0, 0, 0]}
-    t = rw.terms(sc, "A", states, collisions=1)
+    t = rw.Task.of(sc, "A").terms(states, collisions=1)
     assert t == pytest.approx({"slot": 0.0, "separation": 0.5, "collision": 1.0})
     assert rw.reward(rw.RewardWeights(), t, 0.2) == pytest.approx(-0.2 * 10.0 * 0.5 - 10.0)
-    assert rw.terms(sc, "D", states, 0)["slot"] == pytest.approx(3.0)
+    assert rw.Task.of(sc, "D").terms(states, 0)["slot"] == pytest.approx(3.0)
 
 
 def test_the_rewards_weights_are_options():

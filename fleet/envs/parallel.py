@@ -75,6 +75,7 @@ class FleetParallelEnv(ParallelEnv):
     """A scenario's vessels as PettingZoo agents (see :func:`fleet.envs.parallel_env`)."""
 
     metadata = {"name": "usv_fleet_v0", "render_modes": []}
+    render_mode = None
 
     def __init__(self, scenario: str = "paper-formation", controlled: str | Sequence[str] | None = None,
                  **options: Any) -> None:
@@ -94,7 +95,7 @@ class FleetParallelEnv(ParallelEnv):
         self.possible_agents = [v for v in sc.ids if v in chosen]
         self.agents: list[str] = []
         self.encodings = {v: Encoding(sc, v, self.options.neighbours, self.options.action) for v in self.possible_agents}
-        self.tasks = {v: rw.task_of(sc, v) for v in self.possible_agents}
+        self.tasks = {v: rw.Task.of(sc, v) for v in self.possible_agents}
         self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
         self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)
                                for v, e in self.encodings.items()}
@@ -128,7 +129,8 @@ class FleetParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self._obs = self.episode.observations()
         states = self._states()
-        self._distance = {v: rw.terms(sc, v, states, 0)["distance"] for v in self.agents if self.tasks[v] == "docking"}
+        self._distance = {v: self.tasks[v].terms(states, 0)["distance"] for v in self.agents
+                          if self.tasks[v].kind == "docking"}
         t = self.episode.world.t
         return ({v: self.encodings[v].observe(self._obs[v]) for v in self.agents},
                 {v: {"t": t, "seed": s} for v in self.agents})
@@ -141,7 +143,7 @@ class FleetParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"no action for {', '.join(missing)}")
         ep.step({v: self.encodings[v].decide(actions[v], self._obs[v]) for v in self.agents}, self._obs)
-        sc, dt = ep.sc, ep.sc.sim.dt_control
+        dt = ep.sc.sim.dt_control
         collisions = {v: 0 for v in self.agents}
         latched = set()
         for e in ep.events:
@@ -157,7 +159,7 @@ class FleetParallelEnv(ParallelEnv):
         states = self._states()
         rewards, infos = {}, {}
         for v in self.agents:
-            terms = rw.terms(sc, v, states, collisions[v], v in latched, self._distance.get(v))
+            terms = self.tasks[v].terms(states, collisions[v], v in latched, self._distance.get(v))
             if "distance" in terms:
                 self._distance[v] = terms["distance"]
             rewards[v] = rw.reward(self.options.rewards, terms, dt)

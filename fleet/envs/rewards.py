@@ -19,6 +19,7 @@ c is the number of collisions it started in the period. The weights are :class:`
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Literal, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -27,7 +28,7 @@ from fleet.geometry import DockingGeometry, Pose, docking_geometry
 from fleet.model import wrap_angle
 from fleet.scenario import Scenario
 
-Task = Literal["formation", "docking"]
+TaskKind = Literal["formation", "docking"]
 
 
 class RewardWeights(BaseModel):
@@ -44,41 +45,52 @@ class RewardWeights(BaseModel):
     collision: float = Field(10.0, ge=0.0, description="per collision it starts (both)")
 
 
-def task_of(sc: Scenario, vessel: str) -> Task:
-    return "docking" if sc.kind == "dock" or sc.host_of(vessel) is not None else "formation"
+@dataclass(frozen=True)
+class Task:
+    """What one controlled vessel is rewarded for: its task and what of the scenario its terms need."""
 
+    sc: Scenario
+    vessel: str
+    kind: TaskKind
+    exempt: frozenset[str]  # the vessels it may come close to: its host and its docker
+    fixed_dock: DockingGeometry | None  # a fixed dock's line (else from the host's true pose)
 
-def true_geometry(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]]) -> DockingGeometry:
-    """The docking line of a docking vessel from the true poses: the fixed dock, or its host's."""
-    d = sc.docking
-    if sc.kind == "dock":
-        return docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
-    host = Pose(*states[sc.host_of(vessel)][:3])
-    return docking_geometry(host, d.host_port, d.approach, sc.host_is_ahead(vessel))
+    @classmethod
+    def of(cls, sc: Scenario, vessel: str) -> "Task":
+        kind: TaskKind = "docking" if sc.kind == "dock" or sc.host_of(vessel) is not None else "formation"
+        exempt = frozenset(v for v in sc.ids if sc.host_of(v) == vessel or sc.host_of(vessel) == v)
+        fixed = docking_geometry(Pose(*sc.docking.port), (0.0, 0.0, 0.0), sc.docking.approach) \
+            if sc.kind == "dock" else None
+        return cls(sc, vessel, kind, exempt, fixed)
 
+    def geometry(self, states: Mapping[str, Sequence[float]]) -> DockingGeometry:
+        """The docking line from the true poses: the fixed dock, or from its host's."""
+        if self.fixed_dock is not None:
+            return self.fixed_dock
+        d, host = self.sc.docking, self.sc.host_of(self.vessel)
+        return docking_geometry(Pose(*states[host][:3]), d.host_port, d.approach, self.sc.host_is_ahead(self.vessel))
 
-def terms(sc: Scenario, vessel: str, states: Mapping[str, Sequence[float]], collisions: int,
-          latched: bool = False, previous_distance: float | None = None) -> dict[str, float]:
-    """The reward's terms for one control period (their units in the module's formulas), keyed by the
-    weights' names; a docking vessel's also hold ``distance``, d(n+1), for the next period's progress
-    (``previous_distance``: d(n); None: no progress counted)."""
-    x, y, psi = states[vessel][:3]
-    if task_of(sc, vessel) == "formation":
-        sx, sy = sc.slot(vessel)
-        safe = sc.formation.safe_distance
-        exempt = {sc.host_of(vessel)} | {v for v in sc.ids if sc.host_of(v) == vessel}
-        intrusion = sum(max(0.0, safe - math.hypot(x - s[0], y - s[1]))
-                        for v, s in states.items() if v != vessel and v not in exempt)
-        return {"slot": math.hypot(x - sx, y - sy), "separation": intrusion, "collision": float(collisions)}
-    geo = true_geometry(sc, vessel, states)
-    o, p = geo.origin_W, geo.port_W
-    length = math.hypot(p.x - o.x, p.y - o.y)
-    distance = math.hypot(x - p.x, y - p.y)
-    # |(q − O) × (P − O)| / |P − O|; a line of no length is its port
-    cross = abs((x - o.x) * (p.y - o.y) - (y - o.y) * (p.x - o.x)) / length if length > 0 else distance
-    progress = 0.0 if previous_distance is None else previous_distance - distance
-    return {"cross_track": cross, "heading": abs(wrap_angle(psi - p.psi)), "progress": progress,
-            "latch": float(latched), "collision": float(collisions), "distance": distance}
+    def terms(self, states: Mapping[str, Sequence[float]], collisions: int, latched: bool = False,
+              previous_distance: float | None = None) -> dict[str, float]:
+        """The reward's terms for one control period (their units in the module's formulas), keyed by
+        the weights' names; a docking vessel's also hold ``distance``, d(n+1), for the next period's
+        progress (``previous_distance``: d(n); None: no progress counted)."""
+        x, y, psi = states[self.vessel][:3]
+        if self.kind == "formation":
+            sx, sy = self.sc.slot(self.vessel)
+            safe = self.sc.formation.safe_distance
+            intrusion = sum(max(0.0, safe - math.hypot(x - s[0], y - s[1]))
+                            for v, s in states.items() if v != self.vessel and v not in self.exempt)
+            return {"slot": math.hypot(x - sx, y - sy), "separation": intrusion, "collision": float(collisions)}
+        geo = self.geometry(states)
+        o, p = geo.origin_W, geo.port_W
+        length = math.hypot(p.x - o.x, p.y - o.y)
+        distance = math.hypot(x - p.x, y - p.y)
+        # |(q − O) × (P − O)| / |P − O|; a line of no length is its port
+        cross = abs((x - o.x) * (p.y - o.y) - (y - o.y) * (p.x - o.x)) / length if length > 0 else distance
+        progress = 0.0 if previous_distance is None else previous_distance - distance
+        return {"cross_track": cross, "heading": abs(wrap_angle(psi - p.psi)), "progress": progress,
+                "latch": float(latched), "collision": float(collisions), "distance": distance}
 
 
 # How each term enters the reward: −T·w (a rate), +w or −w (once).
