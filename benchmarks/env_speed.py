@@ -4,8 +4,8 @@ and ``usv_fleet/Docking-v0`` (through ``gymnasium.make``, as a learner makes it)
 One step is one control period (0.2 s) for every vessel. Each repetition plays ``--steps`` steps with
 actions drawn uniformly from the action spaces beforehand (seeded), resetting whenever an episode
 ends (the resets count in the time, as in training); the two environments alternate, repetition by
-repetition. Prints the median steps/s over the repetitions; ``--profile`` prints where one
-repetition of each spends its time instead.
+repetition. Prints the median steps/s over the repetitions; ``--profile`` prints instead where one
+repetition of each spends its time (shares of the profiled time, by part).
 
     python benchmarks/env_speed.py --steps 3000 --repeat 5
 """
@@ -17,6 +17,7 @@ import cProfile
 import pstats
 import statistics
 import time
+from pathlib import Path
 from typing import Callable
 
 import gymnasium
@@ -62,16 +63,38 @@ def docking_steps(steps: int, seed: int) -> Callable[[], None]:
 BENCHES = {"parallel_env, 4 vessels": parallel_steps, "Docking-v0": docking_steps}
 
 
+def shares(stats: pstats.Stats) -> list[tuple[str, float]]:
+    """The profiled time by part (cumulative times of the functions that make each part), as fractions."""
+    def cum(where: str, name: str) -> float:
+        return sum(c[3] for (path, _, n), c in stats.stats.items()
+                   if n == name and Path(path).as_posix().endswith("/" + where))
+
+    total = cum("envs/parallel.py", "step") + cum("envs/parallel.py", "reset")
+    world, check, decide = cum("world/core.py", "step"), cum("world/node.py", "_on_remote"), cum("fleet/brain.py", "messages")
+    shell = cum("world/node.py", "ticks") - world
+    parts = [("World.step: physics, sensing, contact", world),
+             ("the world's shell around it: clock, observations, truths out", shell),
+             ("the world's check of the vessels' status and command", check),
+             ("the check of a decision (fleet.brain.messages)", decide),
+             ("status and command encoded and put", cum("envs/episode.py", "step") - shell - world - check - decide),
+             ("observations decoded", cum("envs/episode.py", "observations")),
+             ("the encoding: observe and decide", cum("vessel_agent/policy.py", "observe") + cum("vessel_agent/policy.py", "decide")),
+             ("reward terms", cum("envs/rewards.py", "terms"))]
+    return [(k, v / total) for k, v in parts] + [("the rest: the environment's own step, resets, wrappers",
+                                                 1.0 - sum(v for _, v in parts) / total)]
+
+
 def main(steps: int, repeat: int, profile: bool) -> None:
     plays = {name: make(steps, seed=1) for name, make in BENCHES.items()}
     for play in plays.values():
         play()  # warm-up: imports, compiled functions, caches
     if profile:
         for name, play in plays.items():
-            print(f"== {name}: {steps} steps")
             prof = cProfile.Profile()
             prof.runcall(play)
-            pstats.Stats(prof).sort_stats("tottime").print_stats(20)
+            print(f"{name}, {steps} steps profiled:")
+            for part, share in shares(pstats.Stats(prof)):
+                print(f"  {100 * share:5.1f} %  {part}")
         return
     rates: dict[str, list[float]] = {name: [] for name in plays}
     for _ in range(repeat):
