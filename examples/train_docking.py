@@ -76,8 +76,8 @@ def train(iterations: int, population: int, elite: int, seed: int) -> tuple[np.n
         best = draws[np.argsort(returns)[-elite:]]
         mean, std = best.mean(axis=0), best.std(axis=0) + 0.05  # a floor keeps it searching
         row["best_draw"] = float(returns.max())
-        print(f"iteration {it:2d}: mean policy {mean_return:9.2f}{' (docked)' if docked else '':9}, "
-              f"best of {population} {returns.max():9.2f}", flush=True)
+        print(f"iteration {it:2d}: mean policy {mean_return:8.2f}, best of {population} {returns.max():8.2f}"
+              f"{'  (the mean policy docks)' if docked else ''}", flush=True)
     env.close()
     return mean, curve
 

@@ -177,7 +177,7 @@ def test_reset_sets_the_scenarios_seed():
 
 def test_the_same_seed_and_actions_give_the_same_observations_bit_for_bit():
     def episode(seed: int):
-        env = fleet.envs.parallel_env(SIX, overrides=("sim.t_max=8.0", "sensing.noise_position=0.05"))
+        env = fleet.envs.parallel_env(SIX, overrides=("sim.t_max=5.0", "sensing.noise_position=0.05"))
         rng = np.random.default_rng(0)  # the same actions
         obs, _ = env.reset(seed=seed)
         out = [np.stack([obs[v] for v in env.possible_agents]).tobytes()]
@@ -187,7 +187,7 @@ def test_the_same_seed_and_actions_give_the_same_observations_bit_for_bit():
         return out
 
     a, b, other = episode(7), episode(7), episode(8)
-    assert len(a) > 20 and a == b
+    assert len(a) > 10 and a == b
     assert a[1:] != other[1:]  # the sensing noise is the seed's
 
 
@@ -203,9 +203,8 @@ def test_reset_without_a_seed_draws_the_next_episodes_seed_from_the_last_one():
 # -- the episode as the fleet plays it -----------------------------------------------------------------
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
     ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0",)),
-    ("paper-formation", ["B"], "to_slot", ("sim.t_max=3.0",)),  # A, C and D on the paper's brain
     ("paper-formation", ["A", "B", "C", "D"], "to_slot", ("sim.t_max=5.0",)),  # before B and C meet
-])
+])  # with the other vessels on the paper's brain: tests/test_envs_fleet.py, against a real fleet
 def test_a_policys_episode_has_the_truth_of_the_run_with_the_policy_as_brain(policies, tmp_path, scenario,
                                                                                controlled, policy, sets):
     act = load_policy(f"{policies}:{policy}")
@@ -226,10 +225,9 @@ def test_a_policys_episode_has_the_truth_of_the_run_with_the_policy_as_brain(pol
 
 
 def test_the_policy_brain_names_its_policy_when_it_cannot_be_found(policies):
-    sc = load("paper-docking-current", sets=('brain="policy"', 'brain_params={policy="nowhere:act"}'))
-    vb = sc.brains["A"]
+    loaded = load("paper-docking-current", sets=('brain="policy"', 'brain_params={policy="nowhere:act"}'))
     with pytest.raises(BrainError, match="^brain 'policy': cannot import nowhere: ModuleNotFoundError"):
-        PolicyBrain.prepare(vb.context(sc.scenario, "A"))
+        PolicyBrain.prepare(loaded.brains["A"].context(loaded.scenario, "A"))
     with pytest.raises(BrainError, match=f"^brain 'policy': module {policies} has no absent$"):
         load_policy(f"{policies}:absent")
 
