@@ -17,7 +17,7 @@ import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
-from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, InboxEntry, Obs, Truth, decode, encode_obs
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
@@ -61,7 +61,7 @@ class World:
         self.rng = np.random.default_rng(sc.seed)
         self.v: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
-        # radio entries are InboxEntry dumps: checked once when made, encoded as they are
+        # radio entries are InboxEntry dumps of the commands the shell decoded strictly, encoded as they are
         self.outbox: list[tuple[int, str, str, dict]] = []  # (deliver tick, from, to, entry)
         self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.v}
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
@@ -69,6 +69,9 @@ class World:
         self.touching_pairs: set[tuple[str, str]] = set()
         self.formation_reached = False
         self.tick = 0
+        s = sc.sensing  # the std of the relative sensing's noise [x, y, ψ], and the axes that have any
+        self._sensing_sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
+        self._noisy_axes = np.flatnonzero(self._sensing_sd > 0)
         self._obs = self._sense()
 
     @property
@@ -102,19 +105,25 @@ class World:
     def _sense(self) -> dict[str, bytes]:
         """Sense every vessel's observation now (draws the sensor noise, vessel by vessel) and encode
         it (``protocol.encode_obs``: the same bytes as ``encode(Obs)``, without building objects)."""
-        s = self.sc.sensing
         ids = list(self.v)
-        state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
-        x, y, psi = state[:, 0], state[:, 1], state[:, 2]
-        # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
-        c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
-        dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
-        rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-        rel_psi = _wrap(psi[None, :] - psi[:, None])
-        seen = np.hypot(rel_x, rel_y) <= s.range
-        np.fill_diagonal(seen, False)
-        sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
-        noisy_axes = np.flatnonzero(sd > 0)
+        sd, noisy_axes = self._sensing_sd, self._noisy_axes
+        # without noise to draw (or alone), every vessel's sums (+ 0.0) at once, as lists
+        as_lists = not len(noisy_axes) or len(ids) == 1
+        if len(ids) == 1:  # alone: nobody to see
+            seen_rows, rel = [[False]], ([[0.0]], [[0.0]], [[0.0]])
+        else:
+            state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
+            x, y, psi = state[:, 0], state[:, 1], state[:, 2]
+            # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
+            c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
+            dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
+            rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
+            rel_psi = _wrap(psi[None, :] - psi[:, None])
+            seen = np.hypot(rel_x, rel_y) <= self.sc.sensing.range
+            np.fill_diagonal(seen, False)
+            if as_lists:
+                seen_rows = seen.tolist()
+                rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
         out = {}
         for a, (i, vt) in enumerate(self.v.items()):
             nav = list(vt.state)
@@ -126,13 +135,17 @@ class World:
                         nav[:3] = [a_ + float(self.rng.normal(0.0, sd_)) if sd_ > 0 else a_
                                    for a_, sd_ in zip(nav[:3], d.value)]
             nav[2] = wrap_angle(nav[2])
-            cols = np.flatnonzero(seen[a])
-            noise = np.zeros((len(cols), 3))
-            if len(noisy_axes) and len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
-                noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
-            dx = (rel_x[a, cols] + noise[:, 0]).tolist()
-            dy = (rel_y[a, cols] + noise[:, 1]).tolist()
-            dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
+            if as_lists:
+                cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
+                dx, dy, dpsi = ([m[a][b] for b in cols] for m in rel)
+            else:
+                cols = np.flatnonzero(seen[a])
+                noise = np.zeros((len(cols), 3))
+                if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
+                    noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
+                dx = (rel_x[a, cols] + noise[:, 0]).tolist()
+                dy = (rel_y[a, cols] + noise[:, 1]).tolist()
+                dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
             out[i] = encode_obs(self.tick, self.t, nav, zip([ids[b] for b in cols], dx, dy, dpsi),
                                 list(self.inbox[i].values()), vt.latched_to)
         return out
@@ -171,8 +184,9 @@ class World:
             if vt.phase == "docking" and cmd.phase == "returning" and vt.latched_to == FIXED_DOCK:
                 vt.latched_to, vt.offset_H = None, None  # rehearsal: the dock releases the vessel
             vt.phase, vt.attempt = cmd.phase, cmd.attempt
-            self._announce(i, InboxEntry(id=i, tick=self.tick, phase=cmd.phase, attempt=cmd.attempt,
-                                         docked_to=cmd.docked_to).model_dump())
+            # an InboxEntry's dump, in its fields' order, of a command the shell has strictly decoded
+            self._announce(i, {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt,
+                               "docked_to": cmd.docked_to})
         self._deliver()
         return events
 
@@ -331,10 +345,13 @@ class World:
     def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
         """Pairs (in sorted order) whose centres are within ``reach`` (two hulls farther apart cannot
         touch, nor be a near miss), and the pairs that were close or touching (to see them part)."""
+        if len(self.v) < 2:
+            return sorted(self.close_pairs | self.touching_pairs)
         ids = sorted(self.v)
         xy = np.array([self.v[i].state[:2] for i in ids])
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-        near = {(ids[a], ids[b]) for a, b in zip(*np.nonzero(np.triu(d < reach, k=1)))}
+        rows, cols = np.nonzero(d < reach)
+        near = {(ids[a], ids[b]) for a, b in zip(rows.tolist(), cols.tolist()) if a < b}
         return sorted(near | self.close_pairs | self.touching_pairs)
 
     def _contacts(self) -> list[Event]:
