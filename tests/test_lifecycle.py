@@ -102,7 +102,7 @@ def _world_pid(run: str) -> int:
 
 
 def _agent_pid(run: str, vessel: str) -> int:
-    ps = subprocess.run(["pgrep", "-f", "--", f"fleet agent \\S+ {vessel} --run {run} "], capture_output=True,
+    ps = subprocess.run(["pgrep", "-f", "--", f"fleet agent \\S+ {vessel} --run {run}( |$)"], capture_output=True,
                         text=True)
     (pid,) = ps.stdout.split()
     return int(pid)

@@ -48,7 +48,7 @@ def process_info(process: str, zid: str, **fields) -> ProcessInfo:
                 late_cmds=0, log="runs/t1.mcap", phase=None, attempt=None, solve_ms=None, solver_ok=None)
            if world else
            dict(scenario=None, mode=None, t_max=None, vessels=None, alive=None, lost=None, waiting_for=None,
-                late_cmds=None, log=None, phase="docking", attempt=2, solve_ms=12.5, solver_ok=True))
+                late_cmds=None, log=None, phase="docking", attempt=2, solve_ms=12.5, solver_ok=True, brain="pid"))
     return ProcessInfo(**(common | own | fields))
 
 
@@ -267,14 +267,14 @@ def test_cli_ps(fleet):
     result = runner.invoke(app, ["ps", "--connect", endpoint], env=PIPED)
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
-    assert lines[0].split() == ["process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "phase",
-                                "attempt", "solve", "ms", "notes"]
+    assert lines[0].split() == ["process", "run", "state", "pid", "host", "zid", "tick", "t", "lag", "brain",
+                                "phase", "attempt", "solve", "ms", "notes"]
     rows = [line.split() for line in lines[1:]]
     world_zid, agent_zid = infos["world"].zid[:8] + "…", infos["usv/A"].zid[:8] + "…"
-    assert rows[0] == ["world", RUN, "running", "1234", "test-host", world_zid, "100", "20.0", "-", "-", "-", "-",
+    assert rows[0] == ["world", RUN, "running", "1234", "test-host", world_zid, "100", "20.0", "-", "-", "-", "-", "-",
                        "synthetic", "lockstep,", "2/2", "alive,", "waiting", "for", "B,", "log", "runs/t1.mcap"]
-    assert rows[1] == ["usv/A", RUN, "running", "1235", "test-host", agent_zid, "97", "19.4", "3", "docking", "2",
-                       "12.5"]
+    assert rows[1] == ["usv/A", RUN, "running", "1235", "test-host", agent_zid, "97", "19.4", "3", "pid", "docking",
+                       "2", "12.5"]
     assert rows[2][:4] == ["usv/B", RUN, "no", "answer"] and rows[2][-7:] == [
         "token", "present,", "no", "answer", "within", "1", "s"]
 
