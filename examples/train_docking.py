@@ -31,7 +31,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 
-import fleet.envs
+import fleet.envs  # noqa: F401  (registers the environments)
 from fleet.logs import read_log
 from vessel_agent.policy import OWN
 

@@ -24,7 +24,7 @@ from fleet.protocol import InboxEntry, Neighbour, Obs
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.scenario import load_scenario
-from vessel_agent.policy import OWN, PER_NEIGHBOUR, PHASES, Encoding, PolicyBrain, load_policy
+from vessel_agent.policy import OWN, PER_NEIGHBOUR, Encoding, PolicyBrain, load_policy
 
 SIX = "examples/six-vessel-mission.toml"
 # What check_env says of every environment here by design: actions are thrusts in N (the issue's
