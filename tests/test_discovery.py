@@ -16,7 +16,7 @@ import pytest
 from fleet.net import discovery
 from fleet.net.discovery import RunRecord
 from fleet.net.transport import DEFAULT_PORT, ZenohSettings, free_port, loopback_endpoint, open_session, port_is_free
-from fleet.scenario import builtin_text
+from tests.conftest import short_scenario
 
 TIMEOUT_S = 60.0
 
@@ -72,7 +72,7 @@ def _fleet(*args: str, **kwargs) -> subprocess.CompletedProcess:
 def test_tools_with_no_options_reach_the_run_while_a_foreign_router_holds_7447(
         tmp_path, foreign_router_on_the_default_port):
     scenario = tmp_path / "dock.toml"
-    scenario.write_text(builtin_text("paper-docking-current"))  # 600 s: stopped once the tools have looked
+    scenario.write_text(short_scenario("paper-formation", 3000.0))  # a formation runs to t_max: stopped once the tools have looked
     launcher = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), "--runs", str(tmp_path),
                                  "--run", "found", "--no-progress"], stderr=subprocess.PIPE, text=True)
     try:
@@ -90,7 +90,7 @@ def test_tools_with_no_options_reach_the_run_while_a_foreign_router_holds_7447(
         launcher.communicate(timeout=TIMEOUT_S)
     print(f"\nfleet run moved to {endpoint}; `fleet topic list` with no options:\n{listed.stderr}{listed.stdout}")
     assert listed.returncode == 0, listed.stderr
-    assert f"run found (paper-docking-current) at {endpoint}" in listed.stderr
+    assert f"run found (paper-formation) at {endpoint}" in listed.stderr
     assert "fleet/found/" in listed.stdout
     assert ps.returncode == 0, ps.stderr
     assert {p["process"] for p in json.loads(ps.stdout)} >= {"world", "usv/A"}
