@@ -47,13 +47,11 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
     """A built-in name or a TOML file, with the overrides applied and the brains found."""
     if solver is not None and solver not in SOLVERS:
         raise LoadError(f"--solver {solver!r}: expected one of {', '.join(repr(s) for s in SOLVERS)}")
+    given = tuple(sets) + ((f'controller.solver="{solver}"',) if solver is not None else ())
     try:
         text, source = scenario_source(ref)
-        overrides = [parse_set(s) for s in sets]
-        if solver is not None:
-            overrides.append(parse_set(f'controller.solver="{solver}"'))
-        if overrides:
-            text = overridden(text, overrides)
+        if given:
+            text = overridden(text, [parse_set(s) for s in given])
         sc = parse_scenario(text, source)
     except (ScenarioError, SweepError) as exc:
         raise LoadError(str(exc)) from None
@@ -65,4 +63,4 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
         brains = fleet_brains(sc, beside, external)
     except BrainError as exc:
         raise LoadError(str(exc)) from None
-    return Loaded(sc, text, source, beside, brains, tuple(sets) + ((f'controller.solver="{solver}"',) if solver else ()))
+    return Loaded(sc, text, source, beside, brains, given)
