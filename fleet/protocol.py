@@ -66,8 +66,7 @@ EventKind = Literal[
     "brain_error",
 ]
 
-# Who may report what: an agent speaks only of its own docking and of what it received; every
-# other kind is decided by the world. See :func:`trusted_event`.
+# Who may report what (:data:`EVENT_KINDS`).
 AGENT_EVENTS = frozenset({"attempt_started", "attempt_failed", "docking_abandoned", "bad_message", "brain_error"})
 WORLD_EVENTS = frozenset(EventKind.__args__) - {"attempt_started", "attempt_failed", "docking_abandoned",
                                                 "brain_error"}
@@ -315,6 +314,55 @@ def schema_name(msg_type: type[Message]) -> str:
     return f"fleet.{msg_type.__name__}"
 
 
+Speaker = Literal["world", "agent"]  # "agent": a vessel's agent, on the keys of its own id only
+Reader = Literal["world", "agent", "view", "launcher", "tools"]
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One kind of key of a run's key space: the key table's row (docs/design.md, "Key space").
+
+    Every rule about who may say what is derived from these rows: what the world accepts, which
+    events a speaker may report, the router's access control, the live view's subscriptions, the
+    publishers that ``fleet topic list`` infers, and the design's own table (checked by a test).
+    """
+
+    path: str  # below ``fleet/<run>/``; ``<id>`` stands for a vessel id
+    what: Literal["message", "queryable", "token"]  # put; answered when asked; a liveliness token
+    msg_type: type[Message] | None  # None for a token
+    speaker: Speaker  # who publishes, answers or holds it; nobody else may
+    readers: tuple[Reader, ...]  # who subscribes, asks or watches (the world's recorder records every message)
+    reliability: Literal["reliable"] = "reliable"  # every message is reliable and blocking: none is dropped
+
+    @property
+    def per_vessel(self) -> bool:
+        return "<id>" in self.path
+
+    @property
+    def chunks(self) -> tuple[str | None, ...]:
+        """The path's chunks, None where a vessel id goes."""
+        return tuple(None if c == "<id>" else c for c in self.path.split("/"))
+
+
+CLOCK = Channel("clock", "message", Clock, "world", ("view", "launcher", "tools"))
+OBS = Channel("usv/<id>/obs", "message", Obs, "world", ("agent",))
+CMD = Channel("usv/<id>/cmd", "message", Cmd, "agent", ("world",))
+STATUS = Channel("usv/<id>/status", "message", Status, "agent", ("world", "view", "tools"))
+VESSEL_EVENTS = Channel("usv/<id>/events", "message", Event, "agent", ("world", "view", "tools"))
+TRUTH = Channel("usv/<id>/truth", "message", Truth, "world", ("view", "tools"))
+EVENTS = Channel("events", "message", Event, "world", ("agent", "view", "launcher", "tools"))
+ALIVE_WORLD = Channel("alive/world", "token", None, "world", ("agent", "tools"))
+ALIVE_USV = Channel("alive/usv/<id>", "token", None, "agent", ("world", "tools"))
+PS_WORLD = Channel("ps/world", "queryable", ProcessInfo, "world", ("tools",))
+PS_USV = Channel("ps/usv/<id>", "queryable", ProcessInfo, "agent", ("tools",))
+SCENARIO = Channel("scenario", "queryable", ScenarioInfo, "world", ("view",))
+KEY_TABLE: tuple[Channel, ...] = (CLOCK, OBS, CMD, STATUS, VESSEL_EVENTS, TRUTH, EVENTS, ALIVE_WORLD, ALIVE_USV,
+                                  PS_WORLD, PS_USV, SCENARIO)
+# The kinds of event each speaker may report: an agent only of its own docking and of what it
+# received; every other kind is decided by the world. See :func:`trusted_event`.
+EVENT_KINDS: dict[Speaker, frozenset[str]] = {"agent": AGENT_EVENTS, "world": WORLD_EVENTS}
+
+
 @dataclass(frozen=True)
 class Keys:
     """Key expressions of one run: ``fleet/<run>/...``."""
@@ -339,40 +387,43 @@ class Keys:
     def all(self) -> str:
         return f"{self.prefix}/**"
 
+    def of(self, channel: Channel, vessel: str | None = None) -> str:
+        """The key of ``channel`` (of ``vessel``'s, or of every vessel's with ``"*"``)."""
+        if channel.per_vessel != (vessel is not None):
+            raise ValueError(f"{channel.path} {'needs' if channel.per_vessel else 'takes no'} vessel id")
+        return f"{self.prefix}/{channel.path.replace('<id>', vessel) if vessel is not None else channel.path}"
+
     @property
     def clock(self) -> str:
-        return f"{self.prefix}/clock"
+        return self.of(CLOCK)
 
     @property
     def events(self) -> str:
         """The world's events; only the world publishes here."""
-        return f"{self.prefix}/events"
+        return self.of(EVENTS)
 
     def vessel_events(self, vessel: str) -> str:
         """A vessel agent's own events (attempts, bad observations)."""
-        return self.usv(vessel, "events")
-
-    def usv(self, vessel: str, leaf: str) -> str:
-        return f"{self.prefix}/usv/{vessel}/{leaf}"
+        return self.of(VESSEL_EVENTS, vessel)
 
     def obs(self, vessel: str) -> str:
-        return self.usv(vessel, "obs")
+        return self.of(OBS, vessel)
 
     def cmd(self, vessel: str) -> str:
-        return self.usv(vessel, "cmd")
+        return self.of(CMD, vessel)
 
     def status(self, vessel: str) -> str:
-        return self.usv(vessel, "status")
+        return self.of(STATUS, vessel)
 
     def truth(self, vessel: str) -> str:
-        return self.usv(vessel, "truth")
+        return self.of(TRUTH, vessel)
 
     @property
     def alive_world(self) -> str:
-        return f"{self.prefix}/alive/world"
+        return self.of(ALIVE_WORLD)
 
     def alive_usv(self, vessel: str) -> str:
-        return f"{self.prefix}/alive/usv/{vessel}"
+        return self.of(ALIVE_USV, vessel)
 
     @property
     def alive_all(self) -> str:
@@ -381,11 +432,11 @@ class Keys:
     @property
     def ps_world(self) -> str:
         """The world's queryable: its :class:`ProcessInfo`."""
-        return f"{self.prefix}/ps/world"
+        return self.of(PS_WORLD)
 
     def ps_usv(self, vessel: str) -> str:
         """Agent ``vessel``'s queryable: its :class:`ProcessInfo`."""
-        return f"{self.prefix}/ps/usv/{vessel}"
+        return self.of(PS_USV, vessel)
 
     @property
     def ps_all(self) -> str:
@@ -395,7 +446,7 @@ class Keys:
     @property
     def scenario(self) -> str:
         """The world's queryable: the :class:`ScenarioInfo` of the run."""
-        return f"{self.prefix}/scenario"
+        return self.of(SCENARIO)
 
     def moved(self, key: str) -> str | None:
         """A key of any run as this run's (``fleet/<other>/usv/A/truth`` → ``fleet/<run>/usv/A/truth``);
@@ -406,42 +457,53 @@ class Keys:
         return f"{self.prefix}/{parts[2]}"
 
 
-VESSEL_LEAVES: dict[str, type[Message]] = {"obs": Obs, "cmd": Cmd, "status": Status, "truth": Truth,
-                                           "events": Event}
-
-
 @dataclass(frozen=True)
 class KeyInfo:
-    """What a concrete key names: its run, message type and vessel (if any)."""
+    """What a concrete key names: its run, its row of the key table and vessel (if any)."""
 
     run: str
-    msg_type: type[Message]
+    channel: Channel
     vessel: str | None
+
+    @property
+    def msg_type(self) -> type[Message]:
+        assert self.channel.msg_type is not None, "a token carries no message"
+        return self.channel.msg_type
+
+
+def _classify(key: str, what: frozenset[str]) -> KeyInfo | None:
+    parts = key.split("/")
+    if len(parts) < 3 or parts[0] != ROOT:
+        return None
+    rest = parts[2:]
+    for channel in _BY_LENGTH.get(len(rest), ()):
+        if channel.what in what and all(c is None or c == r for c, r in zip(channel.chunks, rest)):
+            vessel = rest[channel.chunks.index(None)] if channel.per_vessel else None
+            return KeyInfo(parts[1], channel, vessel)
+    return None
+
+
+_BY_LENGTH: dict[int, tuple[Channel, ...]] = {
+    n: tuple(c for c in KEY_TABLE if len(c.chunks) == n) for n in {len(c.chunks) for c in KEY_TABLE}}
+_ADDRESSED = frozenset({"message", "queryable"})
 
 
 def parse_key(key: str) -> KeyInfo | None:
     """Classify a data or queryable key of the key space; None for keys outside it (or liveliness keys)."""
-    parts = key.split("/")
-    if len(parts) < 3 or parts[0] != ROOT:
-        return None
-    run = parts[1]
-    if len(parts) == 3 and parts[2] == "clock":
-        return KeyInfo(run, Clock, None)
-    if len(parts) == 3 and parts[2] == "events":
-        return KeyInfo(run, Event, None)
-    if len(parts) == 5 and parts[2] == "usv" and parts[4] in VESSEL_LEAVES:
-        return KeyInfo(run, VESSEL_LEAVES[parts[4]], parts[3])
-    if len(parts) == 3 and parts[2] == "scenario":
-        return KeyInfo(run, ScenarioInfo, None)
-    if len(parts) == 4 and parts[2] == "ps" and parts[3] == "world":
-        return KeyInfo(run, ProcessInfo, None)
-    if len(parts) == 5 and parts[2] == "ps" and parts[3] == "usv":
-        return KeyInfo(run, ProcessInfo, parts[4])
+    return _classify(key, _ADDRESSED)
+
+
+def parse_alive_key(key: str) -> KeyInfo | None:
+    """Classify a liveliness key: ``fleet/<run>/alive/world`` or ``.../alive/usv/<id>``; else None."""
+    return _classify(key, frozenset({"token"}))
+
+
+def run_of(key_expr: str) -> str | None:
+    """The run a key expression names (``fleet/<run>/…`` with a concrete run), or None."""
+    parts = key_expr.split("/")
+    if len(parts) > 1 and parts[0] == ROOT and not any(c in parts[1] for c in "*$?#"):
+        return parts[1]
     return None
-
-
-# What processes answer when asked (Zenoh queryables), rather than publish.
-QUERYABLE_TYPES: tuple[type[Message], ...] = (ProcessInfo, ScenarioInfo)
 
 
 def rejected_topic(key: str) -> str:
@@ -456,9 +518,8 @@ def is_rejected_topic(topic: str) -> bool:
 def trusted_event(info: KeyInfo, event: Event) -> bool:
     """Whether an event came from the process entitled to it: the world on ``fleet/<run>/events``,
     a vessel's agent on its own ``usv/<id>/events`` about itself."""
-    if info.vessel is None:
-        return event.kind in WORLD_EVENTS
-    return event.kind in AGENT_EVENTS and event.vessel == info.vessel
+    speaker = info.channel.speaker
+    return event.kind in EVENT_KINDS[speaker] and (speaker == "world" or event.vessel == info.vessel)
 
 
 class FirstOfTick:
@@ -485,13 +546,3 @@ class FirstOfTick:
                 f"{what} for tick {msg.tick} after one for tick {last}"
         self._taken[(vessel, what)] = msg.tick
         return None
-
-
-def parse_alive_key(key: str) -> tuple[str, str, str | None] | None:
-    """``fleet/<run>/alive/world`` → (run, "world", None); ``.../alive/usv/<id>`` → (run, "usv", id)."""
-    parts = key.split("/")
-    if len(parts) == 4 and parts[0] == ROOT and parts[2] == "alive" and parts[3] == "world":
-        return parts[1], "world", None
-    if len(parts) == 5 and parts[0] == ROOT and parts[2] == "alive" and parts[3] == "usv":
-        return parts[1], "usv", parts[4]
-    return None

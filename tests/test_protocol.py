@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import msgpack
 import pytest
 
+import fleet.protocol as P
+
+from tools.key_table import key_table
 from fleet.protocol import (
     MESSAGE_TYPES,
     Clock,
@@ -24,6 +29,7 @@ from fleet.protocol import (
     decode,
     encode,
     parse_alive_key,
+    run_of,
     parse_key,
 )
 
@@ -228,16 +234,17 @@ def test_keys_table(key, expected):
 @pytest.mark.parametrize(
     "key, expected",
     [
-        (K.clock, KeyInfo("run-1", Clock, None)),
-        (K.events, KeyInfo("run-1", Event, None)),
-        (K.obs("A"), KeyInfo("run-1", Obs, "A")),
-        (K.cmd("A"), KeyInfo("run-1", Cmd, "A")),
-        (K.status("B"), KeyInfo("run-1", Status, "B")),
-        (K.truth("C"), KeyInfo("run-1", Truth, "C")),
-        (Keys("other").truth("X_1"), KeyInfo("other", Truth, "X_1")),
-        (K.ps_world, KeyInfo("run-1", ProcessInfo, None)),
-        (K.ps_usv("B"), KeyInfo("run-1", ProcessInfo, "B")),
-        (K.scenario, KeyInfo("run-1", ScenarioInfo, None)),
+        (K.clock, KeyInfo("run-1", P.CLOCK, None)),
+        (K.events, KeyInfo("run-1", P.EVENTS, None)),
+        (K.vessel_events("A"), KeyInfo("run-1", P.VESSEL_EVENTS, "A")),
+        (K.obs("A"), KeyInfo("run-1", P.OBS, "A")),
+        (K.cmd("A"), KeyInfo("run-1", P.CMD, "A")),
+        (K.status("B"), KeyInfo("run-1", P.STATUS, "B")),
+        (K.truth("C"), KeyInfo("run-1", P.TRUTH, "C")),
+        (Keys("other").truth("X_1"), KeyInfo("other", P.TRUTH, "X_1")),
+        (K.ps_world, KeyInfo("run-1", P.PS_WORLD, None)),
+        (K.ps_usv("B"), KeyInfo("run-1", P.PS_USV, "B")),
+        (K.scenario, KeyInfo("run-1", P.SCENARIO, None)),
         # outside the key space
         ("fleet/run-1", None),
         ("fleet", None),
@@ -266,9 +273,9 @@ def test_parse_key_table(key, expected):
 @pytest.mark.parametrize(
     "key, expected",
     [
-        (K.alive_world, ("run-1", "world", None)),
-        (K.alive_usv("A"), ("run-1", "usv", "A")),
-        (Keys("r2").alive_usv("B_7"), ("r2", "usv", "B_7")),
+        (K.alive_world, KeyInfo("run-1", P.ALIVE_WORLD, None)),
+        (K.alive_usv("A"), KeyInfo("run-1", P.ALIVE_USV, "A")),
+        (Keys("r2").alive_usv("B_7"), KeyInfo("r2", P.ALIVE_USV, "B_7")),
         ("fleet/run-1/alive", None),
         ("fleet/run-1/alive/usv", None),
         ("fleet/run-1/alive/world/extra", None),
@@ -281,3 +288,28 @@ def test_parse_key_table(key, expected):
 )
 def test_parse_alive_key_table(key, expected):
     assert parse_alive_key(key) == expected
+
+
+def test_the_design_holds_the_key_table_as_the_protocol_declares_it():
+    design = (Path(__file__).resolve().parents[1] / "docs" / "design.md").read_text()
+    assert key_table() in design
+
+
+@pytest.mark.parametrize("channel", P.KEY_TABLE, ids=lambda c: c.path)
+def test_every_row_of_the_key_table_is_what_its_key_parses_to(channel):
+    key = Keys("r").of(channel, "A" if channel.per_vessel else None)
+    parsed = parse_alive_key(key) if channel.what == "token" else parse_key(key)
+    assert parsed == KeyInfo("r", channel, "A" if channel.per_vessel else None)
+
+
+@pytest.mark.parametrize("channel, vessel", [(P.CLOCK, "A"), (P.OBS, None)])
+def test_a_key_is_made_with_a_vessel_id_exactly_where_its_row_has_one(channel, vessel):
+    with pytest.raises(ValueError, match="vessel id"):
+        Keys("r").of(channel, vessel)
+
+
+@pytest.mark.parametrize("key_expr, run", [
+    ("fleet/r-1/usv/A/status", "r-1"), ("fleet/r-1/**", "r-1"), ("fleet/*/clock", None), ("fleet/r$*/clock", None),
+    ("fleet", None), ("other/r-1/clock", None)])
+def test_the_run_a_key_expression_names(key_expr, run):
+    assert run_of(key_expr) == run

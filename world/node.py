@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Generator, Literal, Protocol
 
 from fleet.bus import Bus
-from fleet.protocol import (QUERYABLE_TYPES, Cmd, Event, FirstOfTick, Keys, Message, ProcessInfo, ProtocolError,
+from fleet.protocol import (Cmd, Event, FirstOfTick, Keys, Message, ProcessInfo, ProtocolError,
                             ScenarioInfo, Status, decode, encode, parse_key, rejected_topic, trusted_event)
 from fleet.scenario import Scenario
 from world.core import World
@@ -70,11 +70,6 @@ class RunResult:
     lost: list[str] = field(default_factory=list)
     interrupted: bool = False
     reason: EndReason = "goal not met"
-
-
-# What each key of a run may carry from a process other than the world: the world publishes the
-# clock, observations, truths and its events itself, so any of those from outside is forged.
-_REMOTE_TYPES: tuple[type[Message], ...] = (Cmd, Status, Event)
 
 
 @dataclass
@@ -178,9 +173,9 @@ class WorldNode:
         info = parse_key(key)
         if info is None:
             return "not a key of the fleet's key space", None
-        if info.msg_type in QUERYABLE_TYPES:
+        if info.channel.what == "queryable":
             return f"{key} is a queryable's key: nothing is put there", None
-        if info.msg_type not in _REMOTE_TYPES or (info.msg_type is Event and info.vessel is None):
+        if info.channel.speaker != "agent":
             return f"only the world publishes on {key}", None
         if info.vessel is not None and info.vessel not in self._ids:
             return f"no vessel {info.vessel!r} in this run", None

@@ -23,7 +23,7 @@ from fleet.bus import check_key_expr
 from fleet.cli.common import FAILED, fail, run_option
 from fleet.net import discovery, live
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
-from fleet.protocol import ProcessInfo, parse_key
+from fleet.protocol import ProcessInfo, parse_key, run_of
 
 CONNECT_TIMEOUT_MS = 2000  # fail fast, rather than retry forever in the background
 
@@ -85,14 +85,6 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
             if reason is not None:
                 fail(reason, FAILED)
         yield session
-
-
-def _run_of(key_expr: str) -> str | None:
-    """The run a key expression names (``fleet/<run>/…`` with a concrete run), or None."""
-    parts = key_expr.split("/")
-    if len(parts) > 1 and parts[0] == "fleet" and not any(c in parts[1] for c in "*$?#"):
-        return parts[1]
-    return None
 
 
 def _key_expr(value: str) -> str:
@@ -160,7 +152,7 @@ def echo(
     if field is not None and info is not None and field.split(".")[0] not in info.msg_type.model_fields:
         raise typer.BadParameter(f"{info.msg_type.msg_name} has no field {field.split('.')[0]!r}",
                                  param_hint="--field")
-    with _session(connect, listen, mode, zenoh_config, _run_of(key_expr)) as session:
+    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
         try:
             n = live.echo(session, key_expr, _print_json, once=once, field=field, count=count,
                           first_timeout_s=timeout)
@@ -186,7 +178,7 @@ def hz(
     connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
-    with _session(connect, listen, mode, zenoh_config, _run_of(key_expr)) as session:
+    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
         try:
             stats = live.measure_rate(session, key_expr, window, duration_s=duration,
                                       first_timeout_s=timeout, on_update=_print_rate)

@@ -76,9 +76,7 @@ def _inferred_publisher(key: str) -> str:
     info = parse_key(key)
     if info is None:
         return "?"
-    if info.msg_type.msg_name in ("cmd", "status") or (info.msg_type.msg_name == "event" and info.vessel):
-        return f"usv/{info.vessel}"
-    return "world"  # clock, obs, truth and the world's events
+    return "world" if info.channel.speaker == "world" else f"usv/{info.vessel}"
 
 
 def source_zid(sample: zenoh.Sample) -> str | None:
@@ -420,6 +418,6 @@ def live_fleet(session: zenoh.Session, run: str | None = None, timeout_s: float 
     for sample in tokens.replies():
         parsed = parse_alive_key(str(sample.key_expr))
         if parsed is not None:
-            alive.add((parsed[0], "world" if parsed[1] == "world" else f"usv/{parsed[2]}"))
+            alive.add((parsed.run, "world" if parsed.vessel is None else f"usv/{parsed.vessel}"))
     views = [ProcessView(r, p, (r, p) in alive, answers.get((r, p))) for r, p in set(answers) | alive]
     return FleetView(tuple(sorted(views, key=lambda v: _order(v.run, v.process))))

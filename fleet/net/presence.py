@@ -32,7 +32,7 @@ class ZenohPresence:
         parsed = parse_alive_key(str(sample.key_expr))
         if parsed is None:
             return
-        who = WORLD if parsed[1] == "world" else parsed[2]
+        who = WORLD if parsed.vessel is None else parsed.vessel
         with self._cond:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive.add(who)

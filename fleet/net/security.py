@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from fleet.protocol import Keys
+from fleet.protocol import KEY_TABLE, Keys
 from fleet.scenario import Scenario
 
 WORLD_USER = "world"
@@ -163,26 +163,34 @@ def _b64(pem: bytes) -> str:
 
 
 def grants(scenario: Scenario, run: str) -> list[Grant]:
-    """What each user may do on the run's keys; everything else is denied."""
+    """What each user may do on the run's keys; everything else is denied. A vessel's rights are
+    the key table's (:data:`fleet.protocol.KEY_TABLE`): what its agent speaks, on its own keys, and
+    what an agent reads."""
     k = Keys(run)
+
+    def agent_keys(v: str, what: str, *, speaks: bool) -> tuple[str, ...]:
+        return tuple(k.of(c, v if c.per_vessel else None) for c in KEY_TABLE if c.what == what and (
+            c.speaker == "agent" if speaks else "agent" in c.readers and c.speaker == "world"))
+
     out = [Grant(WORLD_USER, "all", ("ingress", "egress"), ALL_MESSAGES, (k.all,))]
     for v in scenario.ids:
         u = vessel_user(v)
+        heard = agent_keys(v, "message", speaks=False)
+        watched = agent_keys(v, "token", speaks=False)
         out += [
-            Grant(u, "publish", ("ingress",), ("put",), (k.cmd(v), k.status(v), k.vessel_events(v))),
-            Grant(u, "alive", ("ingress",), ("liveliness_token",), (k.alive_usv(v),)),
+            Grant(u, "publish", ("ingress",), ("put",), agent_keys(v, "message", speaks=True)),
+            Grant(u, "alive", ("ingress",), ("liveliness_token",), agent_keys(v, "token", speaks=True)),
             # The agent lives as long as the world: it watches the world's liveliness token.
-            Grant(u, "watch-world", ("ingress",), ("declare_liveliness_subscriber", "liveliness_query"),
-                  (k.alive_world,)),
-            Grant(u, "world-alive", ("egress",), ("liveliness_token",), (k.alive_world,)),
-            Grant(u, "subscribe", ("ingress",), ("declare_subscriber",), (k.obs(v), k.events)),
-            Grant(u, "receive", ("egress",), ("put",), (k.obs(v), k.events)),
+            Grant(u, "watch-world", ("ingress",), ("declare_liveliness_subscriber", "liveliness_query"), watched),
+            Grant(u, "world-alive", ("egress",), ("liveliness_token",), watched),
+            Grant(u, "subscribe", ("ingress",), ("declare_subscriber",), heard),
+            Grant(u, "receive", ("egress",), ("put",), heard),
             # A client's declared publisher sends only once it has heard of a matching subscriber,
             # and the world records through one subscriber on fleet/<run>/**: without this, the
             # agent's commands are dropped inside its own process. It reveals key names, no data.
             Grant(u, "hear-subscribers", ("egress",), ("declare_subscriber",), (k.all,)),
             # `fleet ps`: it answers on its own ps key the queries asked of every process's.
-            Grant(u, "answer-ps", ("ingress",), ("declare_queryable", "reply"), (k.ps_usv(v),)),
+            Grant(u, "answer-ps", ("ingress",), ("declare_queryable", "reply"), agent_keys(v, "queryable", speaks=True)),
             Grant(u, "asked-ps", ("egress",), ("query",), (k.ps_all,)),
         ]
     out += [

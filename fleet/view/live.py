@@ -16,13 +16,13 @@ from contextlib import contextmanager
 import zenoh
 
 from fleet.net.live import source_zid
-from fleet.protocol import Clock, Event, FirstOfTick, KeyInfo, Keys, Message, Truth, trusted_event
+from fleet.protocol import KEY_TABLE, Clock, Event, FirstOfTick, KeyInfo, Keys, Message, trusted_event
 from fleet.view.server import FleetView
 
 
 def drawn_keys(keys: Keys) -> list[str]:
     """The key expressions a view of the run subscribes to."""
-    return [keys.clock, keys.events, keys.usv("*", "truth"), keys.usv("*", "status"), keys.usv("*", "events")]
+    return [keys.of(c, "*" if c.per_vessel else None) for c in KEY_TABLE if c.what == "message" and "view" in c.readers]
 
 
 class Admission:
@@ -39,7 +39,7 @@ class Admission:
     def admits(self, info: KeyInfo, msg: Message, source: str | None) -> bool:
         """Whether to draw ``msg``, which came on a key ``info`` names from the session ``source``."""
         with self._lock:
-            if info.vessel is None or isinstance(msg, Truth):  # the clock, the truths, the world's events
+            if info.channel.speaker == "world":  # the clock, the truths, the world's events
                 if source != self._world:
                     return False
                 if isinstance(msg, Clock):
