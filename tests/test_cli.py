@@ -201,11 +201,11 @@ def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_aft
     sc, good = parse_scenario(toml, "line"), MemorySink()
     assert run_inprocess(sc, "good", good).mission_ok
 
-    def supervise(spec, show_progress, say, started=lambda endpoint: None) -> launch.Outcome:
+    def supervise(spec, show_progress, say, started=lambda endpoint: None) -> launch.FleetEnding:
         with Recorder(spec.out, spec.run, toml, sc.sim.dt_control) as recorder:  # the good run's log, as spec.run's
             for key, payload, t in good.messages:
                 recorder.record(Keys(spec.run).moved(key), payload, t)
-        return launch.Outcome(1, "world exited with status 1")
+        return launch.FleetEnding(1, "world exited with status 1")
 
     monkeypatch.setattr(launch, "supervise", supervise)
     monkeypatch.setattr(fleet.cli, "_prepare_brains", lambda loaded, err: None)

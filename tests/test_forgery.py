@@ -20,7 +20,7 @@ import pytest
 import zenoh
 
 from fleet.logs import play, read_log
-from fleet.net.live import query_processes
+from fleet.net.processes import query_processes
 from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import Clock, Event, Keys, Status, decode, encode, is_rejected_topic
 from fleet.scenario import builtin_text

@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from fleet.logs import read_log
 from fleet.logs.outcome import bad_messages
-from fleet.net.live import query_processes
+from fleet.net.processes import query_processes
 from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import (REJECTED_PREFIX, Clock, Cmd, Event, Keys, ProtocolError, decode, encode, is_rejected_topic,
                             parse_key)

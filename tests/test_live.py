@@ -1,4 +1,4 @@
-"""fleet.net.live and ``fleet topic`` / ``fleet ps`` against a synthetic fleet on real loopback Zenoh peers."""
+"""fleet.net.topics, fleet.net.processes and ``fleet topic`` / ``fleet ps`` against a synthetic fleet on real loopback Zenoh peers."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from fleet.net import live
+from fleet.net import processes, topics
 from fleet.cli.topic import ps, topic_app
 from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import (Clock, Cmd, Keys, Neighbour, Obs, ProcessInfo, ScenarioInfo, Status, decode, encode,
@@ -98,32 +98,32 @@ def observer(fleet_endpoint):
 
 def test_list_finds_every_key_with_its_type_rate_encoding_and_publisher(observer, fleet):
     _, infos = fleet
-    topics = {t.key: t for t in live.list_topics(observer, duration_s=1.5, run=RUN)}
-    assert set(topics) == set(PUBLISHED)
-    assert {k: t.msg_type for k, t in topics.items()} == {
+    found = {t.key: t for t in topics.list_topics(observer, duration_s=1.5, run=RUN)}
+    assert set(found) == set(PUBLISHED)
+    assert {k: t.msg_type for k, t in found.items()} == {
         KEYS.clock: "clock", KEYS.obs("A"): "obs", KEYS.cmd("A"): "cmd",
         KEYS.status("A"): "status", KEYS.cmd("Z"): "cmd"}
-    for t in topics.values():
+    for t in found.values():
         assert 0.7 * RATE_HZ < t.rate_hz < 1.3 * RATE_HZ, t
         assert t.bandwidth_bps == pytest.approx(t.rate_hz * len(PUBLISHED[t.key]), rel=1e-6)
     # the agent's samples carry its source and its encoding; the foreign tool's neither
-    agent_a = live.Source("usv/A", infos["usv/A"].zid)
-    assert topics[KEYS.status("A")].publishers == topics[KEYS.cmd("A")].publishers == (agent_a,)
+    agent_a = topics.Source("usv/A", infos["usv/A"].zid)
+    assert found[KEYS.status("A")].publishers == found[KEYS.cmd("A")].publishers == (agent_a,)
     assert str(agent_a) == f"usv/A (zid {infos['usv/A'].zid[:8]}…)"
-    assert topics[KEYS.status("A")].encodings == ("application/msgpack;fleet.Status",)
-    assert topics[KEYS.cmd("A")].encodings == ("application/msgpack;fleet.Cmd",)
-    assert topics[KEYS.clock].publishers == (live.Source("world", None),)
-    assert topics[KEYS.clock].publishers[0].inferred and str(topics[KEYS.clock].publishers[0]) == "world (inferred)"
-    assert topics[KEYS.clock].encodings == ("zenoh/bytes",)
+    assert found[KEYS.status("A")].encodings == ("application/msgpack;fleet.Status",)
+    assert found[KEYS.cmd("A")].encodings == ("application/msgpack;fleet.Cmd",)
+    assert found[KEYS.clock].publishers == (topics.Source("world", None),)
+    assert found[KEYS.clock].publishers[0].inferred and str(found[KEYS.clock].publishers[0]) == "world (inferred)"
+    assert found[KEYS.clock].encodings == ("zenoh/bytes",)
 
 
 def test_list_of_another_run_is_empty(observer):
-    assert live.list_topics(observer, duration_s=0.3, run="other") == []
+    assert topics.list_topics(observer, duration_s=0.3, run="other") == []
 
 
 def test_echo_decodes_a_known_message_exactly(observer):
     records = []
-    n = live.echo(observer, KEYS.status("A"), records.append, once=True, first_timeout_s=5)
+    n = topics.echo(observer, KEYS.status("A"), records.append, once=True, first_timeout_s=5)
     assert n == 1
     assert records == [{"key": KEYS.status("A"), "type": "status", "msg": STATUS_A.model_dump()}]
     json.dumps(records)  # JSON-able
@@ -131,7 +131,7 @@ def test_echo_decodes_a_known_message_exactly(observer):
 
 def test_echo_reports_a_malformed_payload_without_crashing(observer):
     records = []
-    assert live.echo(observer, KEYS.cmd("Z"), records.append, count=2, first_timeout_s=5) == 2
+    assert topics.echo(observer, KEYS.cmd("Z"), records.append, count=2, first_timeout_s=5) == 2
     assert [set(r) for r in records] == [{"key", "type", "bad_message"}] * 2
     assert records[0]["type"] == "cmd" and "not msgpack" in records[0]["bad_message"]
 
@@ -144,55 +144,55 @@ def test_echo_reports_a_malformed_payload_without_crashing(observer):
 ])
 def test_echo_field_selection(observer, key, field, value):
     records = []
-    live.echo(observer, key, records.append, once=True, field=field, first_timeout_s=5)
+    topics.echo(observer, key, records.append, once=True, field=field, first_timeout_s=5)
     expected = {"msg": value} if value is not None else {"missing_field": field}
     assert records == [{"key": key, "type": parse_key(key).msg_type.msg_name} | expected]
 
 
 def test_echo_gives_up_after_first_timeout(observer):
-    assert live.echo(observer, Keys("nobody").clock, print, first_timeout_s=0.3) == 0
+    assert topics.echo(observer, Keys("nobody").clock, print, first_timeout_s=0.3) == 0
 
 
 def test_hz_measures_the_periods_of_received_samples(observer):
     updates = []
-    stats = live.measure_rate(observer, KEYS.clock, duration_s=1.5, on_update=updates.append)
+    stats = topics.measure_rate(observer, KEYS.clock, duration_s=1.5, on_update=updates.append)
     assert stats is not None and stats.window >= 2  # counts, not the machine's timing
     assert stats.rate_hz > 0 and stats.min_period_s <= stats.max_period_s
     assert len(updates) >= 1
 
 
 def test_hz_window_bounds_the_statistics(observer):
-    stats = live.measure_rate(observer, KEYS.clock, window=5, duration_s=1.0)
+    stats = topics.measure_rate(observer, KEYS.clock, window=5, duration_s=1.0)
     assert stats is not None and stats.window == 5
 
 
 def test_hz_without_messages_returns_none_at_the_first_timeout(observer):
-    assert live.measure_rate(observer, Keys("nobody").clock, duration_s=600, first_timeout_s=0.3) is None
+    assert topics.measure_rate(observer, Keys("nobody").clock, duration_s=600, first_timeout_s=0.3) is None
 
 
-def test_live_fleet_lists_every_answer_and_the_token_that_did_not_answer(observer, fleet):
+def test_list_processes_lists_every_answer_and_the_token_that_did_not_answer(observer, fleet):
     _, infos = fleet
-    view = live.live_fleet(observer, timeout_s=5)
-    assert view.processes == (live.ProcessView(RUN, "world", True, infos["world"]),
-                              live.ProcessView(RUN, "usv/A", True, infos["usv/A"]),
-                              live.ProcessView(RUN, "usv/B", True, None))
+    view = processes.list_processes(observer, timeout_s=5)
+    assert view.processes == (processes.ProcessView(RUN, "world", True, infos["world"]),
+                              processes.ProcessView(RUN, "usv/A", True, infos["usv/A"]),
+                              processes.ProcessView(RUN, "usv/B", True, None))
     assert view.world_tick(RUN) == 100
 
 
-def test_live_fleet_of_an_absent_run_is_empty(observer):
-    assert live.live_fleet(observer, run="other", timeout_s=0.3).empty
+def test_list_processes_of_an_absent_run_is_empty(observer):
+    assert processes.list_processes(observer, run="other", timeout_s=0.3).empty
 
 
 def test_query_processes_sorts_the_answers_world_first(observer, fleet):
     _, infos = fleet
-    assert live.query_processes(observer, RUN, timeout_s=5) == [infos["world"], infos["usv/A"]]
-    assert live.query_processes(observer, None, timeout_s=5) == [infos["world"], infos["usv/A"]]
+    assert processes.query_processes(observer, RUN, timeout_s=5) == [infos["world"], infos["usv/A"]]
+    assert processes.query_processes(observer, None, timeout_s=5) == [infos["world"], infos["usv/A"]]
 
 
 def test_fetch_scenario_gives_one_answer_per_run(observer):
-    assert live.fetch_scenario(observer, None, timeout_s=5) == [
+    assert processes.fetch_scenario(observer, None, timeout_s=5) == [
         ScenarioInfo(run=RUN, name="synthetic", toml=SCENARIO_TOML)]
-    assert live.fetch_scenario(observer, "other", timeout_s=0.3) == []
+    assert processes.fetch_scenario(observer, "other", timeout_s=0.3) == []
 
 
 @pytest.mark.parametrize("selector", ["**", "fleet/**", "fleet/*/ps/**?x=1;_anyke", "fleet/t1/ps/usv/*?%%%",
@@ -207,7 +207,7 @@ def test_hostile_queries_get_answers_or_nothing_and_break_nothing(observer, sele
         decode(sample.payload.to_bytes(), info.msg_type)
         assert str(sample.encoding) == f"application/msgpack;fleet.{info.msg_type.__name__}"
     # and the queryables still answer a plain question
-    assert [a.process for a in live.query_processes(observer, RUN, timeout_s=5)] == ["world", "usv/A"]
+    assert [a.process for a in processes.query_processes(observer, RUN, timeout_s=5)] == ["world", "usv/A"]
 
 
 def test_a_zenoh_bus_collects_answers_and_reports_a_failing_answer_as_an_error(observer):

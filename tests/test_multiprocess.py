@@ -290,7 +290,8 @@ def _ps(live: LiveRun, *args: str) -> list[dict]:
 
 
 def test_samples_carry_their_schema_and_the_zenoh_id_that_the_publisher_answers_with(live_run):
-    from fleet.net.live import query_processes, source_zid
+    from fleet.net.processes import query_processes
+    from fleet.net.topics import source_zid
     from fleet.protocol import parse_key, schema_name
 
     keys = Keys(live_run.run)
@@ -356,7 +357,7 @@ def test_fleet_topic_list_names_the_real_publishers(live_run):
 def test_fleet_ps_answers_at_once_while_a_stopped_agent_stalls_the_lockstep(live_run):
     """B is stopped: the world waits for its command (up to a minute, or until its token goes after
     Zenoh's lease). The world and the others still answer; B is listed without an answer."""
-    from fleet.net.live import query_processes
+    from fleet.net.processes import query_processes
 
     live_run.agents["B"].send_signal(signal.SIGSTOP)
     try:

@@ -22,7 +22,7 @@ import zenoh
 from fleet.logs import read_log
 from fleet.protocol import Cmd, Event, Keys
 from fleet.scenario import load_scenario
-from fleet.net import live
+from fleet.net import processes
 from fleet.net.security import OBSERVER_USER, USERS_FILE, vessel_user
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
@@ -153,7 +153,7 @@ def test_a_vessel_cannot_command_another(tmp_path):
                 procs += [subprocess.Popen(commands[v]) for v in "ABCD"]
                 assert tap.first_clock.wait(60), "the run did not start"
                 # `fleet ps` through the access control: the observer asks, every process answers
-                asked = live.query_processes(session, run, timeout_s=10)
+                asked = processes.query_processes(session, run, timeout_s=10)
                 assert [a.process for a in asked] == ["world", "usv/A", "usv/B", "usv/C", "usv/D"]
                 with _client(conf / "vessel-A.json5") as rogue:
                     for key, payload in forged.items():

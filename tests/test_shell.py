@@ -5,12 +5,12 @@ from __future__ import annotations
 import signal
 import threading
 
-from fleet.net.shell import setting
+from fleet.net.shell import stop_handler
 
 
 def test_a_signal_that_interrupts_the_events_own_lock_still_stops_and_never_deadlocks():
     stop = threading.Event()
-    handler = setting(stop)
+    handler = stop_handler(stop)
     # A signal handler runs in the main thread between two bytecodes: inside Event.set or wait,
     # with the event's lock held. Calling set() there would wait for that lock forever.
     with stop._cond:

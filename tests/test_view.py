@@ -28,7 +28,7 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from fleet.view import layout_path
 from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
-from fleet.view.live import Admission
+from fleet.view.feed import Admission
 from fleet.view.server import FleetView, view_topics
 from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
 from tests.conftest import short_scenario

@@ -110,30 +110,30 @@ def run(
             err.print(launch.external_help(spec, v, endpoint), highlight=False, soft_wrap=True)
 
     try:
-        outcome = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False),
+        ending = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False),
                                    started=started)
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
     if not path.exists():
-        fail(f"{outcome.ended_by} and wrote no log", FAILED)
+        fail(f"{ending.ended_by} and wrote no log", FAILED)
     contents = read_log(path)
     if not contents.wire:  # the world records from tick 0 on
         when = "before the run started" + (", or every key was excluded" if exclude else "")
-        fail(f"{outcome.ended_by} {when} (log {path})", FAILED)
+        fail(f"{ending.ended_by} {when} (log {path})", FAILED)
     summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), rid, external=spec.external)
-    summary.ok = summary.ok and outcome.world_code == 0  # what the exit status, the table and --json say
+    summary.ok = summary.ok and ending.world_code == 0  # what the exit status, the table and --json say
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
-        print(json.dumps({**summary.to_dict(), "ended_by": outcome.ended_by, "log": str(path),
+        print(json.dumps({**summary.to_dict(), "ended_by": ending.ended_by, "log": str(path),
                           "log_complete": not contents.truncated}, default=_json_default))
     else:
         from fleet.cli.report import print_summary
 
-        print_summary(_console(), sc, summary, path, outcome.ended_by, log_state)
-    if outcome.respawned:
-        err.print("agents started again: " + ", ".join(f"{v} ×{n}" for v, n in outcome.respawned.items()),
+        print_summary(_console(), sc, summary, path, ending.ended_by, log_state)
+    if ending.respawned:
+        err.print("agents started again: " + ", ".join(f"{v} ×{n}" for v, n in ending.respawned.items()),
                   highlight=False)
-    if outcome.ended_by == "interrupted":
+    if ending.ended_by == "interrupted":
         raise typer.Exit(INTERRUPTED)
     raise typer.Exit(0 if summary.ok else FAILED)
 

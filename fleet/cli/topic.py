@@ -21,7 +21,7 @@ import zenoh
 
 from fleet.bus import check_key_expr
 from fleet.cli.common import FAILED, fail, run_option
-from fleet.net import discovery, live
+from fleet.net import discovery, processes, topics
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import ProcessInfo, parse_key, run_of
 
@@ -118,11 +118,11 @@ def list_(
     from rich.table import Table
 
     with _session(connect, listen, mode, zenoh_config, run) as session:
-        topics = live.list_topics(session, duration, run)
-    if not topics:
-        fail(f"no fleet messages on {live.subscription_scope(run)} within {duration:g} s", FAILED)
+        found = topics.list_topics(session, duration, run)
+    if not found:
+        fail(f"no fleet messages on {topics.subscription_scope(run)} within {duration:g} s", FAILED)
     table = Table("key", "type", "count", "rate Hz", "bandwidth", "publishers", box=None)
-    for t in topics:
+    for t in found:
         table.add_row(t.key, t.msg_type or "?", str(t.count), f"{t.rate_hz:.1f}",
                       _bandwidth(t.bandwidth_bps), ", ".join(map(str, t.publishers)))
     console().print(table)
@@ -154,7 +154,7 @@ def echo(
                                  param_hint="--field")
     with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
         try:
-            n = live.echo(session, key_expr, _print_json, once=once, field=field, count=count,
+            n = topics.echo(session, key_expr, _print_json, once=once, field=field, count=count,
                           first_timeout_s=timeout)
         except KeyboardInterrupt:  # the usual way to stop an echo
             return
@@ -180,7 +180,7 @@ def hz(
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
     with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
         try:
-            stats = live.measure_rate(session, key_expr, window, duration_s=duration,
+            stats = topics.measure_rate(session, key_expr, window, duration_s=duration,
                                       first_timeout_s=timeout, on_update=_print_rate)
         except KeyboardInterrupt:
             return
@@ -189,7 +189,7 @@ def hz(
     _print_rate(stats)
 
 
-def _print_rate(s: live.RateStats) -> None:
+def _print_rate(s: topics.RateStats) -> None:
     typer.echo(f"average rate: {s.rate_hz:.3f}\n\tmin: {s.min_period_s:.3f}s max: {s.max_period_s:.3f}s "
                f"std dev: {s.std_period_s:.5f}s window: {s.window}")
 
@@ -214,9 +214,9 @@ def ps(
     from rich.table import Table
 
     with _session(connect, listen, mode, zenoh_config, run) as session:
-        view = live.live_fleet(session, run, timeout)
+        view = processes.list_processes(session, run, timeout)
     if view.empty:
-        keys = live.subscription_scope(run).removesuffix("/**")
+        keys = topics.subscription_scope(run).removesuffix("/**")
         fail(f"no fleet process answered on {keys}/ps/** and no liveliness token on {keys}/alive/** "
              f"within {timeout:g} s", FAILED)
     if as_json:

@@ -51,10 +51,10 @@ def view(
     from fleet.net.shell import stop_on_signals
     from fleet.net.transport import connect_retrying
     from fleet.protocol import Keys
-    from fleet.view.live import watching
+    from fleet.view.feed import watching
     from fleet.view.server import FleetView
 
-    from fleet.net import discovery, live
+    from fleet.net import discovery, processes
     from fleet.scenario import ScenarioError, parse_scenario
 
     record = None if connect or zenoh_config else discovery.find_run(run)
@@ -78,13 +78,13 @@ def view(
     if session is None:
         raise typer.Exit(INTERRUPTED)
     with session:
-        while (world := live.world_zid(session, rid)) is None:  # what the view draws comes from it
+        while (world := processes.world_zid(session, rid)) is None:  # what the view draws comes from it
             if time.monotonic() >= deadline:
                 fail(f"no world of run {rid} at {where} within {STARTUP_TIMEOUT_S:g} s", FAILED)
             if stop.wait(WORLD_LOOK_S):
                 raise typer.Exit(INTERRUPTED)
         if sc is None:
-            answers = live.fetch_scenario(session, rid, SCENARIO_ASK_S)
+            answers = processes.fetch_scenario(session, rid, SCENARIO_ASK_S)
             if not answers:
                 fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario",
                      FAILED)

@@ -22,7 +22,7 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
-def setting(stop: threading.Event) -> Callable[[int, object], None]:
+def stop_handler(stop: threading.Event) -> Callable[[int, object], None]:
     """A signal handler that sets ``stop``, safe however signals arrive.
 
     ``Event.set`` takes a lock: a handler calling it can interrupt the same thread inside ``set`` or
@@ -42,7 +42,7 @@ def setting(stop: threading.Event) -> Callable[[int, object], None]:
 
 def stop_on_signals(stop: threading.Event) -> None:
     """SIGINT, SIGTERM and SIGHUP set ``stop``."""
-    handler = setting(stop)
+    handler = stop_handler(stop)
     for sig in STOP_SIGNALS:
         signal.signal(sig, handler)
 

@@ -26,7 +26,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
-from fleet.net.shell import STOP_SIGNALS, die_with_parent, setting
+from fleet.net.shell import STOP_SIGNALS, die_with_parent, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
 from fleet.run.forkserver import AgentProcess
@@ -104,7 +104,7 @@ def external_help(launch: Launch, vessel: str, endpoint: str) -> str:
 
 
 @dataclass
-class Outcome:
+class FleetEnding:
     """How the processes of a run ended."""
 
     world_code: int | None  # None: the world never exited by itself (it was killed)
@@ -233,14 +233,14 @@ class Watcher:
 
 
 def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
-              started: Callable[[str], None] = lambda endpoint: None) -> Outcome:
+              started: Callable[[str], None] = lambda endpoint: None) -> FleetEnding:
     """Start the fleet (``started(endpoint)`` once it is, with where the world listens), show
     progress until the world exits, and leave no process behind."""
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     stop = threading.Event()
-    on_signal = setting(stop)
+    on_signal = stop_handler(stop)
     previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
     try:
         fleet = Fleet(launch)
@@ -251,7 +251,7 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     started(fleet.endpoint)
     if fleet.view_url is not None:
         say(connection_help(fleet.view_url))
-    outcome = Outcome(None, "world finished")
+    ending = FleetEnding(None, "world finished")
     watcher = Watcher(launch.run, fleet.endpoint)
     session = None
     subs = []
@@ -270,13 +270,13 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
                                 session.declare_subscriber(watcher.keys.events, watcher.on_event)]
                 with watcher.lock:
                     bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
-                _look_after_agents(fleet, launch, outcome, say)
-                if fleet.view is not None and fleet.view.poll() is not None and not outcome.view_exited:
-                    outcome.view_exited = True
+                _look_after_agents(fleet, launch, ending, say)
+                if fleet.view is not None and fleet.view.poll() is not None and not ending.view_exited:
+                    ending.view_exited = True
                     say(f"the live view exited with status {fleet.view.returncode}; the run goes on")
                 stop.wait(POLL_S)
         if stop.is_set():
-            outcome.ended_by = "interrupted"
+            ending.ended_by = "interrupted"
             say("interrupted: stopping the world and the agents …")
     finally:
         for s in subs:
@@ -287,13 +287,13 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     code = fleet.world.returncode
-    outcome.world_code = code
-    if outcome.ended_by != "interrupted":
+    ending.world_code = code
+    if ending.ended_by != "interrupted":
         if code is not None and code < 0:
-            outcome.ended_by = f"world killed by {signal.Signals(-code).name}"
+            ending.ended_by = f"world killed by {signal.Signals(-code).name}"
         elif code not in (0, None):
-            outcome.ended_by = f"world exited with status {code}"
-    return outcome
+            ending.ended_by = f"world exited with status {code}"
+    return ending
 
 
 def _try_connect(settings: ZenohSettings):
@@ -303,7 +303,7 @@ def _try_connect(settings: ZenohSettings):
         return None  # the router is still starting: try again at the next look
 
 
-def _look_after_agents(fleet: Fleet, launch: Launch, outcome: Outcome, say: Callable[[str], None]) -> None:
+def _look_after_agents(fleet: Fleet, launch: Launch, ending: FleetEnding, say: Callable[[str], None]) -> None:
     """A crashed agent's vessel drifts (the world reports it lost) and the run goes on; with
     ``respawn``, the agent is started again (a bounded number of times, at a bounded rate)."""
     if fleet.world.poll() is not None:
@@ -312,11 +312,11 @@ def _look_after_agents(fleet: Fleet, launch: Launch, outcome: Outcome, say: Call
         code = proc.poll()
         if code in (None, 0):
             continue
-        if outcome.crashed_agents.get(v) is not proc:
-            outcome.crashed_agents[v] = proc  # seen: reported once
-            again = outcome.respawned.get(v, 0) < launch.respawn
+        if ending.crashed_agents.get(v) is not proc:
+            ending.crashed_agents[v] = proc  # seen: reported once
+            again = ending.respawned.get(v, 0) < launch.respawn
             say(f"agent {v} exited with status {code}: its vessel drifts"
                 + (", starting it again" if again else ", the run goes on"))
-        if outcome.respawned.get(v, 0) < launch.respawn and time.monotonic() - fleet.started[v] >= RESPAWN_INTERVAL_S:
-            outcome.respawned[v] = outcome.respawned.get(v, 0) + 1
+        if ending.respawned.get(v, 0) < launch.respawn and time.monotonic() - fleet.started[v] >= RESPAWN_INTERVAL_S:
+            ending.respawned[v] = ending.respawned.get(v, 0) + 1
             fleet.respawn(v)

@@ -43,7 +43,7 @@ def straight_line(n: int, t_max: float = 120.0, gain_scaling: str = "fleet_size"
 
 
 @dataclass(frozen=True)
-class Outcome:
+class FormationTrial:
     seed: int
     min_distance: float
     pair: tuple[str, str] | None
@@ -58,10 +58,10 @@ def run_summary(sc: Scenario) -> tuple[Summary, list[tuple[str, bytes, int]]]:
     return summarise(sc, ((k, p) for k, p, _ in sink.messages)), sink.messages
 
 
-def random_formation_study(seeds: range, apf: bool = True, extra: str = "") -> list[Outcome]:
+def random_formation_study(seeds: range, apf: bool = True, extra: str = "") -> list[FormationTrial]:
     out = []
     for seed in seeds:
         s, _ = run_summary(random_formation(seed, apf, extra=extra))
-        out.append(Outcome(seed, s.min_distance, s.min_distance_pair, s.collisions, s.near_misses,
+        out.append(FormationTrial(seed, s.min_distance, s.min_distance_pair, s.collisions, s.near_misses,
                            s.time_to_formation))
     return out

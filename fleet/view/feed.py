@@ -15,7 +15,7 @@ from contextlib import contextmanager
 
 import zenoh
 
-from fleet.net.live import source_zid
+from fleet.net.topics import source_zid
 from fleet.protocol import KEY_TABLE, Clock, Event, FirstOfTick, KeyInfo, Keys, Message, trusted_event
 from fleet.view.server import FleetView
 
