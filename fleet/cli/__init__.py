@@ -7,7 +7,7 @@ import math
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
@@ -16,6 +16,12 @@ from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, En
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
+
+if TYPE_CHECKING:  # imported when a command runs: `fleet --help` stays quick
+    from rich.console import Console
+
+    from fleet.run.launch import FleetEnding, Launch
+    from fleet.scenario import Scenario
 
 app = typer.Typer(
     help="Zenoh-distributed USV fleet emulator: PDE formation and iterative-learning docking.",
@@ -74,14 +80,29 @@ def run(
     when interrupted. The summary is read from the log: keys left out with --exclude are left out of
     it too.
     """
-    from fleet.logs import read_log
-    from fleet.logs.outcome import summarise
-    from fleet.net.transport import loopback_endpoint, port_is_free
+    from fleet.net.transport import loopback_endpoint
     from fleet.run import launch
-    from rich.markup import escape
 
     loaded = load(scenario, solver, sets, frozenset(external or ()))
-    sc = loaded.scenario
+    _check_run_options(loaded.scenario, port, max_vessels, (view_host, view_port) if view else None)
+    rid = run_id(run_name) if run_name is not None else launch.run_id(loaded.scenario)
+    path = runs_dir / f"{rid}.mcap"
+    _check_log_folder(runs_dir, path)
+    endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
+    spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
+                         (view_host, view_port) if view else None)
+    err = _console(stderr=True)
+    _prepare_brains(loaded, err)
+    ending = _supervise(spec, progress and not as_json, err)
+    raise typer.Exit(_report_run(spec, ending, as_json, err))
+
+
+def _check_run_options(sc: Scenario, port: int | None, max_vessels: int | None,
+                       view: tuple[str, int] | None) -> None:
+    """Exit 2 on a port that is not free, more vessels than may start, or a view port in use."""
+    from fleet.net.transport import port_is_free
+    from fleet.run import launch
+
     if port is not None and not 0 < port < 65536:
         fail(f"--port {port}: not a TCP port")
     if port is not None and not port_is_free(port):
@@ -91,36 +112,42 @@ def run(
         limit = (f"the {cap} processes this machine's free memory holds (--max-vessels to change)"
                  if max_vessels is None else f"--max-vessels {cap}")
         fail(f"{sc.name} has {len(sc.ids)} vessels, more than {limit}")
-    rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
-    path = runs_dir / f"{rid}.mcap"
-    _check_log_folder(runs_dir, path)
-    endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
-    if view and view_port and not port_is_free(view_port, view_host):
-        fail(f"--view-port {view_port}: another process is listening on {view_host}:{view_port}")
-    spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
-                         (view_host, view_port) if view else None)
-    err = _console(stderr=True)
-    _prepare_brains(loaded, err)
-    not_recorded = f" (not recording {escape(', '.join(exclude))})" if exclude else ""
+    if view is not None and view[1] and not port_is_free(view[1], view[0]):
+        fail(f"--view-port {view[1]}: another process is listening on {view[0]}:{view[1]}")
+
+
+def _supervise(spec: Launch, progress: bool, err: Console) -> FleetEnding:
+    """Start the run's processes, say where they are, and wait for the run's end."""
+    from fleet.run import launch
+    from rich.markup import escape
+
+    not_recorded = f" (not recording {escape(', '.join(spec.exclude))})" if spec.exclude else ""
 
     def started(endpoint: str) -> None:
-        err.print(f"run [bold]{rid}[/bold]: {len(loaded.brains)} vessel process(es) + world on {endpoint}; "
-                  f"log {path}{not_recorded}", highlight=False, soft_wrap=True)
+        err.print(f"run [bold]{spec.run}[/bold]: {len(spec.loaded.brains)} vessel process(es) + world on "
+                  f"{endpoint}; log {spec.out}{not_recorded}", highlight=False, soft_wrap=True)
         for v in spec.external:
             err.print(launch.external_help(spec, v, endpoint), highlight=False, soft_wrap=True)
 
     try:
-        ending = launch.supervise(spec, progress and not as_json, lambda line: err.print(line, highlight=False),
-                                   started=started)
+        return launch.supervise(spec, progress, lambda line: err.print(line, highlight=False), started=started)
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
+
+
+def _report_run(spec: Launch, ending: FleetEnding, as_json: bool, err: Console) -> int:
+    """Print the run's summary from its log (a table, or JSON on stdout); the exit status."""
+    from fleet.logs import read_log
+    from fleet.logs.outcome import summarise
+
+    sc, path = spec.scenario, spec.out
     if not path.exists():
         fail(f"{ending.ended_by} and wrote no log", FAILED)
     contents = read_log(path)
     if not contents.wire:  # the world records from tick 0 on
-        when = "before the run started" + (", or every key was excluded" if exclude else "")
+        when = "before the run started" + (", or every key was excluded" if spec.exclude else "")
         fail(f"{ending.ended_by} {when} (log {path})", FAILED)
-    summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), rid, external=spec.external)
+    summary = summarise(sc, ((m.topic, m.data) for m in contents.wire), spec.run, external=spec.external)
     summary.ok = summary.ok and ending.world_code == 0  # what the exit status, the table and --json say
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
@@ -134,8 +161,8 @@ def run(
         err.print("agents started again: " + ", ".join(f"{v} ×{n}" for v, n in ending.respawned.items()),
                   highlight=False)
     if ending.ended_by == "interrupted":
-        raise typer.Exit(INTERRUPTED)
-    raise typer.Exit(0 if summary.ok else FAILED)
+        return INTERRUPTED
+    return 0 if summary.ok else FAILED
 
 
 def _prepare_brains(loaded, err) -> None:

@@ -210,29 +210,10 @@ def play(
 
     from fleet.net.zenoh_bus import ZenohBus
 
-    if not rate >= 0:  # also NaN
-        fail(f"--rate must be >= 0, got {rate}")
-    if not start >= 0:
-        fail(f"--start must be >= 0, got {start}")
-    contents = _checked(path)
-    try:
-        total = len(logs.replayable(contents, start, topic))
-    except logs.LogError as exc:
-        fail(f"--topic: {exc}")
-    if total == 0:
-        fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
+    contents, total = _replayable(path, rate, start, topic, view)
     if not connect and not listen and not view:
         typer.echo("warning: no --connect or --listen endpoint: nothing outside this process can receive", err=True)
-    if view and contents.scenario() is None:
-        fail(f"--view: {path} has no valid scenario record to draw it with")
-    try:
-        session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
-    except RuntimeError as exc:
-        fail(str(exc))
-    run = new_run or (contents.scenario_metadata or {}).get("run")
-    if run and discovery.run_is_live(session, run):
-        session.close()
-        fail(f"run {run} is live: replaying onto it would mix the log with it; give --run NEW_ID")
+    session, run = _player_session(contents, connect, listen, new_run)
     sent = 0
 
     def advance(done: int, per_pass: int) -> None:
@@ -258,6 +239,41 @@ def play(
         typer.echo(f"interrupted after {sent} messages", err=True)
         raise typer.Exit(INTERRUPTED) from None
     typer.echo(f"replayed {sent} messages", err=True)
+
+
+def _replayable(path: Path, rate: float, start: float, topic: list[str] | None,
+                view: bool) -> tuple[logs.LogContents, int]:
+    """The log and how many of its messages a play replays; exit 2 on bad options or nothing to play."""
+    from fleet import logs
+
+    if not rate >= 0:  # also NaN
+        fail(f"--rate must be >= 0, got {rate}")
+    if not start >= 0:
+        fail(f"--start must be >= 0, got {start}")
+    contents = _checked(path)
+    try:
+        total = len(logs.replayable(contents, start, topic))
+    except logs.LogError as exc:
+        fail(f"--topic: {exc}")
+    if total == 0:
+        fail(f"{path}: no recorded message to replay" + (" matches --topic" if topic else ""))
+    if view and contents.scenario() is None:
+        fail(f"--view: {path} has no valid scenario record to draw it with")
+    return contents, total
+
+
+def _player_session(contents: logs.LogContents, connect: list[str] | None, listen: list[str] | None,
+                    new_run: str | None) -> tuple[zenoh.Session, str | None]:
+    """The player's session and the run it replays onto; exit 2 when that run is live."""
+    try:
+        session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
+    except RuntimeError as exc:
+        fail(str(exc))
+    run = new_run or (contents.scenario_metadata or {}).get("run")
+    if run and discovery.run_is_live(session, run):
+        session.close()
+        fail(f"run {run} is live: replaying onto it would mix the log with it; give --run NEW_ID")
+    return session, run
 
 
 def _play_with_view(contents: logs.LogContents, put, rate: float, loop: bool, start: float,

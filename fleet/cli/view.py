@@ -8,13 +8,18 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from fleet.cli.common import FAILED, INTERRUPTED, ZenohConfigOpt, fail, load, run_id, zenoh_config_file
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT, connection_help
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from fleet.scenario import Scenario
 
 STARTUP_TIMEOUT_S = 60.0  # s to reach the run's router
 SCENARIO_ASK_S = 2.0  # s for the run's world to answer with its scenario
@@ -54,8 +59,7 @@ def view(
     from fleet.view.feed import watching
     from fleet.view.server import FleetView
 
-    from fleet.net import discovery, processes
-    from fleet.scenario import ScenarioError, parse_scenario
+    from fleet.net import discovery
 
     record = None if connect or zenoh_config else discovery.find_run(run)
     if run is None and record is None:
@@ -78,20 +82,7 @@ def view(
     if session is None:
         raise typer.Exit(INTERRUPTED)
     with session:
-        while (world := processes.world_zid(session, rid)) is None:  # what the view draws comes from it
-            if time.monotonic() >= deadline:
-                fail(f"no world of run {rid} at {where} within {STARTUP_TIMEOUT_S:g} s", FAILED)
-            if stop.wait(WORLD_LOOK_S):
-                raise typer.Exit(INTERRUPTED)
-        if sc is None:
-            answers = processes.fetch_scenario(session, rid, SCENARIO_ASK_S)
-            if not answers:
-                fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario",
-                     FAILED)
-            try:
-                sc = parse_scenario(answers[0].toml, f"run {rid}'s scenario")
-            except ScenarioError as exc:
-                fail(str(exc), FAILED)
+        world, sc = _the_world(session, rid, sc, where, deadline, stop)
         try:
             fleet_view = FleetView(sc, rid, host, port)
         except RuntimeError as exc:
@@ -104,3 +95,26 @@ def view(
         if fleet_view.bad_messages:
             typer.echo(f"view: {fleet_view.bad_messages} message(s) did not decode and were not drawn", err=True)
     raise typer.Exit(0)
+
+
+def _the_world(session: zenoh.Session, rid: str, sc: Scenario | None, where: str, deadline: float,
+               stop: threading.Event) -> tuple[str, Scenario]:
+    """The Zenoh id of run ``rid``'s world, waited for until ``deadline``, and the run's scenario
+    (``sc``, or the one the world says it runs); exit 1 when either does not come."""
+    from fleet.net import processes
+    from fleet.scenario import ScenarioError, parse_scenario
+
+    while (world := processes.world_zid(session, rid)) is None:  # what the view draws comes from it
+        if time.monotonic() >= deadline:
+            fail(f"no world of run {rid} at {where} within {STARTUP_TIMEOUT_S:g} s", FAILED)
+        if stop.wait(WORLD_LOOK_S):
+            raise typer.Exit(INTERRUPTED)
+    if sc is not None:
+        return world, sc
+    answers = processes.fetch_scenario(session, rid, SCENARIO_ASK_S)
+    if not answers:
+        fail(f"run {rid}'s world did not say its scenario within {SCENARIO_ASK_S:g} s: give --scenario", FAILED)
+    try:
+        return world, parse_scenario(answers[0].toml, f"run {rid}'s scenario")
+    except ScenarioError as exc:
+        fail(str(exc), FAILED)

@@ -151,6 +151,38 @@ def _unchunked(records: Iterable[McapRecord], chunk_compression: Counter[str]) -
         yield from inner
 
 
+@dataclass
+class _Collected:
+    """The records read so far, as :func:`read_log` gathers them."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: list[RecordedMessage] = field(default_factory=list)
+    counts: Counter[int] = field(default_factory=Counter)
+    finished: bool = False  # the footer was read
+
+    def add(self, record: object) -> str | None:
+        """Keep one record; what is wrong with the log if it cannot be kept."""
+        if isinstance(record, McapMessage):
+            ch = self.channels.get(record.channel_id)
+            if ch is None:
+                return f"a message on channel {record.channel_id}, which was never declared"
+            schema = self.schemas.get(ch.schema_id)
+            self.messages.append(RecordedMessage(ch.topic, ch.message_encoding, schema.name if schema else "",
+                                                 record.log_time, record.publish_time, record.sequence, record.data))
+            self.counts[ch.id] += 1
+        elif isinstance(record, Channel):
+            self.channels[record.id] = record
+        elif isinstance(record, Schema):
+            self.schemas[record.id] = record
+        elif isinstance(record, Metadata):
+            self.metadata[record.name] = dict(record.metadata)
+        elif isinstance(record, Footer):
+            self.finished = True
+        return None
+
+
 def read_log(path: Path | str) -> LogContents:
     """Read every complete record of a log, tolerating a truncated end.
 
@@ -160,58 +192,37 @@ def read_log(path: Path | str) -> LogContents:
         The file is missing, unreadable or not an MCAP file.
     """
     path = Path(path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    metadata: dict[str, dict[str, str]] = {}
-    messages: list[RecordedMessage] = []
-    counts: Counter[int] = Counter()
+    got = _Collected()
     chunk_compression: Counter[str] = Counter()
     damage: str | None = None
-    finished = False
     with _open_checked(path) as f:
         reader = StreamReader(_ExactReads(f), emit_chunks=True, validate_crcs=True, record_size_limit=2**31)
         try:
             for record in _unchunked(reader.records, chunk_compression):
-                if isinstance(record, McapMessage):
-                    ch = channels.get(record.channel_id)
-                    if ch is None:
-                        damage = f"a message on channel {record.channel_id}, which was never declared"
-                        break
-                    schema = schemas.get(ch.schema_id)
-                    messages.append(RecordedMessage(
-                        ch.topic, ch.message_encoding, schema.name if schema else "", record.log_time,
-                        record.publish_time, record.sequence, record.data))
-                    counts[ch.id] += 1
-                elif isinstance(record, Channel):
-                    channels[record.id] = record
-                elif isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Metadata):
-                    metadata[record.name] = dict(record.metadata)
-                elif isinstance(record, Footer):
-                    finished = True
+                if (damage := got.add(record)) is not None:
+                    break
         except EndOfFile:
             damage = "the file ends in the middle of a record (the writer did not finish)"
         except (McapError, ValueError, struct.error) as exc:
-            if not messages and not channels and not metadata:
+            if not got.messages and not got.channels and not got.metadata:
                 raise LogError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
             damage = f"damaged data after the last complete record ({type(exc).__name__}: {exc})"
-    if damage is None and not finished:
+    if damage is None and not got.finished:
         damage = "the file ends without a footer"
-    by_id = sorted(channels.values(), key=lambda c: c.id)
+    schemas = got.schemas
     channel_infos = [
         ChannelInfo(c.topic, c.message_encoding, schemas[c.schema_id].name if c.schema_id in schemas else "",
-                    counts[c.id])
-        for c in by_id
+                    got.counts[c.id])
+        for c in sorted(got.channels.values(), key=lambda c: c.id)
     ]
     return LogContents(
         path=path,
-        metadata=metadata,
+        metadata=got.metadata,
         channels=channel_infos,
         schemas={s.name: (s.encoding, s.data) for s in schemas.values()},
-        messages=messages,
+        messages=got.messages,
         truncated=damage is not None,
         damage=damage,
-        last_complete_ns=max((m.log_time_ns for m in messages), default=None),
+        last_complete_ns=max((m.log_time_ns for m in got.messages), default=None),
         chunk_compression=dict(chunk_compression),
     )
