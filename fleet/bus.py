@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import secrets
 import threading
+import time
 from typing import Callable, Iterable, Protocol
 
 Callback = Callable[[str, bytes], None]
@@ -127,15 +128,21 @@ class MemoryBus:
             self._served.append((key, answer))
 
     def query(self, key_expr: str, timeout_s: float = 1.0) -> list[tuple[str, bytes]]:
+        """The answers of the matching queryables, asked in turn on this thread; those that come
+        after ``timeout_s`` are dropped, as a Zenoh get drops them."""
         check_key_expr(key_expr)
+        deadline = time.monotonic() + timeout_s
         with self._lock:
             served = [(key, answer) for key, answer in self._served if key_matches(key_expr, key)]
         answers = []
         for key, answer in served:
             try:
-                answers.append((key, answer()))
+                payload = answer()
             except Exception:  # a failing queryable answers nothing
                 continue
+            if time.monotonic() > deadline:
+                break
+            answers.append((key, payload))
         return answers
 
     def _add(self, owner: object, key_expr: str, callback: Callback, remote: bool) -> None:

@@ -289,21 +289,6 @@ def decode(payload: bytes, msg_type: type[Message]) -> Message:
         raise ProtocolError(f"{msg_type.msg_name}.{where}: {first['msg']}") from None
 
 
-def unpack_any(payload: bytes) -> Any:
-    """Plain msgpack → Python (for tools that show payloads as they are)."""
-    return msgpack.unpackb(payload, raw=False, strict_map_key=False)
-
-
-def payload_tick(payload: bytes) -> int | None:
-    """The ``tick`` of a payload, without validating the rest (None if it has none)."""
-    try:
-        data = unpack_any(payload)
-    except Exception:  # msgpack raises several unrelated types
-        return None
-    tick = data.get("tick") if isinstance(data, dict) else None
-    return tick if isinstance(tick, int) and tick >= 0 else None
-
-
 def json_schema(msg_type: type[Message]) -> dict[str, Any]:
     """JSON Schema of a message type, as recorded in MCAP."""
     return msg_type.model_json_schema()

@@ -141,6 +141,21 @@ def test_memory_bus_leaves_out_an_answer_that_raises_and_rejects_a_bad_selector(
         bus.query("k//a")
 
 
+def test_memory_bus_drops_the_answers_that_come_after_the_timeout(monkeypatch):
+    clock = {"now": 100.0}
+    monkeypatch.setattr("fleet.bus.time.monotonic", lambda: clock["now"])
+
+    def slow() -> bytes:
+        clock["now"] += 2.0  # this queryable takes 2 s to answer
+        return b"slow"
+
+    bus = MemoryBus()
+    bus.serve("k/a", lambda: b"a")
+    bus.serve("k/b", slow)
+    assert bus.query("k/*", timeout_s=1.0) == [("k/a", b"a")]
+    assert bus.query("k/*", timeout_s=3.0) == [("k/a", b"a"), ("k/b", b"slow")]
+
+
 def test_memory_sessions_have_distinct_zenoh_like_ids():
     bus = MemoryBus()
     ids = {bus.zid, bus.session().zid, bus.session().zid}

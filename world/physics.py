@@ -80,8 +80,11 @@ class _Period:
         self._buffer.set_res(0, memoryview(self.out))
 
 
+# A study may run worlds in several threads of one process: each thread has its own evaluators
+# (their arrays are written in place), and they are built one at a time, because CasADi's building
+# of functions (and the cache of :func:`_period`) is shared by the threads and not thread-safe.
 _building = threading.Lock()
-_per_thread = threading.local()  # a study may run worlds in several threads of one process
+_per_thread = threading.local()
 
 
 def _period_of(dt: float, substeps: int, n: int) -> _Period:

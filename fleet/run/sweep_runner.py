@@ -195,9 +195,9 @@ def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tup
         for future in as_completed(futures):
             yield futures[future], _result(future.result)
     except BaseException:  # Ctrl-C, or the sweep stopped taking rows: end the runs under way
-        workers = dict(pool._processes or {})  # pid → Process; no public handle before Python 3.14
+        workers = multiprocessing.active_children()  # the pool's workers: the sweep starts no other
         pool.shutdown(wait=False, cancel_futures=True)
-        for worker in workers.values():
+        for worker in workers:
             worker.terminate()
         raise
     finally:
