@@ -1,4 +1,4 @@
-"""The publish/subscribe surface the process shells use (docs/design.md, "Processes").
+"""The publish/subscribe surface the process shells use (docs/design.md, "Processes and what each owns").
 
 The shells (world, vessel agent) only ``put`` bytes on keys, ``subscribe`` callbacks to key
 expressions and ``serve`` answers on keys (``fleet ps``), so the same shells run over Zenoh between

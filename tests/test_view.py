@@ -398,3 +398,24 @@ def test_fleet_view_of_a_run_that_is_not_there_says_what_it_waits_for():
     finally:
         _reap(viewer)
     assert first and first[0].startswith("view: waiting for run nowhere's world at tcp/127.0.0.1:7447"), first
+
+
+@pytest.mark.parametrize("offered, accepted", [(["foxglove.sdk.v1"], True),
+                                                (["foxglove.websocket.v1", "foxglove.sdk.v1"], True),
+                                                (["foxglove.websocket.v1"], False)])
+def test_the_view_speaks_foxglove_sdk_v1_and_refuses_a_viewer_that_offers_only_the_older_name(offered, accepted):
+    """What the README says of viewer versions: a client offering only ``foxglove.websocket.v1``
+    (Lichtblick 1.21 and older, the ws-protocol client by default) is refused at the handshake."""
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    sc = parse_scenario(short_scenario("paper-docking-current", 1.0), "test")
+    with FleetView(sc, "local", port=0) as view:
+        if accepted:
+            with connect(view.url, subprotocols=offered, open_timeout=5) as ws:
+                assert ws.subprotocol == "foxglove.sdk.v1"
+                assert json.loads(ws.recv(timeout=5))["op"] == "serverInfo"
+        else:
+            with pytest.raises(InvalidStatus) as refused:
+                connect(view.url, subprotocols=offered, open_timeout=5)
+            assert refused.value.response.status_code == 400

@@ -40,7 +40,8 @@ class FormationLaw:
     Q_star : m, repulsion range Q*.   delta : repulsion gain δ.
     beta, gamma : velocity gains β, γ of eq. 23.
     k_d : gain of the rotating field (eq. 22).   theta_d : rad, its deflection θ_d.
-    max_speed : m/s, bound on the norm of the guidance velocity.
+    max_speed : m/s, bound on the norm of the formation velocity (eq. 16–17, 23) before avoidance.
+    vessel_speed : m/s, bound on the norm of the guidance velocity with avoidance (inf: none).
     """
 
     k: float
@@ -157,13 +158,14 @@ def formation_velocity(
     slot_rel_right_W: ArrayLike | None = None,
     slot_error_W: ArrayLike | None = None,
 ) -> np.ndarray:
-    """Guidance velocity of one vessel (eq. 16–17, 23), m/s in W, shape (2,), norm ≤ max_speed.
+    """Guidance velocity of one vessel (eq. 16–17, 23), m/s in W, shape (2,), norm ≤ vessel_speed.
 
     A follower sails eq. 23: the PDE term (eq. 18) from its neighbours' relative positions.
     A leader holds its slot (eq. 16–17) with a proportional pull ``gain · slot_error_W``, where
     slot_error_W = w^d_i − w_i (leaders know their slot in W: they place the formation).
-    Both add β F_i + γ F_di when ``law.apf``, so leaders avoid collisions too. A result faster
-    than max_speed is scaled down to it, keeping its direction.
+    The formation term is bounded to max_speed; both then add β F_i + γ F_di when ``law.apf``
+    (:func:`with_avoidance`), so leaders avoid collisions too, and the sum is bounded to
+    vessel_speed. Each bound scales the velocity down, keeping its direction.
     """
     if role == "follower":
         if any(v is None for v in (rel_left_W, rel_right_W, slot_rel_left_W, slot_rel_right_W)):

@@ -5,7 +5,8 @@ Time moves only through :meth:`World.step`. At tick n the shell publishes :meth:
 ``step(cmds)``: it applies them, passes the announcements to the radio, applies the disturbances
 (a displacement fires here), reports the truth at nT with what acts over [nT, (n+1)T], integrates,
 decides contact at (n+1)T (latching, collisions, near misses) and senses the observations of n+1.
-Getters change nothing; :meth:`World.lose` is the one other input (an agent that is gone).
+Getters change nothing; the other inputs are :meth:`World.lose` (an agent that is gone) and
+:meth:`World.rejoin` (its agent back).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every message of the run goes to one MCAP file: one channel per key, message encoding ``msgpack``, a
 ``jsonschema`` schema per message type (``fleet.Truth``, …), log time = publish time = simulation time
 in integer ns. Keys outside the key space still get a (schema-less) channel, so nothing is lost.
-Alongside, Foxglove visualisation channels in ``json`` (:mod:`fleet.foxglove`) are derived from what
+Alongside, Foxglove visualisation channels in ``json`` (:mod:`world.foxglove`) are derived from what
 is recorded: hulls and body frames from ``truth``, reference and prediction from ``status``, a log
 line per event, and the fixed dock once at t = 0. A log is never overwritten: the file is created
 exclusively. A write that fails (a full disk) ends recording with :class:`RecorderError`; what was

@@ -1,7 +1,8 @@
 """``fleet bag``: inspect, replay, plot and export recorded runs (like ``ros2 bag``).
 
 Mounted by :mod:`fleet.cli` as ``app.add_typer(bag_app, name="bag")``. Every failure is one line on
-stderr naming the cause, exit status 2. Plotting imports matplotlib, only inside ``fleet bag plot``.
+stderr naming the cause: exit status 2 for bad input (a missing or unreadable log, bad options), 1
+when the work itself fails (a live view that cannot start). Plotting imports matplotlib, only inside ``fleet bag plot``.
 """
 
 from __future__ import annotations

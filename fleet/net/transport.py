@@ -1,7 +1,7 @@
 """Zenoh session configuration: the world's router on one loopback port, the others its clients.
 
 Local runs listen on one loopback TCP port with multicast scouting off, so nothing leaks onto a
-network and no external router is needed (docs/design.md, "Zenoh").
+network and no external router is needed (docs/design.md, "Finding the run").
 """
 
 from __future__ import annotations

@@ -2,11 +2,12 @@
 
 - :mod:`.server` is the server and its channels (the log's Foxglove channels plus per-vessel plots);
 - :mod:`.plots` derives the tracking-error and thrust plots (pure);
-- :mod:`.live` feeds a view from a run's Zenoh keys.
+- :mod:`.feed` feeds a view from a run's Zenoh keys.
 
 It is its own process (``fleet view``, or beside ``fleet run --view``), a subscriber like any
-other, so the world stays deterministic. Imports ``foxglove`` (the foxglove-sdk package); nothing
-of a fleet's processes imports this package.
+other, so the world stays deterministic. Its submodules import ``foxglove`` (the foxglove-sdk package); the
+CLI imports only this module's constants at start, the rest inside ``fleet view`` and the ``--view``
+options, and no world or agent process imports it.
 """
 
 from pathlib import Path
@@ -22,5 +23,5 @@ def layout_path() -> Path:
 
 def connection_help(url: str) -> str:
     """What a person does with the view's address."""
-    return (f"live view on {url}: in Foxglove or Lichtblick, Open connection → Foxglove WebSocket → {url}; "
-            f"layout: {layout_path()}")
+    return (f"live view on {url}: in Foxglove or Lichtblick (after 1.21: subprotocol foxglove.sdk.v1), "
+            f"Open connection → Foxglove WebSocket → {url}; layout: {layout_path()}")
