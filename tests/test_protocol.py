@@ -9,7 +9,6 @@ import pytest
 
 import fleet.protocol as P
 
-from tools.key_table import key_table
 from fleet.protocol import (
     MESSAGE_TYPES,
     Clock,
@@ -32,6 +31,7 @@ from fleet.protocol import (
     run_of,
     parse_key,
 )
+from tools.key_table import key_table
 
 # one valid instance of every message type, with every optional part filled in
 SAMPLES: dict[str, Message] = {

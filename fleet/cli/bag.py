@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Optional
 
@@ -308,6 +309,21 @@ def _default_out(path: Path, what: str) -> Path:
     return path.with_name(f"{path.stem}-{what}")
 
 
+def _write_files(write: Callable[[], list[Path]], when_none: str) -> None:
+    """Write a log's files and print their paths, one a line; exit 2 if the log cannot be read or
+    holds nothing to write (``when_none`` says so)."""
+    from fleet import logs
+
+    try:
+        written = write()
+    except logs.LogError as exc:
+        fail(str(exc))
+    if not written:
+        fail(when_none)
+    for p in written:
+        typer.echo(str(p))
+
+
 @bag_app.command()
 def plot(
     path: LogPath,
@@ -315,17 +331,10 @@ def plot(
         "--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
 ) -> None:
     """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
-    from fleet import logs
     from fleet.logs.plot import plot_log
 
-    try:
-        written = plot_log(path, out or _default_out(path, "plots"))
-    except logs.LogError as exc:
-        fail(str(exc))
-    if not written:
-        fail(f"{path}: no truth or status messages to plot")
-    for p in written:
-        typer.echo(str(p))
+    _write_files(lambda: plot_log(path, out or _default_out(path, "plots")),
+                 f"{path}: no truth or status messages to plot")
 
 
 EXPORT_FORMATS = ("csv", "rosbag2")
@@ -363,11 +372,5 @@ def export(
         per_topic = ", ".join(f"{topic} {n}" for topic, n in bag.counts.items())
         typer.echo(f"{bag.message_count} messages on {len(bag.counts)} topics: {per_topic}")
         return
-    try:
-        written = logs.export_csv(path, out or _default_out(path, "csv"))
-    except logs.LogError as exc:
-        fail(str(exc))
-    if not written:
-        fail(f"{path}: no decodable message to export")
-    for p in written:
-        typer.echo(str(p))
+    _write_files(lambda: logs.export_csv(path, out or _default_out(path, "csv")),
+                 f"{path}: no decodable message to export")
