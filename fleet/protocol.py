@@ -455,6 +455,11 @@ class KeyInfo:
         assert self.channel.msg_type is not None, "a token carries no message"
         return self.channel.msg_type
 
+    @property
+    def process(self) -> str:
+        """The process the key belongs to, as ``fleet ps`` names it: ``world`` or ``usv/<id>``."""
+        return "world" if self.vessel is None else f"usv/{self.vessel}"
+
 
 def _classify(key: str, what: frozenset[str]) -> KeyInfo | None:
     parts = key.split("/")

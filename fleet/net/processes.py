@@ -79,8 +79,7 @@ def answers_as(samples: list[zenoh.Sample], msg_type: type[Message]) -> list:
             msg = decode(sample.payload.to_bytes(), msg_type)
         except ProtocolError:
             continue
-        process = "world" if info.vessel is None else f"usv/{info.vessel}"
-        if msg.run != info.run or (isinstance(msg, ProcessInfo) and msg.process != process):
+        if msg.run != info.run or (isinstance(msg, ProcessInfo) and msg.process != info.process):
             continue
         good.append(msg)
     return good
@@ -156,7 +155,7 @@ def list_processes(session: zenoh.Session, run: str | None = None, timeout_s: fl
     for sample in tokens.replies():
         parsed = parse_alive_key(str(sample.key_expr))
         if parsed is not None:
-            alive.add((parsed.run, "world" if parsed.vessel is None else f"usv/{parsed.vessel}"))
+            alive.add((parsed.run, parsed.process))
     views = [ProcessView(r, p, (r, p) in alive, answers.get((r, p))) for r, p in set(answers) | alive]
     return ProcessList(tuple(sorted(views, key=lambda v: _order(v.run, v.process))))
 

@@ -71,7 +71,7 @@ def _inferred_publisher(key: str) -> str:
     info = parse_key(key)
     if info is None:
         return "?"
-    return "world" if info.channel.speaker == "world" else f"usv/{info.vessel}"
+    return "world" if info.channel.speaker == "world" else info.process
 
 
 def source_zid(sample: zenoh.Sample) -> str | None:
