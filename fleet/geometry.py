@@ -6,10 +6,11 @@ A pose is (x, y, ψ): position in m and heading in rad of a frame, expressed in 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
 from fleet.model import body_to_world, wrap_angle
+from fleet.scenario import Scenario
 
 # Frame names of the logs, the live view and the ROS 2 bags (docs/design.md, "Recording").
 WORLD_FRAME = "world"  # W: x east, y north, z up (m)
@@ -52,12 +53,27 @@ class DockingGeometry(NamedTuple):
     origin_W: Pose
 
 
-def docking_geometry(
-    host_W: Pose,
-    host_port_H: tuple[float, float, float],
-    approach_P: tuple[float, float],
-    host_ahead: bool = True,
-) -> DockingGeometry:
+def docking_geometry(scenario: Scenario, vessel: str | None = None, host_W: Pose | None = None) -> DockingGeometry | None:
+    """Where ``vessel`` docks, in W: the scenario's fixed dock, or the port on its host at the host's
+    pose ``host_W`` (the true pose in the world and the logs, the sensed one in an agent).
+
+    None when the scenario has no docking, or the vessel docks onto a host whose pose is not given
+    (it does not dock, or does not sense its host). ``docking_geometry(scenario)`` is the fixed dock
+    alone. The fixed dock's port is the scenario's pose as written: the world moors the vessel there.
+    """
+    d = scenario.docking
+    if d is None:
+        return None
+    if d.port is not None:
+        port_W = Pose(*d.port)
+        return DockingGeometry(port_W, compose(port_W, Pose(d.approach[0], d.approach[1], 0.0)))
+    if vessel is None or host_W is None:
+        return None
+    return _on_host(host_W, d.host_port, d.approach, scenario.host_is_ahead(vessel))
+
+
+def _on_host(host_W: Pose, host_port_H: tuple[float, float, float], approach_P: tuple[float, float],
+             host_ahead: bool) -> DockingGeometry:
     """Port and line origin from the host's pose.
 
     host_port_H: port in the host frame H; approach_P: origin offset from the port in the port
@@ -68,6 +84,12 @@ def docking_geometry(
     port_W = compose(host_W, Pose(sign * host_port_H[0], host_port_H[1], host_port_H[2]))
     origin_W = compose(port_W, Pose(sign * approach_P[0], approach_P[1], 0.0))
     return DockingGeometry(port_W, origin_W)
+
+
+def tracking_error(true_W: Sequence[float], ref_W: Sequence[float]) -> Pose:
+    """The tracking error e = true pose − tracked reference (x, y in m, ψ wrapped, rad), in W: what
+    the paper's error figures plot, the outcome's maxima, the live view's and the plots' curves."""
+    return Pose(true_W[0] - ref_W[0], true_W[1] - ref_W[1], wrap_angle(true_W[2] - ref_W[2]))
 
 
 def hull_corners(pose_W: Pose, length: float, width: float) -> list[tuple[float, float]]:

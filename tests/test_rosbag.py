@@ -19,14 +19,12 @@ from rosbags.typesys import Stores, get_typestore
 from typer.testing import CliRunner
 
 from fleet.cli.bag import bag_app
-from fleet.geometry import Pose, docking_geometry
 from fleet.logs import LogError, read_log, rosbag
 from fleet.logs.rosbag import export_rosbag2
 from fleet.model import body_force, wrap_angle
 from fleet.protocol import Status, Truth
 from fleet.run.inprocess import run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
-from world import foxglove
 from tests.conftest import short_scenario
 from world.recorder import Recorder
 
@@ -225,8 +223,9 @@ def test_each_marker_array_holds_one_hull_per_vessel_and_its_plan(formation_log,
 def test_the_fixed_dock_and_the_docking_line_the_vessel_tracks(dock_log, tmp_path):
     bag = _read_bag(export_rosbag2(dock_log, tmp_path / "bag").path)
     d = read_log(dock_log).scenario().docking
-    line = docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
-    ends = [(line.origin_W.x, line.origin_W.y), (line.port_W.x, line.port_W.y)]
+    (x, y, psi), (ax, ay) = d.port, d.approach  # the origin: the approach offset turned by the port's heading
+    ends = [(pytest.approx(x + math.cos(psi) * ax - math.sin(psi) * ay), pytest.approx(y + math.sin(psi) * ax
+                                                                                       + math.cos(psi) * ay)), (x, y)]
     arrays = bag[rosbag.MARKERS_TOPIC]
     first = _by_namespace(arrays[0][1].markers)
     assert [(p.x, p.y) for p in first["dock/line"].points] == ends
@@ -263,10 +262,6 @@ def test_the_missions_docking_lines_are_drawn_while_docking_and_removed_after(mi
     for vessel in "ABC":  # two attempts each: drawn while docking, removed when each attempt ends
         assert actions[(f"usv_{vessel}/docking_line", 0)] > 0 and actions[(f"usv_{vessel}/docking_line", 2)] == 2
     assert not any(ns.startswith("usv_D/") for ns, _ in actions)  # the anchor does not dock
-
-
-def test_hulls_are_drawn_as_high_as_on_the_foxglove_channels():
-    assert rosbag.HULL_HEIGHT_M == foxglove.HULL_HEIGHT_M
 
 
 # -- bad input -----------------------------------------------------------------------------------

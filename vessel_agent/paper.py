@@ -96,7 +96,6 @@ class DockingRole:
     """The docking part of an agent: only vessels that dock have one."""
 
     host: str | None  # the vessel it docks onto; None for a fixed dock
-    host_ahead: bool  # the host lies further along the line
     host_is_anchor: bool  # the host does not dock itself: it holds station
     rules: DockingRules
     ilc: IlcMemory  # e_k(n) of eq. 29, in the port frame
@@ -160,8 +159,7 @@ class PaperBrain(Brain):
         if d is None or (sc.kind == "mission" and host is None):
             return None
         rules = DockingRules.from_config(d, sc.sim.dt_control)
-        return DockingRole(host=host, host_ahead=sc.host_is_ahead(vessel),
-                           host_is_anchor=host is not None and sc.host_of(host) is None, rules=rules,
+        return DockingRole(host=host, host_is_anchor=host is not None and sc.host_of(host) is None, rules=rules,
                            ilc=IlcMemory(rules.attempt_ticks + 1))
 
     # -- one control period --------------------------------------------------------------------
@@ -182,15 +180,10 @@ class PaperBrain(Brain):
                           self._geometry(others))
 
     def _geometry(self, others: dict[str, Pose]) -> DockingGeometry | None:
-        d, role = self.sc.docking, self.docking
+        role = self.docking
         if role is None:
             return None
-        if role.host is None:  # a fixed dock: the port is where the scenario puts it
-            return docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
-        host = others.get(role.host)
-        if host is None:
-            return None
-        return docking_geometry(host, d.host_port, d.approach, role.host_ahead)
+        return docking_geometry(self.sc, self.id, None if role.host is None else others.get(role.host))
 
     # 2. guide --------------------------------------------------------------------------------
     def guide(self, seen: Perception) -> Guidance:

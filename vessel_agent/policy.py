@@ -107,10 +107,9 @@ class Encoding:
         self.model = BrainContext(scenario, vessel, BrainParams()).model
         self.dt = scenario.sim.dt_control
         self.slot = scenario.slot(vessel) if len(scenario.ids) > 1 else None
-        d = scenario.docking
         self.host = scenario.host_of(vessel)
         self.docks = scenario.kind == "dock" or self.host is not None
-        self._fixed = docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach) if scenario.kind == "dock" else None
+        self._fixed = docking_geometry(scenario)
         self.names: tuple[str, ...] = OWN + tuple(f"neighbour[{k}].{f}" for k in range(self.slots) for f in PER_NEIGHBOUR)
         self.low, self.high = self._bounds()
         f = self.model.thrust_max
@@ -141,11 +140,7 @@ class Encoding:
         dock, or does not sense its host)."""
         if self._fixed is not None or self.host is None:
             return self._fixed
-        host = neighbours_W(obs).get(self.host)
-        if host is None:
-            return None
-        d = self.scenario.docking
-        return docking_geometry(host, d.host_port, d.approach, self.scenario.host_is_ahead(self.vessel))
+        return docking_geometry(self.scenario, self.vessel, neighbours_W(obs).get(self.host))
 
     def observe(self, obs: Obs) -> np.ndarray:
         """The observation array (float32, :attr:`names` in order) of one observation."""

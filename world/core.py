@@ -297,16 +297,9 @@ class World:
     # -- contact -------------------------------------------------------------------------------
     def port_of(self, i: str) -> Pose | None:
         """True pose of the port that vessel i docks onto, or None."""
-        d = self.sc.docking
-        if d is None:
-            return None
-        if d.port is not None:
-            return Pose(*d.port)
         host = self.sc.host_of(i)
-        if host is None:
-            return None
-        return docking_geometry(Pose(*self.v[host].state[:3]), d.host_port, d.approach,
-                                self.sc.host_is_ahead(i)).port_W
+        line = docking_geometry(self.sc, i, None if host is None else Pose(*self.v[host].state[:3]))
+        return None if line is None else line.port_W
 
     def _latching(self) -> list[Event]:
         events = []

@@ -15,8 +15,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from fleet.geometry import WORLD_FRAME, body_frame
-from fleet.model import body_to_world
+from fleet import drawing
+from fleet.drawing import HULL_HEIGHT_M
+from fleet.geometry import WORLD_FRAME, body_frame, docking_geometry
 from fleet.protocol import Event, Message, Status, Truth
 from fleet.scenario import Scenario
 
@@ -28,7 +29,6 @@ SCENE_UPDATE = "foxglove.SceneUpdate"
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 LOG = "foxglove.Log"
 
-HULL_HEIGHT_M = 0.2  # m, drawn height of the hull box
 # foxglove.LogLevel
 UNKNOWN, DEBUG, INFO, WARNING, ERROR, FATAL = range(6)
 # Events that mean something went wrong; every other kind is INFO.
@@ -41,11 +41,8 @@ EVENT_LEVEL: dict[str, int] = {
     "docking_abandoned": WARNING,
 }
 
-_HULL_COLOUR = {"r": 0.15, "g": 0.45, "b": 0.9, "a": 0.9}
-_LATCHED_COLOUR = {"r": 0.1, "g": 0.75, "b": 0.3, "a": 0.9}
-_REF_COLOUR = {"r": 1.0, "g": 0.55, "b": 0.0, "a": 0.9}
-_PRED_COLOUR = {"r": 0.9, "g": 0.2, "b": 0.6, "a": 0.9}
-_DOCK_COLOUR = {"r": 0.4, "g": 0.4, "b": 0.4, "a": 0.9}
+_HULL_COLOUR, _LATCHED_COLOUR, _REF_COLOUR, _PRED_COLOUR, _DOCK_COLOUR = (dict(zip("rgba", c)) for c in (
+    drawing.HULL_COLOUR, drawing.LATCHED_COLOUR, drawing.REFERENCE_COLOUR, drawing.PREDICTION_COLOUR, drawing.DOCK_COLOUR))
 _WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 
 
@@ -208,9 +205,10 @@ def vessel_transform(vessel: str, truth: Truth, t_ns: int) -> dict[str, Any]:
 def plan_scene(vessel: str, status: Status, t_ns: int) -> dict[str, Any]:
     """SceneUpdate: the reference pose (arrow) and the predicted path (line strip) of ``vessel``."""
     x_ref, y_ref, psi_ref = status.ref
-    arrow = {"pose": _pose(x_ref, y_ref, 0.05, psi_ref), "shaft_length": 0.3, "shaft_diameter": 0.03,
+    arrow = {"pose": _pose(x_ref, y_ref, drawing.PLAN_Z_M, psi_ref), "shaft_length": 0.3, "shaft_diameter": 0.03,
              "head_length": 0.1, "head_diameter": 0.08, "color": _REF_COLOUR}
-    lines = [_line_strip([(p[0], p[1]) for p in status.pred], 0.05, 0.02, _PRED_COLOUR)] if status.pred else []
+    lines = [_line_strip([(p[0], p[1]) for p in status.pred], drawing.PLAN_Z_M, drawing.PREDICTION_WIDTH_M,
+                          _PRED_COLOUR)] if status.pred else []
     meta = {"phase": status.phase, "attempt": str(status.attempt), "solver_ok": str(status.solver_ok).lower()}
     entity = _entity(t_ns, f"plan_{vessel}", meta, arrows=[arrow], lines=lines)
     return {"deletions": [], "entities": [entity]}
@@ -220,8 +218,9 @@ def dock_scene(port_W: tuple[float, float, float], origin_W: tuple[float, float]
                width_m: float, t_ns: int) -> dict[str, Any]:
     """SceneUpdate: a fixed dock — the port pose as a flat outline box and the docking line to it."""
     x, y, psi = port_W
-    port = {"pose": _pose(x, y, 0.01, psi), "size": {"x": length_m, "y": width_m, "z": 0.02}, "color": _DOCK_COLOUR}
-    line = _line_strip([origin_W, (x, y)], 0.01, 0.015, _DOCK_COLOUR)
+    port = {"pose": _pose(x, y, drawing.DOCK_Z_M, psi), "size": {"x": length_m, "y": width_m, "z": drawing.DOCK_HEIGHT_M},
+            "color": _DOCK_COLOUR}
+    line = _line_strip([origin_W, (x, y)], drawing.DOCK_Z_M, drawing.DOCKING_LINE_WIDTH_M, _DOCK_COLOUR)
     entity = _entity(t_ns, "dock", {}, cubes=[port], lines=[line], texts=[_label(x, y, 0.2, "port")])
     return {"deletions": [], "entities": [entity]}
 
@@ -265,13 +264,10 @@ class SceneSpec:
 
     @classmethod
     def of(cls, scenario: Scenario) -> "SceneSpec":
-        dock = None
-        docking = scenario.docking
-        if docking is not None and docking.port is not None:
-            x, y, psi = docking.port
-            dx_W, dy_W = body_to_world(docking.approach[0], docking.approach[1], psi)
+        dock, line = None, docking_geometry(scenario)
+        if line is not None:
             dock = VizMessage(DOCK_TOPIC, SCENE_UPDATE, dock_scene(
-                docking.port, (x + dx_W, y + dy_W), scenario.model.b, scenario.model.a, 0))
+                line.port_W, line.origin_W[:2], scenario.model.b, scenario.model.a, 0))
         return cls(scenario.model.b, scenario.model.a, scenario.sim.dt_control, dock)
 
 

@@ -59,16 +59,15 @@ class Task:
     def of(cls, sc: Scenario, vessel: str) -> "Task":
         kind: TaskKind = "docking" if sc.kind == "dock" or sc.host_of(vessel) is not None else "formation"
         exempt = frozenset(v for v in sc.ids if sc.host_of(v) == vessel or sc.host_of(vessel) == v)
-        fixed = docking_geometry(Pose(*sc.docking.port), (0.0, 0.0, 0.0), sc.docking.approach) \
-            if sc.kind == "dock" else None
-        return cls(sc, vessel, kind, exempt, fixed)
+        return cls(sc, vessel, kind, exempt, docking_geometry(sc))
 
     def geometry(self, states: Mapping[str, Sequence[float]]) -> DockingGeometry:
         """The docking line from the true poses: the fixed dock, or from its host's."""
         if self.fixed_dock is not None:
             return self.fixed_dock
-        d, host = self.sc.docking, self.sc.host_of(self.vessel)
-        return docking_geometry(Pose(*states[host][:3]), d.host_port, d.approach, self.sc.host_is_ahead(self.vessel))
+        line = docking_geometry(self.sc, self.vessel, Pose(*states[self.sc.host_of(self.vessel)][:3]))
+        assert line is not None  # a docking task docks onto the fixed dock or a host
+        return line
 
     def terms(self, states: Mapping[str, Sequence[float]], collisions: int, latched: bool = False,
               previous_distance: float | None = None) -> dict[str, float]:

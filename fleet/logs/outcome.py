@@ -32,8 +32,7 @@ from typing import Iterable
 import numpy as np
 
 from fleet.brains import EXTERNAL
-from fleet.geometry import Pose, docking_geometry
-from fleet.model import wrap_angle
+from fleet.geometry import Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
 from fleet.scenario import Scenario
 
@@ -263,14 +262,10 @@ def _formation_figures(sc: Scenario, truth, status, events: list[Event], s: Summ
 
 
 def _port(sc: Scenario, vessel: str, truth, tick: int) -> Pose | None:
-    d = sc.docking
-    if d.port is not None:
-        return Pose(*d.port)
-    host = sc.host_of(vessel)
-    ht = truth.get(host, {}).get(tick)
-    if ht is None:
-        return None
-    return docking_geometry(Pose(*ht.state[:3]), d.host_port, d.approach, sc.host_is_ahead(vessel)).port_W
+    """The port's true pose at ``tick``: the fixed dock, or on the host's truth of that tick."""
+    ht = truth.get(sc.host_of(vessel), {}).get(tick)
+    line = docking_geometry(sc, vessel, None if ht is None else Pose(*ht.state[:3]))
+    return None if line is None else line.port_W
 
 
 def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
@@ -294,8 +289,7 @@ def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[Atte
                     continue
                 t_att = st.tick * dt - t0
                 if SETTLE_START <= t_att <= steady_end + 1e-9:
-                    errs.append([tr.state[0] - st.ref[0], tr.state[1] - st.ref[1],
-                                 wrap_angle(tr.state[2] - st.ref[2])])
+                    errs.append(tracking_error(tr.state, st.ref))
             latch = latches.get((v, k))
             end_tick = round(latch.t / dt) if latch is not None else sts[-1].tick
             tr_end = truth[v].get(end_tick)

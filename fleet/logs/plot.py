@@ -25,9 +25,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
+from fleet.geometry import Pose, docking_geometry, hull_corners, tracking_error
 from fleet.logs.export import output_folder
 from fleet.logs.reader import LogContents, read_log
-from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import Status, Truth
 from fleet.scenario import Scenario
 
@@ -64,9 +64,7 @@ def _tracks(contents: LogContents) -> dict[str, _Track]:
 
 
 def _hull_outline(x: float, y: float, psi: float, length_m: float, width_m: float) -> np.ndarray:
-    corners_B = [(length_m / 2, width_m / 2), (-length_m / 2, width_m / 2),
-                 (-length_m / 2, -width_m / 2), (length_m / 2, -width_m / 2)]
-    return np.array([(x + dx, y + dy) for dx, dy in (body_to_world(cx, cy, psi) for cx, cy in corners_B)])
+    return np.array(hull_corners(Pose(x, y, psi), length_m, width_m))
 
 
 def _figure(rows: int, height_in: float) -> tuple[Figure, Any]:
@@ -84,11 +82,10 @@ def _save(fig: Figure, path: Path) -> Path:
 def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Path) -> Path:
     length_m, width_m = (scenario.model.b, scenario.model.a) if scenario else (0.9, 0.45)
     fig, ax = _figure(1, 6)
-    if scenario is not None and scenario.kind == "dock":
-        assert scenario.docking is not None and scenario.docking.port is not None
-        x, y, psi = scenario.docking.port
-        dx, dy = body_to_world(*scenario.docking.approach, psi)
-        ax.plot([x + dx, x], [y + dy, y], "k--", lw=1, label="docking line")
+    dock = docking_geometry(scenario) if scenario is not None else None
+    if dock is not None:
+        (x, y, psi), origin = dock
+        ax.plot([origin.x, x], [origin.y, y], "k--", lw=1, label="docking line")
         ax.add_patch(Polygon(_hull_outline(x, y, psi, length_m, width_m), closed=True, fill=False,
                              ec="k", ls=":", label="port"))
     elif scenario is not None:
@@ -177,10 +174,9 @@ def _tracking_errors(contents: LogContents, tracks: dict[str, _Track]) -> dict[s
         if msg.phase != "docking" or truth is None or (info.vessel, msg.tick) in seen:
             continue
         seen.add((info.vessel, msg.tick))
-        t_s, (x, y, psi, *_) = truth
+        t_s, state = truth
         t0 = start_s.setdefault((info.vessel, msg.attempt), t_s)
-        x_ref, y_ref, psi_ref = msg.ref
-        rows[info.vessel][msg.attempt].append((t_s - t0, x - x_ref, y - y_ref, wrap_angle(psi - psi_ref)))
+        rows[info.vessel][msg.attempt].append((t_s - t0, *tracking_error(state, msg.ref)))
     return {v: {k: np.asarray(r) for k, r in sorted(att.items())} for v, att in sorted(rows.items())}
 
 

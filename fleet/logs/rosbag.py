@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from fleet.drawing import (DOCK_COLOUR, DOCK_HEIGHT_M, DOCK_Z_M, DOCKING_LINE_WIDTH_M, HULL_COLOUR, HULL_HEIGHT_M,
+                           LATCHED_COLOUR, PLAN_Z_M, PREDICTION_COLOUR, PREDICTION_WIDTH_M, REFERENCE_COLOUR)
 from fleet.geometry import WORLD_FRAME, DockingGeometry, Pose, body_frame, docking_geometry
 from fleet.logs.reader import LogContents, LogError, read_log
 from fleet.model import VesselParams, body_force
@@ -47,17 +49,6 @@ WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
 # releases read (version 9 makes it a list).
 BAG_VERSION = 8
 NS_PER_S = 1_000_000_000
-
-HULL_HEIGHT_M = 0.2  # m, drawn height of the hull box (as on the Foxglove channels)
-PLAN_Z_M = 0.05  # m, height of the reference arrow and the predicted path
-DOCK_Z_M = 0.01  # m, height of the dock and the docking lines
-
-# RGBA
-HULL_COLOUR = (0.15, 0.45, 0.9, 0.9)
-LATCHED_COLOUR = (0.1, 0.75, 0.3, 0.9)
-REFERENCE_COLOUR = (1.0, 0.55, 0.0, 0.9)
-PREDICTION_COLOUR = (0.9, 0.2, 0.6, 0.9)
-DOCK_COLOUR = (0.4, 0.4, 0.4, 0.9)
 
 
 
@@ -114,26 +105,11 @@ def _by_log_time(contents: LogContents, vessels: set[str]) -> dict[int, _LogTime
     return dict(sorted(by_time.items()))
 
 
-def fixed_dock_line(scenario: Scenario) -> DockingGeometry | None:
-    """The port and the line's origin of the scenario's fixed dock, if it has one."""
-    d = scenario.docking
-    if d is None or d.port is None:
-        return None
-    return docking_geometry(Pose(*d.port), (0.0, 0.0, 0.0), d.approach)
-
-
 def _tracked_line(scenario: Scenario, vessel: str, at: _LogTime) -> DockingGeometry | None:
     """The docking line ``vessel`` tracks: to the fixed dock, or to its host's port at the host's
     true pose (what the vessel computes from its sensing of the host, without sensor noise)."""
-    d = scenario.docking
-    if d is None:
-        return None
-    if d.port is not None:
-        return fixed_dock_line(scenario)
     host = at.truth_of(scenario.host_of(vessel))
-    if host is None:
-        return None
-    return docking_geometry(Pose(*host.state[:3]), d.host_port, d.approach, scenario.host_is_ahead(vessel))
+    return docking_geometry(scenario, vessel, None if host is None else Pose(*host.state[:3]))
 
 
 class _RosMessages:
@@ -234,7 +210,7 @@ class _RosMessages:
         ns = marker_namespace(vessel, "prediction")
         if len(status.pred) < 2:
             return [reference, self.marker(t_ns, ns, "LINE_STRIP", delete=True)]
-        prediction = self.marker(t_ns, ns, "LINE_STRIP", scale=(0.02, 0, 0), rgba=PREDICTION_COLOUR,
+        prediction = self.marker(t_ns, ns, "LINE_STRIP", scale=(PREDICTION_WIDTH_M, 0, 0), rgba=PREDICTION_COLOUR,
                                  points_W=[(p[0], p[1], PLAN_Z_M) for p in status.pred])
         return [reference, prediction]
 
@@ -244,15 +220,15 @@ class _RosMessages:
         if line is None:
             return self.marker(t_ns, ns, "LINE_STRIP", delete=True)
         origin, port = line.origin_W, line.port_W
-        return self.marker(t_ns, ns, "LINE_STRIP", scale=(0.015, 0, 0), rgba=REFERENCE_COLOUR,
+        return self.marker(t_ns, ns, "LINE_STRIP", scale=(DOCKING_LINE_WIDTH_M, 0, 0), rgba=REFERENCE_COLOUR,
                            points_W=[(origin.x, origin.y, DOCK_Z_M), (port.x, port.y, DOCK_Z_M)])
 
     def dock(self, line: DockingGeometry, t_ns: int) -> list[Any]:
         """A fixed dock: the port as a flat box of the hull's size and the docking line to it."""
         origin, port = line.origin_W, line.port_W
         box = self.marker(t_ns, f"{DOCK_NAMESPACE}/port", "CUBE", pose=(port.x, port.y, DOCK_Z_M, port.psi),
-                          scale=(self._hull_length_m, self._hull_width_m, 0.02), rgba=DOCK_COLOUR)
-        approach = self.marker(t_ns, f"{DOCK_NAMESPACE}/line", "LINE_STRIP", scale=(0.015, 0, 0), rgba=DOCK_COLOUR,
+                          scale=(self._hull_length_m, self._hull_width_m, DOCK_HEIGHT_M), rgba=DOCK_COLOUR)
+        approach = self.marker(t_ns, f"{DOCK_NAMESPACE}/line", "LINE_STRIP", scale=(DOCKING_LINE_WIDTH_M, 0, 0), rgba=DOCK_COLOUR,
                                points_W=[(origin.x, origin.y, DOCK_Z_M), (port.x, port.y, DOCK_Z_M)])
         return [box, approach]
 
@@ -323,7 +299,7 @@ Write = Callable[[str, str, Any, int], None]  # (topic, message type, message, b
 
 def _write_run(ros: _RosMessages, scenario: Scenario, by_time: dict[int, _LogTime], write: Write) -> None:
     """Every log time in order: per truth its odometry, frame and wrenches; then the markers."""
-    dock = fixed_dock_line(scenario)
+    dock = docking_geometry(scenario)
     pending = ros.dock(dock, next(iter(by_time), 0)) if dock is not None else []  # with the first array
     lines_drawn: set[str] = set()
     for t_ns, at in by_time.items():

@@ -1,7 +1,7 @@
 """Per-vessel plot channels of the live view: tracking errors and thrusts (pure).
 
 A vessel's tracking error at tick n is its true pose (``truth`` of tick n) minus the reference its
-agent tracked at that tick (``status.ref`` of tick n), the same definition as the paper's error
+agent tracked at that tick (``status.ref`` of tick n): ``fleet.geometry.tracking_error``, the paper's error
 figures (docs/design.md, "Decisions where the paper is silent"). Truth and status of a tick may
 arrive in either order; the error is drawn once both are in.
 """
@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from fleet.model import wrap_angle
+from fleet.geometry import tracking_error
 from fleet.protocol import Status, Truth
 from world.foxglove import TIME, VizMessage, seconds_to_ns, stamp
 
@@ -69,9 +69,8 @@ class TrackingPlots:
             self._status[vessel] = msg
         truth, status = self._truth.get(vessel), self._status.get(vessel)
         if truth is not None and status is not None and truth.tick == status.tick:
-            ex, ey = truth.state[0] - status.ref[0], truth.state[1] - status.ref[1]
+            e = tracking_error(truth.state, status.ref)
             out.append(VizMessage(tracking_topic(vessel), TRACKING_ERROR, {
                 "timestamp": stamp(seconds_to_ns(status.tick * self.dt_control_s)), "phase": status.phase,
-                "x": ex, "y": ey, "distance": math.hypot(ex, ey),
-                "psi_deg": math.degrees(wrap_angle(truth.state[2] - status.ref[2]))}))
+                "x": e.x, "y": e.y, "distance": math.hypot(e.x, e.y), "psi_deg": math.degrees(e.psi)}))
         return out
