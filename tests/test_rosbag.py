@@ -224,8 +224,8 @@ def test_the_fixed_dock_and_the_docking_line_the_vessel_tracks(dock_log, tmp_pat
     bag = _read_bag(export_rosbag2(dock_log, tmp_path / "bag").path)
     d = read_log(dock_log).scenario().docking
     (x, y, psi), (ax, ay) = d.port, d.approach  # the origin: the approach offset turned by the port's heading
-    ends = [(pytest.approx(x + math.cos(psi) * ax - math.sin(psi) * ay), pytest.approx(y + math.sin(psi) * ax
-                                                                                       + math.cos(psi) * ay)), (x, y)]
+    c, s = math.cos(psi), math.sin(psi)
+    ends = [(x + (c * ax - s * ay), y + (s * ax + c * ay)), (x, y)]
     arrays = bag[rosbag.MARKERS_TOPIC]
     first = _by_namespace(arrays[0][1].markers)
     assert [(p.x, p.y) for p in first["dock/line"].points] == ends
