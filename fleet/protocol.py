@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Annotated, Any, ClassVar, Literal
+from enum import StrEnum
+from typing import Annotated, Any, ClassVar, Final, Literal
 
 import re
 
@@ -24,8 +25,22 @@ ROOT = "fleet"
 ID_PATTERN = r"^[A-Za-z0-9_\-]+$"
 RUN_ID = re.compile(r"^[A-Za-z0-9_\-.]{1,96}$")
 MAX_ID_LENGTH = 32
-# What a vessel moored to a fixed dock is latched to; reserved, so no vessel may be called so.
-FIXED_DOCK = "dock"
+
+
+class FixedDock(StrEnum):
+    """What a vessel moored to a fixed dock is latched to (``latched_to``, a ``latched`` event's
+    ``to``): not a vessel, so a type of its own beside the vessel ids (plain ``str``).
+
+    A ``StrEnum``, so the wire carries it as the string ``"dock"`` and a decoded ``"dock"`` equals
+    it: messages stay readable and need no translation. The scenario reserves the name, so no
+    vessel id equals it.
+    """
+
+    DOCK = "dock"
+
+
+FIXED_DOCK: Final = FixedDock.DOCK
+
 # The recording contract: the MCAP metadata record holding the scenario, and the schema names.
 SCENARIO_METADATA = "scenario"  # {run, name, toml}
 # How the world recorded: {compression: one of COMPRESSIONS, exclude: a JSON list of the patterns

@@ -34,6 +34,9 @@ Vec2 = Annotated[tuple[float, float], Field()]
 Vec3 = Annotated[tuple[float, float, float], Field()]
 
 
+# What a run is for: a line formation alone; one vessel docking onto a fixed dock; a mission
+# (form the line, then dock the vessels onto one another).
+ScenarioKind = Literal["formation", "fixed_dock", "mission"]
 Solver = Literal["sqp", "ipopt"]
 SOLVERS: tuple[str, ...] = get_args(Solver)  # the controller's solvers, the default first
 # A brain: a registered name (``paper``) or ``module:Class`` (docs/design.md, "Brains").
@@ -334,10 +337,10 @@ class Scenario(_Table):
         return [v.id for v in self.vessel]
 
     @property
-    def kind(self) -> Literal["formation", "dock", "mission"]:
+    def kind(self) -> ScenarioKind:
         if self.docking is None:
             return "formation"
-        return "dock" if self.docking.port is not None else "mission"
+        return "fixed_dock" if self.docking.port is not None else "mission"
 
     def vessel_config(self, vessel: str) -> VesselConfig:
         return next(v for v in self.vessel if v.id == vessel)

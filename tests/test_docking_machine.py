@@ -127,7 +127,7 @@ def test_repeat_after_capture_failure_in_the_middle():
     assert kinds(log) == ["attempt_started", "attempt_started", "attempt_failed", "attempt_started"]
 
 
-@pytest.mark.parametrize("kind, expected", [("dock", S("docking", 1, 0)), ("mission", S("forming", 0, 0)),
+@pytest.mark.parametrize("kind, expected", [("fixed_dock", S("docking", 1, 0)), ("mission", S("forming", 0, 0)),
                                             ("formation", S("forming", 0, 0))])
 def test_start_state(kind, expected):
     assert start_state(kind) == expected

@@ -43,9 +43,9 @@ def line_of(ids: str, extra: str = "", poses: bool = True) -> str:
 # --- built-ins --------------------------------------------------------------------------------------
 
 EXPECTED_KINDS = {
-    "paper-docking-combined": "dock",
-    "paper-docking-current": "dock",
-    "paper-docking-mismatch": "dock",
+    "paper-docking-combined": "fixed_dock",
+    "paper-docking-current": "fixed_dock",
+    "paper-docking-mismatch": "fixed_dock",
     "paper-formation": "formation",
     "paper-formation-noapf": "formation",
     "paper-mission": "mission",

@@ -6,14 +6,14 @@ from __future__ import annotations
 import math
 import threading
 
+import msgpack
 import numpy as np
 import pytest
 
 from fleet.geometry import Pose, relative
 from fleet.model import VesselParams, steady_surge_speed, world_to_body
-from fleet.protocol import Cmd, Event, Obs, Truth
+from fleet.protocol import FIXED_DOCK, Cmd, Event, FixedDock, Obs, Truth, decode, encode
 from fleet.scenario import parse_scenario
-from fleet.protocol import FIXED_DOCK
 from world.core import World
 from world.physics import Member, integrate, integrate_unit, member_state, member_wrench_R, unit_params
 
@@ -243,6 +243,16 @@ def test_latching_onto_a_fixed_port(pose, latches):
         assert events[0].vessel == "A" and events[0].detail["to"] == "dock"
         assert truth["A"].state == [2.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # moored at the port
         assert w.observations()["A"].latched_to == "dock"
+
+
+def test_the_fixed_dock_is_a_value_of_its_own_and_dock_on_the_wire():
+    w = World(dock_scenario((2.0, 0.0, 0.0)))
+    step(w, {"A": cmd(0, "docking", 1)})
+    assert isinstance(w.v["A"].latched_to, FixedDock)  # what the world holds: not a vessel id
+    _, truth, _ = step(w, {})
+    payload = encode(truth["A"])
+    assert msgpack.unpackb(payload)["latched_to"] == "dock"  # the wire stays readable
+    assert decode(payload, Truth).latched_to == FIXED_DOCK
 
 
 @pytest.mark.parametrize("u, latches", [(0.03, True), (0.2, False)])

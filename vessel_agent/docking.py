@@ -17,7 +17,7 @@ import numpy as np
 from fleet.geometry import Pose
 
 if TYPE_CHECKING:
-    from fleet.scenario import DockingConfig
+    from fleet.scenario import DockingConfig, ScenarioKind
 
 SEGMENT_MIN_DURATION = 1e-9  # s: a segment from a pose to itself is reached at once
 
@@ -133,9 +133,9 @@ def step_docking(s: DockingState, o: Observed, r: DockingRules) -> tuple[Docking
     return s, []
 
 
-def start_state(kind: str) -> DockingState:
+def start_state(kind: ScenarioKind) -> DockingState:
     """Initial state: a fixed-dock run starts its first attempt at once; a mission forms first."""
-    if kind == "dock":
+    if kind == "fixed_dock":
         return DockingState("docking", 1, 0)
     return DockingState("forming", 0, 0)
 

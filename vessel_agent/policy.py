@@ -108,7 +108,7 @@ class Encoding:
         self.dt = scenario.sim.dt_control
         self.slot = scenario.slot(vessel) if len(scenario.ids) > 1 else None
         self.host = scenario.host_of(vessel)
-        self.docks = scenario.kind == "dock" or self.host is not None
+        self.docks = scenario.kind == "fixed_dock" or self.host is not None
         self._fixed = docking_geometry(scenario)
         self.names: tuple[str, ...] = OWN + tuple(f"neighbour[{k}].{f}" for k in range(self.slots) for f in PER_NEIGHBOUR)
         self.low, self.high = self._bounds()

@@ -17,7 +17,7 @@ import numpy as np
 
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
-from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, Obs, Truth, decode, encode_obs
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
@@ -48,7 +48,7 @@ class VesselTruth:
     phase: str = "forming"
     attempt: int = 0
     attempt_start: float | None = None
-    latched_to: str | None = None
+    latched_to: str | FixedDock | None = None  # its host's vessel id, the fixed dock, or nothing
     offset_H: Pose | None = None  # pose in the host's frame while latched
     lost: bool = False  # its agent is gone: the vessel drifts with its thrusters off
 
@@ -372,7 +372,7 @@ class World:
                 self.close_pairs.add(pair)
             else:
                 self.close_pairs.discard(pair)
-        if not self.formation_reached and self.sc.kind != "dock":
+        if not self.formation_reached and self.sc.kind != "fixed_dock":
             tol = self.sc.formation.tolerance
             if all(math.hypot(vt.state[0] - self.sc.slot(i)[0], vt.state[1] - self.sc.slot(i)[1]) < tol
                    for i, vt in self.v.items()):
@@ -386,7 +386,7 @@ class World:
         sc = self.sc
         if sc.kind == "formation":
             return self.t >= sc.sim.t_max - 1e-9, self.formation_reached
-        dockers = [i for i in sc.ids if sc.kind == "dock" or sc.host_of(i) is not None]
+        dockers = [i for i in sc.ids if sc.kind == "fixed_dock" or sc.host_of(i) is not None]
         done = all(self.v[i].phase in ("docked", "abandoned") or self.v[i].lost for i in dockers)
         ok = all(self.v[i].phase == "docked" and not self.v[i].lost for i in dockers)
         if done or self.t >= sc.sim.t_max - 1e-9:

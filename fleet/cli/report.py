@@ -49,7 +49,7 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                       f"{a.max_err_psi_deg:.3f}", _mm(a.port_error), "yes" if a.captured else "no",
                       f"{a.solve_ms_median:.2f}", f"{a.solve_ms_p99:.2f}")
         console.print(t)
-    if s.kind != "dock":
+    if s.kind != "fixed_dock":
         t = Table(title="Formation")
         t.add_column("figure")
         t.add_column("value", justify="right")

@@ -57,7 +57,7 @@ class Task:
 
     @classmethod
     def of(cls, sc: Scenario, vessel: str) -> "Task":
-        kind: TaskKind = "docking" if sc.kind == "dock" or sc.host_of(vessel) is not None else "formation"
+        kind: TaskKind = "docking" if sc.kind == "fixed_dock" or sc.host_of(vessel) is not None else "formation"
         exempt = frozenset(v for v in sc.ids if sc.host_of(v) == vessel or sc.host_of(vessel) == v)
         return cls(sc, vessel, kind, exempt, docking_geometry(sc))
 

@@ -34,7 +34,7 @@ import numpy as np
 from fleet.brains import EXTERNAL
 from fleet.geometry import Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, ScenarioKind
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
 
@@ -102,7 +102,7 @@ class BrainFailure:
 @dataclass
 class Summary:
     scenario: str
-    kind: str
+    kind: ScenarioKind
     duration: float
     ok: bool  # the goal was met and no brain failed
     attempts: list[AttemptRow] = field(default_factory=list)
@@ -160,7 +160,7 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
                 vessels=vessel_outcomes(scenario.ids, events),
                 mission_complete=counts["mission_complete"] > 0, brain_errors=failures,
                 brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids})
-    if scenario.kind != "dock":
+    if scenario.kind != "fixed_dock":
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:
         s.attempts = _attempt_rows(scenario, truth, status, events)
