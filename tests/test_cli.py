@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from types import SimpleNamespace
 
 import pytest
@@ -131,14 +132,21 @@ def test_a_busy_port_is_refused_before_anything_starts(_fleet, tmp_path):
     assert proc.returncode == 2 and f"--port {port}: another process is listening" in proc.stderr
 
 
-def test_default_run_ids_are_unique_within_the_same_second():
-    from fleet.protocol import check_run_id
-    from fleet.run.launch import run_id
-    from fleet.scenario import load_scenario
+def test_minted_run_ids_are_unique_within_the_same_millisecond():
+    from fleet.protocol import mint_run_id
 
-    sc = load_scenario("paper-mission")
-    ids = {run_id(sc) for _ in range(200)}
-    assert len(ids) == 200 and all(check_run_id(i) for i in ids)
+    ids = {mint_run_id("paper-mission") for _ in range(200)}
+    assert len(ids) == 200
+    assert all(re.fullmatch(r"paper-mission-\d{8}-\d{6}-\d{3}-[0-9a-f]{8}", i) for i in ids)
+
+
+def test_a_long_scenario_name_still_mints_a_valid_run_id():
+    from fleet.protocol import RUN_NAME_CUT, check_run_id, mint_run_id
+    from fleet.scenario import builtin_text, parse_scenario
+
+    sc = parse_scenario(builtin_text("paper-formation").replace('name = "paper-formation"', f'name = "{"n" * 90}"'))
+    assert re.fullmatch(rf"n{{{RUN_NAME_CUT}}}-\d{{8}}-\d{{6}}-\d{{3}}-[0-9a-f]{{8}}", check_run_id(mint_run_id(sc.name)))
+    assert mint_run_id(sc.name, "0123456789ab") == "n" * RUN_NAME_CUT + "-0123456789ab"  # a sweep's
 
 
 @pytest.mark.parametrize("verb", ["run", "world"])

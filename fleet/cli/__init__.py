@@ -16,6 +16,7 @@ from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, En
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
+from fleet.protocol import MANUAL_RUN, mint_run_id
 
 app = typer.Typer(
     help="Zenoh-distributed USV fleet emulator: PDE formation and iterative-learning docking.",
@@ -91,7 +92,7 @@ def run(
         limit = (f"the {cap} processes this machine's free memory holds (--max-vessels to change)"
                  if max_vessels is None else f"--max-vessels {cap}")
         fail(f"{sc.name} has {len(sc.ids)} vessels, more than {limit}")
-    rid = run_id(run_name) if run_name is not None else launch.run_id(sc)
+    rid = run_id(run_name) if run_name is not None else mint_run_id(sc.name)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
     endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
@@ -193,7 +194,7 @@ def _settings(connect: list[str] | None, listen: list[str] | None, mode: str, co
 @app.command("world")
 def world_cmd(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
-    run_name: RunOpt = "manual",
+    run_name: RunOpt = MANUAL_RUN,
     out_path: Annotated[Optional[Path], typer.Option("--out", help="MCAP file to write (default runs/<run>.mcap); it must not exist.")] = None,
     connect: Endpoints = None,
     listen: Annotated[Optional[list[str]], typer.Option(help=f"Zenoh endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT} unless --connect or --zenoh-config gives endpoints).")] = None,
@@ -249,7 +250,7 @@ def world_cmd(
 def agent_cmd(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name or TOML file.")],
     vessel: Annotated[str, typer.Argument(help="Vessel id in the scenario, e.g. A.")],
-    run_name: RunOpt = "manual",
+    run_name: RunOpt = MANUAL_RUN,
     connect: Annotated[Optional[list[str]], typer.Option(help=f"Zenoh endpoint of the world (repeatable; default {DEFAULT_ENDPOINT} unless --zenoh-config gives endpoints).")] = None,
     listen: Endpoints = None,
     mode: Annotated[str, typer.Option(help="Zenoh mode of this process: client (through the world's router) or peer.")] = "client",

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Callable
 
 from fleet.bus import MemoryBus
-from fleet.protocol import Message
+from fleet.protocol import LOCAL_RUN, Message
 from fleet.scenario import Scenario
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
@@ -37,7 +37,7 @@ class Running:
         return {a.vessel for a in self.agents if a.failure is None}
 
 
-def run_inprocess(scenario: Scenario, run: str = "local", sink: Sink | None = None,
+def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = None,
                   progress: Callable[[float, float], None] | None = None,
                   beside: Path | None = None) -> RunResult:
     """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain named

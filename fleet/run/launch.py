@@ -15,14 +15,12 @@ launcher owns its children (docs/design.md, "Lifecycle"):
 
 from __future__ import annotations
 
-import secrets
 import signal
 import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable
 
@@ -45,12 +43,6 @@ MEMORY_PER_VESSEL_MB = 60  # a forked agent's share of memory (PSS 17–35 MB me
 RESPAWN_INTERVAL_S = 1.0  # s: a crashing agent is started again at most this often
 VIEW_READY_S = 30.0  # s for the live view to reach the router, subscribe and serve
 WORLD_READY_S = 60.0  # s for the world to start and listen
-
-
-def run_id(scenario: Scenario) -> str:
-    """A run id unique to this run: the scenario, the UTC time to the millisecond, a random suffix."""
-    now = datetime.now(timezone.utc)
-    return f"{scenario.name}-{now.strftime('%Y%m%d-%H%M%S')}-{now.microsecond // 1000:03d}-{secrets.token_hex(4)}"
 
 
 def vessel_cap() -> int:

@@ -30,6 +30,7 @@ from typing import Any
 
 import tomli_w
 
+from fleet.protocol import mint_run_id
 from fleet.scenario import ScenarioError, parse_scenario
 
 SEED = "seed"
@@ -270,7 +271,7 @@ def plan(base_toml: str, overrides: list[Override], code_version: str, beside: s
         if message is not None:
             raise _blame(data, chosen, message, several)
         key = cache_key(toml, chosen, code_version)
-        specs.append(RunSpec(index, f"{str(name)[:60]}-{key[:12]}", chosen, toml, key, beside))
+        specs.append(RunSpec(index, mint_run_id(str(name), key[:12]), chosen, toml, key, beside))
     return specs
 
 
