@@ -15,8 +15,8 @@ from fleet.run.forkserver import PRELOAD
 
 pytestmark = pytest.mark.slow  # each check starts a fresh interpreter
 
-CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.bus", "fleet.brain",
-            "fleet.brains"]
+CONTRACT = ["fleet", "fleet.protocol", "fleet.scenario", "fleet.model", "fleet.geometry", "fleet.drawing", "fleet.bus",
+            "fleet.brain", "fleet.brains"]
 FORBIDDEN_IN_CONTRACT = ["zenoh", "matplotlib", "world", "vessel_agent", "casadi", "mcap", "rich", "typer"]
 
 
