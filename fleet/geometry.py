@@ -1,4 +1,5 @@
-"""Planar poses and the docking geometry shared by the world (capture) and the agents (reference).
+"""Planar poses, the docking geometry and the tracking error: one definition for the world
+(capture), the agents (reference), the logs' figures and bags, and the live view's drawing.
 
 A pose is (x, y, ψ): position in m and heading in rad of a frame, expressed in its parent frame.
 """
