@@ -54,12 +54,13 @@ class DockingGeometry(NamedTuple):
     origin_W: Pose
 
 
-def docking_geometry(scenario: Scenario, vessel: str | None = None, host_W: Pose | None = None) -> DockingGeometry | None:
+def docking_geometry(scenario: Scenario, vessel: str | None = None,
+                     host_W: Pose | None = None) -> DockingGeometry | None:
     """Where ``vessel`` docks, in W: the scenario's fixed dock, or the port on its host at the host's
     pose ``host_W`` (the true pose in the world and the logs, the sensed one in an agent).
 
-    None when the scenario has no docking, or the vessel docks onto a host whose pose is not given
-    (it does not dock, or does not sense its host). ``docking_geometry(scenario)`` is the fixed dock
+    None when the scenario has no docking, the vessel does not dock, or its host's pose is not
+    given (it does not sense its host). ``docking_geometry(scenario)`` is the fixed dock
     alone. The fixed dock's port is the scenario's pose as written: the world moors the vessel there.
     """
     d = scenario.docking
@@ -68,7 +69,7 @@ def docking_geometry(scenario: Scenario, vessel: str | None = None, host_W: Pose
     if d.port is not None:
         port_W = Pose(*d.port)
         return DockingGeometry(port_W, compose(port_W, Pose(d.approach[0], d.approach[1], 0.0)))
-    if vessel is None or host_W is None:
+    if vessel is None or host_W is None or scenario.host_of(vessel) is None:
         return None
     return _on_host(host_W, d.host_port, d.approach, scenario.host_is_ahead(vessel))
 

@@ -145,7 +145,8 @@ def test_a_long_scenario_name_still_mints_a_valid_run_id():
     from fleet.scenario import builtin_text, parse_scenario
 
     sc = parse_scenario(builtin_text("paper-formation").replace('name = "paper-formation"', f'name = "{"n" * 90}"'))
-    assert re.fullmatch(rf"n{{{RUN_NAME_CUT}}}-\d{{8}}-\d{{6}}-\d{{3}}-[0-9a-f]{{8}}", check_run_id(mint_run_id(sc.name)))
+    minted = check_run_id(mint_run_id(sc.name))
+    assert re.fullmatch(rf"n{{{RUN_NAME_CUT}}}-\d{{8}}-\d{{6}}-\d{{3}}-[0-9a-f]{{8}}", minted)
     assert mint_run_id(sc.name, "0123456789ab") == "n" * RUN_NAME_CUT + "-0123456789ab"  # a sweep's
 
 

@@ -44,6 +44,7 @@ def test_no_docking_line_without_docking_or_without_the_host_pose():
     assert docking_geometry(parse_scenario(f'name = "g"\n{TWO}'), "A", Pose(1.0, 2.0, 0.0)) is None
     sc = scenario('order = ["A"]')
     assert docking_geometry(sc, "A", None) is None  # it does not sense its host
+    assert docking_geometry(sc, "B", Pose(1.0, 2.0, 0.0)) is None  # B does not dock
     assert docking_geometry(sc) is None  # no fixed dock
 
 

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from fleet import drawing
-from fleet.drawing import HULL_HEIGHT_M
 from fleet.geometry import WORLD_FRAME, body_frame, docking_geometry
 from fleet.protocol import Event, Message, Status, Truth
 from fleet.scenario import Scenario
@@ -41,8 +40,11 @@ EVENT_LEVEL: dict[str, int] = {
     "docking_abandoned": WARNING,
 }
 
-_HULL_COLOUR, _LATCHED_COLOUR, _REF_COLOUR, _PRED_COLOUR, _DOCK_COLOUR = (dict(zip("rgba", c)) for c in (
-    drawing.HULL_COLOUR, drawing.LATCHED_COLOUR, drawing.REFERENCE_COLOUR, drawing.PREDICTION_COLOUR, drawing.DOCK_COLOUR))
+_HULL_COLOUR = dict(zip("rgba", drawing.HULL_COLOUR))  # foxglove.Color
+_LATCHED_COLOUR = dict(zip("rgba", drawing.LATCHED_COLOUR))
+_REF_COLOUR = dict(zip("rgba", drawing.REFERENCE_COLOUR))
+_PRED_COLOUR = dict(zip("rgba", drawing.PREDICTION_COLOUR))
+_DOCK_COLOUR = dict(zip("rgba", drawing.DOCK_COLOUR))
 _WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 
 
@@ -186,11 +188,11 @@ def hull_scene(vessel: str, truth: Truth, length_m: float, width_m: float, t_ns:
     """
     x, y, psi = truth.state[0], truth.state[1], truth.state[2]
     colour = _LATCHED_COLOUR if truth.latched_to is not None else _HULL_COLOUR
-    cube = {"pose": _pose(x, y, HULL_HEIGHT_M / 2, psi),
-            "size": {"x": length_m, "y": width_m, "z": HULL_HEIGHT_M}, "color": colour}
+    cube = {"pose": _pose(x, y, drawing.HULL_HEIGHT_M / 2, psi),
+            "size": {"x": length_m, "y": width_m, "z": drawing.HULL_HEIGHT_M}, "color": colour}
     meta = {"latched_to": truth.latched_to or ""}
     entity = _entity(t_ns, body_frame(vessel), meta, cubes=[cube],
-                     texts=[_label(x, y, HULL_HEIGHT_M + 0.15, vessel)])
+                     texts=[_label(x, y, drawing.HULL_HEIGHT_M + 0.15, vessel)])
     return {"deletions": [], "entities": [entity]}
 
 
@@ -218,8 +220,8 @@ def dock_scene(port_W: tuple[float, float, float], origin_W: tuple[float, float]
                width_m: float, t_ns: int) -> dict[str, Any]:
     """SceneUpdate: a fixed dock — the port pose as a flat outline box and the docking line to it."""
     x, y, psi = port_W
-    port = {"pose": _pose(x, y, drawing.DOCK_Z_M, psi), "size": {"x": length_m, "y": width_m, "z": drawing.DOCK_HEIGHT_M},
-            "color": _DOCK_COLOUR}
+    port = {"pose": _pose(x, y, drawing.DOCK_Z_M, psi), "color": _DOCK_COLOUR,
+            "size": {"x": length_m, "y": width_m, "z": drawing.DOCK_HEIGHT_M}}
     line = _line_strip([origin_W, (x, y)], drawing.DOCK_Z_M, drawing.DOCKING_LINE_WIDTH_M, _DOCK_COLOUR)
     entity = _entity(t_ns, "dock", {}, cubes=[port], lines=[line], texts=[_label(x, y, 0.2, "port")])
     return {"deletions": [], "entities": [entity]}

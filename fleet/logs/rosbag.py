@@ -228,8 +228,8 @@ class _RosMessages:
         origin, port = line.origin_W, line.port_W
         box = self.marker(t_ns, f"{DOCK_NAMESPACE}/port", "CUBE", pose=(port.x, port.y, DOCK_Z_M, port.psi),
                           scale=(self._hull_length_m, self._hull_width_m, DOCK_HEIGHT_M), rgba=DOCK_COLOUR)
-        approach = self.marker(t_ns, f"{DOCK_NAMESPACE}/line", "LINE_STRIP", scale=(DOCKING_LINE_WIDTH_M, 0, 0), rgba=DOCK_COLOUR,
-                               points_W=[(origin.x, origin.y, DOCK_Z_M), (port.x, port.y, DOCK_Z_M)])
+        approach = self.marker(t_ns, f"{DOCK_NAMESPACE}/line", "LINE_STRIP", scale=(DOCKING_LINE_WIDTH_M, 0, 0),
+                               rgba=DOCK_COLOUR, points_W=[(origin.x, origin.y, DOCK_Z_M), (port.x, port.y, DOCK_Z_M)])
         return [box, approach]
 
     def marker_array(self, markers: list[Any]) -> Any:
