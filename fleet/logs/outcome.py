@@ -32,10 +32,9 @@ from typing import Iterable
 import numpy as np
 
 from fleet.brains import EXTERNAL
-from fleet.geometry import Pose, docking_geometry
-from fleet.model import wrap_angle
+from fleet.geometry import Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
-from fleet.scenario import Scenario
+from fleet.scenario import Scenario, ScenarioKind
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
 
@@ -103,7 +102,7 @@ class BrainFailure:
 @dataclass
 class Summary:
     scenario: str
-    kind: str
+    kind: ScenarioKind
     duration: float
     ok: bool  # the goal was met and no brain failed
     attempts: list[AttemptRow] = field(default_factory=list)
@@ -161,7 +160,7 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
                 vessels=vessel_outcomes(scenario.ids, events),
                 mission_complete=counts["mission_complete"] > 0, brain_errors=failures,
                 brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids})
-    if scenario.kind != "dock":
+    if scenario.kind != "fixed_dock":
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:
         s.attempts = _attempt_rows(scenario, truth, status, events)
@@ -263,14 +262,10 @@ def _formation_figures(sc: Scenario, truth, status, events: list[Event], s: Summ
 
 
 def _port(sc: Scenario, vessel: str, truth, tick: int) -> Pose | None:
-    d = sc.docking
-    if d.port is not None:
-        return Pose(*d.port)
-    host = sc.host_of(vessel)
-    ht = truth.get(host, {}).get(tick)
-    if ht is None:
-        return None
-    return docking_geometry(Pose(*ht.state[:3]), d.host_port, d.approach, sc.host_is_ahead(vessel)).port_W
+    """The port's true pose at ``tick``: the fixed dock, or on the host's truth of that tick."""
+    ht = truth.get(sc.host_of(vessel), {}).get(tick)
+    line = docking_geometry(sc, vessel, None if ht is None else Pose(*ht.state[:3]))
+    return None if line is None else line.port_W
 
 
 def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
@@ -294,8 +289,7 @@ def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[Atte
                     continue
                 t_att = st.tick * dt - t0
                 if SETTLE_START <= t_att <= steady_end + 1e-9:
-                    errs.append([tr.state[0] - st.ref[0], tr.state[1] - st.ref[1],
-                                 wrap_angle(tr.state[2] - st.ref[2])])
+                    errs.append(tracking_error(tr.state, st.ref))
             latch = latches.get((v, k))
             end_tick = round(latch.t / dt) if latch is not None else sts[-1].tick
             tr_end = truth[v].get(end_tick)
