@@ -1,11 +1,16 @@
-"""Shared fixtures: in-process runs of built-in scenarios, cached per session (they are deterministic)."""
+"""Shared fixtures: in-process runs of built-in scenarios, cached per session (they are deterministic);
+the session's own folders for what the code under test keeps on disk."""
 
 from __future__ import annotations
 
 import functools
+import os
 import re
+import shutil
 import sys
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -14,13 +19,29 @@ from fleet.scenario import Scenario, builtin_text, load_scenario
 from fleet.logs.outcome import Summary, summarise
 
 
-@pytest.fixture(autouse=True, scope="session")
-def _own_runtime_dir(tmp_path_factory):
-    """The runs of the tests register where the user's tools do not look (fleet/net/discovery.py)."""
-    mp = pytest.MonkeyPatch()
-    mp.setenv("USV_FLEET_RUNTIME", str(tmp_path_factory.mktemp("runtime")))
-    yield
-    mp.undo()
+_session_home: Path | None = None
+
+
+def pytest_configure(config) -> None:
+    """What the code under test keeps on disk goes to a folder of the session's own: the compiled
+    controllers (vessel_agent/codegen.py), the runs' registrations (fleet/net/discovery.py, where the
+    user's tools do not look), whatever a library caches under the XDG folders (matplotlib's font
+    list). Set in the environment before anything is collected or compiled, so that every process
+    the tests start inherits it: the tests write nothing into the user's ``~/.cache`` or ``~/.config``.
+
+    A ``USV_FLEET_CACHE`` set for the session is kept: a folder of one's own spares later sessions
+    the controller's compilation (about 16 s, once per session otherwise)."""
+    global _session_home
+    _session_home = Path(tempfile.mkdtemp(prefix="usv-fleet-tests-"))
+    os.environ.setdefault("USV_FLEET_CACHE", str(_session_home / "usv_fleet_cache"))
+    for variable in ("USV_FLEET_RUNTIME", "XDG_CACHE_HOME", "XDG_CONFIG_HOME"):
+        (_session_home / variable.lower()).mkdir()
+        os.environ[variable] = str(_session_home / variable.lower())
+
+
+def pytest_unconfigure(config) -> None:
+    if _session_home is not None:
+        shutil.rmtree(_session_home, ignore_errors=True)
 
 
 @functools.cache
