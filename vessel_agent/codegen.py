@@ -119,7 +119,13 @@ def library(key: str, generate: Callable[[Path], None]) -> Path:
             proc = subprocess.run([cc, *COMPILE_FLAGS, str(c_file), "-o", str(built), "-lm"],
                                   capture_output=True, text=True)
             if proc.returncode != 0:
-                first = (proc.stderr.strip().splitlines() or ["no output"])[0]
-                raise CompileError(f"compiling the controller failed ({cc}): {first}")
+                raise CompileError(f"compiling the controller failed ({cc}): {_first_error(proc.stderr)}")
             os.replace(built, lib)  # atomic: a reader sees the whole library or none
     return lib
+
+
+def _first_error(stderr: str) -> str:
+    """The compiler's first line that says "error" (gcc and clang open with "In function …"), else
+    its first line."""
+    lines = stderr.strip().splitlines() or ["no output"]
+    return next((line for line in lines if "error" in line), lines[0])
