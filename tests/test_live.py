@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 
@@ -52,10 +53,33 @@ def process_info(process: str, zid: str, **fields) -> ProcessInfo:
     return ProcessInfo(**(common | own | fields))
 
 
+class Rounds:
+    """How many times the synthetic fleet has published every key (once each per round)."""
+
+    def __init__(self) -> None:
+        self._n = 0
+        self._lock = threading.Lock()
+
+    def add(self) -> None:
+        with self._lock:
+            self._n += 1
+
+    @property
+    def n(self) -> int:
+        with self._lock:
+            return self._n
+
+
 @pytest.fixture(scope="module")
-def fleet():
+def rounds() -> Rounds:
+    return Rounds()
+
+
+@pytest.fixture(scope="module")
+def fleet(rounds):
     """A world peer listening on loopback and an agent A connected to it, publishing the synthetic
-    fleet at 20 Hz and answering ``fleet ps``; a third token (B) that answers nothing."""
+    fleet at about 20 Hz (a round: every key once, counted in ``rounds``) and answering ``fleet ps``;
+    a third token (B) that answers nothing."""
     endpoint = loopback_endpoint(free_port())
     stop = threading.Event()
     with open_session(ZenohSettings(listen=(endpoint,), mode="router")) as world, \
@@ -75,6 +99,7 @@ def fleet():
                         world.put(key, payload)
                     for key, payload in BY_AGENT.items():
                         agent_bus.put(key, payload)
+                    rounds.add()
                     next_t += 1.0 / RATE_HZ
                     stop.wait(max(0.0, next_t - time.monotonic()))  # pacing, not waiting for a result
 
@@ -96,16 +121,23 @@ def observer(fleet_endpoint):
         yield session
 
 
-def test_list_finds_every_key_with_its_type_rate_encoding_and_publisher(observer, fleet):
+def test_list_finds_every_key_with_its_type_rate_encoding_and_publisher(observer, fleet, rounds):
+    """The rate is the samples counted over the listening window: no more samples than the fleet
+    published meanwhile (one per key and round, and one in flight), over a window of at least the
+    duration asked for and at most the call's."""
     _, infos = fleet
-    topics = {t.key: t for t in live.list_topics(observer, duration_s=1.5, run=RUN)}
+    duration_s = 1.5
+    rounds_before, called = rounds.n, time.monotonic()
+    topics = {t.key: t for t in live.list_topics(observer, duration_s=duration_s, run=RUN)}
+    call_s, published = time.monotonic() - called, rounds.n - rounds_before
     assert set(topics) == set(PUBLISHED)
     assert {k: t.msg_type for k, t in topics.items()} == {
         KEYS.clock: "clock", KEYS.obs("A"): "obs", KEYS.cmd("A"): "cmd",
         KEYS.status("A"): "status", KEYS.cmd("Z"): "cmd"}
-    for t in topics.values():
-        assert 0.7 * RATE_HZ < t.rate_hz < 1.3 * RATE_HZ, t
-        assert t.bandwidth_bps == pytest.approx(t.rate_hz * len(PUBLISHED[t.key]), rel=1e-6)
+    assert [t.key for t in topics.values() if not 1 <= t.count <= published + 1] == [], published
+    assert [t.key for t in topics.values() if not t.count / call_s <= t.rate_hz <= t.count / duration_s] == []
+    assert [t.key for t in topics.values()
+            if t.bandwidth_bps != pytest.approx(t.rate_hz * len(PUBLISHED[t.key]), rel=1e-9)] == []
     # the agent's samples carry its source and its encoding; the foreign tool's neither
     agent_a = live.Source("usv/A", infos["usv/A"].zid)
     assert topics[KEYS.status("A")].publishers == topics[KEYS.cmd("A")].publishers == (agent_a,)
@@ -255,11 +287,21 @@ def test_cli_topic_echo_rejects_an_unknown_field(fleet_endpoint):
     assert "cmd has no field 'nav'" in result.output
 
 
-def test_cli_topic_hz(fleet_endpoint):
+def test_cli_topic_hz(fleet_endpoint, rounds):
+    """The last statistics printed: periods between the clocks that came (no more than the fleet
+    published meanwhile), their mean's inverse between the inverses of the longest and the
+    shortest (to the printed digits)."""
+    rounds_before = rounds.n
     result = runner.invoke(app, ["topic", "hz", KEYS.clock, "--duration", "1.5", "-e", fleet_endpoint])
+    published = rounds.n - rounds_before
     assert result.exit_code == 0, result.output
-    rate = float(result.stdout.strip().splitlines()[-2].split(":")[1])
-    assert rate == pytest.approx(RATE_HZ, rel=0.15)
+    rate_line, period_line = result.stdout.strip().splitlines()[-2:]
+    rate = float(rate_line.removeprefix("average rate: "))
+    shortest, longest, window = re.fullmatch(r"\s*min: ([0-9.]+)s max: ([0-9.]+)s std dev: [0-9.]+s window: (\d+)",
+                                            period_line).groups()
+    assert 2 <= int(window) <= published, (window, published)
+    digits = 5e-4  # rate and periods are printed to 3 decimals
+    assert (rate - digits) * (float(shortest) - digits) <= 1 <= (rate + digits) * (float(longest) + digits)
 
 
 def test_cli_ps(fleet):
