@@ -21,9 +21,7 @@ from fleet.logs.plot import plot_log, tracking_errors
 from fleet.protocol import SCENARIO_METADATA, Clock, Keys, encode
 from fleet.scenario import builtin_text
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
-from tests.test_recorder import (
-    DOCK_TOML, LATERAL_ERROR_M, MISSION_TOML, NS, RUN, mission_records, write_log, write_log_with,
-)
+from tests.logs import DOCK_TOML, LATERAL_ERROR_M, MISSION_TOML, NS, RUN, mission_records, write_log
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 RECEIVE_TIMEOUT_S = 20.0
@@ -376,7 +374,7 @@ def test_cli_play_ctrl_c_is_one_line_and_closes_the_session(mission, monkeypatch
 
 
 def test_cli_info_shows_the_chunk_compression_and_what_was_excluded(tmp_path):
-    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=20), compression="lz4",
+    path = write_log(tmp_path / "x.mcap", mission_records(ticks=20), compression="lz4",
                           exclude=["/viz/**", "**/obs"])
     result = runner.invoke(bag_app, ["info", str(path)], env={"COLUMNS": "200"})
     assert result.exit_code == 0, result.output

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +18,7 @@ from fleet.model import VesselParams, allocate, body_force
 from fleet.protocol import Event, Neighbour, Obs, Status, decode
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
+from tests.brains import FAILING, write_module
 
 DOCK = """
 name = "dock"
@@ -41,10 +41,6 @@ def obs(tick: int = 0, neighbours=(), latched_to=None) -> Obs:
     return Obs(tick=tick, t=tick * 0.2, nav=[1.0, 2.0, math.pi / 2, 0.0, 0.0, 0.0],
                neighbours=[Neighbour(id=i, dx=dx, dy=dy, dpsi=p) for i, dx, dy, p in neighbours],
                inbox=[], latched_to=latched_to)
-
-
-def write_module(folder: Path, name: str, body: str) -> None:
-    (folder / f"{name}.py").write_text(textwrap.dedent(body))
 
 
 # -- finding brains ------------------------------------------------------------------------------------
@@ -195,28 +191,6 @@ def test_a_decision_that_cannot_be_sent_is_a_brain_error(decision, message):
 
 
 # -- a failing brain in a run ------------------------------------------------------------------------------
-FAILING = """
-    import math
-    from fleet.brain import Brain, BrainParams, Decision
-
-    class FailParams(BrainParams):
-        at_tick: int = 3
-        how: str = "raise"
-
-    class Failing(Brain):
-        '''Pushes ahead, and fails at a chosen tick.'''
-        Params = FailParams
-
-        def step(self, obs):
-            p = self.ctx.params
-            if obs.tick == p.at_tick:
-                if p.how == "raise":
-                    raise RuntimeError(f"lost its mind at tick {obs.tick}")
-                return Decision(thrust=[math.nan, 0.0, 0.0, 0.0], phase="docking", attempt=1)
-            return Decision(thrust=[7.5, 0.0, 0.0, 0.0], phase="docking", attempt=1)
-    """
-
-
 @pytest.mark.parametrize("how, error, message", [
     ("raise", "RuntimeError", "lost its mind at tick 3"),
     ("nan", "BrainError", "thrust is not finite: [nan, 0.0, 0.0, 0.0]"),

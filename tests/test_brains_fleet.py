@@ -12,16 +12,16 @@ from pathlib import Path
 
 import pytest
 
-from fleet.logs import read_log
 from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
-from tests.test_brains import FAILING, write_module
+from tests.brains import FAILING, write_module
+from tests.logs import log_messages, truths
+from tests.wire import FLEET
 
 pytestmark = pytest.mark.slow  # real fleets of processes
 
 ROOT = Path(__file__).resolve().parents[1]
-FLEET = [sys.executable, "-m", "fleet"]
 
 
 def readme_blocks() -> tuple[str, str]:
@@ -35,11 +35,6 @@ def readme_blocks() -> tuple[str, str]:
 
 def fleet(*args: str, cwd: Path, env: dict | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([*FLEET, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
-
-
-def truths(path: Path) -> list[tuple[str, bytes]]:
-    """The truths of a log, the run id taken out of the key."""
-    return [(m.topic.split("/", 2)[2], m.data) for m in read_log(path).messages if m.topic.endswith("/truth")]
 
 
 def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
@@ -118,4 +113,4 @@ def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_p
     sink = MemorySink()
     run_inprocess(loaded.scenario, sink=sink, beside=loaded.beside)
     python_truths = [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
-    assert truths(tmp_path / "runs" / "foreign.mcap") == python_truths
+    assert truths(log_messages(tmp_path / "runs" / "foreign.mcap")) == python_truths

@@ -25,30 +25,13 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.scenario import load_scenario
 from vessel_agent.policy import OWN, PER_NEIGHBOUR, Encoding, PolicyBrain, load_policy
+from tests.brains import POLICIES, drive
+from tests.logs import log_messages, truths
 
 SIX = "examples/six-vessel-mission.toml"
 # What check_env says of every environment here by design: actions are thrusts in N (the issue's
 # [−thrust_max, thrust_max], not [−1, 1]), and positions and speeds have no bound.
 BY_DESIGN = ("symmetric and normalized", "minimum value is -infinity", "maximum value is infinity")
-
-# Policies in the environments' encoding (action "wrench"): PD laws to the port and to the slot.
-POLICIES = f'''
-import numpy as np
-OWN = {OWN!r}
-I = {{name: k for k, name in enumerate(OWN)}}
-
-def to_port(obs):
-    return np.array([1.5 * obs[I["dock.port_dx"]] - 8.0 * obs[I["u"]], 1.5 * obs[I["dock.port_dy"]] - 8.0 * obs[I["v"]],
-                     2.0 * obs[I["dock.port_dpsi"]] - 1.5 * obs[I["r"]]])
-
-def to_slot(obs):
-    return np.array([1.0 * obs[I["slot.dx"]] - 6.0 * obs[I["u"]], 1.0 * obs[I["slot.dy"]] - 6.0 * obs[I["v"]],
-                     -0.5 * obs[I["psi"]] - 1.0 * obs[I["r"]]])
-
-def wrong_shape(obs):
-    return np.zeros(2)
-'''
-
 
 @pytest.fixture
 def policies(tmp_path, monkeypatch):
@@ -65,26 +48,6 @@ def checked(check, *args, **kwargs):
         check(*args, **kwargs)
     unexpected = [str(w.message) for w in caught if not any(b in str(w.message) for b in BY_DESIGN)]
     assert unexpected == []
-
-
-def truths(messages) -> list[tuple[str, bytes]]:
-    """(key without the run id, payload) of every truth, in log order."""
-    return [(key.split("/", 2)[2], payload) for key, payload, *_ in messages if key.endswith("/truth")]
-
-
-def log_messages(path) -> list[tuple[str, bytes]]:
-    return [(m.topic, m.data) for m in read_log(path).messages]
-
-
-def drive(env, policy, seed=None):
-    """One whole episode of a parallel env with ``policy`` for every agent; the steps' returns."""
-    obs, _ = env.reset(seed=seed)
-    steps = []
-    while env.agents:
-        step = env.step({v: policy(obs[v]) for v in env.agents})
-        obs = step[0]
-        steps.append(step)
-    return steps
 
 
 # -- the encoding ----------------------------------------------------------------------------------

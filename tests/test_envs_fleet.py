@@ -15,13 +15,12 @@ import pytest
 import fleet.envs
 from fleet.net.transport import free_port
 from fleet.run.loading import load
-from tests.test_brains_fleet import truths
-from tests.test_envs import POLICIES, drive
+from tests.brains import POLICIES, drive
+from tests.logs import log_messages, truths
+from tests.wire import FLEET
 from vessel_agent.policy import load_policy
 
 pytestmark = pytest.mark.slow  # real fleets of processes
-
-FLEET = [sys.executable, "-m", "fleet"]
 
 
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
@@ -45,7 +44,7 @@ def test_an_episode_has_the_truth_of_the_fleet_run_with_the_policy_as_brain(tmp_
                           env={**os.environ, "PYTHONPATH": str(tmp_path)})
     summary = json.loads(proc.stdout)
     assert summary["brains"] == {v: "policy" if v in controlled else "paper" for v in ids}
-    assert truths(Path(summary["log"])) == truths(tmp_path / "episode.mcap")
+    assert truths(log_messages(Path(summary["log"]))) == truths(log_messages(tmp_path / "episode.mcap"))
     assert steps[-1][2][controlled[0]] == summary["ok"] == (scenario == "paper-docking-mismatch")
     info = json.loads(subprocess.run([*FLEET, "bag", "info", "--json", str(tmp_path / "episode.mcap")],
                                      capture_output=True, text=True, timeout=120).stdout)

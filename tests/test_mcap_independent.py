@@ -7,35 +7,20 @@ never skipped), saying what to run.
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
 
 from fleet.logs import log_info
 from fleet.protocol import RECORDING_METADATA, SCENARIO_METADATA
-from tests.test_recorder import mission_records, write_log
-
-TOOL = Path(__file__).resolve().parents[1] / "tools" / "mcap-verify"
-
+from tests.logs import mcap_verify, mission_records, write_log
 
 pytestmark = pytest.mark.slow  # runs Node.js
 
 
-def _verify(path: Path) -> subprocess.CompletedProcess[str]:
-    node = shutil.which("node")
-    if node is None:
-        pytest.fail("node (Node.js >= 18) is not on PATH; it is needed for tools/mcap-verify")
-    if not (TOOL / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.fail("tools/mcap-verify/node_modules is missing: run `npm install --prefix tools/mcap-verify`")
-    return subprocess.run([node, str(TOOL / "verify.mjs"), str(path)], capture_output=True, text=True, timeout=120)
-
-
 def test_typescript_reader_counts_equal_log_info(tmp_path):
     path = write_log(tmp_path / "mission.mcap", mission_records())
-    result = _verify(path)
+    result = mcap_verify(path)
     assert result.returncode == 0, result.stderr
     verified = json.loads(result.stdout)
     info = log_info(path)
@@ -60,7 +45,7 @@ def test_typescript_reader_validates_chunk_crcs(tmp_path):
     data = bytearray(path.read_bytes())
     data[chunk.chunk_start_offset + CHUNK_CRC_OFFSET] ^= 0x01  # the data is intact, its CRC is not
     path.write_bytes(bytes(data))
-    result = _verify(path)
+    result = mcap_verify(path)
     assert result.returncode == 1
     assert "crc" in result.stderr.lower()
     info = log_info(path)  # our reader checks CRCs too: the log ends at the first bad chunk
@@ -70,6 +55,6 @@ def test_typescript_reader_validates_chunk_crcs(tmp_path):
 def test_typescript_reader_rejects_a_truncated_log(tmp_path):
     path = write_log(tmp_path / "mission.mcap", mission_records())
     path.write_bytes(path.read_bytes()[:-100])
-    result = _verify(path)
+    result = mcap_verify(path)
     assert result.returncode == 1
     assert log_info(path).truncated

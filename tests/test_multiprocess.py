@@ -23,6 +23,7 @@ from fleet.logs import read_log
 from fleet.protocol import REJECTED_PREFIX, Clock, Event, Keys, Truth, decode
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
+from tests.logs import mcap_verify
 from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
@@ -162,9 +163,7 @@ def test_formation_over_zenoh_equals_the_in_process_run(tmp_path, inprocess_run)
     assert without_run((m.topic, m.data) for m, _, _ in log.decoded(Truth)) == \
         without_run(_truth_payloads([(k, p) for k, p, _ in baseline]))
     # an independent MCAP reader (Foxglove's TypeScript one) agrees with our counts and CRCs
-    from tests.test_mcap_independent import _verify
-
-    verified = _verify(tmp_path / "formation.mcap")
+    verified = mcap_verify(tmp_path / "formation.mcap")
     assert verified.returncode == 0, verified.stderr
     assert json.loads(verified.stdout)["messages"] == len(log.messages)
 

@@ -1,7 +1,6 @@
 """The world's MCAP recorder: round trip, Foxglove channels, flushing, truncated logs.
 
-Logs are built from protocol messages (``encode``), so no world needs to run. The helpers at the
-top are shared with test_bag.py and test_mcap_independent.py.
+Logs are built from protocol messages (``encode``) by tests/logs.py, so no world needs to run.
 """
 
 from __future__ import annotations
@@ -24,114 +23,13 @@ from mcap.reader import make_reader
 from world import foxglove
 from fleet.logs import LogError, log_info, read_log
 from fleet.protocol import (
-    AGENT_EVENTS, COMPRESSIONS, RECORDING_METADATA,
-    Clock, Cmd, Event, Keys, Message, Obs, ProtocolError, Status, Truth, decode, encode, json_schema, parse_key,
+    COMPRESSIONS, RECORDING_METADATA,
+    Clock, Cmd, Event, Keys, Obs, ProtocolError, Status, Truth, decode, encode, json_schema, parse_key,
 )
 from fleet.protocol import schema_name
 from fleet.scenario import parse_scenario
 from world.recorder import Recorder
-
-RUN = "test-run"
-T = 0.2  # s, control period
-NS = 1_000_000_000
-
-MISSION_TOML = textwrap.dedent("""\
-    name = "synthetic-mission"
-    [sim]
-    dt_control = 0.2
-    [docking]
-    order = ["C", "B", "A"]
-    [[vessel]]
-    id = "A"
-    pose = [0.0, 0.0, 0.0]
-    [[vessel]]
-    id = "B"
-    pose = [3.0, 4.0, 0.0]
-    [[vessel]]
-    id = "C"
-    pose = [6.0, 0.0, 0.0]
-    [[vessel]]
-    id = "D"
-    pose = [9.0, 4.0, 0.0]
-    """)
-
-DOCK_TOML = textwrap.dedent("""\
-    name = "synthetic-dock"
-    [docking]
-    port = [2.0, 0.0, 0.0]
-    [[vessel]]
-    id = "A"
-    pose = [0.0, 1.0, 0.0]
-    """)
-
-Record = tuple[str, bytes, int]  # key, payload, log time (ns)
-
-# C docks on D: attempt 1 over ticks 10–29 (fails), attempt 2 over ticks 40–59 (latches at tick 60).
-ATTEMPTS = {1: range(10, 30), 2: range(40, 60)}
-LATERAL_ERROR_M = {1: 0.05, 2: 0.01}  # y error of C while docking, per attempt
-
-
-def _attempt_of(tick: int) -> int | None:
-    return next((k for k, ticks in ATTEMPTS.items() if tick in ticks), None)
-
-
-def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C", "D")) -> list[Record]:
-    """A synthetic mission: every tick a clock and each vessel's obs, cmd, status and truth; C makes
-    two docking attempts on D and latches; a near miss, a collision, a bad payload, an unknown key."""
-    keys = Keys(RUN)
-    out: list[Record] = []
-
-    def add(key: str, msg: Message | bytes, t_s: float) -> None:
-        out.append((key, msg if isinstance(msg, bytes) else encode(msg), round(t_s * NS)))
-
-    def event(tick: int, kind: str, vessel: str | None, **detail: object) -> None:
-        """On the key of the process that reports it: the agent's own, or the world's."""
-        key = keys.vessel_events(vessel) if kind in AGENT_EVENTS else keys.events
-        add(key, Event(tick=tick, t=tick * T, kind=kind, vessel=vessel, detail=detail), tick * T)
-
-    event(0, "run_started", None)
-    for n in range(ticks):
-        t = n * T
-        add(keys.clock, Clock(tick=n, t=t, mode="lockstep"), t)
-        for i, v in enumerate(vessels):
-            x, y, psi = 3.0 * i + 0.05 * t, 2.0 + math.sin(0.1 * t + i), 0.02 * t
-            attempt = _attempt_of(n) if v == "C" else None
-            phase = "docking" if attempt else "forming"
-            latched = "D" if v == "C" and n >= 60 else None
-            ref = [x, y - (LATERAL_ERROR_M[attempt] if attempt else 0.0), psi]
-            add(keys.obs(v), Obs(tick=n, t=t, nav=[x, y, psi, 0.05, 0.0, 0.02], neighbours=[], inbox=[],
-                                 latched_to=latched), t)
-            add(keys.cmd(v), Cmd(tick=n, thrust=[0.3, 0.3, 0.0, 0.0], phase=phase, attempt=attempt or 0,
-                                 docked_to=latched), t)
-            add(keys.status(v), Status(tick=n, phase=phase, attempt=attempt or 0, solve_ms=2.5, solver_ok=True,
-                                       cost=1.0, ref=ref, pred=[[x + 0.01 * k, y] for k in range(10)],
-                                       formation_error=0.1), t)
-            add(keys.truth(v), Truth(tick=n, t=t, state=[x, y, psi, 0.05, 0.0, 0.02], thrust=[0.3, 0.3, 0.0, 0.0],
-                                     tau_d=[0.0, 0.0, 0.0], latched_to=latched), t)
-        if n == 10:
-            event(n, "attempt_started", "C", attempt=1)
-        if n == 20:
-            event(n, "near_miss", "B", other="C", distance=0.9)
-            add(keys.truth("B"), b"\xc1 not msgpack", t)  # a bad payload is recorded as it came
-        if n == 25:
-            event(n, "collision", "A", other="B")
-        if n == 30:
-            event(n, "attempt_failed", "C", attempt=1)
-        if n == 40:
-            event(n, "attempt_started", "C", attempt=2)
-        if n == 50:
-            add(f"fleet/{RUN}/debug/note", b"\x81\xa1v\x01", t)  # outside the key space
-        if n == 60:
-            event(n, "latched", "C", to="D", attempt=2)
-    event(ticks - 1, "mission_complete", None)
-    return out
-
-
-def write_log(path: Path, records: list[Record], toml: str = MISSION_TOML, flush_every_s: float = 1.0) -> Path:
-    with Recorder(path, RUN, toml, T, flush_every_s=flush_every_s) as recorder:
-        for key, payload, t_ns in records:
-            recorder.record(key, payload, t_ns)
-    return path
+from tests.logs import DOCK_TOML, MISSION_TOML, NS, RUN, T, Record, mission_records, write_log
 
 
 def wire(records_or_contents: object) -> list[tuple[str, bytes, int]]:
@@ -309,7 +207,7 @@ def test_sigkill_loses_at_most_one_flush_period(tmp_path):
         import os, signal, sys
         sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
         from pathlib import Path
-        from tests.test_recorder import MISSION_TOML, RUN, T, mission_records
+        from tests.logs import MISSION_TOML, RUN, T, mission_records
         from world.recorder import Recorder
         records = mission_records(ticks=50)
         recorder = Recorder(Path({str(path)!r}), RUN, MISSION_TOML, T, flush_every_s=1.0)
@@ -402,13 +300,6 @@ def test_a_full_disk_ends_the_run_with_one_line_and_a_readable_log(tiny_disk):
 # -- what is recorded: --exclude and --compression -------------------------------------------
 
 
-def write_log_with(path: Path, records: list[Record], toml: str = MISSION_TOML, **options: object) -> Path:
-    with Recorder(path, RUN, toml, T, **options) as recorder:  # type: ignore[arg-type]
-        for key, payload, t_ns in records:
-            recorder.record(key, payload, t_ns)
-    return path
-
-
 @pytest.fixture
 def drawn(monkeypatch) -> list[type]:
     """The type of every message the recorder draws (foxglove.derive calls), in order."""
@@ -447,7 +338,7 @@ def test_the_exclude_rule_matches_wire_keys_and_viz_topics_apart(pattern, topic,
 def test_excluded_wire_keys_are_not_recorded_and_everything_else_is(tmp_path):
     records = mission_records(ticks=20)
     exclude = ["fleet/*/usv/*/obs", "**/debug/**"]
-    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=exclude))
+    contents = read_log(write_log(tmp_path / "x.mcap", records, exclude=exclude))
     kept = [r for r in records if not r[0].endswith("/obs") and "/debug/" not in r[0]]
     assert len(kept) < len(records)
     assert wire(contents) == kept
@@ -460,7 +351,7 @@ def test_excluded_wire_keys_are_not_recorded_and_everything_else_is(tmp_path):
 
 def test_an_excluded_key_is_still_drawn(tmp_path):
     records = mission_records(ticks=20)
-    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["**/truth"]))
+    contents = read_log(write_log(tmp_path / "x.mcap", records, exclude=["**/truth"]))
     assert not any(c.topic.endswith("/truth") for c in contents.channels)
     valid_truths = sum(1 for k, p, _ in records if k.endswith("/truth") and p[:1] != b"\xc1")
     assert len([m for m in contents.messages if m.topic.endswith("/hull")]) == valid_truths
@@ -468,7 +359,7 @@ def test_an_excluded_key_is_still_drawn(tmp_path):
 
 def test_excluded_viz_channels_are_neither_written_nor_drawn(tmp_path, drawn):
     records = [r for r in mission_records(ticks=20, vessels=("A",)) if "/usv/A/" in r[0] or "/usv/" not in r[0]]
-    contents = read_log(write_log_with(tmp_path / "x.mcap", records, DOCK_TOML, exclude=["/viz/**"]))
+    contents = read_log(write_log(tmp_path / "x.mcap", records, DOCK_TOML, exclude=["/viz/**"]))
     assert drawn == []
     assert not any(c.topic.startswith("/viz/") for c in contents.channels)  # the fixed dock neither
     assert wire(contents) == records
@@ -477,7 +368,7 @@ def test_excluded_viz_channels_are_neither_written_nor_drawn(tmp_path, drawn):
 
 def test_excluding_one_viz_channel_keeps_the_others_and_draws_only_what_they_need(tmp_path, drawn):
     records = mission_records(ticks=20)
-    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["/viz/usv/*/plan"]))
+    contents = read_log(write_log(tmp_path / "x.mcap", records, exclude=["/viz/usv/*/plan"]))
     topics = {c.topic for c in contents.channels}
     assert not any(t.endswith("/plan") for t in topics)
     assert {foxglove.hull_topic("A"), foxglove.FRAMES_TOPIC, foxglove.EVENTS_TOPIC} <= topics
@@ -505,8 +396,8 @@ def test_derive_draws_only_onto_the_topics_the_recorder_checks_before_drawing():
 @pytest.mark.parametrize("compression", COMPRESSIONS)
 def test_each_compression_reads_back_the_same_messages(tmp_path, compression):
     records = mission_records(ticks=30)
-    reference = read_log(write_log_with(tmp_path / "default.mcap", records))
-    contents = read_log(write_log_with(tmp_path / f"{compression}.mcap", records, compression=compression))
+    reference = read_log(write_log(tmp_path / "default.mcap", records))
+    contents = read_log(write_log(tmp_path / f"{compression}.mcap", records, compression=compression))
     assert not contents.truncated
     assert contents.messages == reference.messages  # whole records: topic, encoding, schema, times, data
     assert contents.channels == reference.channels and contents.schemas == reference.schemas
@@ -519,7 +410,7 @@ def test_each_compression_reads_back_the_same_messages(tmp_path, compression):
 
 @pytest.mark.parametrize("compression", COMPRESSIONS)
 def test_a_damaged_chunk_of_any_compression_ends_the_reading_there(tmp_path, compression):
-    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=30), compression=compression)
+    path = write_log(tmp_path / "x.mcap", mission_records(ticks=30), compression=compression)
     full = read_log(path)
     with open(path, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
@@ -537,7 +428,7 @@ def test_a_damaged_chunk_of_any_compression_ends_the_reading_there(tmp_path, com
 
 def test_the_recording_record_says_how_the_log_was_written(tmp_path):
     exclude = ["/viz/**", "fleet/*/usv/*/obs"]
-    path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=5), exclude=exclude, compression="lz4")
+    path = write_log(tmp_path / "x.mcap", mission_records(ticks=5), exclude=exclude, compression="lz4")
     contents = read_log(path)
     assert contents.metadata[RECORDING_METADATA] == {"compression": "lz4", "exclude": json.dumps(exclude)}
     info = log_info(path)

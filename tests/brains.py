@@ -1,0 +1,65 @@
+"""Brains the tests write: a module beside a scenario, a brain that fails at a chosen tick, policies in
+the environments' encoding, and an episode of an environment driven by one."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+from vessel_agent.policy import OWN
+
+
+def write_module(folder: Path, name: str, body: str) -> None:
+    (folder / f"{name}.py").write_text(textwrap.dedent(body))
+
+
+FAILING = """
+    import math
+    from fleet.brain import Brain, BrainParams, Decision
+
+    class FailParams(BrainParams):
+        at_tick: int = 3
+        how: str = "raise"
+
+    class Failing(Brain):
+        '''Pushes ahead, and fails at a chosen tick.'''
+        Params = FailParams
+
+        def step(self, obs):
+            p = self.ctx.params
+            if obs.tick == p.at_tick:
+                if p.how == "raise":
+                    raise RuntimeError(f"lost its mind at tick {obs.tick}")
+                return Decision(thrust=[math.nan, 0.0, 0.0, 0.0], phase="docking", attempt=1)
+            return Decision(thrust=[7.5, 0.0, 0.0, 0.0], phase="docking", attempt=1)
+    """
+
+
+# Policies in the environments' encoding (action "wrench"): PD laws to the port and to the slot.
+POLICIES = f'''
+import numpy as np
+OWN = {OWN!r}
+I = {{name: k for k, name in enumerate(OWN)}}
+
+def to_port(obs):
+    return np.array([1.5 * obs[I["dock.port_dx"]] - 8.0 * obs[I["u"]], 1.5 * obs[I["dock.port_dy"]] - 8.0 * obs[I["v"]],
+                     2.0 * obs[I["dock.port_dpsi"]] - 1.5 * obs[I["r"]]])
+
+def to_slot(obs):
+    return np.array([1.0 * obs[I["slot.dx"]] - 6.0 * obs[I["u"]], 1.0 * obs[I["slot.dy"]] - 6.0 * obs[I["v"]],
+                     -0.5 * obs[I["psi"]] - 1.0 * obs[I["r"]]])
+
+def wrong_shape(obs):
+    return np.zeros(2)
+'''
+
+
+def drive(env, policy, seed=None):
+    """One whole episode of a parallel env with ``policy`` for every agent; the steps' returns."""
+    obs, _ = env.reset(seed=seed)
+    steps = []
+    while env.agents:
+        step = env.step({v: policy(obs[v]) for v in env.agents})
+        obs = step[0]
+        steps.append(step)
+    return steps
