@@ -388,7 +388,9 @@ def test_cli_info_shows_the_chunk_compression_and_what_was_excluded(tmp_path):
     data = json.loads(result.stdout)
     assert data["chunk_compression"] == {"lz4": chunks}
     assert data["recording"] == {"compression": "lz4", "exclude": ["/viz/**", "**/obs"]}
-    assert not any(c["topic"].startswith("/viz/") or c["topic"].endswith("/obs") for c in data["channels"])
+    topics = {c["topic"] for c in data["channels"]}
+    assert not any(t.startswith("/viz/") or t.endswith("/obs") for t in topics)
+    assert {f"fleet/{RUN}/clock", f"fleet/{RUN}/usv/A/truth", f"fleet/{RUN}/usv/A/cmd"} <= topics
 
 
 def test_cli_info_of_a_log_without_a_recording_record_says_it_cannot_tell(tmp_path):

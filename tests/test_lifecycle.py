@@ -156,6 +156,7 @@ def test_a_signal_to_the_launcher_stops_the_run_and_says_interrupted(tmp_path, h
     try:
         assert watch.reached.wait(120)
         family = descendants(proc.pid)
+        assert len(family) == 7  # the world, the fork server, its resource tracker and 4 agents
         t0 = time.monotonic()
         proc.send_signal(getattr(signal, how.split()[0]))
         out, err = proc.communicate(timeout=EXIT_BOUND_S)

@@ -19,13 +19,15 @@ pytestmark = pytest.mark.slow  # runs Node.js
 
 
 def test_typescript_reader_counts_equal_log_info(tmp_path):
-    path = write_log(tmp_path / "mission.mcap", mission_records())
+    records = mission_records()
+    path = write_log(tmp_path / "mission.mcap", records)
     result = mcap_verify(path)
     assert result.returncode == 0, result.stderr
     verified = json.loads(result.stdout)
     info = log_info(path)
     assert verified["channels"] == {c.topic: c.count for c in info.channels}
     assert verified["messages"] == info.message_count
+    assert sum(c.count for c in info.channels if c.message_encoding == "msgpack") == len(records)  # not empty
     for c in info.channels:
         assert verified["schemas"][c.topic] == {
             "messageEncoding": c.message_encoding, "schemaName": c.schema_name,

@@ -99,7 +99,7 @@ def _pose_differences(log: Path, bag: dict[str, list[tuple[int, Any]]]) -> dict[
     for vessel, truths in _truths(log).items():
         odometry = bag[rosbag.odometry_topic(vessel)]
         assert len(odometry) == len(truths)
-        for (t_ns, truth), (bag_t_ns, odom) in zip(truths, odometry):
+        for (t_ns, truth), (bag_t_ns, odom) in zip(truths, odometry, strict=True):
             x, y, psi = truth.state[:3]
             p = odom.pose.pose
             worst["x"] = max(worst["x"], abs(p.position.x - x))
@@ -136,7 +136,7 @@ def test_the_paper_missions_odometry_is_every_truth_exactly(mission_log, tmp_pat
 def test_odometry_frames_and_body_velocities(formation_log, tmp_path):
     bag = _read_bag(export_rosbag2(formation_log, tmp_path / "bag").path)
     for vessel, truths in _truths(formation_log).items():
-        for (_, truth), (_, odom) in zip(truths, bag[rosbag.odometry_topic(vessel)]):
+        for (_, truth), (_, odom) in zip(truths, bag[rosbag.odometry_topic(vessel)], strict=True):
             assert (odom.header.frame_id, odom.child_frame_id) == ("world", f"usv_{vessel}")
             twist = odom.twist.twist
             assert (twist.linear.x, twist.linear.y, twist.angular.z) == tuple(truth.state[3:])
@@ -169,7 +169,7 @@ def test_tf_is_world_to_each_body_frame_at_the_true_pose(formation_log, tmp_path
     truths = _truths(formation_log)
     assert sorted(by_child) == [f"usv_{v}" for v in sorted(truths)]
     for vessel, log in truths.items():
-        for (t_ns, truth), (bag_t_ns, transform) in zip(log, by_child[f"usv_{vessel}"]):
+        for (t_ns, truth), (bag_t_ns, transform) in zip(log, by_child[f"usv_{vessel}"], strict=True):
             x, y, psi = truth.state[:3]
             assert bag_t_ns == t_ns
             assert (transform.translation.x, transform.translation.y, transform.translation.z) == (x, y, 0.0)
@@ -183,7 +183,7 @@ def test_wrenches_are_the_thrusters_resultant_and_the_disturbance(dock_log, tmp_
     thrust, disturbance = bag[rosbag.thrust_topic("A")], bag[rosbag.disturbance_topic("A")]
     assert len(thrust) == len(disturbance) == len(truths)
     assert any(any(t.tau_d) for _, t in truths)  # the scenario's current pushes
-    for (t_ns, truth), (_, tau), (_, tau_d) in zip(truths, thrust, disturbance):
+    for (t_ns, truth), (_, tau), (_, tau_d) in zip(truths, thrust, disturbance, strict=True):
         for wrench in (tau, tau_d):
             assert wrench.header.frame_id == "usv_A" and _stamp_ns(wrench.header) == t_ns
             assert (wrench.wrench.force.z, wrench.wrench.torque.x, wrench.wrench.torque.y) == (0, 0, 0)

@@ -115,7 +115,7 @@ def test_a_silent_agent_is_late_every_tick_and_its_last_command_is_held():
     late = [e for e in events(sink) if e.kind == "late_cmd"]
     assert result.ticks == 5 and result.late_cmds == 5 and len(late) == 5
     assert [e.tick for e in late] == [0, 1, 2, 3, 4] and all(e.detail["held"] for e in late)
-    assert all(decode(p, Truth).thrust == [0.0] * 4 for p in truths(sink))
+    assert [decode(p, Truth).thrust for p in truths(sink)] == [[0.0] * 4] * 5  # held: the first, none
     assert clock.now >= 5 * sc.sim.cmd_timeout  # it did wait out each timeout, on the node's clock
 
 
