@@ -178,9 +178,10 @@ def test_the_launcher_passes_the_recording_options_and_overrides_to_the_world_an
     assert world[world.index("--compression") + 1] == "lz4"
     assert [a for a in world if a.startswith("--exclude")] == ["--exclude=/viz/**", "--exclude=-odd/**"]
     assert [a for a in world if a.startswith(("--set", "--external"))] == ["--set=sim.t_max=1.0", "--external=B"]
-    assert [s.vessel for s in forked] == ["A", "C", "D"]  # B is the user's
-    assert all(s.scenario_text == loaded.text and "t_max = 1.0" in s.scenario_text and s.run == "r"
-               and s.settings.connect == ("tcp/127.0.0.1:7451",) for s in forked)  # where the world listens
+    # B is the user's; the others connect where the world listens, with the scenario as overridden
+    assert [(s.vessel, s.run, s.settings.connect) for s in forked] == [(v, "r", ("tcp/127.0.0.1:7451",))
+                                                                         for v in "ACD"]
+    assert {s.scenario_text for s in forked} == {loaded.text} and "t_max = 1.0" in loaded.text
 
 
 def test_the_exit_status_the_summary_and_its_json_agree_when_the_world_fails_after_the_goal(_fleet, tmp_path,
