@@ -138,8 +138,10 @@ def mcap_verify(path: Path) -> subprocess.CompletedProcess[str]:
 
 
 def truths(messages) -> list[tuple[str, bytes]]:
-    """(key without the run id, payload) of every truth of ``messages`` ((key, payload, …) each), in order."""
-    return [(key.split("/", 2)[2], payload) for key, payload, *_ in messages if key.endswith("/truth")]
+    """(key without the run id, payload) of every truth of ``messages`` ((key, payload, …) each), in
+    order; a forged one, kept apart under the rejected prefix, is none of them."""
+    return [(key.split("/", 2)[2], payload) for key, payload, *_ in messages
+            if key.startswith("fleet/") and key.endswith("/truth")]
 
 
 def log_messages(path: Path) -> list[tuple[str, bytes]]:

@@ -34,6 +34,7 @@ from fleet.protocol import (REJECTED_PREFIX, Clock, Cmd, Event, Keys, ProtocolEr
                             parse_key)
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
+from tests.logs import truths
 from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
@@ -162,11 +163,6 @@ def _decodes(payload: bytes, msg_type) -> bool:
     return True
 
 
-def _truths(messages) -> list[tuple[str, bytes]]:
-    """The truths without their run id (the log's accepted channels: the forged ones are kept apart)."""
-    return [(key.split("/", 2)[2], payload) for key, payload in messages if key.endswith("/truth")]
-
-
 def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_path):
     payloads = generate()
     assert len(payloads) == PAYLOADS
@@ -248,7 +244,7 @@ def test_a_hundred_thousand_hostile_payloads_are_counted_and_change_nothing(tmp_
     assert all(counted[k] >= sent[k] + refused[k] for k in reported_on)
     sink = MemorySink()
     run_inprocess(parse_scenario(open(scenario).read(), scenario), sink=sink)
-    clean = _truths((k, p) for k, p, _ in sink.messages)
-    fuzzed = _truths((m.topic, m.data) for m in log.wire)
+    clean = truths(sink.messages)
+    fuzzed = truths((m.topic, m.data) for m in log.wire)
     assert len(clean) == 4 * round(T_MAX / 0.2)
     assert fuzzed == clean

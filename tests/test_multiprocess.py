@@ -23,7 +23,7 @@ from fleet.logs import read_log
 from fleet.protocol import REJECTED_PREFIX, Clock, Event, Keys, Truth, decode
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from tests.conftest import summary_of
-from tests.logs import mcap_verify
+from tests.logs import mcap_verify, truths
 from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
@@ -33,10 +33,6 @@ def _world_and_agents(scenario: str, run: str, out: Path, endpoint: str, vessels
                               "--listen", endpoint, "--quiet"])
     return world, lambda: [subprocess.Popen([*FLEET, "agent", scenario, v, "--run", run, "--connect", endpoint])
                            for v in vessels]
-
-
-def _truth_payloads(messages) -> list[tuple[str, bytes]]:
-    return [(k, p) for k, p in messages if k.startswith("fleet/") and k.endswith("/truth")]
 
 
 def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process(tmp_path, inprocess_run):
@@ -69,8 +65,7 @@ def test_docking_over_zenoh_loses_nothing_rejects_garbage_and_matches_in_process
     summary = summary_of(sc, [(k, p, 0) for k, p in mp])
     assert summary.events.get("bad_message") == 1
     # the garbage changed nothing: the true trajectory equals the in-process run's, bit for bit
-    ours = [(k.replace(run, "local"), p) for k, p in _truth_payloads(mp)]
-    assert ours == _truth_payloads([(k, p) for k, p, _ in baseline])
+    assert truths(mp) == truths(baseline) and len(truths(mp)) > 100
     assert [a.captured for a in summary.attempts] == [False, True, True]
 
 
@@ -157,11 +152,8 @@ def test_formation_over_zenoh_equals_the_in_process_run(tmp_path, inprocess_run)
     log = read_log(tmp_path / "formation.mcap")
     _, baseline = inprocess_run("paper-formation")
 
-    def without_run(messages):  # fleet/<run>/usv/A/truth → usv/A/truth
-        return [(k.split("/", 2)[2], p) for k, p in messages]
-
-    assert without_run((m.topic, m.data) for m, _, _ in log.decoded(Truth)) == \
-        without_run(_truth_payloads([(k, p) for k, p, _ in baseline]))
+    recorded = truths((m.topic, m.data) for m, _, _ in log.decoded(Truth))
+    assert recorded == truths(baseline) and len(recorded) > 100
     # an independent MCAP reader (Foxglove's TypeScript one) agrees with our counts and CRCs
     verified = mcap_verify(tmp_path / "formation.mcap")
     assert verified.returncode == 0, verified.stderr
