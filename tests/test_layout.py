@@ -1,13 +1,16 @@
 """The layout's import rule (docs/design.md, "Layout"), checked in fresh interpreters.
 
 The root of ``fleet/`` is the contract: importing it must not pull in Zenoh, plotting, the world or
-the vessel agent. The processes of a fleet must not import plotting or the CLI's tables.
+the vessel agent. The processes of a fleet must not import plotting or the CLI's tables. A test file imports no other
+test file: what several share is a module of its own (tests/wire.py, tests/logs.py, tests/brains.py).
 """
 
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -71,3 +74,14 @@ def test_running_fleets_never_imports_the_command_line():
 def test_a_brain_imports_only_the_contract():
     """A user's brain module needs nothing of the processes: no Zenoh, no world, no CasADi."""
     assert _imported_after(["fleet.brain", "fleet.model"], ["zenoh", "world", "vessel_agent", "casadi"]) == []
+
+
+def test_no_test_file_imports_another():
+    imports = {}
+    for path in sorted(Path(__file__).parent.glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([node.module or ""] if isinstance(node, ast.ImportFrom)
+                     else [a.name for a in node.names] if isinstance(node, ast.Import) else [])
+            imports.update({f"{path.name}:{node.lineno}": n for n in names
+                            if n.split(".")[-1].startswith("test_") and n.split(".")[0] in ("tests", n)})
+    assert imports == {}
