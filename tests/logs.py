@@ -118,9 +118,8 @@ def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C",
 
 
 def write_log(path: Path, records: list[Record], toml: str = MISSION_TOML, **options: Any) -> Path:
-    """The records as the world's recorder writes them (``options``: its own, ``flush_every_s=1.0``
-    unless given)."""
-    with Recorder(path, RUN, toml, T, **({"flush_every_s": 1.0} | options)) as recorder:
+    """The records as the world's recorder writes them (``options``: the recorder's own)."""
+    with Recorder(path, RUN, toml, T, **options) as recorder:
         for key, payload, t_ns in records:
             recorder.record(key, payload, t_ns)
     return path
