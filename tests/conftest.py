@@ -26,15 +26,18 @@ def pytest_configure(config) -> None:
     """What the code under test keeps on disk goes to a folder of the session's own: the compiled
     controllers (vessel_agent/codegen.py), the runs' registrations (fleet/net/discovery.py, where the
     user's tools do not look), whatever a library caches under the XDG folders (matplotlib's font
-    list). Set in the environment before anything is collected or compiled, so that every process
-    the tests start inherits it: the tests write nothing into the user's ``~/.cache`` or ``~/.config``.
+    list, pip's downloads), Hypothesis's (else ``.hypothesis`` in the working directory) and Dask's
+    scratch space. Set in the environment before anything is collected or compiled, so that every
+    process the tests start inherits it: the tests write nothing into the user's ``~/.cache`` or
+    ``~/.config``, nor into the working tree.
 
     A ``USV_FLEET_CACHE`` set for the session is kept: a folder of one's own spares later sessions
     the controller's compilation (about 16 s, once per session otherwise)."""
     global _session_home
     _session_home = Path(tempfile.mkdtemp(prefix="usv-fleet-tests-"))
     os.environ.setdefault("USV_FLEET_CACHE", str(_session_home / "usv_fleet_cache"))
-    for variable in ("USV_FLEET_RUNTIME", "XDG_CACHE_HOME", "XDG_CONFIG_HOME"):
+    for variable in ("USV_FLEET_RUNTIME", "XDG_CACHE_HOME", "XDG_CONFIG_HOME", "HYPOTHESIS_STORAGE_DIRECTORY",
+                     "DASK_TEMPORARY_DIRECTORY"):
         (_session_home / variable.lower()).mkdir()
         os.environ[variable] = str(_session_home / variable.lower())
 

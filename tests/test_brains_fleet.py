@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -77,9 +78,10 @@ def test_a_brain_that_fails_is_named_in_the_summary_and_the_run_fails(tmp_path):
 
 
 def test_a_brain_installed_from_a_package_is_found_through_its_entry_point(tmp_path):
-    site = tmp_path / "site"
+    site, package = tmp_path / "site", tmp_path / "station-brain"
+    shutil.copytree(ROOT / "examples" / "station-brain", package)  # pip builds in the tree it is given
     pip = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--target", str(site),
-                          str(ROOT / "examples" / "station-brain")], capture_output=True, text=True, timeout=300)
+                          str(package)], capture_output=True, text=True, timeout=300)
     assert pip.returncode == 0, pip.stderr
     env = {**__import__("os").environ, "PYTHONPATH": str(site)}
     listed = json.loads(fleet("brains", "--json", cwd=tmp_path, env=env).stdout)

@@ -202,9 +202,11 @@ def test_bag_play_refuses_a_live_run_id_and_replays_under_a_new_one(clean, tmp_p
     world = subprocess.Popen([*FLEET, "world", str(scenario), "--run", RUN, "--out", str(tmp_path / "w.mcap"),
                               "--listen", endpoint, "--quiet"], stdout=subprocess.DEVNULL)
     session = connect(endpoint, world)
-    moved = threading.Event()
+    moved, live = threading.Event(), threading.Event()
     sub = session.declare_subscriber("fleet/moved/usv/A/truth", lambda s: moved.set())
+    token = session.liveliness().declare_subscriber(K.alive_world, lambda s: live.set(), history=True)
     try:
+        assert live.wait(TIMEOUT_S), "the world declared no token"  # it listens before it declares it
         refused = subprocess.run([*FLEET, "bag", "play", str(clean.log), "--connect", endpoint, "--rate", "0"],
                                  capture_output=True, text=True, timeout=TIMEOUT_S)
         replayed = subprocess.run([*FLEET, "bag", "play", str(clean.log), "--connect", endpoint, "--rate", "0",
@@ -213,6 +215,7 @@ def test_bag_play_refuses_a_live_run_id_and_replays_under_a_new_one(clean, tmp_p
         (answer,) = [a for a in query_processes(session, RUN, 10) if a.process == "world"]
     finally:
         sub.undeclare()
+        token.undeclare()
         session.close()
         world.send_signal(signal.SIGINT)
         world.wait(TIMEOUT_S)
