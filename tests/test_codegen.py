@@ -81,6 +81,13 @@ def test_the_key_is_the_structure_and_the_sources_contents_not_their_order_or_pl
     assert codegen.key_of({"Np": 10, "solver": "sqp"}, [tmp_path / "a.py"]) != key
 
 
+def test_the_key_changes_with_the_compilers_flags(tmp_path, monkeypatch):
+    (tmp_path / "a.py").write_text("x = 1\n")
+    key = codegen.key_of({"Np": 10}, [tmp_path / "a.py"])
+    monkeypatch.setattr(codegen, "COMPILE_FLAGS", ("-O0", "-fPIC", "-shared"))
+    assert codegen.key_of({"Np": 10}, [tmp_path / "a.py"]) != key
+
+
 def test_the_controllers_key_ignores_the_model_and_changes_with_what_shapes_the_code(monkeypatch):
     """The model's parameters are NLP parameters: the mismatched model of paper-docking-mismatch
     shares the library of the true model of paper-formation; a horizon, the solver or CasADi's

@@ -1,9 +1,9 @@
 """A disk cache of compiled controllers: C code generated once, compiled once, loaded by every vessel.
 
-The key is a hash of everything that shapes the generated code (the problem's structure, the solver
-and its options, the CasADi version, the source of the model and of the controller); the model's
-parameters are NLP parameters, so one library serves every vessel, mismatched models included. The
-first process to need a library builds it under a file lock; the others wait for it and load it.
+The key is a hash of everything that shapes the generated code and its build (the problem's
+structure, the solver and its options, the CasADi version, the source of the model and of the
+controller, the compiler's flags); the model's parameters are NLP parameters, so one library serves
+every vessel, mismatched models included. The first process to need a library builds it under a file lock; the others wait for it and load it.
 
 The cache lives in ``$USV_FLEET_CACHE`` or else ``$XDG_CACHE_HOME/usv-fleet`` (``~/.cache/usv-fleet``);
 when that folder cannot be used (a file, a folder one may not write, ``/proc``…), in a private
@@ -90,8 +90,8 @@ def compiler() -> str | None:
 
 
 def key_of(structure: dict[str, Any], sources: list[Path]) -> str:
-    """A stable hash of the structure (JSON-able) and of the given source files."""
-    h = hashlib.sha256(json.dumps(structure, sort_keys=True).encode())
+    """A stable hash of the structure (JSON-able), of the compiler's flags and of the given source files."""
+    h = hashlib.sha256(json.dumps([structure, COMPILE_FLAGS], sort_keys=True).encode())
     for path in sources:
         h.update(path.read_bytes())
     return h.hexdigest()[:24]
