@@ -20,7 +20,7 @@ from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net import discovery
 from fleet.net.transport import ZenohSettings, open_session
-from fleet.protocol import REJECTED_PREFIX, Keys, is_rejected_topic
+from fleet.protocol import Keys
 
 if TYPE_CHECKING:  # imported where used: the processes of a fleet import this module too
     import zenoh
@@ -54,7 +54,6 @@ def info(
     """
     from fleet import logs
     from fleet.cli import report
-    from rich.table import Table
 
     try:
         summary = logs.log_info(path)
@@ -63,89 +62,7 @@ def info(
     if as_json:
         typer.echo(json.dumps(summary.to_dict(), indent=2, default=str))
         return
-    console = report.console()
-    overview = Table.grid(padding=(0, 2))
-    overview.add_column(style="bold", no_wrap=True)
-    overview.add_column(overflow="fold")
-    span = "—" if summary.start_s is None else f"{summary.start_s:.3f} s … {summary.end_s:.3f} s"
-    for label, value in (
-        ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
-        ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
-        ("compression", _compression(summary)), ("excluded", _excluded(summary)),
-        ("brains", _brains(summary)), ("mission complete", "yes" if summary.mission_complete else "no"),
-        ("bad messages", _bad_messages(summary)),
-        ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
-    ):
-        overview.add_row(label, value)
-    console.print(overview)
-
-    channels = Table(title="Channels", title_justify="left")
-    for column in ("topic", "encoding", "schema"):
-        channels.add_column(column)
-    channels.add_column("messages", justify="right")
-    for c in summary.channels:
-        channels.add_row(c.topic, c.message_encoding, c.schema_name or "—", str(c.count))
-    console.print(channels)
-
-    if summary.vessels:
-        vessels = Table(title="Vessels", title_justify="left")
-        vessels.add_column("vessel")
-        for column in ("attempts", "failed", "latched", "abandoned", "collisions", "near misses"):
-            vessels.add_column(column, justify="left" if column == "latched" else "right")
-        for v in summary.vessels:
-            latched = "—"
-            if v.latched_t is not None:
-                latched = f"to {v.latched_to or '?'} #{v.latched_attempt or '?'} t={v.latched_t:.1f}s"
-                latched += f" (×{v.latches})" if v.latches > 1 else ""
-            vessels.add_row(v.vessel + (" [red](lost)[/]" if v.lost else ""), str(v.attempts_started),
-                            str(v.attempts_failed), latched, "yes" if v.docking_abandoned else "no",
-                            str(v.collisions), str(v.near_misses))
-        console.print(vessels)
-    if summary.event_counts:
-        console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
-
-
-def _brains(summary: logs.LogInfo) -> str:
-    """Each vessel's brain, where it came from and its parameters (or that the log does not say)."""
-    from rich.markup import escape
-
-    if summary.brains is None:
-        return "not recorded"
-    lines = []
-    for vessel, b in summary.brains.items():
-        origin = f"{b.get('package')} {b.get('version')}" if b.get("package") else b.get("source")
-        params = ", ".join(f"{k}={json.dumps(v)}" for k, v in (b.get("params") or {}).items())
-        lines.append(f"{vessel}: {b['name']}" + (f" ({origin})" if origin else "") + (f" {{{params}}}" if params else ""))
-    return escape("\n".join(lines))
-
-
-def _bad_messages(summary: logs.LogInfo) -> str:
-    """How many messages the world rejected, and how many of them the log keeps apart."""
-    kept = sum(c.count for c in summary.channels if is_rejected_topic(c.topic))
-    return f"{summary.bad_messages}" + (f" ({kept} kept apart on {REJECTED_PREFIX}<key>)" if kept else "")
-
-
-def _compression(summary: logs.LogInfo) -> str:
-    """The chunks' compression as the chunk records say, and the recording record if it differs."""
-    from rich.markup import escape
-
-    chunks = summary.chunk_compression
-    text = ", ".join(f"{c} ({n} chunk{'s' if n != 1 else ''})" for c, n in sorted(chunks.items())) or "— (no chunks)"
-    claimed = summary.recorded_compression
-    if claimed is not None and set(chunks) - {claimed}:
-        text += f" [red](the recording record says {escape(claimed)})[/]"
-    return text
-
-
-def _excluded(summary: logs.LogInfo) -> str:
-    """The patterns whose channels the world did not record; whether the log says."""
-    from rich.markup import escape
-
-    if summary.excluded is None:
-        return "[yellow]not said[/] (the log has no recording record)"
-    if not summary.excluded:
-        return "nothing"
-    return f"[yellow]{escape(', '.join(summary.excluded))}[/]: channels matching were not recorded"
+    report.print_log_info(report.console(), summary)
 
 
 def _wait_for_subscriber(session: zenoh.Session, key_expr: str, timeout_s: float) -> bool:

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from fleet.logs.info import LogInfo
 from fleet.logs.outcome import Summary
+from fleet.protocol import REJECTED_PREFIX, is_rejected_topic
 from fleet.scenario import Scenario
 
 
@@ -76,3 +79,83 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
     if extra:
         console.print("[yellow]" + ", ".join(f"{k}: {v}" for k, v in extra.items()) + "[/yellow]")
     console.print(f"log: {log} ({log_state})", highlight=False)
+
+
+def print_log_info(console: Console, summary: LogInfo) -> None:
+    """``fleet bag info``'s tables: the log's overview, its channels, its vessels and its events."""
+    overview = Table.grid(padding=(0, 2))
+    overview.add_column(style="bold", no_wrap=True)
+    overview.add_column(overflow="fold")
+    span = "—" if summary.start_s is None else f"{summary.start_s:.3f} s … {summary.end_s:.3f} s"
+    for label, value in (
+        ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
+        ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
+        ("compression", _compression(summary)), ("excluded", _excluded(summary)),
+        ("brains", _brains(summary)), ("mission complete", "yes" if summary.mission_complete else "no"),
+        ("bad messages", _bad_messages(summary)),
+        ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
+    ):
+        overview.add_row(label, value)
+    console.print(overview)
+
+    channels = Table(title="Channels", title_justify="left")
+    for column in ("topic", "encoding", "schema"):
+        channels.add_column(column)
+    channels.add_column("messages", justify="right")
+    for c in summary.channels:
+        channels.add_row(c.topic, c.message_encoding, c.schema_name or "—", str(c.count))
+    console.print(channels)
+
+    if summary.vessels:
+        vessels = Table(title="Vessels", title_justify="left")
+        vessels.add_column("vessel")
+        for column in ("attempts", "failed", "latched", "abandoned", "collisions", "near misses"):
+            vessels.add_column(column, justify="left" if column == "latched" else "right")
+        for v in summary.vessels:
+            latched = "—"
+            if v.latched_t is not None:
+                latched = f"to {v.latched_to or '?'} #{v.latched_attempt or '?'} t={v.latched_t:.1f}s"
+                latched += f" (×{v.latches})" if v.latches > 1 else ""
+            vessels.add_row(v.vessel + (" [red](lost)[/]" if v.lost else ""), str(v.attempts_started),
+                            str(v.attempts_failed), latched, "yes" if v.docking_abandoned else "no",
+                            str(v.collisions), str(v.near_misses))
+        console.print(vessels)
+    if summary.event_counts:
+        console.print("events: " + ", ".join(f"{k} {n}" for k, n in sorted(summary.event_counts.items())))
+
+
+def _brains(summary: LogInfo) -> str:
+    """Each vessel's brain, where it came from and its parameters (or that the log does not say)."""
+    if summary.brains is None:
+        return "not recorded"
+    lines = []
+    for vessel, b in summary.brains.items():
+        origin = f"{b.get('package')} {b.get('version')}" if b.get("package") else b.get("source")
+        params = ", ".join(f"{k}={json.dumps(v)}" for k, v in (b.get("params") or {}).items())
+        lines.append(f"{vessel}: {b['name']}" + (f" ({origin})" if origin else "") + (f" {{{params}}}" if params else ""))
+    return escape("\n".join(lines))
+
+
+def _bad_messages(summary: LogInfo) -> str:
+    """How many messages the world rejected, and how many of them the log keeps apart."""
+    kept = sum(c.count for c in summary.channels if is_rejected_topic(c.topic))
+    return f"{summary.bad_messages}" + (f" ({kept} kept apart on {REJECTED_PREFIX}<key>)" if kept else "")
+
+
+def _compression(summary: LogInfo) -> str:
+    """The chunks' compression as the chunk records say, and the recording record if it differs."""
+    chunks = summary.chunk_compression
+    text = ", ".join(f"{c} ({n} chunk{'s' if n != 1 else ''})" for c, n in sorted(chunks.items())) or "— (no chunks)"
+    claimed = summary.recorded_compression
+    if claimed is not None and set(chunks) - {claimed}:
+        text += f" [red](the recording record says {escape(claimed)})[/]"
+    return text
+
+
+def _excluded(summary: LogInfo) -> str:
+    """The patterns whose channels the world did not record; whether the log says."""
+    if summary.excluded is None:
+        return "[yellow]not said[/] (the log has no recording record)"
+    if not summary.excluded:
+        return "nothing"
+    return f"[yellow]{escape(', '.join(summary.excluded))}[/]: channels matching were not recorded"

@@ -198,7 +198,8 @@ def _wait_all(procs: list[Child], timeout_s: float) -> None:
 
 
 class Watcher:
-    """Follows the run's clock and events from the launcher's own Zenoh session."""
+    """Follows the run's clock and events from the launcher's own Zenoh session, once the world's
+    router takes it (tried at each look, for WATCH_CONNECT_S)."""
 
     def __init__(self, run: str, endpoint: str) -> None:
         self.t = 0.0
@@ -207,6 +208,26 @@ class Watcher:
         self.keys = Keys(run)
         self.settings = ZenohSettings(connect=(endpoint,), mode="client",
                                       extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"})
+        self._deadline = time.monotonic() + WATCH_CONNECT_S
+        self._session = None
+        self._subs: list = []
+
+    def look(self) -> None:
+        """Connect and subscribe if not yet done and still in time."""
+        if self._session is not None or time.monotonic() >= self._deadline:
+            return
+        try:
+            self._session = open_session(self.settings)
+        except RuntimeError:
+            return  # the router is still starting: try again at the next look
+        self._subs = [self._session.declare_subscriber(self.keys.clock, self.on_clock),
+                      self._session.declare_subscriber(self.keys.events, self.on_event)]
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        if self._session is not None:
+            self._session.close()
 
     def on_clock(self, sample) -> None:
         try:
@@ -228,9 +249,6 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
               started: Callable[[str], None] = lambda endpoint: None) -> FleetEnding:
     """Start the fleet (``started(endpoint)`` once it is, with where the world listens), show
     progress until the world exits, and leave no process behind."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
     stop = threading.Event()
     on_signal = stop_handler(stop)
     previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
@@ -245,41 +263,17 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
         say(connection_help(fleet.view_url))
     ending = FleetEnding(None, "world finished")
     watcher = Watcher(launch.run, fleet.endpoint)
-    session = None
-    subs = []
     try:
-        t_max = launch.scenario.sim.t_max
-        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]:7.1f} s sim"),
-                      TimeElapsedColumn(), TextColumn("{task.fields[event]}"), console=Console(stderr=True),
-                      disable=not show_progress, transient=True) as bar:
-            task = bar.add_task(launch.scenario.name, total=t_max, t=0.0, event="")
-            connect_deadline = time.monotonic() + WATCH_CONNECT_S
-            while fleet.world.poll() is None and not stop.is_set():
-                if session is None and time.monotonic() < connect_deadline:
-                    session = _try_connect(watcher.settings)
-                    if session is not None:
-                        subs = [session.declare_subscriber(watcher.keys.clock, watcher.on_clock),
-                                session.declare_subscriber(watcher.keys.events, watcher.on_event)]
-                with watcher.lock:
-                    bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
-                _look_after_agents(fleet, launch, ending, say)
-                if fleet.view is not None and fleet.view.poll() is not None and not ending.view_exited:
-                    ending.view_exited = True
-                    say(f"the live view exited with status {fleet.view.returncode}; the run goes on")
-                stop.wait(POLL_S)
+        _follow(fleet, launch, watcher, ending, stop, show_progress, say)
         if stop.is_set():
             ending.ended_by = "interrupted"
             say("interrupted: stopping the world and the agents …")
     finally:
-        for s in subs:
-            s.undeclare()
-        if session is not None:
-            session.close()
+        watcher.close()
         fleet.stop()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    code = fleet.world.returncode
-    ending.world_code = code
+    ending.world_code = code = fleet.world.returncode
     if ending.ended_by != "interrupted":
         if code is not None and code < 0:
             ending.ended_by = f"world killed by {signal.Signals(-code).name}"
@@ -288,11 +282,26 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     return ending
 
 
-def _try_connect(settings: ZenohSettings):
-    try:
-        return open_session(settings)
-    except RuntimeError:
-        return None  # the router is still starting: try again at the next look
+def _follow(fleet: Fleet, launch: Launch, watcher: Watcher, ending: FleetEnding, stop: threading.Event,
+            show_progress: bool, say: Callable[[str], None]) -> None:
+    """Until the world exits or ``stop`` is set: the progress bar, the agents, the live view."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    t_max = launch.scenario.sim.t_max
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[t]:7.1f} s sim"),
+                  TimeElapsedColumn(), TextColumn("{task.fields[event]}"), console=Console(stderr=True),
+                  disable=not show_progress, transient=True) as bar:
+        task = bar.add_task(launch.scenario.name, total=t_max, t=0.0, event="")
+        while fleet.world.poll() is None and not stop.is_set():
+            watcher.look()
+            with watcher.lock:
+                bar.update(task, completed=min(watcher.t, t_max), t=watcher.t, event=watcher.last_event)
+            _look_after_agents(fleet, launch, ending, say)
+            if fleet.view is not None and fleet.view.poll() is not None and not ending.view_exited:
+                ending.view_exited = True
+                say(f"the live view exited with status {fleet.view.returncode}; the run goes on")
+            stop.wait(POLL_S)
 
 
 def _look_after_agents(fleet: Fleet, launch: Launch, ending: FleetEnding, say: Callable[[str], None]) -> None:
