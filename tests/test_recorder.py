@@ -128,7 +128,8 @@ def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C",
 
 
 def write_log(path: Path, records: list[Record], toml: str = MISSION_TOML, flush_every_s: float = 1.0) -> Path:
-    with Recorder(path, RUN, toml, T, flush_every_s=flush_every_s) as recorder:
+    """The log of ``records``, every truth and status drawn (not at the default viz rate)."""
+    with Recorder(path, RUN, toml, T, flush_every_s=flush_every_s, viz_hz=None) as recorder:
         for key, payload, t_ns in records:
             recorder.record(key, payload, t_ns)
     return path
@@ -460,7 +461,7 @@ def test_excluded_wire_keys_are_not_recorded_and_everything_else_is(tmp_path):
 
 def test_an_excluded_key_is_still_drawn(tmp_path):
     records = mission_records(ticks=20)
-    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["**/truth"]))
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, exclude=["**/truth"], viz_hz=None))
     assert not any(c.topic.endswith("/truth") for c in contents.channels)
     valid_truths = sum(1 for k, p, _ in records if k.endswith("/truth") and p[:1] != b"\xc1")
     assert len([m for m in contents.messages if m.topic.endswith("/hull")]) == valid_truths
@@ -539,13 +540,14 @@ def test_the_recording_record_says_how_the_log_was_written(tmp_path):
     exclude = ["/viz/**", "fleet/*/usv/*/obs"]
     path = write_log_with(tmp_path / "x.mcap", mission_records(ticks=5), exclude=exclude, compression="lz4")
     contents = read_log(path)
-    assert contents.metadata[RECORDING_METADATA] == {"compression": "lz4", "exclude": json.dumps(exclude)}
+    assert contents.metadata[RECORDING_METADATA] == {"compression": "lz4", "exclude": json.dumps(exclude),
+                                                     "viz_hz": "1"}
     info = log_info(path)
     assert (info.recorded_compression, info.excluded) == ("lz4", exclude)
     assert info.to_dict()["recording"] == {"compression": "lz4", "exclude": exclude}
     assert list(info.chunk_compression) == ["lz4"]
     default = read_log(write_log(tmp_path / "default.mcap", mission_records(ticks=5)))
-    assert default.metadata[RECORDING_METADATA] == {"compression": "zstd", "exclude": "[]"}
+    assert default.metadata[RECORDING_METADATA] == {"compression": "zstd", "exclude": "[]", "viz_hz": "every message"}
 
 
 @pytest.mark.parametrize("pattern", ["fleet//x", "**/a*", "/", "", "/viz/us?", "fleet/#", "//viz/**"])
@@ -561,3 +563,24 @@ def test_a_bad_compression_or_a_lone_string_is_refused_before_the_log_is_created
     with pytest.raises(TypeError, match="sequence of patterns"):
         Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T, exclude="/viz/**")
     assert not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("viz_hz, every", [(1.0, 5), (2.5, 2), (5.0, 1), (None, 1)])
+def test_hulls_frames_and_plans_are_drawn_at_their_rate_and_every_message_is_recorded(tmp_path, viz_hz, every):
+    records = mission_records(ticks=40)
+    contents = read_log(write_log_with(tmp_path / "x.mcap", records, viz_hz=viz_hz))
+    assert wire(contents) == records  # the wire channels keep every tick
+    ticks = {n for n in range(40) if n % every == 0}
+    drawn_b = [m.log_time_ns // round(T * 1e9) for m in contents.messages if m.topic == foxglove.hull_topic("B")]
+    # B's truth of tick 20 is not msgpack: drawn from the next good one, and from there at the rate
+    assert drawn_b == sorted(n for n in ticks if n != 20) if 20 % every else \
+        sorted({n for n in ticks if n < 20} | {21} | {n for n in range(21, 40) if (n - 21) % every == 0})
+    plans_a = [m.log_time_ns for m in contents.messages if m.topic == foxglove.plan_topic("A")]
+    assert plans_a == [n * round(T * 1e9) for n in sorted(ticks)]
+    events = sum(1 for k, _, _ in records if k.endswith("/events"))
+    assert len(_viz(contents, foxglove.EVENTS_TOPIC)) == events  # every event is drawn
+
+
+def test_a_viz_rate_must_be_positive(tmp_path):
+    with pytest.raises(ValueError, match="viz_hz"):
+        Recorder(tmp_path / "x.mcap", RUN, MISSION_TOML, T, viz_hz=0.0)

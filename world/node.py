@@ -118,8 +118,12 @@ class WorldNode:
         self._started, self._log = clock(), log
         self.loop_state = LoopState("waiting", 0, 0.0)
         self._dt_ns = round(scenario.sim.dt_control * NS_PER_S)
-        self._ids = set(scenario.ids)
+        self._order = tuple(scenario.ids)  # the vessels in the scenario's order (``Scenario.ids`` builds a list)
+        self._ids = set(self._order)
         self._cmds: dict[str, Cmd] = {}  # the accepted command of the tick being computed
+        # commands of the tick accepted so far, and how many live vessels it expects: the lockstep
+        # wait is woken once all have come, not once per command (each wake looks at every vessel)
+        self._answered, self._expected = 0, 0
         self._taken = FirstOfTick()  # what each vessel said that counts
         self._cond = threading.Condition()
         # (key, payload, log tick, decoded message or None) to record: the world's own at their
@@ -207,7 +211,9 @@ class WorldNode:
                     self._reported_late.discard((vessel, msg.tick))
                 else:
                     self._cmds[vessel] = msg
-                    self._cond.notify_all()
+                    self._answered += 1
+                    if self._answered >= self._expected:
+                        self._cond.notify_all()
         return reason
 
     def _reject(self, key: str, payload: bytes, tick: int, reason: str) -> None:
@@ -288,7 +294,7 @@ class WorldNode:
     def _check_presence(self) -> None:
         """An agent whose liveliness token is gone is lost."""
         alive = self.presence.alive()
-        for v in self.sc.ids:
+        for v in self._order:
             if v not in alive and not self.world.v[v].lost:
                 self.publish(self.world.lose(v))
 
@@ -307,13 +313,13 @@ class WorldNode:
         with self._cond:
             while True:
                 self._check_presence()
-                waiting = [v for v in self.sc.ids if not self.world.v[v].lost and self._answer(v, tick) is None]
+                waiting = [v for v in self._order if not self.world.v[v].lost and self._answer(v, tick) is None]
                 self._set_loop_state("running", waiting)
                 remaining = deadline - self._clock()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
                     break
                 self._wait(self._cond, min(remaining, PRESENCE_POLL_S))
-            cmds = {v: self._answer(v, tick) for v in self.sc.ids}
+            cmds = {v: self._answer(v, tick) for v in self._order}
         for v in waiting:
             if not self.world.v[v].lost and not self.stop_requested.is_set():
                 self._late(v, tick, {"timeout_s": self.sc.sim.cmd_timeout})
@@ -335,7 +341,7 @@ class WorldNode:
         """Realtime: apply what has arrived for this tick; a vessel without one holds its last (an event)."""
         self._check_presence()
         with self._cond:
-            cmds = {v: self._answer(v, tick) for v in self.sc.ids}
+            cmds = {v: self._answer(v, tick) for v in self._order}
         for v, c in cmds.items():
             if c is None and not self.world.v[v].lost:
                 self._late(v, tick, {"realtime": True})
@@ -367,6 +373,8 @@ class WorldNode:
             self._set_loop_state("running")
             self._check_rejoin()
             self._publish_tallies()
+            with self._cond:
+                self._answered, self._expected = 0, sum(not vt.lost for vt in w.v.values())
             self._publish(k.clock, w.clock(), tick)
             for v, payload in w.observation_payloads().items():
                 self._put(k.obs(v), payload, tick)

@@ -5,7 +5,10 @@ Every message of the run goes to one MCAP file: one channel per key, message enc
 in integer ns. Keys outside the key space still get a (schema-less) channel, so nothing is lost.
 Alongside, Foxglove visualisation channels in ``json`` (:mod:`fleet.foxglove`) are derived from what
 is recorded: hulls and body frames from ``truth``, reference and prediction from ``status``, a log
-line per event, and the fixed dock once at t = 0. A log is never overwritten: the file is created
+line per event, and the fixed dock once at t = 0. The hulls, frames and plans are drawn at a rate of
+their own (``viz_hz``, :data:`VIZ_HZ` by default: a vessel's truth or status is drawn when
+``1 / viz_hz`` of log time has passed since the last one drawn), while every message itself is
+recorded; the events are all drawn. A log is never overwritten: the file is created
 exclusively. A write that fails (a full disk) ends recording with :class:`RecorderError`; what was
 flushed before stays a readable, truncated log.
 
@@ -38,12 +41,16 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from fleet.bus import topic_matcher
-from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError, decode,
-                            json_schema, parse_key, schema_name)
+from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError,
+                            Status, Truth, decode, json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
 
 LIBRARY = "usv-fleet world recorder"
+# Hz of log time at which each vessel's hull, body frame and plan are drawn. Drawing every control
+# period (5 Hz) was most of the world's own work at large fleets; 1 Hz still shows the manoeuvres
+# (a vessel moves about half a metre in that time), and the wire channels keep every tick.
+VIZ_HZ = 1.0
 _COMPRESSION_TYPES = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
@@ -58,6 +65,8 @@ class _Channel:
     vessel: str | None
     drawn: bool = False  # its messages are drawn onto a recorded visualisation channel
     sequence: int = 0
+    draw_every_ns: int = 0  # ns of log time between two of its messages drawn (0: each one)
+    next_draw_ns: int = 0  # log time from which its next message is drawn
 
 
 class Recorder:
@@ -83,19 +92,23 @@ class Recorder:
         Chunk compression, one of :data:`fleet.protocol.COMPRESSIONS`.
     brains
         What to record of each vessel's brain (:data:`fleet.protocol.BRAINS_METADATA`), if known.
+    viz_hz
+        Hz of log time at which a vessel's hull, frame and plan are drawn; None: every message.
 
     Thread-safe: calls from several threads (e.g. Zenoh callbacks) are serialised by a lock.
     """
 
     def __init__(self, path: Path, run: str, scenario_toml: str, dt_control: float,
                  flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd",
-                 brains: Mapping[str, dict] | None = None) -> None:
+                 brains: Mapping[str, dict] | None = None, viz_hz: float | None = VIZ_HZ) -> None:
         if not hasattr(Writer, "flush"):
             raise RuntimeError("the recorder needs mcap >= 1.5 (Writer.flush)")
         if not flush_every_s > 0:
             raise ValueError(f"flush_every_s must be > 0, got {flush_every_s}")
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression {compression!r}: expected one of {', '.join(COMPRESSIONS)}")
+        if viz_hz is not None and not viz_hz > 0:
+            raise ValueError(f"viz_hz must be > 0 (or None: every message), got {viz_hz}")
         if isinstance(exclude, str):
             raise TypeError("exclude is a sequence of patterns, not one string")
         exclude = list(exclude)
@@ -103,6 +116,7 @@ class Recorder:
         scenario: Scenario = parse_scenario(scenario_toml, "recorded scenario")
         self._scene = foxglove.SceneSpec.of(scenario)
         self._flush_every_ns = foxglove.seconds_to_ns(flush_every_s)
+        self._viz_period_ns = 0 if viz_hz is None else foxglove.seconds_to_ns(1.0 / viz_hz)
         self._last_flush_ns = 0
         self._lock = threading.Lock()
         self._channels: dict[str, _Channel] = {}
@@ -118,7 +132,8 @@ class Recorder:
             self._writer = Writer(self._file, compression=_COMPRESSION_TYPES[compression])
             self._writer.start(profile="", library=LIBRARY)
             self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
-            self._writer.add_metadata(RECORDING_METADATA, {"compression": compression, "exclude": json.dumps(exclude)})
+            self._writer.add_metadata(RECORDING_METADATA, {"compression": compression, "exclude": json.dumps(exclude),
+                                                           "viz_hz": "every message" if viz_hz is None else f"{viz_hz:g}"})
             if brains is not None:
                 self._writer.add_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
             if self._scene.dock is not None:
@@ -145,7 +160,7 @@ class Recorder:
                 if channel.id is not None:
                     channel.sequence += 1
                     self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
-                if channel.drawn:
+                if channel.drawn and log_time_ns >= channel.next_draw_ns:
                     self._visualise(channel, payload, log_time_ns, msg)
                 if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
                     self._flush(log_time_ns)
@@ -207,7 +222,8 @@ class Recorder:
             channel_id = self._writer.register_channel(key, MessageEncoding.MessagePack, schema_id)
         drawn = msg_type is not None and any(
             not self._excluded(topic) for topic in foxglove.derived_topics(msg_type, vessel))
-        channel = self._channels[key] = _Channel(channel_id, msg_type, vessel, drawn)
+        every_ns = self._viz_period_ns if msg_type in (Truth, Status) else 0  # the events: each one
+        channel = self._channels[key] = _Channel(channel_id, msg_type, vessel, drawn, draw_every_ns=every_ns)
         return channel
 
     def _write_viz(self, viz: foxglove.VizMessage, log_time_ns: int) -> None:
@@ -230,6 +246,7 @@ class Recorder:
                 msg = decode(payload, channel.msg_type)
             except ProtocolError:
                 return  # recorded as it came; the world counts it as bad_message
+        channel.next_draw_ns = log_time_ns + channel.draw_every_ns
         for viz in foxglove.derive(self._scene, channel.vessel, msg):
             self._write_viz(viz, log_time_ns)
 
