@@ -34,7 +34,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import orjson
 from mcap.well_known import MessageEncoding, SchemaEncoding
@@ -205,10 +205,12 @@ class Recorder:
         self._writer.flush()
         self._last_flush_ns = log_time_ns
 
-    def _schema_id(self, name: str, data: dict[str, Any]) -> int:
+    def _schema_id(self, name: str, schema: Callable[[], dict[str, Any]]) -> int:
+        """The id of schema ``name``, registered the first time (``schema()`` is built only then: a
+        message type's JSON Schema takes pydantic milliseconds, once per type, not once per channel)."""
         schema_id = self._schema_ids.get(name)
         if schema_id is None:
-            encoded = _json(data)
+            encoded = _json(schema())
             schema_id = self._writer.register_schema(name, SchemaEncoding.JSONSchema, encoded)
             self._schema_ids[name] = schema_id
         return schema_id
@@ -218,7 +220,7 @@ class Recorder:
         msg_type, vessel = (info.msg_type, info.vessel) if info is not None else (None, None)
         channel_id = None
         if not self._excluded(key):
-            schema_id = 0 if msg_type is None else self._schema_id(schema_name(msg_type), json_schema(msg_type))
+            schema_id = 0 if msg_type is None else self._schema_id(schema_name(msg_type), lambda: json_schema(msg_type))
             channel_id = self._writer.register_channel(key, MessageEncoding.MessagePack, schema_id)
         drawn = msg_type is not None and any(
             not self._excluded(topic) for topic in foxglove.derived_topics(msg_type, vessel))
@@ -231,7 +233,7 @@ class Recorder:
         if channel is None:
             channel_id = None
             if not self._excluded(viz.topic):
-                schema_id = self._schema_id(viz.schema, foxglove.SCHEMAS[viz.schema])
+                schema_id = self._schema_id(viz.schema, lambda: foxglove.SCHEMAS[viz.schema])
                 channel_id = self._writer.register_channel(viz.topic, MessageEncoding.JSON, schema_id)
             channel = self._channels[viz.topic] = _Channel(channel_id, None, None)
         if channel.id is None:
