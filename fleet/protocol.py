@@ -12,9 +12,11 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar, Literal
 
+import math
 import re
 
 import msgpack
+import msgspec
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 SCHEMA_VERSION = 1
@@ -288,6 +290,89 @@ def decode(payload: bytes, msg_type: type[Message]) -> Message:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "payload"
         raise ProtocolError(f"{msg_type.msg_name}.{where}: {first['msg']}") from None
+
+
+# -- the agent's observation, decoded without building pydantic objects ------------------------------
+# An agent decodes one observation per control period, with a record per sensed neighbour; pydantic
+# builds an object per record, which cost more than all the checks. msgspec decodes the same map into
+# frozen structs with the same attributes (``obs.nav``, ``obs.neighbours[i].dx``, ...), and what
+# msgspec cannot say (finite numbers, ranges, id patterns, phases) is checked below. The rules stay
+# the pydantic models': this path accepts a subset of what :func:`decode` accepts (the tests hold
+# it so on the hostile payloads and the fuzzer's), and whatever it refuses is decoded by
+# :func:`decode`, which gives the error, or the message if the fast path was only stricter.
+
+
+class NeighbourRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True, gc=False):
+    """:class:`Neighbour` as :func:`decode_obs` gives it."""
+
+    id: str
+    dx: float
+    dy: float
+    dpsi: float
+
+
+class InboxRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True, gc=False):
+    """:class:`InboxEntry` as :func:`decode_obs` gives it."""
+
+    id: str
+    tick: int
+    phase: str
+    attempt: int
+    docked_to: str | None
+
+
+class ObsRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """:class:`Obs` as :func:`decode_obs` gives it: the same attributes, frozen (``msg_name`` too)."""
+
+    v: int
+    tick: int
+    t: float
+    nav: list[float]
+    neighbours: list[NeighbourRecord]
+    inbox: list[InboxRecord]
+    latched_to: str | None
+    msg_name: ClassVar[str] = "obs"
+
+
+_OBS_DECODER = msgspec.msgpack.Decoder(ObsRecord)
+_ID = re.compile(r"[A-Za-z0-9_\-]{1,%d}" % MAX_ID_LENGTH)  # ID_PATTERN and MAX_ID_LENGTH, as one fullmatch
+_PHASES = frozenset(Phase.__args__)
+_GOOD_IDS: set[str] = set()  # ids already matched: the same few come every period
+_GOOD_IDS_MAX = 4096
+
+
+def _is_id(s: str | None) -> bool:
+    if s in _GOOD_IDS:
+        return True
+    if s is None or not _ID.fullmatch(s):
+        return False
+    if len(_GOOD_IDS) >= _GOOD_IDS_MAX:
+        _GOOD_IDS.clear()
+    _GOOD_IDS.add(s)
+    return True
+
+
+def _obs_rules_hold(o: ObsRecord) -> bool:
+    """What :class:`Obs` requires beyond the types msgspec checks (``latched_to``/``docked_to`` may be None)."""
+    isfinite = math.isfinite
+    return (o.v == SCHEMA_VERSION and o.tick >= 0 and o.t >= 0.0 and isfinite(o.t)
+            and len(o.nav) == 6 and all(map(isfinite, o.nav)) and (o.latched_to is None or _is_id(o.latched_to))
+            and all(_is_id(n.id) and isfinite(n.dx) and isfinite(n.dy) and isfinite(n.dpsi) for n in o.neighbours)
+            and all(_is_id(e.id) and e.tick >= 0 and e.phase in _PHASES and e.attempt >= 0
+                    and (e.docked_to is None or _is_id(e.docked_to)) for e in o.inbox))
+
+
+def decode_obs(payload: bytes) -> ObsRecord:
+    """An observation, strictly decoded as :func:`decode` would (:class:`ProtocolError` otherwise),
+    without pydantic objects: the agent's hot path."""
+    try:
+        obs = _OBS_DECODER.decode(payload)
+        if _obs_rules_hold(obs):
+            return obs
+    except Exception:  # msgspec raises several types (a bad UTF-8 string: UnicodeDecodeError)
+        pass
+    valid = decode(payload, Obs)  # the error, or the message the fast path refused as only stricter
+    return msgspec.convert(valid.model_dump(), ObsRecord)
 
 
 def unpack_any(payload: bytes) -> Any:

@@ -25,7 +25,7 @@ from typing import Callable
 from fleet.brain import Brain, messages
 from fleet.brains import fleet_brains
 from fleet.bus import Bus
-from fleet.protocol import Event, Keys, Obs, ProcessInfo, ProtocolError, Status, decode, encode
+from fleet.protocol import Event, Keys, ObsRecord, ProcessInfo, ProtocolError, Status, decode, decode_obs, encode
 from fleet.scenario import Scenario
 
 STOP = object()
@@ -55,6 +55,9 @@ class AgentNode:
         self._observed = False  # a good observation has come
         self._status: Status | None = None  # the last one it published
         self._clock, self._started = clock, clock()
+        # the keys it puts on every period, built once
+        self._status_key, self._cmd_key = self.keys.status(vessel), self.keys.cmd(vessel)
+        self._events_key = self.keys.vessel_events(vessel)
         bus.subscribe(self.keys.obs(vessel), self._on_obs)
         bus.subscribe(self.keys.events, self._on_world_event)
         bus.serve(self.keys.ps_usv(vessel), lambda: encode(self.process_info()))
@@ -86,7 +89,7 @@ class AgentNode:
         if self.failure is not None:
             return
         try:
-            obs = decode(payload, Obs)
+            obs = decode_obs(payload)  # as strict as decode(payload, Obs), without pydantic objects
         except ProtocolError as exc:
             self._bad(key, str(exc))
             return
@@ -113,9 +116,9 @@ class AgentNode:
             self.finished.set()
 
     def _put_event(self, ev: Event) -> None:
-        self.bus.put(self.keys.vessel_events(self.vessel), encode(ev))
+        self.bus.put(self._events_key, encode(ev))
 
-    def handle(self, obs: Obs) -> None:
+    def handle(self, obs: ObsRecord) -> None:
         """Step the brain on one observation and send its decision: status, events, command."""
         if self.failure is not None:
             return
@@ -127,14 +130,13 @@ class AgentNode:
         except Exception as exc:  # whatever the brain does wrong stops this agent, nothing else
             self._brain_failed(obs, exc)
             return
-        k = self.keys
         self._status = status
-        self.bus.put(k.status(self.vessel), encode(status))
+        self.bus.put(self._status_key, encode(status))
         for ev in events:
             self._put_event(ev)
-        self.bus.put(k.cmd(self.vessel), encode(cmd))
+        self.bus.put(self._cmd_key, encode(cmd))
 
-    def _brain_failed(self, obs: Obs, exc: Exception) -> None:
+    def _brain_failed(self, obs: ObsRecord, exc: Exception) -> None:
         """Report the brain's error (``brain_error``), its traceback on stderr, and stop."""
         message = " ".join(str(exc).split()) or type(exc).__name__
         self.failure = f"brain {self.brain_name} of vessel {self.vessel} failed at tick {obs.tick}: " \
