@@ -335,7 +335,7 @@ class ObsRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
 
 _OBS_DECODER = msgspec.msgpack.Decoder(ObsRecord)
-_ID = re.compile(r"[A-Za-z0-9_\-]{1,%d}" % MAX_ID_LENGTH)  # ID_PATTERN and MAX_ID_LENGTH, as one fullmatch
+_ID = re.compile(ID_PATTERN.removeprefix("^").removesuffix("$"))  # for fullmatch: no "$" before a newline
 _PHASES = frozenset(Phase.__args__)
 _GOOD_IDS: set[str] = set()  # ids already matched: the same few come every period
 _GOOD_IDS_MAX = 4096
@@ -344,7 +344,7 @@ _GOOD_IDS_MAX = 4096
 def _is_id(s: str | None) -> bool:
     if s in _GOOD_IDS:
         return True
-    if s is None or not _ID.fullmatch(s):
+    if s is None or len(s) > MAX_ID_LENGTH or not _ID.fullmatch(s):
         return False
     if len(_GOOD_IDS) >= _GOOD_IDS_MAX:
         _GOOD_IDS.clear()
