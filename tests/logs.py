@@ -118,7 +118,9 @@ def mission_records(ticks: int = 100, vessels: tuple[str, ...] = ("A", "B", "C",
 
 
 def write_log(path: Path, records: list[Record], toml: str = MISSION_TOML, **options: Any) -> Path:
-    """The records as the world's recorder writes them (``options``: the recorder's own)."""
+    """The records as the world's recorder writes them (``options``: the recorder's own), every truth
+    and status drawn unless ``viz_hz`` is given (not at the recorder's default rate)."""
+    options.setdefault("viz_hz", None)
     with Recorder(path, RUN, toml, T, **options) as recorder:
         for key, payload, t_ns in records:
             recorder.record(key, payload, t_ns)
