@@ -51,6 +51,10 @@ SCENARIO_METADATA = "scenario"  # {run, name, toml}
 # whose channels it did not record (fleet.bus.topic_matcher)}.
 RECORDING_METADATA = "recording"
 COMPRESSIONS = ("zstd", "lz4", "none")  # chunk compression of a log; "none": uncompressed chunks
+# Hz of log time at which a log draws each vessel's hull, body frame and plan by default (fleet run
+# --viz-hz). Drawing every control period (5 Hz) was most of the world's own work at large fleets;
+# 1 Hz still shows the manoeuvres (a vessel moves about half a metre), and the wire keeps every tick.
+VIZ_HZ = 1.0
 # Each vessel's brain: {<vessel id>: JSON {name, source, package, version, params}} (fleet.brains).
 BRAINS_METADATA = "brains"
 # What the world rejected is recorded as it came, apart: on the channel ``/rejected/<key>``, a topic

@@ -431,3 +431,25 @@ def test_fleet_run_records_with_the_exclude_patterns_and_compression_given(tmp_p
     assert not any(t.startswith("/viz/") for t in topics)
     assert {"fleet/options/clock", "fleet/options/usv/A/truth", "fleet/options/usv/A/status"} <= topics
     assert data["events"]["run_finished"] == 1
+
+
+@pytest.mark.slow  # real `fleet run`s: the world and one agent process over Zenoh
+@pytest.mark.parametrize("viz_hz, every, recorded", [("0", 1, "every message"), ("2.5", 2, "2.5")])
+def test_fleet_run_draws_the_logs_hulls_at_the_rate_given_and_records_every_truth(tmp_path, viz_hz, every, recorded):
+    from fleet.logs import read_log
+    from fleet.protocol import RECORDING_METADATA
+    from world import foxglove
+
+    text = builtin_text("paper-docking-mismatch").replace("[sim]\nt_max = 300.0", "[sim]\nt_max = 4.0")
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "fleet", "run", str(scenario), "--json", "--port", str(free_port()),
+                           "--runs", str(tmp_path), "--run", "viz", "--viz-hz", viz_hz],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr  # 4 s is too short to dock
+    contents = read_log(tmp_path / "viz.mcap")
+    truths = [m for m in contents.messages if m.topic == "fleet/viz/usv/A/truth"]
+    hulls = [m for m in contents.messages if m.topic == foxglove.hull_topic("A")]
+    assert len(truths) >= 20
+    assert [m.log_time_ns for m in hulls] == [m.log_time_ns for m in truths[::every]]
+    assert contents.metadata[RECORDING_METADATA]["viz_hz"] == recorded

@@ -182,9 +182,10 @@ def test_the_launcher_passes_the_recording_options_and_overrides_to_the_world_an
     monkeypatch.setattr(launch, "AgentProcess", forked.append)
     loaded = load("paper-formation", sets=("sim.t_max=1.0",), external=frozenset({"B"}))
     launch.Fleet(launch.Launch("paper-formation", loaded, "r", tmp_path / "r.mcap", None,
-                               exclude=("/viz/**", "-odd/**"), compression="lz4"))
+                               exclude=("/viz/**", "-odd/**"), compression="lz4", viz_hz=2.5))
     [world] = spawned
     assert world[world.index("--compression") + 1] == "lz4"
+    assert [a for a in world if a.startswith("--viz-hz")] == ["--viz-hz=2.5"]
     assert [a for a in world if a.startswith("--exclude")] == ["--exclude=/viz/**", "--exclude=-odd/**"]
     assert [a for a in world if a.startswith(("--set", "--external"))] == ["--set=sim.t_max=1.0", "--external=B"]
     # B is the user's; the others connect where the world listens, with the scenario as overridden

@@ -19,7 +19,7 @@ from fleet.net.presence import ZenohPresence
 from fleet.net.shell import stop_on_signals
 from fleet.net.transport import ZenohSettings, open_listening
 from fleet.net.zenoh_bus import ZenohBus
-from fleet.protocol import Keys
+from fleet.protocol import VIZ_HZ, Keys
 from fleet.scenario import Scenario
 from world.node import RunResult, WorldNode
 from world.recorder import Recorder, RecorderError
@@ -31,12 +31,13 @@ class WorldError(RuntimeError):
 
 def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: ZenohSettings,
          progress: Callable[[float, float], None] | None = None, stop: threading.Event | None = None,
-         exclude: Sequence[str] = (), compression: str = "zstd", move_if_taken: bool = False,
+         exclude: Sequence[str] = (), compression: str = "zstd", viz_hz: float | None = VIZ_HZ,
+         move_if_taken: bool = False,
          listening: Callable[[tuple[str, ...]], None] | None = None,
          brains: Mapping[str, dict] | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
-    (with the recorder's ``exclude`` patterns and chunk ``compression``; ``brains``: what the log
-    records of each vessel's brain).
+    (with the recorder's ``exclude`` patterns, chunk ``compression`` and drawing rate ``viz_hz``;
+    ``brains``: what the log records of each vessel's brain).
 
     With ``move_if_taken`` the router moves to a free port when the first listening endpoint's is
     taken (:func:`fleet.net.transport.open_listening`); ``listening(endpoints)`` is told where it
@@ -68,7 +69,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
                                  f"{', '.join(missing)}")
             try:
                 node.sink = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude,
-                                     compression=compression, brains=brains)
+                                     compression=compression, viz_hz=viz_hz, brains=brains)
             except (OSError, RecorderError) as exc:
                 raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
             with node.sink:

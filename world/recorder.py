@@ -41,16 +41,12 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from fleet.bus import topic_matcher
-from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, Message, ProtocolError,
-                            Status, Truth, decode, json_schema, parse_key, schema_name)
+from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, VIZ_HZ, Message,
+                            ProtocolError, Status, Truth, decode, json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
 
 LIBRARY = "usv-fleet world recorder"
-# Hz of log time at which each vessel's hull, body frame and plan are drawn. Drawing every control
-# period (5 Hz) was most of the world's own work at large fleets; 1 Hz still shows the manoeuvres
-# (a vessel moves about half a metre in that time), and the wire channels keep every tick.
-VIZ_HZ = 1.0
 _COMPRESSION_TYPES = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 

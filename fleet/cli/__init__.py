@@ -12,11 +12,11 @@ from typing import TYPE_CHECKING, Annotated, Optional
 import typer
 
 from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SetOpt,
-                              SolverOpt, ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
+                              SolverOpt, VizHzOpt, ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
-from fleet.protocol import MANUAL_RUN, mint_run_id
+from fleet.protocol import MANUAL_RUN, VIZ_HZ, mint_run_id
 
 if TYPE_CHECKING:  # imported when a command runs: `fleet --help` stays quick
     from rich.console import Console
@@ -67,6 +67,7 @@ def run(
     respawn: Annotated[int, typer.Option(min=0, max=100, help="Start a crashed agent again, up to this many times per vessel (at most once a second); it rejoins with an empty ILC memory.")] = 0,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
+    viz_hz: VizHzOpt = VIZ_HZ,
     view: Annotated[bool, typer.Option("--view", help="Start a live Foxglove view beside the fleet (see `fleet view`).")] = False,
     view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
@@ -91,7 +92,7 @@ def run(
     _check_log_folder(runs_dir, path)
     endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
     spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
-                         (view_host, view_port) if view else None)
+                         (view_host, view_port) if view else None, viz_hz)
     err = _console(stderr=True)
     _prepare_brains(loaded, err)
     ending = _supervise(spec, progress and not as_json, err)
@@ -233,6 +234,7 @@ def world_cmd(
     quiet: Annotated[bool, typer.Option(help="No progress output.")] = False,
     exclude: ExcludeOpt = None,
     compression: CompressionOpt = "zstd",
+    viz_hz: VizHzOpt = VIZ_HZ,
     or_free_port: Annotated[bool, typer.Option(
         "--or-free-port", help="If the first --listen port is taken, listen on a free port of the same address.")] = False,
 ) -> None:
@@ -253,7 +255,7 @@ def world_cmd(
     if path.exists():
         fail(f"{path} exists: choose another --run or --out")
     err = _console(stderr=True)
-    options = dict(exclude=exclude or (), compression=compression, move_if_taken=or_free_port,
+    options = dict(exclude=exclude or (), compression=compression, viz_hz=viz_hz or None, move_if_taken=or_free_port,
                    listening=lambda endpoints: print(" ".join(endpoints), flush=True),  # what a launcher waits for
                    brains=loaded.brain_records())
     try:

@@ -79,6 +79,10 @@ ExcludeOpt = Annotated[Optional[list[str]], typer.Option(
 CompressionOpt = Annotated[str, typer.Option(
     "--compression", metavar="|".join(COMPRESSIONS), callback=compression_option,
     help="Chunk compression of the MCAP log.")]
+VizHzOpt = Annotated[float, typer.Option(
+    "--viz-hz", min=0.0, metavar="HZ",
+    help="How often (per simulated second) the log's Foxglove channels draw each vessel's hull, frame and "
+         "plan; 0: at every message. Events are always drawn, and every wire message is recorded.")]
 
 
 def load(ref: str, solver: str | None = None, sets: list[str] | None = None,

@@ -26,7 +26,7 @@ from typing import Callable
 
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
-from fleet.protocol import Clock, Event, Keys, ProtocolError, decode
+from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
 from fleet.run.forkserver import AgentProcess
 from fleet.run.loading import Loaded
 from fleet.scenario import Scenario
@@ -67,6 +67,7 @@ class Launch:
     exclude: tuple[str, ...] = ()  # patterns of the channels the world does not record
     compression: str = "zstd"  # chunk compression of the log
     view: tuple[str, int] | None = None  # (host, port) of a live view started beside the fleet
+    viz_hz: float = VIZ_HZ  # how often the log draws each vessel (0: at every message)
 
     @property
     def scenario(self) -> Scenario:
@@ -117,7 +118,8 @@ class Fleet:
         self.launch = launch
         scenario = [launch.scenario_ref, *(f"--set={s}" for s in launch.loaded.sets),
                     *(f"--external={v}" for v in launch.external)]
-        recording = ["--compression", launch.compression, *(f"--exclude={p}" for p in launch.exclude)]
+        recording = ["--compression", launch.compression, f"--viz-hz={launch.viz_hz:g}",
+                     *(f"--exclude={p}" for p in launch.exclude)]
         self.agents: dict[str, AgentProcess] = {}
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
