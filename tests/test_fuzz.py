@@ -35,6 +35,7 @@ from fleet.protocol import (REJECTED_PREFIX, Clock, Cmd, Event, Keys, ProtocolEr
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from tests.logs import truths
+from tests.payloads import anything
 from tests.wire import FLEET, Tap, connect
 
 pytestmark = pytest.mark.slow
@@ -46,12 +47,6 @@ T_MAX = 600.0  # s simulated: long enough for the last payloads to be counted wh
 DURING_THE_RUN = 10_000  # payloads put while the lockstep runs; the others while the world waits
 STARTUP_TIMEOUT_S = 600  # the world waits this long for its agents: the first payloads are counted first
 FAR_TICK = 10**9  # a tick the run never reaches
-
-leaves = st.one_of(st.none(), st.booleans(), st.integers(min_value=-2**63, max_value=2**64 - 1),
-                   st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=20), st.binary(max_size=20))
-anything = st.recursive(leaves, lambda inner: st.lists(inner, max_size=5) | st.dictionaries(
-    st.text(max_size=8), inner, max_size=5), max_leaves=20)
-
 
 def _packed(value) -> bytes:
     return msgpack.packb(value, use_bin_type=True)

@@ -17,8 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fleet.protocol import Obs, ObsRecord, ProtocolError, decode, decode_obs, encode
-from tests.test_fuzz import anything
-from tests.test_protocol import REJECTIONS, SAMPLES
+from tests.payloads import REJECTIONS, SAMPLES, anything
 
 
 def _verdict(fn, payload: bytes) -> tuple[str, object]:
