@@ -196,15 +196,18 @@ def test_a_killed_agent_under_fleet_run_drifts_and_the_run_goes_on(tmp_path):
 
 
 def test_a_crashed_agent_is_started_again_with_respawn_and_rejoins(tmp_path):
+    """To a t_max of 300 s: the lockstep of the others alone runs the 52 s left of the paper's 60
+    in about a second, which may end the run before a new process is up; 292 s leave it several."""
     run = "respawn"
-    summary, err = _kill_agent_b(tmp_path, run, "--respawn", "1")
+    summary, err = _kill_agent_b(tmp_path, run, "--respawn", "1", "--set", "sim.t_max=300.0")
     b = next(v for v in summary["vessels"] if v["vessel"] == "B")
     assert (b["lost"], b["losses"]) == (False, 1)
     assert summary["events"]["vessel_rejoined"] == 1
     assert "agents started again: B ×1" in err
     log = read_log(tmp_path / f"{run}.mcap")
-    b_thrust = [tr.thrust for m, _, tr in log.decoded(Truth) if m.topic.endswith("/usv/B/truth")]
-    assert any(b_thrust[-50:])  # commanded again after it rejoined
+    [rejoined] = [ev.tick for _, _, ev in log.decoded(Event) if ev.kind == "vessel_rejoined"]
+    b_after = [tr.thrust for m, _, tr in log.decoded(Truth) if m.topic.endswith("/usv/B/truth") and tr.tick > rejoined]
+    assert b_after and any(any(f) for f in b_after)  # commanded again after it rejoined
 
 
 def test_sigint_reaches_a_world_waiting_for_its_agents(tmp_path):
