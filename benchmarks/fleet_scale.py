@@ -151,7 +151,8 @@ def inprocess_speed(n: int, t_max: float, text: str | None = None) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 8, 16, 32, 64])
+    ap.add_argument("--sizes", type=int, nargs="*", default=[4, 8, 16, 32, 64],
+                    help="formation lines of these many vessels (none: only the --scenario runs)")
     ap.add_argument("--t-max", type=float, default=30.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--json", type=Path, help="write the figures here")

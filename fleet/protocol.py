@@ -462,6 +462,9 @@ class Channel:
     speaker: Speaker  # who publishes, answers or holds it; nobody else may
     readers: tuple[Reader, ...]  # who subscribes, asks or watches (the world's recorder records every message)
     reliability: Literal["reliable"] = "reliable"  # every message is reliable and blocking: none is dropped
+    # express: sent at once; batched: sent with the next express message of its link (within Zenoh's
+    # batching time limit, 1 ms by default): an agent's status rides with the command it puts next
+    delivery: Literal["express", "batched"] = "express"
 
     @property
     def per_vessel(self) -> bool:
@@ -476,7 +479,7 @@ class Channel:
 CLOCK = Channel("clock", "message", Clock, "world", ("view", "launcher", "tools"))
 OBS = Channel("usv/<id>/obs", "message", Obs, "world", ("agent",))
 CMD = Channel("usv/<id>/cmd", "message", Cmd, "agent", ("world",))
-STATUS = Channel("usv/<id>/status", "message", Status, "agent", ("world", "view", "tools"))
+STATUS = Channel("usv/<id>/status", "message", Status, "agent", ("world", "view", "tools"), delivery="batched")
 VESSEL_EVENTS = Channel("usv/<id>/events", "message", Event, "agent", ("world", "view", "tools"))
 TRUTH = Channel("usv/<id>/truth", "message", Truth, "world", ("view", "tools"))
 EVENTS = Channel("events", "message", Event, "world", ("agent", "view", "launcher", "tools"))

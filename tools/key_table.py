@@ -40,7 +40,8 @@ def key_table() -> str:
     lines = ["| key | published by | read by | payload | reliability |", "|---|---|---|---|---|"]
     for c in KEY_TABLE:
         readers = _ASKED[c.what] + ", ".join(_who(r, c) for r in c.readers)
-        reliability = c.reliability if c.what == "message" else "—"
+        reliability = "—" if c.what != "message" else c.reliability if c.delivery == "express" \
+            else f"{c.reliability}, {c.delivery}"
         lines.append(f"| `fleet/<run>/{c.path}` | {_who(c.speaker, c)}{_WHAT[c.what]} | {readers} "
                      f"| {_payload(c)} | {reliability} |")
     return "\n".join(lines) + "\n"

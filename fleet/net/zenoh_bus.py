@@ -41,9 +41,17 @@ class _Publisher:
         self.publisher.put(payload, source_info=source)
 
 
+def is_express(key: str) -> bool:
+    """Whether a put on ``key`` is sent at once (Zenoh's express) or batched with the next express
+    message of its link: the key's ``Channel.delivery``; express off the key space."""
+    info = parse_key(key)
+    return info is None or info.channel.delivery == "express"
+
+
 class ZenohBus:
     """Publishers are declared once per key, reliable and blocking (nothing is dropped), with the
-    key's encoding and their source info; a queryable answers with the key's encoding too.
+    key's encoding, delivery (:func:`is_express`) and their source info; a queryable answers with
+    the key's encoding too.
 
     Closing races the callbacks of samples still arriving: once :meth:`close` has begun, a sample
     is not handed to its callback and a put does nothing, quietly; a put and the undeclaring of
@@ -67,7 +75,7 @@ class ZenohBus:
                 pub = self._pubs[key] = _Publisher(self.session.declare_publisher(
                     key, encoding=encoding_for(key), reliability=zenoh.Reliability.RELIABLE,
                     congestion_control=zenoh.CongestionControl.BLOCK,
-                    express=True))  # lockstep is request-reply: no batching delay
+                    express=is_express(key)))  # lockstep is request-reply: no batching delay
             pub.put(payload)
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:

@@ -17,6 +17,7 @@ child's process title is its command line (``fleet agent SCENARIO VESSEL --run â
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import signal
 import subprocess
@@ -39,6 +40,13 @@ def _fork_server() -> multiprocessing.context.BaseContext:
         ctx.set_forkserver_preload(PRELOAD)
         _context = ctx
     return _context
+
+
+def start() -> None:
+    """Start the fork server now, without waiting for its imports: ``fleet run`` calls it before it
+    starts the world, so that the two import side by side."""
+    _fork_server()
+    multiprocessing.forkserver.ensure_running()
 
 
 def _child(spec: AgentSpec) -> None:

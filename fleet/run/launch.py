@@ -27,6 +27,7 @@ from typing import Callable
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
+from fleet.run import forkserver
 from fleet.run.forkserver import AgentProcess
 from fleet.run.loading import Loaded
 from fleet.scenario import Scenario
@@ -123,6 +124,10 @@ class Fleet:
         self.agents: dict[str, AgentProcess] = {}
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
+        try:
+            forkserver.start()  # its imports and the world's side by side
+        except OSError as exc:
+            raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
         self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
                                       *recording, "--quiet"), stdout=subprocess.PIPE)
