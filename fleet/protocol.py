@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass
+from functools import cached_property
 from datetime import datetime, timezone
 from enum import StrEnum
 from typing import Annotated, Any, ClassVar, Final, Literal
@@ -466,11 +467,11 @@ class Channel:
     # batching time limit, 1 ms by default): an agent's status rides with the command it puts next
     delivery: Literal["express", "batched"] = "express"
 
-    @property
+    @cached_property
     def per_vessel(self) -> bool:
         return "<id>" in self.path
 
-    @property
+    @cached_property
     def chunks(self) -> tuple[str | None, ...]:
         """The path's chunks, None where a vessel id goes."""
         return tuple(None if c == "<id>" else c for c in self.path.split("/"))
@@ -625,9 +626,24 @@ _BY_LENGTH: dict[int, tuple[Channel, ...]] = {
 _ADDRESSED = frozenset({"message", "queryable"})
 
 
+_PARSED: dict[str, KeyInfo | None] = {}  # the keys classified so far (a run has a few per vessel)
+PARSED_KEYS_MAX = 4096  # then the memory starts again: a flood of made-up keys cannot grow it
+PARSED_KEY_CHARS_MAX = 256  # longer keys are classified every time, not kept
+_UNSEEN = object()
+
+
 def parse_key(key: str) -> KeyInfo | None:
-    """Classify a data or queryable key of the key space; None for keys outside it (or liveliness keys)."""
-    return _classify(key, _ADDRESSED)
+    """Classify a data or queryable key of the key space; None for keys outside it (or liveliness keys).
+
+    Every message is classified by its key, and a run has few keys: the answers are remembered."""
+    info = _PARSED.get(key, _UNSEEN)
+    if info is _UNSEEN:
+        info = _classify(key, _ADDRESSED)
+        if len(key) <= PARSED_KEY_CHARS_MAX:
+            if len(_PARSED) >= PARSED_KEYS_MAX:
+                _PARSED.clear()
+            _PARSED[key] = info
+    return info  # type: ignore[return-value]
 
 
 def parse_alive_key(key: str) -> KeyInfo | None:

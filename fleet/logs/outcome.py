@@ -124,6 +124,9 @@ class Summary:
         return asdict(self)
 
 
+SUMMARISED = (Truth, Status, Event)  # the message types a summary is built from
+
+
 def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: str | None = None,
               external: Iterable[str] = ()) -> Summary:
     """Build the summary of a run from its (key, payload) messages (only run ``run``'s, if given;
@@ -133,8 +136,8 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
     events: list[Event] = []
     for key, payload in messages:
         info = parse_key(key)
-        if info is None or (run is not None and info.run != run):
-            continue
+        if info is None or info.msg_type not in SUMMARISED or (run is not None and info.run != run):
+            continue  # observations, commands and the clock say nothing the summary uses
         try:
             msg = decode(payload, info.msg_type)
         except ProtocolError:
