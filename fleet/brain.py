@@ -162,6 +162,13 @@ def inbox(obs: Obs) -> dict[str, InboxEntry]:
 
 
 # -- the shell's side: a decision checked and turned into messages -------------------------------------
+def _plan_xy(pred: Any) -> list[list[float]]:
+    """The planned positions [x, y] of a decision's ``pred`` (an array's in one call: the same floats)."""
+    if isinstance(pred, np.ndarray) and pred.dtype == np.float64 and pred.ndim == 2 and pred.shape[1] >= 2:
+        return pred[:, :2].tolist()
+    return [[float(p[0]), float(p[1])] for p in pred]
+
+
 def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
              measured_ms: float) -> tuple[Cmd, Status, list[Event]]:
     """The command, status and events of a decision; BrainError (one line) if it cannot be sent.
@@ -189,7 +196,7 @@ def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
                   attempt=decision.attempt, docked_to=decision.docked_to)
         status = Status(tick=obs.tick, phase=decision.phase, attempt=decision.attempt, solve_ms=solve_ms,
                         solver_ok=decision.solver_ok, cost=decision.cost, ref=ref,
-                        pred=[[float(p[0]), float(p[1])] for p in decision.pred],
+                        pred=_plan_xy(decision.pred),
                         formation_error=decision.formation_error, saturated=saturated)
         events = [Event(tick=obs.tick, t=obs.t, kind=e.kind, vessel=vessel, detail=dict(e.detail))
                   for e in decision.events]

@@ -237,7 +237,7 @@ class Ilmpc:
                 obs[:k] = np.asarray(obstacles_W)[:k]
             p[L.obstacles] = obs.reshape(-1)
         given, out = self._in, self._out
-        given["x0"][:] = self._warm_start(x0)
+        self._warm_start(x0, given["x0"])
         given["lam_g0"][:] = 0.0 if self._lam_g0 is None else self._lam_g0
         t0 = time.perf_counter()
         self._evaluate()
@@ -266,18 +266,21 @@ class Ilmpc:
         pb, L = self.problem, self.layout
         return np.concatenate([np.tile(x0, pb.Np + 1), np.zeros(NU * pb.Nc), np.zeros(L.slacks.stop - L.slacks.start)])
 
-    def _warm_start(self, x0: np.ndarray) -> np.ndarray:
-        """The previous solution shifted by one step; the measured state at the first node."""
-        pb, L = self.problem, self.layout
-        slack = np.zeros(L.slacks.stop - L.slacks.start)
-        if self._w0 is None:
-            return self._cold_start(x0)
-        X = self._w0[L.states].reshape(pb.Np + 1, NX)
-        U = self._w0[L.inputs].reshape(pb.Nc, NU)
-        X = np.vstack([X[1:], X[-1:]])
-        X[0] = x0
-        U = np.vstack([U[1:], U[-1:]])
-        return np.concatenate([X.ravel(), U.ravel(), slack])
+    def _warm_start(self, x0: np.ndarray, into: np.ndarray) -> None:
+        """Write into ``into`` the previous solution shifted by one step (each node and input takes
+        the next one's value, the last ones are kept), the measured state at the first node and
+        the slacks at zero; a cold start when there is no previous solution."""
+        w, L = self._w0, self.layout
+        if w is None:
+            into[:] = self._cold_start(x0)
+            return
+        X, U = L.states, L.inputs
+        into[X.start:X.start + NX] = x0
+        into[X.start + NX:X.stop - NX] = w[X.start + 2 * NX:X.stop]
+        into[X.stop - NX:X.stop] = w[X.stop - NX:X.stop]
+        into[U.start:U.stop - NU] = w[U.start + NU:U.stop]
+        into[U.stop - NU:U.stop] = w[U.stop - NU:U.stop]
+        into[L.slacks] = 0.0
 
 
 @dataclass

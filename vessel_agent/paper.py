@@ -140,7 +140,9 @@ class PaperBrain(Brain):
         self.id = vessel = ctx.vessel
         self.mpc = self.make_tracker()
         self.dt = sc.sim.dt_control
-        ids = sc.ids
+        self._ids = ids = sc.ids  # in line order (the scenario builds a new list at every call)
+        self._slots: dict[str, np.ndarray] = {}  # w^d of the vessels asked for so far (see _slot)
+        self._line_heading = sc.line_heading
         self.index = ids.index(vessel)
         self.law = guidance.FormationLaw.from_config(sc.formation, len(ids) - 1) if len(ids) > 1 else None
         self.role = "leader" if self.index in (0, len(ids) - 1) else "follower"
@@ -190,8 +192,8 @@ class PaperBrain(Brain):
         """The formation law with the avoidance field: the paper's eq. 16–23 (a part to swap)."""
         if self.state.phase not in ("forming", "formed"):
             return Guidance(np.zeros(2), 0.0)
-        sc, ids, i, me = self.sc, self.sc.ids, self.index, seen.me_W
-        slot = np.array(sc.slot(self.id))
+        ids, i, me = self._ids, self.index, seen.me_W
+        slot = self._slot(self.id)
         rel_others = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - me
         if self.role == "leader":
             err = slot - me
@@ -203,13 +205,21 @@ class PaperBrain(Brain):
                                             slot_error_W=np.zeros(2))
             return Guidance(v, None)
         rl, rr = np.array([left.x, left.y]) - me, np.array([right.x, right.y]) - me
-        sl = np.array(sc.slot(ids[i - 1])) - slot
-        sr = np.array(sc.slot(ids[i + 1])) - slot
+        sl = self._slot(ids[i - 1]) - slot
+        sr = self._slot(ids[i + 1]) - slot
         v = guidance.formation_velocity(self.law, role="follower", rel_others_W=rel_others,
                                         rel_left_W=rl, rel_right_W=rr, slot_rel_left_W=sl,
                                         slot_rel_right_W=sr)
         # Distance from the slot relative to the neighbours: (w_i − mean of neighbours) − (same for w^d).
         return Guidance(v, float(np.linalg.norm((rl + rr) / 2 - (sl + sr) / 2)))
+
+    def _slot(self, vessel: str) -> np.ndarray:
+        """w^d of a vessel in W (:meth:`Scenario.slot`), computed once per vessel; read-only."""
+        slot = self._slots.get(vessel)
+        if slot is None:
+            slot = self._slots[vessel] = np.array(self.sc.slot(vessel))
+            slot.flags.writeable = False
+        return slot
 
     # 3. decide -------------------------------------------------------------------------------
     def _decide(self, seen: Perception, guided: Guidance) -> list[str]:
@@ -224,7 +234,7 @@ class PaperBrain(Brain):
             self.state = mark_formed(self.state, seen.tick)
         role = self.docking
         ready = readiness(self.id, self.state.phase, self.line_formed,
-                          {v: e.phase for v, e in seen.announced.items()}, self.sc.ids,
+                          {v: e.phase for v, e in seen.announced.items()}, self._ids,
                           role.host if role else None, role is not None and role.host_is_anchor,
                           fixed_dock=role is not None and role.host is None)
         self.line_formed = ready.line_formed
@@ -260,7 +270,7 @@ class PaperBrain(Brain):
     def _reference(self, seen: Perception, guided: Guidance) -> Reference:
         Np, dt, phase, tick, nav = self.mpc.horizon, self.dt, self.state.phase, seen.tick, seen.nav
         steps = np.arange(Np + 1)
-        heading = self.sc.line_heading
+        heading = self._line_heading
         window = None
         if phase == "docking" and seen.geometry is not None:
             line = self._docking_line(seen.geometry)
