@@ -18,27 +18,35 @@ visualisation channels) are not written, and a message whose every visualisation
 is not drawn at all. The ``recording`` metadata record says how the log was written (its chunk
 compression and the exclude patterns), so that a reader can tell what is missing by choice.
 
-Crash safety: the mcap ``Writer`` keeps the chunk in progress in memory. Whenever the log time has
-advanced by ``flush_every_s`` since the last flush, :meth:`Recorder.record` calls ``Writer.flush()``
-(mcap >= 1.5), which finishes the chunk, writes it with its message indexes and flushes the
-file object to the OS. A killed process therefore loses only the messages logged after the last
-flush — less than ``flush_every_s`` of simulated time; what is on disk is a valid MCAP prefix that
-:func:`fleet.logs.read_log` reads (no fsync: an OS crash or power loss may lose more). A clean
-:meth:`Recorder.close` writes the summary and indexes.
+The writer is foxglove-sdk's compiled MCAP writer, on a context of the log's own (1 µs a message,
+where the pure-Python ``mcap`` writer took about 5). It numbers each channel's messages from 1
+and writes its own name in the header's ``library`` field (``foxglove-sdk-python/<version>
+mcap-rust/<version>``).
+
+Crash safety: the writer writes the chunk in progress as it grows and finishes it at a flush.
+Whenever the log time has advanced by ``flush_every_s`` since the last flush, :meth:`Recorder.record`
+flushes: the chunk is finished with its message indexes and the file flushed to the OS. A killed
+process therefore loses only the messages logged after the last flush — less than ``flush_every_s``
+of simulated time; what is on disk is a valid MCAP prefix that :func:`fleet.logs.read_log` reads
+(no fsync: an OS crash or power loss may lose more). A clean :meth:`Recorder.close` writes the
+summary and indexes. A write that fails is seen at the message or flush that made it
+(:class:`RecorderError`, naming the file's error); nothing is recorded after it.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, BinaryIO, Callable, Mapping, Sequence
 
+import foxglove as foxglove_sdk
 import orjson
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
 
 from fleet.bus import topic_matcher
 from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, VIZ_HZ, Message,
@@ -46,21 +54,55 @@ from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, S
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
 
-LIBRARY = "usv-fleet world recorder"
-_COMPRESSION_TYPES = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+_COMPRESSION_TYPES = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
 
 
 class RecorderError(RuntimeError):
     """The log cannot be written any further; the message is one line."""
 
 
+class _WriteErrorWarnings(logging.Filter):
+    """Drops the SDK's warning about a failed write of an MCAP file: the recorder reports it
+    (:class:`RecorderError`, one line naming the cause) and records nothing more."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "McapError(Io(" not in record.getMessage()
+
+
+logging.getLogger("foxglove.log_sink_set").addFilter(_WriteErrorWarnings())
+
+
+class _File:
+    """The log file as the writer sees it (write, seek, flush): it keeps the error of a failed
+    write, which the writer itself reports only as "an I/O error". A seek or a flush writes too
+    (the file's buffer)."""
+
+    def __init__(self, file: BinaryIO) -> None:
+        self.file, self.error = file, None
+
+    def _kept(self, call: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return call(*args)
+        except OSError as exc:
+            self.error = exc
+            raise
+
+    def write(self, data: bytes) -> int:
+        return self._kept(self.file.write, data)
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        return self._kept(self.file.seek, offset, whence)
+
+    def flush(self) -> None:
+        self._kept(self.file.flush)
+
+
 @dataclass(slots=True)
 class _Channel:
-    id: int | None  # None: excluded, never written
+    out: Any  # the writer's channel (foxglove-sdk's); None: excluded, never written
     msg_type: type[Message] | None  # None: outside the key space
     vessel: str | None
     drawn: bool = False  # its messages are drawn onto a recorded visualisation channel
-    sequence: int = 0
     draw_every_ns: int = 0  # ns of log time between two of its messages drawn (0: each one)
     next_draw_ns: int = 0  # log time from which its next message is drawn
 
@@ -97,8 +139,6 @@ class Recorder:
     def __init__(self, path: Path, run: str, scenario_toml: str, dt_control: float,
                  flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd",
                  brains: Mapping[str, dict] | None = None, viz_hz: float | None = VIZ_HZ) -> None:
-        if not hasattr(Writer, "flush"):
-            raise RuntimeError("the recorder needs mcap >= 1.5 (Writer.flush)")
         if not flush_every_s > 0:
             raise ValueError(f"flush_every_s must be > 0, got {flush_every_s}")
         if compression not in COMPRESSIONS:
@@ -116,7 +156,7 @@ class Recorder:
         self._last_flush_ns = 0
         self._lock = threading.Lock()
         self._channels: dict[str, _Channel] = {}
-        self._schema_ids: dict[str, int] = {}
+        self._schemas: dict[str, foxglove_sdk.Schema] = {}
         self._closed = False
 
         path = Path(path)
@@ -124,17 +164,22 @@ class Recorder:
         self._path = path
         self._failed = False
         self._file = open(path, "xb")
+        self._sink = _File(self._file)
+        # The log's own context: its channels reach this writer only. A chunk ends at a flush (or
+        # at the close), so that a failed write is seen there; compressed in this thread.
+        self._context = foxglove_sdk.Context()
         try:
-            self._writer = Writer(self._file, compression=_COMPRESSION_TYPES[compression])
-            self._writer.start(profile="", library=LIBRARY)
-            self._writer.add_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
-            self._writer.add_metadata(RECORDING_METADATA, {"compression": compression, "exclude": json.dumps(exclude),
-                                                           "viz_hz": "every message" if viz_hz is None else f"{viz_hz:g}"})
+            self._writer = foxglove_sdk.open_mcap(self._sink, context=self._context, writer_options=MCAPWriteOptions(
+                compression=_COMPRESSION_TYPES[compression], profile="", chunk_size=None, compression_threads=0))
+            self._writer.write_metadata(SCENARIO_METADATA, {"run": run, "name": scenario.name, "toml": scenario_toml})
+            self._writer.write_metadata(RECORDING_METADATA, {
+                "compression": compression, "exclude": json.dumps(exclude),
+                "viz_hz": "every message" if viz_hz is None else f"{viz_hz:g}"})
             if brains is not None:
-                self._writer.add_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
+                self._writer.write_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
             if self._scene.dock is not None:
                 self._write_viz(self._scene.dock, 0)
-            self._writer.flush()  # header, metadata and dock are on disk from the start
+            self._flush(0)  # header, metadata and dock are on disk from the start
         except BaseException:
             self._file.close()
             raise
@@ -153,9 +198,8 @@ class Recorder:
                 channel = self._channels.get(key)
                 if channel is None:
                     channel = self._open_channel(key)
-                if channel.id is not None:
-                    channel.sequence += 1
-                    self._writer.add_message(channel.id, log_time_ns, payload, log_time_ns, channel.sequence)
+                if channel.out is not None:
+                    self._log(channel.out, payload, log_time_ns)
                 if channel.drawn and log_time_ns >= channel.next_draw_ns:
                     self._visualise(channel, payload, log_time_ns, msg)
                 if log_time_ns - self._last_flush_ns >= self._flush_every_ns:
@@ -178,10 +222,9 @@ class Recorder:
                 return
             self._closed = True
             try:
-                if not self._failed:
-                    self._writer.finish()
-            except OSError:
-                pass  # the disk filled while finishing: the flushed prefix stays readable
+                self._writer.close()
+            except RuntimeError:
+                pass  # a write failed, now or before: the flushed prefix stays readable
             finally:
                 try:
                     self._file.close()
@@ -197,45 +240,59 @@ class Recorder:
 
     # -- internals -------------------------------------------------------------------------
 
+    def _log(self, out: Any, data: bytes, log_time_ns: int) -> None:
+        """Log one message on a writer's channel; the file's error if a write failed (the writer
+        itself only warns, and the message is lost)."""
+        out.log(data, log_time_ns)
+        if self._sink.error is not None:
+            raise self._sink.error
+
     def _flush(self, log_time_ns: int) -> None:
-        self._writer.flush()
+        try:
+            self._writer.flush()
+        except RuntimeError as exc:  # the writer's error names no cause: the file's error does
+            raise self._sink.error or OSError(str(exc)) from None
         self._last_flush_ns = log_time_ns
 
-    def _schema_id(self, name: str, schema: Callable[[], dict[str, Any]]) -> int:
-        """The id of schema ``name``, registered the first time (``schema()`` is built only then: a
-        message type's JSON Schema takes pydantic milliseconds, once per type, not once per channel)."""
-        schema_id = self._schema_ids.get(name)
-        if schema_id is None:
-            encoded = _json(schema())
-            schema_id = self._writer.register_schema(name, SchemaEncoding.JSONSchema, encoded)
-            self._schema_ids[name] = schema_id
-        return schema_id
+    def _schema(self, name: str, schema: Callable[[], dict[str, Any]]) -> foxglove_sdk.Schema:
+        """Schema ``name``, made the first time (``schema()`` is built only then: a message type's
+        JSON Schema takes pydantic milliseconds, once per type, not once per channel); the writer
+        records it once, with the first message of a channel that has it."""
+        made = self._schemas.get(name)
+        if made is None:
+            made = self._schemas[name] = foxglove_sdk.Schema(name=name, encoding=SchemaEncoding.JSONSchema,
+                                                             data=_json(schema()))
+        return made
+
+    def _channel(self, topic: str, encoding: str, schema: foxglove_sdk.Schema | None) -> Any:
+        """A channel of this log's writer; ``schema`` None: a channel without a schema (the
+        context's own constructor: the SDK's ``Channel`` takes none only for JSON)."""
+        return self._context._create_channel(topic, message_encoding=encoding, schema=schema, metadata=None)
 
     def _open_channel(self, key: str) -> _Channel:
         info = parse_key(key)
         msg_type, vessel = (info.msg_type, info.vessel) if info is not None else (None, None)
-        channel_id = None
+        out = None
         if not self._excluded(key):
-            schema_id = 0 if msg_type is None else self._schema_id(schema_name(msg_type), lambda: json_schema(msg_type))
-            channel_id = self._writer.register_channel(key, MessageEncoding.MessagePack, schema_id)
+            schema = None if msg_type is None else self._schema(schema_name(msg_type), lambda: json_schema(msg_type))
+            out = self._channel(key, MessageEncoding.MessagePack, schema)
         drawn = msg_type is not None and any(
             not self._excluded(topic) for topic in foxglove.derived_topics(msg_type, vessel))
         every_ns = self._viz_period_ns if msg_type in (Truth, Status) else 0  # the events: each one
-        channel = self._channels[key] = _Channel(channel_id, msg_type, vessel, drawn, draw_every_ns=every_ns)
+        channel = self._channels[key] = _Channel(out, msg_type, vessel, drawn, draw_every_ns=every_ns)
         return channel
 
     def _write_viz(self, viz: foxglove.VizMessage, log_time_ns: int) -> None:
         channel = self._channels.get(viz.topic)
         if channel is None:
-            channel_id = None
+            out = None
             if not self._excluded(viz.topic):
-                schema_id = self._schema_id(viz.schema, lambda: foxglove.SCHEMAS[viz.schema])
-                channel_id = self._writer.register_channel(viz.topic, MessageEncoding.JSON, schema_id)
-            channel = self._channels[viz.topic] = _Channel(channel_id, None, None)
-        if channel.id is None:
+                out = self._channel(viz.topic, MessageEncoding.JSON,
+                                    self._schema(viz.schema, lambda: foxglove.SCHEMAS[viz.schema]))
+            channel = self._channels[viz.topic] = _Channel(out, None, None)
+        if channel.out is None:
             return  # excluded: drawn only because another channel of the same message is recorded
-        channel.sequence += 1
-        self._writer.add_message(channel.id, log_time_ns, _json(viz.message), log_time_ns, channel.sequence)
+        self._log(channel.out, _json(viz.message), log_time_ns)
 
     def _visualise(self, channel: _Channel, payload: bytes, log_time_ns: int, msg: Message | None) -> None:
         assert channel.msg_type is not None
