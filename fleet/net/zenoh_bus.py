@@ -75,7 +75,7 @@ class ZenohBus:
                 pub = self._pubs[key] = _Publisher(self.session.declare_publisher(
                     key, encoding=encoding_for(key), reliability=zenoh.Reliability.RELIABLE,
                     congestion_control=zenoh.CongestionControl.BLOCK,
-                    express=is_express(key)))  # lockstep is request-reply: no batching delay
+                    express=is_express(key)))  # lockstep is request-reply: batched only what rides along
             pub.put(payload)
 
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:
