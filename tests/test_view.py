@@ -328,11 +328,13 @@ def test_bag_play_with_view_offers_the_logs_range_and_stops_at_ctrl_c(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_view_is_not_imported_by_the_processes_of_a_fleet():
-    code = ("import sys, fleet.cli, vessel_agent.process, world.process; "
+@pytest.mark.parametrize("modules, sdk", [("fleet.cli, vessel_agent.process", False), ("world.process", True)])
+def test_only_the_world_of_a_fleet_imports_the_foxglove_sdk(modules, sdk):
+    """The world writes its log with the SDK's MCAP writer; an agent and the CLI never load it."""
+    code = (f"import sys, {modules}; "
             "print(any(m == 'foxglove' or m.startswith('foxglove.') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "False"
+    assert out.strip() == str(sdk)
 
 
 def test_view_help_and_a_taken_port_are_one_line(tmp_path):

@@ -63,9 +63,11 @@ class ZenohSettings:
         conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
-        # With nothing to scout, a router need not wait for scouted peers before it starts (Zenoh
-        # waits scouting/delay, 500 ms by default, half of a world's start-up).
-        conf.insert_json5("scouting/delay", "0")
+        if self.mode == "router":
+            # A router sleeps scouting/delay (500 ms by default, half of a world's start-up) before
+            # its session opens, for peers to be scouted: with multicast off there are none. (A peer
+            # waits at most that long, until it has connected: its delay is kept.)
+            conf.insert_json5("scouting/delay", "0")
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         if self.listen:

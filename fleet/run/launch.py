@@ -124,10 +124,11 @@ class Fleet:
         self.agents: dict[str, AgentProcess] = {}
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
-        try:
-            forkserver.start()  # its imports and the world's side by side
-        except OSError as exc:
-            raise RuntimeError(f"cannot start the agent processes: {exc}") from None
+        if launch.loaded.brains:  # every vessel may be left to --external
+            try:
+                forkserver.start()  # its imports and the world's side by side
+            except OSError as exc:
+                raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
         self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
                                       *recording, "--quiet"), stdout=subprocess.PIPE)
