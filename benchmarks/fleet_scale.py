@@ -100,6 +100,9 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None) -> dic
         ticks.append((time.monotonic(), decode(sample.payload.to_bytes(), Clock).tick))
         first.set()
 
+    if session is None:
+        raise SystemExit(f"fleet_scale: the run of {n} vessels ended before the benchmark could listen to it "
+                         f"(exit status {proc.returncode}); a longer --t-max gives it time")
     sub = session.declare_subscriber(f"fleet/{run}/clock", on_clock)
     first.wait(600)
     t_first = time.monotonic()
@@ -118,6 +121,8 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None) -> dic
     out, _ = proc.communicate()
     sub.undeclare()
     session.close()
+    if len(ticks) < 2:
+        raise SystemExit(f"fleet_scale: saw {len(ticks)} tick(s) of the run of {n} vessels; a longer --t-max gives more")
     t_end = ticks[-1][0]
     # the command line as first seen (a process that has exited has an empty one)
     used = {k: (c - cpu_at_start[k][0], cpu_at_start[k][2]) for k, (c, _, _) in cpu.items()}
