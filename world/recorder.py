@@ -165,8 +165,8 @@ class Recorder:
         self._failed = False
         self._file = open(path, "xb")
         self._sink = _File(self._file)
-        # The log's own context: its channels reach this writer only. A chunk ends at a flush (or
-        # at the close), so that a failed write is seen there; compressed in this thread.
+        # The log's own context: its channels reach this writer only. A chunk has no size limit: it
+        # ends at a flush or at the close. Compressed in this thread, as it is written.
         self._context = foxglove_sdk.Context()
         try:
             self._writer = foxglove_sdk.open_mcap(self._sink, context=self._context, writer_options=MCAPWriteOptions(
