@@ -50,7 +50,7 @@ def main() -> None:
     ap.add_argument("--t-max", type=float, default=30.0, help="simulated seconds of each fleet_scale run")
     args = ap.parse_args()
     trees = {"before": args.before.resolve(), "now": HERE}
-    for name, tree in trees.items():
+    for tree in trees.values():
         if not (tree / "fleet" / "__init__.py").is_file():
             ap.error(f"{tree} is not a tree of this repository (no fleet/__init__.py)")
     sizes = [str(n) for n in args.sizes]
@@ -63,7 +63,7 @@ def main() -> None:
                                     "paper-mission", "--no-inprocess"], 2),
     }
     with tempfile.TemporaryDirectory() as tmp:
-        for name, tree in trees.items():  # compile each tree's controllers before anything is timed
+        for tree in trees.values():  # compile each tree's controllers before anything is timed
             whole_command(tree, Path(tmp))
         for title, (command, tail) in benchmarks.items():
             print(f"== {title}", flush=True)

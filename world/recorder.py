@@ -18,8 +18,8 @@ visualisation channels) are not written, and a message whose every visualisation
 is not drawn at all. The ``recording`` metadata record says how the log was written (its chunk
 compression and the exclude patterns), so that a reader can tell what is missing by choice.
 
-The writer is foxglove-sdk's compiled MCAP writer, on a context of the log's own (1 µs a message,
-where the pure-Python ``mcap`` writer took about 5). It numbers each channel's messages from 1
+The writer is foxglove-sdk's compiled MCAP writer, on a context of the log's own (1.3 µs a message,
+where the pure-Python ``mcap`` writer took 4.5). It numbers each channel's messages from 1
 and writes its own name in the header's ``library`` field (``foxglove-sdk-python/<version>
 mcap-rust/<version>``).
 
