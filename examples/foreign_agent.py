@@ -4,7 +4,8 @@ It imports zenoh and msgpack and nothing of usv-fleet, as an agent in C++, Rust 
 joins the world's router as a Zenoh client, declares its liveliness token, answers every
 observation with a status and a command, and ends when the world's token goes. Its brain is a PD
 law to a goal pose in the body frame, through the thrust allocation of eq. 7–8; it announces
-``docking`` until the latch sensor says it is moored, then ``docked``. Start the fleet first:
+``docking`` with its latch armed until the latch sensor says it is moored, then ``docked``. Start
+the fleet first:
 
     fleet run paper-docking-mismatch --external A --run demo --port 7450
     python examples/foreign_agent.py --connect tcp/127.0.0.1:7450 --run demo --vessel A --goal 2 0 0
@@ -46,8 +47,8 @@ def decide(obs: dict, goal: tuple[float, float, float]) -> tuple[dict, dict]:
     phase = "docked" if docked else "docking"
     status = {"v": 1, "tick": obs["tick"], "phase": phase, "attempt": 1, "solve_ms": 0.0, "solver_ok": True,
               "cost": math.hypot(ex, ey), "ref": list(goal), "pred": [], "formation_error": None}
-    cmd = {"v": 1, "tick": obs["tick"], "thrust": thrust, "phase": phase, "attempt": 1,
-           "docked_to": obs["latched_to"]}
+    cmd = {"v": 1, "tick": obs["tick"], "thrust": thrust, "latch": True,  # the latch armed: an actuator
+           "phase": phase, "attempt": 1, "docked_to": obs["latched_to"]}
     return status, cmd
 
 

@@ -1,7 +1,7 @@
 """The brain interface: what decides for one vessel (docs/design.md, "Brains").
 
 A brain is a class, constructed once per vessel with a :class:`BrainContext` (the scenario as run,
-its vessel id, its validated parameters) and stepped once per control period with that vessel's
+its vessel id, its validated parameters, and its briefing: its part of the task) and stepped once per control period with that vessel's
 observation (:class:`fleet.protocol.Obs`: its own navigation, its neighbours' relative poses in its
 body frame, the radio inbox, the latch sensor — never the truth). It returns a :class:`Decision`:
 the four thrusts, what it announces over the radio, and optionally what it wants logged::
@@ -30,12 +30,13 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Mapping, Sequence
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, model_validator
 
 from fleet.geometry import Pose, compose_all
 from fleet.model import VesselParams
+from fleet.params import Params
 from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, Phase, Status
 from fleet.scenario import Scenario
+from fleet.task import Briefing
 
 # The events a brain may report about itself (the shell adds bad_message and brain_error).
 BrainEventKind = Literal["attempt_started", "attempt_failed", "docking_abandoned"]
@@ -45,29 +46,22 @@ class BrainError(RuntimeError):
     """A brain that cannot be found, built or trusted; the message is one line naming the brain."""
 
 
-class BrainParams(BaseModel):
+class BrainParams(Params):
     """Base of a brain's parameters: strict (a quoted number is an error), immutable, finite.
 
     TOML arrays arrive as lists and become tuples first (declare them as tuples), as in scenarios.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _arrays_as_tuples(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return data
-
 
 @dataclass(frozen=True)
 class BrainContext:
-    """What a brain may know before the run: the scenario as run, its vessel, its parameters."""
+    """What a brain may know before the run: the scenario as run, its vessel, its parameters, and its
+    briefing — its part of the task (its slot, host, goal or waypoints): the only way it learns its goal."""
 
     scenario: Scenario
     vessel: str
     params: BrainParams
+    briefing: Briefing = field(default_factory=Briefing)
 
     @property
     def model(self) -> VesselParams:
@@ -96,9 +90,10 @@ class Decision:
 
     thrust : N, ``[f1, f2, f3, f4]`` (left, right, front, rear); beyond ±thrust_max it is saturated
         (and counted in the status); non-finite or not four numbers, it is a brain error.
-    phase, attempt, docked_to : what the vessel announces over the radio; the world also acts on the
-        phase: it latches a vessel only while it announces ``docking``, and a docking run ends when
-        every docking vessel announces ``docked`` (or ``abandoned``).
+    latch : arm the latch (an actuator): the world latches the vessel to its host or dock once it is
+        inside the capture envelope, and lets go when it is disarmed.
+    phase, attempt, docked_to : what the vessel announces over the radio — labels, never a verdict:
+        the task judges from the truth. Announcing ``abandoned`` gives up, and the run fails.
     ref : [x, y, ψ] in W, the pose it steers to at this tick; None: where it is (no reference).
     pred : [[x, y], …] in W, its predicted path.   cost : its objective, if any.
     solve_ms : its own compute time; None: the shell measures the step.   solver_ok : its solver's.
@@ -106,6 +101,7 @@ class Decision:
     """
 
     thrust: Sequence[float]
+    latch: bool = False
     phase: Phase = "forming"
     attempt: int = 0
     docked_to: str | None = None
@@ -192,8 +188,8 @@ def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
     ref = obs.nav[:3] if decision.ref is None else [float(v) for v in decision.ref]
     solve_ms = measured_ms if decision.solve_ms is None else decision.solve_ms
     try:
-        cmd = Cmd(tick=obs.tick, thrust=forces, phase=decision.phase,
-                  attempt=decision.attempt, docked_to=decision.docked_to)
+        cmd = Cmd(tick=obs.tick, thrust=forces, phase=decision.phase, attempt=decision.attempt,
+                  docked_to=decision.docked_to, latch=decision.latch)
         status = Status(tick=obs.tick, phase=decision.phase, attempt=decision.attempt, solve_ms=solve_ms,
                         solver_ok=decision.solver_ok, cost=decision.cost, ref=ref,
                         pred=_plan_xy(decision.pred),

@@ -9,52 +9,38 @@ with one line naming the brain and, for a parameter, the field.
 
 from __future__ import annotations
 
-import importlib
-import inspect
-import sys
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
-
 from fleet.brain import Brain, BrainContext, BrainError, BrainParams
+from fleet.plugins import Found, Kind, describe
 from fleet.scenario import Scenario
+from fleet.task import Briefing
+from fleet.tasks import task_of
+
+__all__ = ["BRAINS", "EXTERNAL", "Found", "VesselBrain", "describe", "find", "fleet_brains", "params_of", "registered"]
 
 ENTRY_POINT_GROUP = "usv_fleet.brains"
 EXTERNAL = "external"  # the brain of a vessel left to a process the user starts (``--external``)
-
-
-@dataclass(frozen=True)
-class Found:
-    """A brain class and where it came from."""
-
-    name: str  # as the scenario names it
-    cls: type[Brain]
-    source: str  # "entry point <group>: <module:Class>" or "module <file>"
-    package: str | None = None  # the distribution that registered it
-    version: str | None = None  # its version
-
-    @property
-    def summary(self) -> str:
-        doc = inspect.getdoc(self.cls) or ""
-        return doc.splitlines()[0] if doc else ""
+BRAINS = Kind("brain", ENTRY_POINT_GROUP, Brain, BrainError, "step", BrainParams)
 
 
 @dataclass(frozen=True)
 class VesselBrain:
-    """A vessel's brain, found and with its parameters validated: ready to build."""
+    """A vessel's brain, found and with its parameters validated, and the vessel's briefing: ready to build."""
 
     found: Found
     params: BrainParams
+    briefing: Briefing = Briefing()
 
     @property
     def name(self) -> str:
         return self.found.name
 
     def context(self, scenario: Scenario, vessel: str) -> BrainContext:
-        return BrainContext(scenario, vessel, self.params)
+        return BrainContext(scenario, vessel, self.params, self.briefing)
 
     def build(self, scenario: Scenario, vessel: str) -> Brain:
         """The brain of ``vessel``, constructed (what its constructor raises goes to the caller)."""
@@ -74,72 +60,24 @@ class VesselBrain:
 
 def registered() -> dict[str, metadata.EntryPoint]:
     """Every brain an installed package registers, by name."""
-    return {ep.name: ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)}
-
-
-def _checked(name: str, obj: Any) -> type[Brain]:
-    if not (inspect.isclass(obj) and issubclass(obj, Brain)):
-        raise BrainError(f"brain {name!r}: {obj!r} is not a brain (a subclass of fleet.brain.Brain)")
-    if inspect.isabstract(obj):
-        raise BrainError(f"brain {name!r}: {obj.__name__} does not define step")
-    if not (inspect.isclass(obj.Params) and issubclass(obj.Params, BrainParams)):
-        raise BrainError(f"brain {name!r}: {obj.__name__}.Params is not a fleet.brain.BrainParams model")
-    return obj
-
-
-def _import(name: str, module: str, beside: Path | None):
-    """Import ``module``, looking first in the folder ``beside`` (the scenario's)."""
-    if beside is not None:
-        sys.path.insert(0, str(beside))
-    try:
-        return importlib.import_module(module)
-    except Exception as exc:  # whatever the module raises while importing is the brain's fault
-        raise BrainError(f"brain {name!r}: cannot import {module}: {type(exc).__name__}: {exc}") from None
-    finally:
-        if beside is not None:
-            sys.path.remove(str(beside))
+    return BRAINS.registered()
 
 
 def find(name: str, beside: Path | None = None) -> Found:
     """The brain named ``name``: a registered name or ``module:Class`` (``beside``: the scenario's folder)."""
-    if ":" in name:
-        module, _, attr = name.partition(":")
-        mod = _import(name, module, beside)
-        obj = mod
-        for part in attr.split("."):
-            if not hasattr(obj, part):
-                raise BrainError(f"brain {name!r}: module {module} has no {attr}")
-            obj = getattr(obj, part)
-        where = getattr(mod, "__file__", None) or module
-        return Found(name, _checked(name, obj), f"module {where}")
-    eps = registered()
-    if name not in eps:
-        known = ", ".join(sorted(eps)) or "none installed"
-        raise BrainError(f"unknown brain {name!r}: registered are {known}; or name one as module:Class")
-    ep = eps[name]
-    try:
-        obj = ep.load()
-    except Exception as exc:
-        raise BrainError(f"brain {name!r}: cannot load {ep.value}: {type(exc).__name__}: {exc}") from None
-    dist = ep.dist
-    return Found(name, _checked(name, obj), f"entry point {ENTRY_POINT_GROUP}: {ep.value}",
-                 dist.name if dist else None, dist.version if dist else None)
+    return BRAINS.find(name, beside)
 
 
 def params_of(found: Found, given: dict[str, Any]) -> BrainParams:
     """The brain's parameters validated by its own model; BrainError names the field."""
-    try:
-        return found.cls.Params.model_validate(given)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = "unknown parameter" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
-        raise BrainError(f"brain {found.name!r}: brain_params.{where}: {msg}") from None
+    return BRAINS.params(found, given, "brain_params")
 
 
 def fleet_brains(scenario: Scenario, beside: Path | None = None,
                  external: frozenset[str] = frozenset()) -> dict[str, VesselBrain]:
-    """Every vessel's brain (but the ``external`` ones'), found once per name and validated."""
+    """Every vessel's brain (but the ``external`` ones'), found once per name and validated, with the
+    vessel's briefing from the scenario's task (TaskError if the task cannot be built)."""
+    task = task_of(scenario, beside).build(scenario)
     found: dict[str, Found] = {}
     out = {}
     for v in scenario.ids:
@@ -149,22 +87,7 @@ def fleet_brains(scenario: Scenario, beside: Path | None = None,
         if name not in found:
             found[name] = find(name, beside)
         try:
-            out[v] = VesselBrain(found[name], params_of(found[name], given))
+            out[v] = VesselBrain(found[name], params_of(found[name], given), task.briefing(v))
         except BrainError as exc:
             raise BrainError(f"vessel {v}: {exc}") from None
     return out
-
-
-def describe(found: Found) -> dict[str, Any]:
-    """A brain for ``fleet brains``: name, summary, source, version and parameters with defaults."""
-    params = []
-    for field_name, info in found.cls.Params.model_fields.items():
-        default = None if info.is_required() else info.get_default(call_default_factory=True)
-        params.append({"name": field_name, "type": _type_name(info.annotation), "default": default,
-                       "required": info.is_required(), "help": info.description or ""})
-    return {"name": found.name, "summary": found.summary, "source": found.source, "package": found.package,
-            "version": found.version, "params": params}
-
-
-def _type_name(annotation: Any) -> str:
-    return getattr(annotation, "__name__", None) or str(annotation).replace("typing.", "")

@@ -94,6 +94,15 @@ def tracking_error(true_W: Sequence[float], ref_W: Sequence[float]) -> Pose:
     return Pose(true_W[0] - ref_W[0], true_W[1] - ref_W[1], wrap_angle(true_W[2] - ref_W[2]))
 
 
+def cross_track(q: Sequence[float], a: Sequence[float], b: Sequence[float]) -> float:
+    """m from the point q to the line through a and b, |(q − a) × (b − a)| / |b − a| (positions in W);
+    a line of no length: the distance from b."""
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    if length == 0.0:
+        return math.hypot(q[0] - b[0], q[1] - b[1])
+    return abs((q[0] - a[0]) * (b[1] - a[1]) - (q[1] - a[1]) * (b[0] - a[0])) / length
+
+
 def hull_corners(pose_W: Pose, length: float, width: float) -> list[tuple[float, float]]:
     """Corners (m, in W) of a rectangular hull of length × width centred on the pose."""
     pts = []

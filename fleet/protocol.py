@@ -88,6 +88,11 @@ EventKind = Literal[
     "mission_complete",
     "run_finished",
     "brain_error",
+    "task_error",
+    "task_result",
+    "goal_reached",
+    "waypoint_reached",
+    "waypoint_missed",
 ]
 
 # Who may report what (:data:`EVENT_KINDS`).
@@ -187,12 +192,20 @@ class Obs(Message):
 
 
 class Cmd(Message):
+    """A vessel's command of one tick: its actuators (``thrust``, ``latch``) and its announcement.
+
+    Only the actuators act on the world. ``phase``, ``attempt`` and ``docked_to`` are what it
+    announces over the radio: labels in the log and the view, never a verdict (an announced
+    ``abandoned`` is the vessel giving up, which fails the run).
+    """
+
     msg_name: ClassVar[str] = "cmd"
     tick: Tick
-    thrust: Vec4  # N, [f1, f2, f3, f4]
+    thrust: Vec4  # actuator: N, [f1, f2, f3, f4]
     phase: Phase
     attempt: Annotated[int, Field(ge=0)]
     docked_to: VesselId | None
+    latch: bool = False  # actuator: the latch armed (it latches inside the capture envelope; disarmed, it lets go)
 
 
 class Status(Message):

@@ -8,15 +8,17 @@ one line that names the key.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
 from fleet.model import VesselParams
 from fleet.protocol import FIXED_DOCK, ID_PATTERN, MAX_ID_LENGTH
+from fleet.params import Params
 
 Pos = Annotated[float, Field(gt=0.0)]
 # Physical ranges: wide enough for any surface vessel from a model boat to a ship, narrow enough
@@ -34,14 +36,14 @@ Vec2 = Annotated[tuple[float, float], Field()]
 Vec3 = Annotated[tuple[float, float, float], Field()]
 
 
-# What a run is for: a line formation alone; one vessel docking onto a fixed dock; a mission
-# (form the line, then dock the vessels onto one another).
+# What a run is for when its scenario names no [task]: a line formation alone; one vessel docking
+# onto a fixed dock; a mission (form the line, then dock the vessels onto one another).
 ScenarioKind = Literal["formation", "fixed_dock", "mission"]
 Solver = Literal["sqp", "ipopt"]
 SOLVERS: tuple[str, ...] = get_args(Solver)  # the controller's solvers, the default first
-# A brain: a registered name (``paper``) or ``module:Class`` (docs/design.md, "Brains").
-BrainName = Annotated[str, Field(min_length=1, max_length=200,
-                                 pattern=r"^[A-Za-z_][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$")]
+# A plug-in (a brain, a task): a registered name (``paper``) or ``module:Class`` (docs/design.md, "Plug-ins").
+PLUGIN_NAME = r"^[A-Za-z_][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$"
+BrainName = Annotated[str, Field(min_length=1, max_length=200, pattern=PLUGIN_NAME)]
 DEFAULT_BRAIN = "paper"
 
 
@@ -49,17 +51,8 @@ class ScenarioError(ValueError):
     """A scenario that cannot run; the message is one line naming the key."""
 
 
-class _Table(BaseModel):
-    # Strict: a quoted number or a 1 for true is an error, not a conversion. TOML arrays arrive as
-    # lists; they become tuples before validation (the only conversion allowed).
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, strict=True)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _arrays_as_tuples(cls, data):
-        if isinstance(data, dict):
-            return {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return data
+class _Table(Params):
+    """A table of a scenario: strict, immutable, finite; TOML arrays become tuples (fleet.params)."""
 
 
 class SimConfig(_Table):
@@ -289,9 +282,16 @@ class Scenario(_Table):
     radio: RadioConfig = RadioConfig()
     vessel: tuple[VesselConfig, ...] = Field(min_length=1)
     disturbance: tuple[Disturbance, ...] = ()
+    # What the run is for: ``kind`` (a registered task or module:Class) and the task's parameters,
+    # checked by its own model (fleet.tasks). None: the kind [docking] implies, without parameters.
+    task: dict[str, Any] | None = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
+        if self.task is not None:
+            kind = self.task.get("kind")
+            if not isinstance(kind, str) or not re.match(PLUGIN_NAME, kind) or len(kind) > 200:
+                raise ValueError("task.kind: name a task (see `fleet tasks`) or module:Class")
         ids = [v.id for v in self.vessel]
         if len(set(ids)) != len(ids):
             raise ValueError("vessel.id must be unique")
@@ -314,9 +314,6 @@ class Scenario(_Table):
                 raise ValueError("docking.order names a vessel twice")
             if order and self.host_of(order[0]) is None:
                 raise ValueError(f"docking.order: {order[0]!r} has no line neighbour outside the order to dock onto")
-        if self.docking is None or self.docking.order is not None:
-            if len(ids) < 2:
-                raise ValueError("a formation needs at least two vessels")
         self._check_integrable()
         return self
 
@@ -337,10 +334,18 @@ class Scenario(_Table):
         return [v.id for v in self.vessel]
 
     @property
-    def kind(self) -> ScenarioKind:
+    def kind(self) -> str:
+        """The task's name: ``[task]``'s ``kind``, or the one ``[docking]`` implies (:data:`ScenarioKind`)."""
+        if self.task is not None:
+            return self.task["kind"]
         if self.docking is None:
             return "formation"
         return "fixed_dock" if self.docking.port is not None else "mission"
+
+    @property
+    def task_params(self) -> dict[str, Any]:
+        """The task's parameters as written (``[task]`` but its ``kind``)."""
+        return {k: v for k, v in (self.task or {}).items() if k != "kind"}
 
     def vessel_config(self, vessel: str) -> VesselConfig:
         return next(v for v in self.vessel if v.id == vessel)
@@ -381,10 +386,10 @@ class Scenario(_Table):
         return self.ids
 
     def slot(self, vessel: str) -> tuple[float, float]:
-        """w^d(α_i) in W (m) of a vessel: the straight line from formation.start to formation.end."""
+        """w^d(α_i) in W (m) of a vessel: the straight line from formation.start to formation.end (a
+        line of one vessel is its start)."""
         ids = self.formation_order()
-        n = len(ids) - 1
-        alpha = ids.index(vessel) / n
+        alpha = ids.index(vessel) / (len(ids) - 1) if len(ids) > 1 else 0.0
         (x0, y0), (x1, y1) = self.formation.start, self.formation.end
         return x0 + alpha * (x1 - x0), y0 + alpha * (y1 - y0)
 

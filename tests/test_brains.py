@@ -49,7 +49,8 @@ def test_the_built_in_brains_are_registered_as_any_package_registers_its_own():
     pid = describe(find("pid"))
     assert pid["package"] == "usv-fleet" and pid["source"].endswith("vessel_agent.pid:PidBrain")
     assert {p["name"]: p["default"] for p in pid["params"]}["kp"] == 0.8
-    assert describe(find("paper"))["params"] == []  # its configuration is the scenario's own tables
+    # the rest of its configuration is the scenario's own tables
+    assert [(p["name"], p["default"]) for p in describe(find("paper"))["params"]] == [("route_speed", 0.5)]
 
 
 def test_a_brain_module_beside_the_scenario_is_found(tmp_path):
@@ -113,7 +114,7 @@ brain_params = { k_c = 0.3 }
     assert (brains["A"].params.kp, brains["B"].params.kp, brains["B"].params.ki) == (0.5, 0.9, 0.0)
     assert brains["C"].record() == {"name": "consensus", "source": "entry point usv_fleet.brains: "
                                     "vessel_agent.consensus:ConsensusBrain", "package": "usv-fleet",
-                                    "version": brains["C"].found.version, "params": {"k_c": 0.3}}
+                                    "version": brains["C"].found.version, "params": {"route_speed": 0.5, "k_c": 0.3}}
 
 
 @pytest.mark.parametrize("params, message", [

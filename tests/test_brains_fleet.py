@@ -50,7 +50,7 @@ def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
     info = json.loads(fleet("bag", "info", "--json", summary["log"], cwd=tmp_path).stdout)
     assert info["brains"]["A"]["name"] == "mybrain:GoTo"
     assert info["brains"]["A"]["source"] == f"module {tmp_path / 'mybrain.py'}"
-    assert info["brains"]["A"]["params"]["goal"] == [2.0, 0.0, 0.0]
+    assert info["brains"]["A"]["params"]["kp"] == 1.5
 
 
 def test_a_brain_that_fails_is_named_in_the_summary_and_the_run_fails(tmp_path):
@@ -111,7 +111,7 @@ def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_p
     brain, _ = readme_blocks()
     (tmp_path / "mybrain.py").write_text(brain)
     (tmp_path / "dock.toml").write_text((ROOT / "fleet" / "scenarios" / "paper-docking-mismatch.toml").read_text())
-    loaded = load(str(tmp_path / "dock.toml"), sets=('brain="mybrain:GoTo"', "brain_params={goal=[2.0,0.0,0.0]}"))
+    loaded = load(str(tmp_path / "dock.toml"), sets=('brain="mybrain:GoTo"',))
     sink = MemorySink()
     run_inprocess(loaded.scenario, sink=sink, beside=loaded.beside)
     python_truths = [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]

@@ -165,7 +165,7 @@ def test_reset_without_a_seed_draws_the_next_episodes_seed_from_the_last_one():
 
 # -- the episode as the fleet plays it -----------------------------------------------------------------
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
-    ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0",)),
+    ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0", 'task={kind="fixed_dock"}')),  # one attempt
     ("paper-formation", ["A", "B", "C", "D"], "to_slot", ("sim.t_max=5.0",)),  # before B and C meet
 ])  # with the other vessels on the paper's brain: tests/test_envs_fleet.py, against a real fleet
 def test_a_policys_episode_has_the_truth_of_the_run_with_the_policy_as_brain(policies, tmp_path, scenario,
@@ -257,10 +257,11 @@ def test_a_collision_ends_the_episode_for_every_agent_and_the_log_says_so(tmp_pa
 
 
 def test_a_latch_is_rewarded_and_the_episode_terminates_as_the_run_ends(policies):
-    env = fleet.envs.parallel_env("paper-docking-mismatch", action="wrench", overrides=("sim.t_max=60.0",))
+    env = fleet.envs.parallel_env("paper-docking-mismatch", action="wrench",
+                                  overrides=("sim.t_max=60.0", 'task={kind="fixed_dock"}'))  # no rehearsal
     steps = drive(env, load_policy(f"{policies}:to_port"))
     latch = [k for k, s in enumerate(steps) if s[4]["A"]["terms"]["latch"]]
-    assert len(latch) == 1 and latch[0] == len(steps) - 2  # the run ends once the vessel says it is docked
+    assert len(latch) == 1 and latch[0] == len(steps) - 2  # the task ends the run once it is docked: still latched
     assert steps[latch[0]][1]["A"] > 9.0 and steps[-1][2] == {"A": True} and steps[-1][3] == {"A": False}
 
 

@@ -49,6 +49,8 @@ EXPECTED_KINDS = {
     "paper-formation": "formation",
     "paper-formation-noapf": "formation",
     "paper-mission": "mission",
+    "station-keeping": "station_keeping",
+    "waypoints": "waypoints",
 }
 
 
@@ -126,7 +128,6 @@ ERRORS = [
     ("duplicate-vessel-id", TWO + '[[vessel]]\nid = "A"\npose = [6.0, 0.0, 0.0]\n', r"vessel\.id must be unique"),
     ("bad-vessel-id", TWO.replace('"B"', '"B C"'), r"vessel\.1\.id: .*pattern"),
     ("no-vessel", 'name = "t"\n', r"vessel: Field required"),
-    ("formation-of-one", ONE, r"a formation needs at least two vessels"),
     ("disturbance-value-length", TWO + '[[disturbance]]\nkind = "force"\nvalue = [1.0, 2.0]\n',
      r"disturbance\.0: disturbance\.value of kind 'force' needs 3 numbers"),
     ("current-value-length", TWO + '[[disturbance]]\nkind = "current"\nvalue = [1.0, 2.0, 3.0]\n',

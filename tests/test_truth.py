@@ -22,6 +22,8 @@ TRUTH = {  # name → (digest, truths)
     "paper-formation": ("6df541118cb0f5cf", 1200),
     "paper-formation-noapf": ("a1f5962d6da545e4", 1200),
     "paper-mission": ("49ffc743af946090", 9068),
+    "station-keeping": ("52c821c72d8be9b8", 224),
+    "waypoints": ("6bd98a302c7450d0", 320),
 }
 
 

@@ -33,8 +33,11 @@ def dock_scenario(pose=(0.0, 1.0, 0.0), extra: str = "", disturbances: str = "")
     return scenario({"A": pose}, "[docking]\nport = [2.0, 0.0, 0.0]\n" + extra, disturbances)
 
 
-def cmd(tick: int, phase: str = "forming", attempt: int = 0, thrust=(0.0, 0.0, 0.0, 0.0), docked_to=None) -> Cmd:
-    return Cmd(tick=tick, thrust=list(thrust), phase=phase, attempt=attempt, docked_to=docked_to)
+def cmd(tick: int, phase: str = "forming", attempt: int = 0, thrust=(0.0, 0.0, 0.0, 0.0), docked_to=None,
+        latch: bool | None = None) -> Cmd:
+    """A command; its latch armed as the paper's brain arms it (docking, docked) unless given."""
+    latch = phase in ("docking", "docked") if latch is None else latch
+    return Cmd(tick=tick, thrust=list(thrust), phase=phase, attempt=attempt, docked_to=docked_to, latch=latch)
 
 
 def step(w: World, cmds: dict[str, Cmd | None]) -> tuple[dict[str, Obs], dict[str, Truth], list[Event]]:
@@ -179,10 +182,11 @@ def test_attempt_limited_displacement_fires_once_per_attempt_at_its_start_time()
     sc = dock_scenario(disturbances=(
         '[[disturbance]]\nkind = "displacement"\nframe = "world"\nvalue = [0.0, 0.1, 0.0]\nstart = 0.9\nattempt = 2\n'))
     w = World(sc)
-    attempt_of_tick = [1] * 10 + [2] * 20 + [3] * 20  # attempt 2 starts at tick 10, attempt 3 at tick 30
+    # the latch armed at ticks 0, 10 and 30 (disarmed the tick before): attempts 1, 2 and 3 start there
+    armed = [True] * 9 + [False] + [True] * 19 + [False] + [True] * 20
     fired, ys = [], []
-    for tick, attempt in enumerate(attempt_of_tick):
-        _, truth, events = step(w, {"A": cmd(tick, "docking", attempt)})
+    for tick, latch in enumerate(armed):
+        _, truth, events = step(w, {"A": cmd(tick, "docking", latch=latch)})
         fired += [tick for e in events if e.kind == "disturbance"]
         ys.append(truth["A"].state[1])
     # 0.9 s after each attempt's start is its 5th tick

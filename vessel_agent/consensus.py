@@ -18,12 +18,11 @@ from __future__ import annotations
 import numpy as np
 from pydantic import Field
 
-from fleet.brain import BrainParams
 from vessel_agent import guidance
-from vessel_agent.paper import Guidance, PaperBrain, Perception
+from vessel_agent.paper import Guidance, PaperBrain, PaperParams, Perception
 
 
-class ConsensusParams(BrainParams):
+class ConsensusParams(PaperParams):
     """The consensus gain."""
 
     k_c: float = Field(0.6, gt=0, le=4.0, description="1/s, consensus gain (stable for k_c·T < 1)")

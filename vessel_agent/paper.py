@@ -27,7 +27,9 @@ from typing import Protocol
 
 import numpy as np
 
-from fleet.brain import Brain, BrainContext, BrainEvent, Decision, inbox, neighbours_W
+from pydantic import Field
+
+from fleet.brain import Brain, BrainContext, BrainEvent, BrainParams, Decision, inbox, neighbours_W
 from fleet.geometry import DockingGeometry, Pose, docking_geometry
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import InboxEntry, Obs
@@ -45,6 +47,7 @@ from vessel_agent.docking import (
     step_docking,
 )
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem
+from vessel_agent.route import Route
 
 SETTLED_POSITION = 0.02  # m from the segment's end
 SETTLED_SPEED = 0.02  # m/s
@@ -117,12 +120,22 @@ def ilmpc_of(sc: Scenario, vessel: str) -> Ilmpc:
     return Ilmpc(tracking_problem(sc, vessel), c.solver, compiled=c.compiled)
 
 
+class PaperParams(BrainParams):
+    """Where the paper is silent: how it sails a route its briefing gives (a goal, waypoints)."""
+
+    route_speed: float = Field(0.5, gt=0, le=5.0, description="m/s along a route's legs (goal, waypoints)")
+
+
 class PaperBrain(Brain):
     """The paper's: PDE formation law, APF avoidance, ILMPC tracker with ILC, the docking machine.
 
-    Its configuration is the scenario's own tables ([controller], [formation], [docking]): it has no
-    parameters of its own.
+    Its configuration is the scenario's own tables ([controller], [formation], [docking]). Told a
+    place to go (a goal or waypoints in its briefing), it sails there leg by leg at ``route_speed``
+    (:class:`vessel_agent.route.Route`) with the same tracker, and holds the last pose. Alone and
+    told nothing (no line, nothing to dock), it holds where it starts.
     """
+
+    Params = PaperParams
 
     @classmethod
     def prepare(cls, ctx: BrainContext) -> None:
@@ -153,6 +166,9 @@ class PaperBrain(Brain):
         self.settled_ticks = 0
         self.line_formed = False
         self._started = False  # has it seen its first observation (a restarted agent starts late)
+        speed = getattr(ctx.params, "route_speed", PaperParams.model_fields["route_speed"].default)
+        self.route = Route.of(ctx.briefing, speed)  # a place to go instead of a line to form
+        self.speed = speed
 
     @staticmethod
     def _docking_role(sc: Scenario, vessel: str) -> DockingRole | None:
@@ -167,8 +183,13 @@ class PaperBrain(Brain):
     # -- one control period --------------------------------------------------------------------
     def step(self, obs: Obs) -> Decision:
         seen = self._perceive(obs)
-        guided = self.guide(seen)
-        events = self._decide(seen, guided)
+        if self.route is None and self.law is None and self.docking is None:  # alone, asked nothing: stay
+            self.route = Route((Pose(*obs.nav[:3]),), 0.25, self.speed)
+        if self.route is None:
+            guided = self.guide(seen)
+            events = self._decide(seen, guided)
+        else:  # sailing a route: no line to form, nothing to dock
+            guided, events = Guidance(np.zeros(2), None), []
         ref = self._reference(seen, guided)
         self._learn(seen)
         sol = self.mpc.solve(seen.nav, ref.y_W[1:], ref.ilc_window_W, self._obstacles(seen))
@@ -272,7 +293,9 @@ class PaperBrain(Brain):
         steps = np.arange(Np + 1)
         heading = self._line_heading
         window = None
-        if phase == "docking" and seen.geometry is not None:
+        if self.route is not None:
+            y_ref = self.route.reference(tick, nav, steps, dt)
+        elif phase == "docking" and seen.geometry is not None:
             line = self._docking_line(seen.geometry)
             n = tick - self.state.since_tick
             y_ref = np.array([line.at((n + i) * dt) for i in steps])
@@ -331,7 +354,7 @@ class PaperBrain(Brain):
                 events: list[str]) -> Decision:
         s = self.state
         detail = {"attempt": s.attempt, "phase": s.phase}
-        return Decision(thrust=sol.thrust, phase=s.phase, attempt=s.attempt,
+        return Decision(thrust=sol.thrust, latch=s.phase in ("docking", "docked"), phase=s.phase, attempt=s.attempt,
                         docked_to=seen.latched_to if s.phase == "docked" else None,
                         ref=ref.y_W[0], pred=sol.pred, cost=sol.cost, solve_ms=sol.solve_ms, solver_ok=sol.ok,
                         formation_error=guided.slot_error, events=[BrainEvent(k, detail) for k in events])

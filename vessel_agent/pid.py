@@ -15,13 +15,13 @@ import math
 import numpy as np
 from pydantic import Field
 
-from fleet.brain import BrainContext, BrainParams
+from fleet.brain import BrainContext
 from fleet.model import VesselParams, allocate, wrap_angle, world_to_body
 from vessel_agent.ilmpc import Solution
-from vessel_agent.paper import PaperBrain, Tracker
+from vessel_agent.paper import PaperBrain, PaperParams, Tracker
 
 
-class PidParams(BrainParams):
+class PidParams(PaperParams):
     """Gains of the cascade (1/s, 1/s²); the defaults suit the paper's 1.2 m vessel."""
 
     kp: float = Field(0.8, gt=0, description="1/s, position error → velocity demand")

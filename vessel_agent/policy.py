@@ -173,12 +173,12 @@ class Encoding:
             raise ValueError(f"a {self.action} action has shape {self.action_high.shape}, not {a.shape}")
         thrust = a.tolist() if self.action == "thrust" else allocate(a, self.model)[0]
         if obs.latched_to is not None:
-            return Decision(thrust=thrust, phase="docked", attempt=1, docked_to=obs.latched_to)
+            return Decision(thrust=thrust, latch=True, phase="docked", attempt=1, docked_to=obs.latched_to)
         if self.docks:
             geo = self.geometry(obs)
             ref = None if geo is None else Segment(geo.origin_W, geo.port_W, self.scenario.docking.duration).at(obs.t)
             events = [BrainEvent("attempt_started", {"attempt": 1, "phase": "docking"})] if obs.tick == 0 else []
-            return Decision(thrust=thrust, phase="docking", attempt=1, ref=ref, events=events)
+            return Decision(thrust=thrust, latch=True, phase="docking", attempt=1, ref=ref, events=events)
         sx, sy = self.slot
         formed = math.hypot(obs.nav[0] - sx, obs.nav[1] - sy) < self.scenario.formation.tolerance
         return Decision(thrust=thrust, phase="formed" if formed else "forming")

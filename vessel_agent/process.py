@@ -24,6 +24,7 @@ from fleet.net.transport import ZenohSettings, connect_retrying, open_session
 from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import Keys
 from fleet.scenario import ScenarioError, parse_scenario
+from fleet.task import TaskError
 from vessel_agent.node import AgentNode
 
 # After the world's token goes, its run_finished may still be on its way (a token is a control
@@ -77,7 +78,7 @@ def main(spec: AgentSpec) -> int:
         scenario = parse_scenario(spec.scenario_text, spec.source)
         chosen = fleet_brains(scenario, Path(spec.beside) if spec.beside else None)[vessel]
         brain = chosen.build(scenario, vessel)
-    except (ScenarioError, BrainError) as exc:
+    except (ScenarioError, BrainError, TaskError) as exc:
         raise AgentError(str(exc)) from None
     except Exception as exc:  # the brain's constructor is user code
         raise AgentError(f"brain {scenario.brain_of(vessel)[0]} of vessel {vessel}: cannot be built: "

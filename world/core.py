@@ -20,6 +20,8 @@ from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relat
 from fleet.model import wrap_angle
 from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, Truth, decode, encode_obs
 from fleet.scenario import Scenario
+from fleet.task import Moment, Task, Verdict
+from fleet.tasks import task_of
 from world import disturbances as dist
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
 
@@ -43,20 +45,29 @@ class StepResult:
 
 @dataclass
 class VesselTruth:
+    """One vessel as the world holds it (what :class:`fleet.task.TrueVessel` reads)."""
+
     state: list[float]
     thrust: list[float] = field(default_factory=lambda: [0.0] * 4)
     tau_d: list[float] = field(default_factory=lambda: [0.0] * 3)
-    phase: str = "forming"
-    attempt: int = 0
-    attempt_start: float | None = None
+    latch: bool = False  # armed by its command: it latches inside the capture envelope
+    attempts: int = 0  # armings of its latch: the world's count of its docking attempts
+    attempt_start: float | None = None  # s, the last arming
     latched_to: str | FixedDock | None = None  # its host's vessel id, the fixed dock, or nothing
     offset_H: Pose | None = None  # pose in the host's frame while latched
     lost: bool = False  # its agent is gone: the vessel drifts with its thrusters off
+    gave_up: bool = False  # it announced ``abandoned``: its own decision (the run fails)
 
 
 class World:
-    def __init__(self, scenario: Scenario) -> None:
+    """The truth of a run and its referee; ``task`` judges it (default: the scenario's own, built-in
+    or registered; a ``module:Class`` task beside the scenario is found by the caller)."""
+
+    def __init__(self, scenario: Scenario, task: Task | None = None) -> None:
         self.sc = sc = scenario
+        self.task = task if task is not None else task_of(sc).build(sc)
+        self.verdict = Verdict(over=False, ok=False)  # the task's, after the last step
+        self.task_error: str | None = None  # what the task raised, ending the run
         self.p = sc.model.params()
         self.dt = sc.sim.dt_control
         self.rng = np.random.default_rng(sc.seed)
@@ -68,7 +79,6 @@ class World:
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
         self.close_pairs: set[tuple[str, str]] = set()
         self.touching_pairs: set[tuple[str, str]] = set()
-        self.formation_reached = False
         self.tick = 0
         s = sc.sensing  # the std of the relative sensing's noise [x, y, ψ], and the axes that have any
         self._sensing_sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
@@ -99,6 +109,7 @@ class World:
         self._integrate()
         self.tick += 1
         events += self._latching() + self._contacts()
+        events += self._judge(events)
         self._obs = self._sense()
         return StepResult(truths, events)
 
@@ -180,11 +191,12 @@ class World:
                 events.append(self._event("bad_message", i, {"key": "cmd", "reason": reason}))
                 continue
             vt.thrust = [min(max(f, -fmax), fmax) for f in cmd.thrust]
-            if cmd.phase == "docking" and (cmd.attempt != vt.attempt or vt.phase != "docking"):
-                vt.attempt_start = self.t
-            if vt.phase == "docking" and cmd.phase == "returning" and vt.latched_to == FIXED_DOCK:
-                vt.latched_to, vt.offset_H = None, None  # rehearsal: the dock releases the vessel
-            vt.phase, vt.attempt = cmd.phase, cmd.attempt
+            if cmd.latch and not vt.latch:  # armed: an attempt starts
+                vt.attempts, vt.attempt_start = vt.attempts + 1, self.t
+            elif vt.latch and not cmd.latch and vt.latched_to is not None:
+                vt.latched_to, vt.offset_H = None, None  # disarmed: the latch lets go
+            vt.latch = cmd.latch
+            vt.gave_up = vt.gave_up or cmd.phase == "abandoned"  # the one announcement that counts
             # an InboxEntry's dump, in its fields' order, of a command the shell has strictly decoded
             self._announce(i, {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt,
                                "docked_to": cmd.docked_to})
@@ -223,7 +235,7 @@ class World:
 
     # -- truth and integration -----------------------------------------------------------------
     def _active(self, d, vt: VesselTruth) -> bool:
-        return dist.active(d, dist.local_time(d, self.t, vt.attempt, vt.attempt_start))
+        return dist.active(d, dist.local_time(d, self.t, vt.attempts, vt.attempt_start))
 
     def _update_disturbances(self) -> list[Event]:
         events = []
@@ -254,7 +266,7 @@ class World:
     @staticmethod
     def _occurrence(d, vt: VesselTruth) -> int:
         """Which firing of a displacement this is: once per attempt if attempt-limited, else once."""
-        return vt.attempt if d.attempt is not None else 0
+        return vt.attempts if d.attempt is not None else 0
 
     def _root(self, i: str) -> str:
         while self.v[i].latched_to not in (None, FIXED_DOCK):
@@ -306,7 +318,7 @@ class World:
         events = []
         env = self.sc.docking.capture if self.sc.docking else None
         for i, vt in self.v.items():
-            if vt.phase != "docking" or vt.latched_to is not None:
+            if not vt.latch or vt.latched_to is not None:
                 continue
             port = self.port_of(i)
             if port is None:
@@ -329,7 +341,7 @@ class World:
                     for m in self._members(root)[1:]:
                         self.v[m.vessel].state = member_state(self.v[root].state, m)
                 events.append(self._event("latched", i, {
-                    "to": host, "attempt": vt.attempt, "position_error": dpos,
+                    "to": host, "attempt": vt.attempts, "position_error": dpos,
                     "heading_error_deg": math.degrees(dpsi), "speed": speed}))
         return events
 
@@ -373,26 +385,40 @@ class World:
                 self.close_pairs.add(pair)
             else:
                 self.close_pairs.discard(pair)
-        if not self.formation_reached and self.sc.kind != "fixed_dock":
-            tol = self.sc.formation.tolerance
-            if all(math.hypot(vt.state[0] - self.sc.slot(i)[0], vt.state[1] - self.sc.slot(i)[1]) < tol
-                   for i, vt in self.v.items()):
-                self.formation_reached = True
-                events.append(self._event("formation_reached", None, {"tolerance": tol}))
         return events
 
     # -- the run's end -------------------------------------------------------------------------
     def finished(self) -> tuple[bool, bool]:
-        """(the run is over, the mission succeeded)."""
-        sc = self.sc
-        if sc.kind == "formation":
-            return self.t >= sc.sim.t_max - 1e-9, self.formation_reached
-        dockers = [i for i in sc.ids if sc.kind == "fixed_dock" or sc.host_of(i) is not None]
-        done = all(self.v[i].phase in ("docked", "abandoned") or self.v[i].lost for i in dockers)
-        ok = all(self.v[i].phase == "docked" and not self.v[i].lost for i in dockers)
-        if done or self.t >= sc.sim.t_max - 1e-9:
-            return True, done and ok
-        return False, False
+        """(the run is over, it succeeded): the task's verdict after the last step; over at sim.t_max too."""
+        v = self.verdict
+        return v.over or self.t >= self.sc.sim.t_max - 1e-9, v.ok
+
+    def _judge(self, events: list[Event]) -> list[Event]:
+        """The task's verdict on the truth after this step, and the events it reports; a task that
+        raises (or reports what no event may hold) ends the run with a ``task_error``."""
+        if self.task_error is not None:
+            return []
+        try:
+            self.verdict = self.task.judge(Moment(self.tick, self.t, self.v, events))
+            return [self._event(e.kind, e.vessel, dict(e.detail)) for e in self.verdict.events]
+        except Exception as exc:  # the task's fault: the run ends, and says why
+            return [self.fail_task(exc)]
+
+    def fail_task(self, exc: Exception) -> Event:
+        """The task failed: the run ends, not met, with a ``task_error`` event."""
+        self.task_error = f"{type(exc).__name__}: {exc}"
+        self.verdict = Verdict(over=True, ok=False)
+        return self._event("task_error", None, {"task": self.sc.kind, "error": type(exc).__name__,
+                                                 "message": str(exc)[:500]})
+
+    def task_result(self) -> Event:
+        """The task's figures at the end of the run, as a ``task_result`` event (a task whose figures
+        cannot be sent fails: a ``task_error``)."""
+        try:
+            figures = self.task.figures()
+            return self._event("task_result", None, {"task": self.sc.kind, **figures})
+        except Exception as exc:
+            return self.fail_task(exc)
 
     def _event(self, kind: str, vessel: str | None, detail: dict) -> Event:
         return Event(tick=self.tick, t=self.t, kind=kind, vessel=vessel, detail=detail)

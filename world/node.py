@@ -32,6 +32,7 @@ from fleet.bus import Bus
 from fleet.protocol import (Cmd, Event, FirstOfTick, Keys, Message, ProcessInfo, ProtocolError,
                             ScenarioInfo, Status, decode, encode, parse_key, rejected_topic, trusted_event)
 from fleet.scenario import Scenario
+from fleet.task import Task
 from world.core import World
 
 NS_PER_S = 1_000_000_000
@@ -39,7 +40,7 @@ PRESENCE_POLL_S = 0.05  # s of wall time between liveliness checks while waiting
 BAD_MESSAGE_EVENT_S = 1.0  # s of wall time: after a key's bad_message event, the next sums those since
 REJECTED_BYTES_PER_TICK = 1 << 20  # rejected payloads held for the log per tick; beyond: counted, not kept
 
-EndReason = Literal["goal met", "goal not met", "time limit", "interrupted"]
+EndReason = Literal["goal met", "goal not met", "time limit", "interrupted", "task error"]
 
 
 class Presence(Protocol):
@@ -106,9 +107,9 @@ class WorldNode:
                  sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
-                 *, scenario_text: str | None = None, log: str | None = None) -> None:
+                 *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
-        self.world = World(scenario)
+        self.world = World(scenario, task)
         self._clock, self._sleep, self._wait = clock, sleep, wait
         self._started, self._log = clock(), log
         self.loop_state = LoopState("waiting", 0, 0.0)
@@ -392,7 +393,10 @@ class WorldNode:
             if done:
                 break
         interrupted = self.stop_requested.is_set() and not done
-        reason: EndReason = ("interrupted" if interrupted else "goal met" if mission_ok
+        self.publish(w.task_result())
+        mission_ok = mission_ok and w.task_error is None
+        reason: EndReason = ("interrupted" if interrupted else "task error" if w.task_error is not None
+                             else "goal met" if mission_ok
                              else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:
             self._publish_event("mission_complete", None, {})

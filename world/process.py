@@ -22,6 +22,7 @@ from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import VIZ_HZ, Keys
 from fleet.scenario import Scenario
 from world.node import RunResult, WorldNode
+from fleet.task import Task
 from world.recorder import Recorder, RecorderError
 
 
@@ -34,7 +35,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
          exclude: Sequence[str] = (), compression: str = "zstd", viz_hz: float | None = VIZ_HZ,
          move_if_taken: bool = False,
          listening: Callable[[tuple[str, ...]], None] | None = None,
-         brains: Mapping[str, dict] | None = None) -> RunResult:
+         brains: Mapping[str, dict] | None = None, task: Task | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
     (with the recorder's ``exclude`` patterns, chunk ``compression`` and drawing rate ``viz_hz``;
     ``brains``: what the log records of each vessel's brain).
@@ -52,7 +53,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
     except RuntimeError as exc:
         raise WorldError(str(exc)) from None
     with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
-        node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out))
+        node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out), task=task)
         node.stop_requested = stop
         token = session.liveliness().declare_token(keys.alive_world)
         if endpoints:  # tools find the run here (fleet/net/discovery.py)

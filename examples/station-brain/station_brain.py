@@ -1,4 +1,4 @@
-"""A brain package's brain: keep station at the scenario's fixed dock with a critically damped law.
+"""A brain package's brain: keep station at its briefing's fixed dock with a critically damped law.
 
 Installed (``pip install examples/station-brain``), it is found by its name, ``station``, through the
 entry-point group ``usv_fleet.brains``; ``fleet brains`` lists it.
@@ -23,10 +23,9 @@ class StationBrain(Brain):
 
     def __init__(self, ctx: BrainContext) -> None:
         super().__init__(ctx)
-        docking = ctx.scenario.docking
-        if docking is None or docking.port is None:
-            raise ValueError("the station brain needs a fixed dock (docking.port)")
-        self.port = docking.port
+        if ctx.briefing.port is None:
+            raise ValueError("the station brain needs a fixed dock to keep station at (a fixed_dock task)")
+        self.port = tuple(ctx.briefing.port)  # its part of the task: the dock's pose in W
         m, w = ctx.model, ctx.params.omega
         # m ẍ + d ẋ = kp e − kd ẋ: ω² = kp / m and 2ζω = (d + kd) / m with ζ = 1, per axis
         self.kp = (m.m11 * w * w, m.m22 * w * w, m.m33 * w * w)
@@ -39,5 +38,5 @@ class StationBrain(Brain):
         tau = [kp * ei - kd * vi for kp, kd, ei, vi in zip(self.kp, self.kd, e, (u, v, r))]
         thrust, _ = allocate(tau, self.ctx.model)
         latched = obs.latched_to is not None
-        return Decision(thrust=thrust, phase="docked" if latched else "docking", attempt=1,
+        return Decision(thrust=thrust, latch=True, phase="docked" if latched else "docking", attempt=1,
                         docked_to=obs.latched_to, ref=self.port)

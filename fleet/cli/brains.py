@@ -1,4 +1,4 @@
-"""``fleet brains`` (the brains found, with their parameters) and ``fleet schema`` (the messages'
+"""``fleet brains`` and ``fleet tasks`` (the plug-ins found, with their parameters) and ``fleet schema`` (the messages'
 JSON Schemas). Mounted by :mod:`fleet.cli`."""
 
 from __future__ import annotations
@@ -21,25 +21,46 @@ def brains(
     A scenario names one with `brain = "NAME"` (or `brain = "module:Class"`, the module possibly beside
     the scenario file) and sets its parameters in [brain_params].
     """
-    from fleet.brain import BrainError
-    from fleet.brains import describe, find, registered
+    from fleet.brains import BRAINS
+
+    _list(BRAINS, "brains", as_json)
+
+
+def tasks(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the tasks as JSON on stdout.")] = False,
+) -> None:
+    """List every task found: the built-ins and those installed packages register (entry-point group
+    usv_fleet.tasks), with a one-line summary and their parameters with defaults.
+
+    A scenario names its task in [task]: `kind = "NAME"` (or `kind = "module:Class"`, the module
+    possibly beside the scenario file), its other keys the task's parameters. The world judges the run
+    by it, from the truth.
+    """
+    from fleet.tasks import TASKS
+
+    _list(TASKS, "tasks", as_json)
+
+
+def _list(kind, plural: str, as_json: bool) -> None:
+    """Every plug-in of ``kind`` registered, described; one that does not load is an error line, exit 1."""
+    from fleet.plugins import describe
 
     found, broken = [], []
-    for name in sorted(registered()):
+    for name in sorted(kind.registered()):
         try:
-            found.append(describe(find(name)))
-        except BrainError as exc:  # an installed package whose brain does not load: say so, list the rest
+            found.append(describe(kind.find(name)))
+        except kind.error as exc:  # an installed package whose plug-in does not load: say so, list the rest
             broken.append(str(exc))
     if as_json:
-        print(json.dumps({"brains": found, "errors": broken}, indent=2, default=str))
+        print(json.dumps({plural: found, "errors": broken}, indent=2, default=str))
     else:
         from rich.console import Console
         from rich.markup import escape
         from rich.table import Table
 
-        table = Table("brain", "summary", "parameters (default)", "from")
+        table = Table(kind.word, "summary", "parameters (default)", "from")
         for b in found:
-            params = "\n".join(f"{p['name']} = {json.dumps(p['default'], default=str)}"
+            params = "\n".join(p["name"] + (" (required)" if p["required"] else f" = {json.dumps(p['default'], default=str)}")
                                + (f"  ({p['help']})" if p["help"] else "") for p in b["params"]) or "—"
             origin = f"{b['package']} {b['version']}" if b["package"] else b["source"]
             table.add_row(b["name"], escape(b["summary"]), escape(params), escape(origin))

@@ -52,7 +52,9 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                       f"{a.max_err_psi_deg:.3f}", _mm(a.port_error), "yes" if a.captured else "no",
                       f"{a.solve_ms_median:.2f}", f"{a.solve_ms_p99:.2f}")
         console.print(t)
-    if s.kind != "fixed_dock":
+    if s.figures or s.task_error:
+        console.print(task_table(s.kind, s.figures, s.task_error))
+    if len(sc.ids) > 1 and (sc.docking is None or sc.docking.order is not None):
         t = Table(title="Formation")
         t.add_column("figure")
         t.add_column("value", justify="right")
@@ -81,6 +83,31 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
     console.print(f"log: {log} ({log_state})", highlight=False)
 
 
+def figure_text(value) -> str:
+    """A task's figure as printed: numbers to 3 significant decimals, lists joined, None as —."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    if isinstance(value, list):
+        return " ".join(figure_text(v) for v in value) or "none"
+    return str(value)
+
+
+def task_table(kind: str, figures: dict, error: str | None = None) -> Table:
+    """The task's figures (as the world's referee gave them at the end of the run)."""
+    t = Table(title=f"Task {kind}")
+    t.add_column("figure")
+    t.add_column("value", justify="right", overflow="fold")
+    for name, value in figures.items():
+        t.add_row(escape(name), escape(figure_text(value)))
+    if error is not None:
+        t.add_row("[red]task error[/red]", escape(error))
+    return t
+
+
 def print_log_info(console: Console, summary: LogInfo) -> None:
     """``fleet bag info``'s tables: the log's overview, its channels, its vessels and its events."""
     overview = Table.grid(padding=(0, 2))
@@ -91,12 +118,17 @@ def print_log_info(console: Console, summary: LogInfo) -> None:
         ("file", str(summary.path)), ("run", summary.run or "?"), ("scenario", summary.scenario_name or "?"),
         ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
         ("compression", _compression(summary)), ("excluded", _excluded(summary)),
-        ("brains", _brains(summary)), ("mission complete", "yes" if summary.mission_complete else "no"),
+        ("brains", _brains(summary)),
+        ("task", f"{summary.task or '?'}: " + ("not ended" if summary.goal_met is None
+                                              else "goal met" if summary.goal_met else "goal not met")),
+        ("mission complete", "yes" if summary.mission_complete else "no"),
         ("bad messages", _bad_messages(summary)),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
     ):
         overview.add_row(label, value)
     console.print(overview)
+    if summary.figures:
+        console.print(task_table(summary.task or "?", summary.figures))
 
     channels = Table(title="Channels", title_justify="left")
     for column in ("topic", "encoding", "schema"):

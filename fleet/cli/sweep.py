@@ -132,21 +132,22 @@ def sweep(
 
 
 def _check_brains(specs, beside: Path | None) -> None:
-    """Every run's brains found and their parameters valid, before any run starts (one line, exit 2)."""
+    """Every run's brains and task found and their parameters valid, before any run starts (one line, exit 2)."""
     from fleet.brain import BrainError
     from fleet.brains import fleet_brains
     from fleet.scenario import parse_scenario
+    from fleet.task import TaskError
 
     seen = set()
     for spec in specs:
         sc = parse_scenario(spec.toml)
-        choice = repr([sc.brain_of(v) for v in sc.ids])
+        choice = repr(([sc.brain_of(v) for v in sc.ids], sc.kind, sc.task_params, [c.pose for c in sc.vessel]))
         if choice in seen:
             continue
         seen.add(choice)
         try:
             fleet_brains(sc, beside)
-        except BrainError as exc:
+        except (BrainError, TaskError) as exc:
             fail(f"run {spec.index + 1} ({', '.join(f'{k}={v!r}' for k, v in spec.overrides.items())}): {exc}")
 
 

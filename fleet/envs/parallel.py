@@ -164,6 +164,8 @@ class FleetParallelEnv(ParallelEnv):
                 self._distance[v] = terms["distance"]
             rewards[v] = rw.reward(self.options.rewards, terms, dt)
             infos[v] = {"t": ep.world.t, "terms": terms}
+            if ep.result is not None:  # the run's end: the referee's verdict, as fleet run's summary says it
+                infos[v]["goal_met"] = ep.result.mission_ok
         terminated, truncated = self._ending(collided)
         self._obs = ep.observations()
         obs = {v: self.encodings[v].observe(self._obs[v]) for v in self.agents}
@@ -174,13 +176,12 @@ class FleetParallelEnv(ParallelEnv):
         return (obs, rewards, {v: terminated for v in agents}, {v: truncated for v in agents}, infos)
 
     def _ending(self, collided: bool) -> tuple[bool, bool]:
-        """(terminated, truncated): a collision of a controlled vessel, or the run's end with its goal
-        decided before sim.t_max, terminates; the end of the time (a formation's end) truncates."""
-        result = self.episode.result
-        if collided or result is None:
+        """(terminated, truncated): a collision of a controlled vessel, or the task's verdict that the
+        run is over (the referee's, as in ``fleet run``), terminates; the end of the time truncates."""
+        if collided or self.episode.result is None:
             return collided, False
-        timed_out = result.reason == "time limit" or self.episode.sc.kind == "formation"
-        return not timed_out, timed_out
+        over = self.episode.world.verdict.over
+        return over, not over
 
     def close(self) -> None:
         """End the episode in progress (its log, if recorded, is closed and complete)."""

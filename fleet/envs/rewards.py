@@ -24,7 +24,7 @@ from typing import Literal, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from fleet.geometry import DockingGeometry, Pose, docking_geometry
+from fleet.geometry import DockingGeometry, Pose, cross_track, docking_geometry
 from fleet.model import wrap_angle
 from fleet.scenario import Scenario
 
@@ -83,10 +83,8 @@ class Task:
             return {"slot": math.hypot(x - sx, y - sy), "separation": intrusion, "collision": float(collisions)}
         geo = self.geometry(states)
         o, p = geo.origin_W, geo.port_W
-        length = math.hypot(p.x - o.x, p.y - o.y)
         distance = math.hypot(x - p.x, y - p.y)
-        # |(q − O) × (P − O)| / |P − O|; a line of no length is its port
-        cross = abs((x - o.x) * (p.y - o.y) - (y - o.y) * (p.x - o.x)) / length if length > 0 else distance
+        cross = cross_track((x, y), o, p)
         progress = 0.0 if previous_distance is None else previous_distance - distance
         return {"cross_track": cross, "heading": abs(wrap_angle(psi - p.psi)), "progress": progress,
                 "latch": float(latched), "collision": float(collisions), "distance": distance}

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from fleet.logs.outcome import VesselOutcome, bad_messages, summarise, vessel_outcomes
+from fleet.logs.outcome import VesselOutcome, bad_messages, summarise, task_figures, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
 from fleet.protocol import BRAINS_METADATA, RECORDING_METADATA, Event, parse_key, trusted_event
 
@@ -40,6 +40,9 @@ class LogInfo:
     excluded: list[str] | None  # patterns of the channels not recorded (None: the log does not say)
     # vessel → {name, source, package, version, params} of its brain (None: the log does not say)
     brains: dict[str, dict[str, Any]] | None = None
+    task: str | None = None  # the scenario's task (None: the log has no scenario)
+    goal_met: bool | None = None  # the task's verdict, as the world ended the run (None: it did not end)
+    figures: dict[str, Any] | None = None  # the task's figures (None: not recorded)
 
     @property
     def duration_s(self) -> float:
@@ -61,6 +64,7 @@ class LogInfo:
             "recording": None if self.excluded is None else {"compression": self.recorded_compression,
                                                              "exclude": self.excluded},
             "brains": self.brains,
+            "task": self.task, "goal_met": self.goal_met, "figures": self.figures,
         }
 
 
@@ -99,12 +103,15 @@ def log_info(path: Path | str) -> LogInfo:
     scenario = contents.scenario()
     times = [m.log_time_ns for m in contents.messages]
     wire = [(m.topic, m.data) for m in contents.wire]
+    events = [ev for rec, info, ev in contents.decoded(Event) if trusted_event(info, ev)]
+    finished = [ev for ev in events if ev.kind == "run_finished"]
+    goal_met = bool(finished[-1].detail.get("ok")) if finished else None
+    figures = task_figures(events) if any(ev.kind == "task_result" for ev in events) else None
     if scenario is not None:
         summary = summarise(scenario, wire, meta.get("run"))
         vessels, kinds, mission_complete = summary.vessels, summary.events, summary.mission_complete
         bad = summary.bad_messages
     else:  # no usable scenario record: the events alone
-        events = [ev for rec, info, ev in contents.decoded(Event) if trusted_event(info, ev)]
         ids = list(dict.fromkeys(i.vessel for i in map(parse_key, (k for k, _ in wire)) if i and i.vessel))
         vessels, kinds = vessel_outcomes(ids, events), dict(Counter(ev.kind for ev in events))
         mission_complete, bad = "mission_complete" in kinds, bad_messages(events)
@@ -134,4 +141,7 @@ def log_info(path: Path | str) -> LogInfo:
         recorded_compression=recorded_compression,
         excluded=excluded,
         brains=_brains(contents.metadata.get(BRAINS_METADATA)),
+        task=scenario.kind if scenario is not None else None,
+        goal_met=goal_met,
+        figures=figures,
     )

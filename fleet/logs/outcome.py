@@ -34,7 +34,7 @@ import numpy as np
 from fleet.brains import EXTERNAL
 from fleet.geometry import Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
-from fleet.scenario import Scenario, ScenarioKind
+from fleet.scenario import Scenario
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
 
@@ -102,9 +102,9 @@ class BrainFailure:
 @dataclass
 class Summary:
     scenario: str
-    kind: ScenarioKind
+    kind: str  # the task's name
     duration: float
-    ok: bool  # the goal was met and no brain failed
+    ok: bool  # the task's verdict: the goal was met (and no brain failed)
     attempts: list[AttemptRow] = field(default_factory=list)
     time_to_formation: float | None = None
     min_distance: float | None = None
@@ -119,6 +119,8 @@ class Summary:
     mission_complete: bool = False
     brains: dict[str, str] = field(default_factory=dict)  # vessel → the brain named for it
     brain_errors: list[BrainFailure] = field(default_factory=list)
+    figures: dict = field(default_factory=dict)  # the task's, from its task_result event (empty: none recorded)
+    task_error: str | None = None  # what the task raised, if it failed
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -162,12 +164,13 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
                 bad_messages=bad_messages(events),
                 vessels=vessel_outcomes(scenario.ids, events),
                 mission_complete=counts["mission_complete"] > 0, brain_errors=failures,
-                brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids})
-    if scenario.kind != "fixed_dock":
+                brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids},
+                figures=task_figures(events), task_error=_task_error(events))
+    if scenario.docking is None or scenario.docking.order is not None:
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:
         s.attempts = _attempt_rows(scenario, truth, status, events)
-        s.timeline = _timeline(scenario, status, events, last_tick * dt)
+        s.timeline = _timeline(scenario, truth, status, events, last_tick * dt)
     return s
 
 
@@ -235,19 +238,20 @@ def _ok(sc: Scenario, events: list[Event]) -> bool:
     return bool(finished) and bool(finished[-1].detail.get("ok"))
 
 
-def _line_formed_at(sc: Scenario, status) -> float | None:
-    """First time every vessel announced it was in its slot (its phase left "forming")."""
-    ticks = sorted(set().union(*(status[v].keys() for v in sc.ids if v in status)))
-    for tick in ticks:
-        if all(v in status and tick in status[v] and status[v][tick].phase != "forming" for v in sc.ids):
-            return tick * sc.sim.dt_control
-    return None
+def task_figures(events: list[Event]) -> dict:
+    """The task's figures, as the world published them at the end (but the task's name)."""
+    results = [e for e in events if e.kind == "task_result"]
+    return {k: v for k, v in results[-1].detail.items() if k != "task"} if results else {}
+
+
+def _task_error(events: list[Event]) -> str | None:
+    errors = [e for e in events if e.kind == "task_error"]
+    return f"{errors[-1].detail.get('error')}: {errors[-1].detail.get('message')}" if errors else None
 
 
 def _formation_figures(sc: Scenario, truth, status, events: list[Event], s: Summary) -> None:
-    reached = [e.t for e in events if e.kind == "formation_reached"]
-    # A mission leaves the line as soon as it is formed: then the vessels' own announcement counts.
-    s.time_to_formation = reached[0] if reached else (_line_formed_at(sc, status) if sc.kind == "mission" else None)
+    reached = [e.t for e in events if e.kind == "formation_reached"]  # the task's judgement of the truth
+    s.time_to_formation = reached[0] if reached else None
     best = (math.inf, None)
     ids = sorted(truth)
     for tick in sorted(truth[ids[0]]) if ids else []:
@@ -313,8 +317,9 @@ def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[Atte
     return rows
 
 
-def _timeline(sc: Scenario, status, events: list[Event], t_end: float) -> list[VesselTimeline]:
+def _timeline(sc: Scenario, truth, status, events: list[Event], t_end: float) -> list[VesselTimeline]:
     dt = sc.sim.dt_control
+    truth_at_end = {v: ts[max(ts)] for v, ts in truth.items() if ts}
     out = []
     for v in sc.ids:
         phases: list[Phase] = []
@@ -327,8 +332,11 @@ def _timeline(sc: Scenario, status, events: list[Event], t_end: float) -> list[V
                 phases.append(Phase(st.phase, st.attempt, t, t_end))
         last = phases[-1].phase if phases else "silent"
         latched = [e for e in events if e.kind == "latched" and e.vessel == v]
-        if last == "docked" and latched:
-            outcome = f"docked to {latched[-1].detail['to']} (attempt {latched[-1].detail['attempt']})"
+        final = truth_at_end.get(v)
+        if final is not None and final.latched_to is not None and latched:  # the truth, not the label
+            outcome = f"docked to {final.latched_to} (attempt {latched[-1].detail['attempt']})"
+        elif last == "docked":
+            outcome = "announced docked, not latched"
         elif last == "abandoned":
             outcome = "docking abandoned"
         elif sc.kind == "mission" and sc.host_of(v) is None:

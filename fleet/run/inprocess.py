@@ -13,6 +13,7 @@ from typing import Callable
 from fleet.bus import MemoryBus
 from fleet.protocol import LOCAL_RUN, Message
 from fleet.scenario import Scenario
+from fleet.tasks import task_of
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
 
@@ -40,11 +41,11 @@ class Running:
 def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = None,
                   progress: Callable[[float, float], None] | None = None,
                   beside: Path | None = None) -> RunResult:
-    """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain named
-    module:Class may sit)."""
+    """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain or task
+    named module:Class may sit)."""
     bus = MemoryBus()
     agents: list[AgentNode] = []
-    world = WorldNode(bus.session(), scenario, run, Running(agents), sink)
+    world = WorldNode(bus.session(), scenario, run, Running(agents), sink, task=task_of(scenario, beside).build(scenario))
     agents += [AgentNode.of(bus.session(), scenario, run, v, synchronous=True, beside=beside) for v in scenario.ids]
     result = world.run(progress)
     unfinished = [a.vessel for a in agents if not a.finished.is_set()]

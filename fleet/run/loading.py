@@ -15,6 +15,8 @@ from fleet.brain import BrainError
 from fleet.brains import EXTERNAL, VesselBrain, fleet_brains
 from fleet.run.sweep import SweepError, overridden, parse_set
 from fleet.scenario import SOLVERS, Scenario, ScenarioError, builtin_names, parse_scenario, scenario_source
+from fleet.task import TaskError
+from fleet.tasks import ScenarioTask, task_of
 
 
 class LoadError(ValueError):
@@ -30,6 +32,7 @@ class Loaded:
     source: str  # the built-in name or the path, as given
     beside: Path | None  # the file's folder, where a brain named module:Class may sit; None: built-in
     brains: dict[str, VesselBrain]  # vessel → its brain (not the external ones)
+    task: ScenarioTask  # the referee: the scenario's task, found and checked against the fleet
     sets: tuple[str, ...] = ()  # the overrides applied, as given (``--set KEY=VALUE``)
 
     @property
@@ -60,7 +63,8 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
         raise LoadError(f"--external {unknown[0]}: no such vessel in {sc.name} (vessels: {', '.join(sc.ids)})")
     beside = None if ref in builtin_names() else Path(ref).resolve().parent
     try:
+        task = task_of(sc, beside)
         brains = fleet_brains(sc, beside, external)
-    except BrainError as exc:
+    except (BrainError, TaskError) as exc:
         raise LoadError(str(exc)) from None
-    return Loaded(sc, text, source, beside, brains, given)
+    return Loaded(sc, text, source, beside, brains, task, given)

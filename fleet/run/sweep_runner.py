@@ -30,7 +30,7 @@ from fleet.run.sweep import RunSpec
 
 KeepLogs = Literal["none", "failed", "all"]
 # The worker's row, in column order; ``key`` (the cache key) is added by :func:`run_sweep`.
-ROW_COLUMNS = ("ok", "error", "brains", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
+ROW_COLUMNS = ("ok", "error", "brains", "task", "figures", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
                "err_y_mm_by_attempt", "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
                "solve_ms_p99", "duration_s")
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "duration_s")  # vary from machine to machine
@@ -70,6 +70,7 @@ def outcome_row(summary) -> dict[str, Any]:
     ``captured_attempt`` is the attempt of each docking vessel's first capture, the latest over the
     vessels (None if one never captured); solve times (ms) are the median of the attempts' medians
     and the largest attempt p99. Non-finite figures and figures a kind of run lacks are None.
+    ``task`` and ``figures`` are the task's name and its figures, as the world's referee gave them.
     """
     first = [a for a in summary.attempts if a.attempt == 1]
     docking = sorted({a.vessel for a in summary.attempts})
@@ -87,6 +88,7 @@ def outcome_row(summary) -> dict[str, Any]:
     return {
         "ok": summary.ok, "error": "",
         "brains": names.pop() if len(names) == 1 else " ".join(f"{v}:{b}" for v, b in summary.brains.items()),
+        "task": summary.kind, "figures": summary.figures,
         "attempts": len(summary.attempts),
         "captured_attempt": max(captures) if captures and None not in captures else None,
         "err_x_mm": _mm(worst("max_err_x")), "err_y_mm": _mm(worst("max_err_y")),

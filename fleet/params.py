@@ -1,0 +1,37 @@
+"""The base of every plug-in's parameters (brains, tasks): strict, immutable, finite.
+
+A quoted number is an error, not a conversion; TOML arrays (nested ones too) arrive as lists and become tuples first
+(declare them as tuples), as in scenarios.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
+
+
+class Params(BaseModel):
+    """Parameters of a plug-in: a model of its own, validated once before anything starts."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _arrays_as_tuples(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            return {k: _tuples(v) for k, v in data.items()}
+        return data
+
+
+def _tuples(v: Any) -> Any:
+    """A TOML array (nested, too) as a tuple."""
+    return tuple(_tuples(x) for x in v) if isinstance(v, list) else v
+
+
+def first_error(exc: ValidationError) -> str:
+    """The first error of a validation as ``field.path: message`` (an unknown key: "unknown parameter")."""
+    err = exc.errors()[0]
+    where = ".".join(str(p) for p in err["loc"])
+    msg = "unknown parameter" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+    return f"{where}: {msg}" if where else msg
