@@ -13,7 +13,7 @@ import argparse
 
 from fleet.run.studies import random_formation_study
 
-SEPARATION = "[controller]\nseparation = true"
+SEPARATION = "[brain_params.controller]\nseparation = true"
 
 
 def main(seeds: int) -> None:

@@ -17,20 +17,19 @@ import numpy as np
 
 from fleet.protocol import Status, decode
 from fleet.run.inprocess import MemorySink, run_inprocess
-from fleet.scenario import load_scenario
+from fleet.run.loading import load
 
-VARIANTS = {
-    "sqp compiled, 1 iteration (default)": {},
-    "ipopt, interpreted (the paper's)": {"solver": "ipopt", "compiled": False},
-    "ipopt, compiled": {"solver": "ipopt"},
+VARIANTS = {  # the paper brain's controller parameters, as --set overrides
+    "sqp compiled, 1 iteration (default)": (),
+    "ipopt, interpreted (the paper's)": ('brain_params.controller.solver="ipopt"', "brain_params.controller.compiled=false"),
+    "ipopt, compiled": ('brain_params.controller.solver="ipopt"',),
 }
 
 
 def main() -> None:
-    base = load_scenario("paper-mission")
     rows = {}
-    for name, controller in VARIANTS.items():
-        sc = base.model_copy(update={"controller": base.controller.model_copy(update=controller)})
+    for name, sets in VARIANTS.items():
+        sc = load("paper-mission", sets=sets).scenario
         sink = MemorySink()
         t0 = time.perf_counter()
         result = run_inprocess(sc, sink=sink)

@@ -19,6 +19,7 @@ import numpy as np
 from fleet.model import VesselParams, rk4_step
 from fleet.scenario import builtin_text, parse_scenario
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, TrackingProblem
+from fleet.brains import fleet_brains
 from vessel_agent.paper import tracking_problem
 
 TRUE = VesselParams()
@@ -39,8 +40,9 @@ SOLVERS = {"ipopt": ("ipopt", False, 50), "ipopt compiled": ("ipopt", True, 50),
 def problem(iterations: int) -> TrackingProblem:
     """Vessel A's problem in paper-docking-mismatch (Xu = 0.1, a 4 cm output offset), as its scenario
     builds it, with ``iterations`` SQP iterations per step."""
-    text = builtin_text("paper-docking-mismatch") + f"\n[controller]\nsqp_iterations = {iterations}\n"
-    return tracking_problem(parse_scenario(text), "A")
+    text = builtin_text("paper-docking-mismatch") + f"\n[brain_params.controller]\nsqp_iterations = {iterations}\n"
+    sc = parse_scenario(text)
+    return tracking_problem(fleet_brains(sc)["A"].context(sc, "A"))
 
 
 def closed_loop(name: str) -> tuple[list[float], np.ndarray]:

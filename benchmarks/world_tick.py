@@ -21,6 +21,7 @@ from pathlib import Path
 from fleet.protocol import Keys, Status, encode
 from fleet.run.studies import line_text
 from fleet.scenario import parse_scenario
+from vessel_agent.paper_params import PaperParams
 from world.core import World
 from world.recorder import Recorder
 
@@ -33,7 +34,7 @@ def ms_per_tick(n: int, ticks: int, viz: bool, workdir: Path) -> float:
     world = World(sc)
     keys = Keys("bench")
     status = Status(tick=0, phase="forming", attempt=0, solve_ms=0.4, solver_ok=True, cost=1.0,
-                    ref=[0.0, 0.0, 0.0], pred=[[0.0, 0.0]] * sc.controller.Np, formation_error=0.1)
+                    ref=[0.0, 0.0, 0.0], pred=[[0.0, 0.0]] * PaperParams().controller.Np, formation_error=0.1)
     options = {} if viz else {"exclude": ["/viz/**"]}
     path = workdir / f"{n}-{time.monotonic_ns()}.mcap"
     payloads = getattr(world, "observation_payloads", None)

@@ -31,11 +31,10 @@ from typing import Any, ClassVar, Literal, Mapping, Sequence
 
 import numpy as np
 
-from fleet.geometry import Pose, compose_all
+from fleet.geometry import DockingGeometry, Pose, compose_all, port_geometry
 from fleet.model import VesselParams
 from fleet.params import Params
 from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, Phase, Status
-from fleet.scenario import Scenario
 from fleet.task import Briefing
 
 # The events a brain may report about itself (the shell adds bad_message and brain_error).
@@ -55,25 +54,29 @@ class BrainParams(Params):
 
 @dataclass(frozen=True)
 class BrainContext:
-    """What a brain may know before the run: the scenario as run, its vessel, its parameters, and its
-    briefing — its part of the task (its slot, host, goal or waypoints): the only way it learns its goal."""
+    """What a brain may know before the run — what its vessel may know, and nothing of the truth:
 
-    scenario: Scenario
+    vessel : its id.   params : its validated parameters.
+    model : its own prediction model (possibly mismatched with the true vessel); ``thrust_max``
+        bounds every thrust.   output_offset : its prediction model's output offset [x, y, ψ].
+    dt : s, the control period T.   t_max : s, the run's time limit.
+    fleet : the fleet's ids, in their order on the line.
+    safe_distance : m, the centre distance below which the world counts a near miss.
+    briefing : its part of the task (its slot, host, dock, goal or waypoints): the only way it
+        learns its goal.
+
+    It holds no true model, no disturbance and no other vessel's start pose.
+    """
+
     vessel: str
     params: BrainParams
+    model: VesselParams
+    dt: float
+    fleet: tuple[str, ...]
     briefing: Briefing = field(default_factory=Briefing)
-
-    @property
-    def model(self) -> VesselParams:
-        """The vessel's own model: the scenario's ``[model]`` with its ``prediction_model`` overrides
-        (possibly mismatched with the true vessel; ``thrust_max`` bounds every thrust)."""
-        sc = self.scenario
-        return sc.vessel_config(self.vessel).prediction_model.params(sc.model.params())
-
-    @property
-    def dt(self) -> float:
-        """s, the control period T: the time between two steps."""
-        return self.scenario.sim.dt_control
+    output_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    t_max: float = math.inf
+    safe_distance: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,17 @@ class Brain(abc.ABC):
     @abc.abstractmethod
     def step(self, obs: Obs) -> Decision:
         """The decision of one control period, from this period's observation."""
+
+
+def dock_of(ctx: BrainContext, host_W: Pose | None = None) -> DockingGeometry | None:
+    """Where the vessel docks, in W, from its briefing: the fixed dock, or the port on its host at the
+    host's sensed pose ``host_W`` (None: it does not dock, or does not sense its host)."""
+    b = ctx.briefing
+    if b.docking is None or (b.port is None and (b.host is None or host_W is None)):
+        return None
+    if b.port is not None:
+        return port_geometry(b.docking)
+    return port_geometry(b.docking, host_W, ctx.fleet.index(b.host) > ctx.fleet.index(ctx.vessel))
 
 
 # -- what every brain needs from an observation -------------------------------------------------------

@@ -20,7 +20,7 @@ from fleet.scenario import Scenario
 from fleet.task import Briefing
 from fleet.tasks import task_of
 
-__all__ = ["BRAINS", "EXTERNAL", "Found", "VesselBrain", "describe", "find", "fleet_brains", "params_of", "registered"]
+__all__ = ["BRAINS", "EXTERNAL", "Found", "VesselBrain", "brain_context", "describe", "find", "fleet_brains", "params_of", "registered"]
 
 ENTRY_POINT_GROUP = "usv_fleet.brains"
 EXTERNAL = "external"  # the brain of a vessel left to a process the user starts (``--external``)
@@ -40,7 +40,7 @@ class VesselBrain:
         return self.found.name
 
     def context(self, scenario: Scenario, vessel: str) -> BrainContext:
-        return BrainContext(scenario, vessel, self.params, self.briefing)
+        return brain_context(scenario, vessel, self.params, self.briefing)
 
     def build(self, scenario: Scenario, vessel: str) -> Brain:
         """The brain of ``vessel``, constructed (what its constructor raises goes to the caller)."""
@@ -56,6 +56,15 @@ class VesselBrain:
         f = self.found
         return {"name": f.name, "source": f.source, "package": f.package, "version": f.version,
                 "params": self.params.model_dump(mode="json")}
+
+
+def brain_context(scenario: Scenario, vessel: str, params: BrainParams, briefing: Briefing = Briefing()) -> BrainContext:
+    """What ``vessel``'s brain may know of ``scenario`` (docs/design.md, "Brains"): its own prediction
+    model, the control period and time limit, the fleet's order, the near-miss distance, its briefing."""
+    sc, own = scenario, scenario.vessel_config(vessel).prediction_model
+    return BrainContext(vessel=vessel, params=params, model=own.params(sc.model.params()), dt=sc.sim.dt_control,
+                        fleet=tuple(sc.formation_order()), briefing=briefing, output_offset=own.output_offset,
+                        t_max=sc.sim.t_max, safe_distance=sc.formation.safe_distance)
 
 
 def registered() -> dict[str, metadata.EntryPoint]:

@@ -11,7 +11,7 @@ from collections.abc import Iterable, Sequence
 from typing import NamedTuple
 
 from fleet.model import body_to_world, wrap_angle
-from fleet.scenario import Scenario
+from fleet.scenario import DockingConfig, Scenario
 
 # Frame names of the logs, the live view and the ROS 2 bags (docs/design.md, "Recording").
 WORLD_FRAME = "world"  # W: x east, y north, z up (m)
@@ -67,11 +67,19 @@ def docking_geometry(scenario: Scenario, vessel: str | None = None,
     if d is None:
         return None
     if d.port is not None:
-        port_W = Pose(*d.port)
-        return DockingGeometry(port_W, compose(port_W, Pose(d.approach[0], d.approach[1], 0.0)))
+        return port_geometry(d)
     if vessel is None or host_W is None or scenario.host_of(vessel) is None:
         return None
-    return _on_host(host_W, d.host_port, d.approach, scenario.host_is_ahead(vessel))
+    return port_geometry(d, host_W, scenario.host_is_ahead(vessel))
+
+
+def port_geometry(d: DockingConfig, host_W: Pose | None = None, host_ahead: bool = True) -> DockingGeometry:
+    """The port and the line's origin of a ``[docking]`` table: its fixed dock, or else the port on a
+    host at ``host_W`` (``host_ahead``: the host lies further along the line than the docker)."""
+    if d.port is not None:
+        port_W = Pose(*d.port)
+        return DockingGeometry(port_W, compose(port_W, Pose(d.approach[0], d.approach[1], 0.0)))
+    return _on_host(host_W, d.host_port, d.approach, host_ahead)
 
 
 def _on_host(host_W: Pose, host_port_H: tuple[float, float, float], approach_P: tuple[float, float],

@@ -17,7 +17,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from fleet.params import Params, first_error
 
@@ -114,6 +114,8 @@ def describe(found: Found) -> dict[str, Any]:
     params = []
     for field_name, info in found.cls.Params.model_fields.items():
         default = None if info.is_required() else info.get_default(call_default_factory=True)
+        if isinstance(default, BaseModel):  # a table of parameters: its keys and defaults
+            default = default.model_dump(mode="json")
         params.append({"name": field_name, "type": _type_name(info.annotation), "default": default,
                        "required": info.is_required(), "help": info.description or ""})
     return {"name": found.name, "summary": found.summary, "source": found.source, "package": found.package,

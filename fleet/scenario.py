@@ -12,7 +12,7 @@ import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError, model_validator
 
@@ -39,8 +39,6 @@ Vec3 = Annotated[tuple[float, float, float], Field()]
 # What a run is for when its scenario names no [task]: a line formation alone; one vessel docking
 # onto a fixed dock; a mission (form the line, then dock the vessels onto one another).
 ScenarioKind = Literal["formation", "fixed_dock", "mission"]
-Solver = Literal["sqp", "ipopt"]
-SOLVERS: tuple[str, ...] = get_args(Solver)  # the controller's solvers, the default first
 # A plug-in (a brain, a task): a registered name (``paper``) or ``module:Class`` (docs/design.md, "Plug-ins").
 PLUGIN_NAME = r"^[A-Za-z_][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$"
 BrainName = Annotated[str, Field(min_length=1, max_length=200, pattern=PLUGIN_NAME)]
@@ -95,47 +93,12 @@ class ModelConfig(_Table):
         return VesselParams(**self.model_dump())
 
 
-class ControllerConfig(_Table):
-    Np: Annotated[int, Field(ge=1, le=100)] = 10  # prediction horizon (steps)
-    Nc: Annotated[int, Field(ge=1, le=100)] = 9  # control horizon; inputs after Nc are held
-    Q: tuple[NonNeg, NonNeg, NonNeg] = (50.0, 50.0, 10.0)  # weights on [x, y, ψ] error
-    R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
-    solver: Solver = "sqp"
-    # sqp: SQP iterations per control step; 1 is a real-time iteration (one warm-started QP),
-    # which stays within 0.2 mm of the converged closed loop on the paper's docking cases
-    sqp_iterations: Annotated[int, Field(ge=1, le=50)] = 1
-    compiled: bool = True  # the NLP's functions as C code compiled once (needs a C compiler)
-    ilc: bool = True
-    predict_substeps: Annotated[int, Field(ge=1, le=20)] = 1  # RK4 steps per T in the prediction
-    # Beyond the paper: keep predicted positions formation.safe_distance + separation_margin from
-    # the other vessels while forming (a soft constraint in the NMPC).
-    separation: bool = False
-    separation_margin: NonNeg = 0.1  # m
-
-    @model_validator(mode="after")
-    def _nc_within_np(self) -> "ControllerConfig":
-        if self.Nc > self.Np:
-            raise ValueError("controller.Nc must not exceed controller.Np")
-        return self
-
-
 class FormationConfig(_Table):
+    """The line the fleet forms (the formation and mission tasks'), and the world's near-miss distance."""
+
     start: Vec2 = (0.0, 2.0)  # w^d(0) in W, m
     end: Vec2 = (10.0, 2.0)  # w^d(1) in W, m
-    k: Pos = 0.07  # PDE gain of eq. 18
-    gain_scaling: Literal["paper", "fleet_size"] = "fleet_size"
-    apf: bool = True
     safe_distance: Pos = 1.0  # m, centre distance below which a near miss is counted
-    Q_star: Pos = 1.5  # m, repulsion range (eq. 19–21)
-    delta: Pos = 1.0  # repulsion gain
-    beta: NonNeg = 0.08  # velocity gain of the repulsion (eq. 23)
-    gamma: NonNeg = 0.08  # velocity gain of the rotating field (eq. 23)
-    # Not given by the paper: with k_d = 5 the rotating field (γ·k_d = 0.4 m/s) can turn a vessel
-    # that the bounded formation term drives straight at another; θ_d = 30° keeps most of it repulsive.
-    k_d: NonNeg = 5.0  # gain of the rotating field (eq. 22)
-    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 30.0
-    max_speed: Pos = 0.5  # m/s, bound on the formation (PDE) part of the guidance velocity
-    vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
     tolerance: Pos = 0.1  # m, slot error below which a vessel counts as formed
 
 
@@ -266,6 +229,25 @@ class Disturbance(_Table):
         return self.vessels is None or vessel in self.vessels
 
 
+# What a scenario held before the paper's tuning became the paper brain's parameters: [controller]
+# and the formation law's gains (vessel_agent/paper_params.py). An old-style file names where each went.
+MOVED_FORMATION_GAINS = ("k", "gain_scaling", "apf", "Q_star", "delta", "beta", "gamma", "k_d", "theta_d_deg",
+                         "max_speed", "vessel_speed")
+
+
+def moved_keys(data: dict[str, Any]) -> list[str]:
+    """``old → new`` for every key of ``data`` (a scenario's TOML) that now belongs to the paper brain."""
+    out = []
+    controller = data.get("controller")
+    if controller is not None:
+        keys = sorted(controller) if isinstance(controller, dict) and controller else [""]
+        out += [f"controller{'.' + k if k else ''} → brain_params.controller{'.' + k if k else ''}" for k in keys]
+    formation = data.get("formation")
+    if isinstance(formation, dict):
+        out += [f"formation.{k} → brain_params.formation.{k}" for k in MOVED_FORMATION_GAINS if k in formation]
+    return out
+
+
 class Scenario(_Table):
     name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-.]+$")]
     description: str = ""
@@ -274,7 +256,6 @@ class Scenario(_Table):
     brain_params: dict[str, Any] = Field(default_factory=dict)  # the fleet brain's parameters
     sim: SimConfig = SimConfig()
     model: ModelConfig = ModelConfig()
-    controller: ControllerConfig = ControllerConfig()
     formation: FormationConfig = FormationConfig()
     docking: DockingConfig | None = None
     start: StartConfig = StartConfig()
@@ -285,6 +266,15 @@ class Scenario(_Table):
     # What the run is for: ``kind`` (a registered task or module:Class) and the task's parameters,
     # checked by its own model (fleet.tasks). None: the kind [docking] implies, without parameters.
     task: dict[str, Any] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _not_old_style(cls, data: Any) -> Any:
+        moved = moved_keys(data) if isinstance(data, dict) else []
+        if moved:
+            raise ValueError("the paper's tuning is the paper brain's parameters now (set them in "
+                             "[brain_params], or [vessel.brain_params]): " + ", ".join(moved))
+        return data
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
@@ -318,11 +308,12 @@ class Scenario(_Table):
         return self
 
     def _check_integrable(self) -> None:
-        """RK4 must be stable for the stiffest mode (damping / mass) of every model at its step."""
+        """RK4 must be stable for the stiffest mode (damping / mass) of every model at its step (a
+        prediction model at the control period; a brain that predicts in sub-steps only gains)."""
         true = self.model.params()
         models = [("model", true, self.sim.dt_physics)] + [
-            (f"vessel {v.id!r} prediction_model", v.prediction_model.params(true),
-             self.sim.dt_control / self.controller.predict_substeps) for v in self.vessel]
+            (f"vessel {v.id!r} prediction_model", v.prediction_model.params(true), self.sim.dt_control)
+            for v in self.vessel]
         for where, p, h in models:
             rate = max(p.Xu / p.m11, p.Yv / p.m22, p.Nr / p.m33)  # 1/s
             if rate * h > RK4_STABLE:
@@ -392,11 +383,6 @@ class Scenario(_Table):
         alpha = ids.index(vessel) / (len(ids) - 1) if len(ids) > 1 else 0.0
         (x0, y0), (x1, y1) = self.formation.start, self.formation.end
         return x0 + alpha * (x1 - x0), y0 + alpha * (y1 - y0)
-
-    @property
-    def line_heading(self) -> float:
-        (x0, y0), (x1, y1) = self.formation.start, self.formation.end
-        return math.atan2(y1 - y0, x1 - x0)
 
 
 def _format_error(exc: ValidationError) -> str:

@@ -39,7 +39,7 @@ from typing import ClassVar, Literal, Mapping, Protocol, Sequence
 from fleet.geometry import Pose
 from fleet.params import Params
 from fleet.protocol import DetailValue, Event
-from fleet.scenario import Scenario
+from fleet.scenario import DockingConfig, Scenario
 
 # The events a task may report (the world publishes them as its own).
 TaskEventKind = Literal["formation_reached", "goal_reached", "waypoint_reached", "waypoint_missed"]
@@ -107,10 +107,13 @@ class Briefing:
     """A vessel's part of the task: what its brain is told of its goal (nothing is the default)."""
 
     slot: tuple[float, float] | None = None  # m in W: its place on a line formation
+    line: tuple[tuple[float, float], tuple[float, float]] | None = None  # the line's ends w^d(0), w^d(1) (W)
+    slots: Mapping[str, tuple[float, float]] = field(default_factory=dict)  # every vessel's slot on the line
     host: str | None = None  # the vessel it docks onto
     port: Pose | None = None  # a fixed dock it docks onto (W)
+    docking: DockingConfig | None = None  # how docking goes: the ports, the approach, the capture, the timings
     goal: Pose | None = None  # a pose to reach and hold (W)
-    radius: float | None = None  # m: how close counts as there (a goal, a waypoint)
+    radius: float | None = None  # m: how close counts as there (a slot, a goal, a waypoint)
     waypoints: tuple[Pose, ...] = ()  # to pass in order (W; ψ along the leg)
 
 

@@ -1,5 +1,6 @@
-"""Brains the tests write: a module beside a scenario, a brain that fails at a chosen tick, policies in
-the environments' encoding, and an episode of an environment driven by one."""
+"""Brains the tests write: a module beside a scenario, a brain that fails at a chosen tick, a brain that
+claims success without moving (and the scenarios it lies in), policies in the environments'
+encoding, and an episode of an environment driven by one."""
 
 from __future__ import annotations
 
@@ -63,3 +64,45 @@ def drive(env, policy, seed=None):
         obs = step[0]
         steps.append(step)
     return steps
+
+
+# A brain that never moves and claims success from its first tick: docked (to the dock, or its host).
+LIAR = """
+    from fleet.brain import Brain, Decision
+
+    class Liar(Brain):
+        '''Thrusters off; announces it is docked.'''
+
+        def step(self, obs):
+            return Decision(thrust=[0.0] * 4, phase="docked", attempt=1, docked_to=None)
+    """
+
+DOCK_AT_PORT = """  # one vessel and a fixed dock ({brain}: its brain)
+name = "dock"
+brain = "{brain}"
+[sim]
+t_max = 4.0
+[docking]
+port = [2.0, 0.0, 0.0]
+[[vessel]]
+id = "A"
+pose = [0.0, 1.0, 0.0]
+"""
+
+MISSION_OF_LIARS = """  # A, B and C on the liar; B and C dock
+name = "mission"
+brain = "liar:Liar"
+[sim]
+t_max = 4.0
+[docking]
+order = ["B", "C"]
+[[vessel]]
+id = "A"
+pose = [0.0, 0.0, 0.0]
+[[vessel]]
+id = "B"
+pose = [-8.0, 4.0, 0.0]
+[[vessel]]
+id = "C"
+pose = [-16.0, -4.0, 0.0]
+"""

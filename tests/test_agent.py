@@ -9,12 +9,13 @@ import pytest
 
 from fleet.protocol import Obs
 from fleet.scenario import parse_scenario
-from fleet.brain import BrainContext, BrainParams
+from fleet.brains import fleet_brains
 from vessel_agent.paper import PaperBrain
 
 
 def Agent(sc, vessel: str) -> PaperBrain:
-    return PaperBrain(BrainContext(sc, vessel, BrainParams()))
+    """The paper's brain of ``vessel``, told what ``fleet run`` tells it (its parameters, its briefing)."""
+    return PaperBrain(fleet_brains(sc)[vessel].context(sc, vessel))
 
 PORT_PSI = math.pi / 2  # the dock faces north: the port frame P is W turned by 90°
 

@@ -18,6 +18,7 @@ from fleet.model import VesselParams, allocate, body_force
 from fleet.protocol import Event, Neighbour, Obs, Status, decode
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
+from fleet.tasks import task_of
 from tests.brains import FAILING, write_module
 
 DOCK = """
@@ -50,7 +51,9 @@ def test_the_built_in_brains_are_registered_as_any_package_registers_its_own():
     assert pid["package"] == "usv-fleet" and pid["source"].endswith("vessel_agent.pid:PidBrain")
     assert {p["name"]: p["default"] for p in pid["params"]}["kp"] == 0.8
     # the rest of its configuration is the scenario's own tables
-    assert [(p["name"], p["default"]) for p in describe(find("paper"))["params"]] == [("route_speed", 0.5)]
+    paper = {p["name"]: p["default"] for p in describe(find("paper"))["params"]}
+    assert list(paper) == ["controller", "formation", "route_speed"] and paper["route_speed"] == 0.5
+    assert paper["controller"]["Np"] == 10 and paper["formation"]["k"] == 0.07
 
 
 def test_a_brain_module_beside_the_scenario_is_found(tmp_path):
@@ -90,6 +93,51 @@ def test_a_brain_that_cannot_be_found_is_one_line_naming_it(tmp_path, module, na
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
+# -- what a brain is told ----------------------------------------------------------------------------------
+def _reachable(root):
+    """Every object reachable from ``root`` through attributes, fields, items, keys and values."""
+    seen, stack = set(), [root]
+    while stack:
+        obj = stack.pop()
+        if id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        yield obj
+        if isinstance(obj, (str, bytes, int, float, bool, type(None))):
+            continue
+        if isinstance(obj, dict):
+            stack += [*obj.keys(), *obj.values()]
+        elif isinstance(obj, (list, tuple, set, frozenset)):
+            stack += list(obj)
+        elif hasattr(obj, "model_fields"):  # a pydantic model
+            stack += [getattr(obj, f) for f in type(obj).model_fields]
+        elif hasattr(obj, "__dataclass_fields__"):
+            stack += [getattr(obj, f) for f in obj.__dataclass_fields__]
+        else:
+            stack += list(vars(obj).values()) if hasattr(obj, "__dict__") else []
+
+
+@pytest.mark.parametrize("name", ["paper-mission", "paper-docking-combined"])
+def test_a_brain_is_told_only_what_its_vessel_may_know(name):
+    from fleet.run.loading import load
+    from fleet.scenario import Disturbance, ModelConfig, Scenario, SimConfig, VesselConfig
+
+    sc = load(name, sets=("vessel[0].prediction_model={Xu=0.1}",)).scenario
+    true_model = sc.model.params()
+    for vessel, brain in fleet_brains(sc).items():
+        ctx = brain.context(sc, vessel)
+        found = list(_reachable(ctx))
+        assert ctx.model.Xu == (0.1 if vessel == sc.ids[0] else true_model.Xu)
+        assert not [o for o in found if isinstance(o, (Scenario, ModelConfig, SimConfig, VesselConfig, Disturbance))]
+        if vessel == sc.ids[0]:
+            assert not [o for o in found if isinstance(o, VesselParams) and o == true_model]
+        others = {tuple(v.pose) for v in sc.vessel if v.id != vessel} | {tuple(v.pose[:2]) for v in sc.vessel if v.id != vessel}
+        assert not [o for o in found if isinstance(o, tuple) and tuple(o) in others]
+        values = {tuple(d.value) for d in sc.disturbance}
+        assert not [o for o in found if isinstance(o, tuple) and tuple(o) in values]
+        assert ctx.fleet == tuple(sc.ids) and ctx.briefing == task_of(sc).build(sc).briefing(vessel)
+
+
 # -- parameters -----------------------------------------------------------------------------------------
 def test_the_fleet_brain_params_apply_to_its_vessels_and_a_vessel_table_overrides_them():
     sc = parse_scenario("""
@@ -112,9 +160,11 @@ brain_params = { k_c = 0.3 }
         ("pid", {"kp": 0.5, "ki": 0.0}), ("pid", {"kp": 0.9, "ki": 0.0}), ("consensus", {"k_c": 0.3})]
     brains = fleet_brains(sc)
     assert (brains["A"].params.kp, brains["B"].params.kp, brains["B"].params.ki) == (0.5, 0.9, 0.0)
-    assert brains["C"].record() == {"name": "consensus", "source": "entry point usv_fleet.brains: "
-                                    "vessel_agent.consensus:ConsensusBrain", "package": "usv-fleet",
-                                    "version": brains["C"].found.version, "params": {"route_speed": 0.5, "k_c": 0.3}}
+    record = brains["C"].record()
+    assert record == {"name": "consensus", "source": "entry point usv_fleet.brains: "
+                      "vessel_agent.consensus:ConsensusBrain", "package": "usv-fleet",
+                      "version": brains["C"].found.version, "params": record["params"]}
+    assert record["params"]["k_c"] == 0.3 and record["params"]["controller"]["Np"] == 10
 
 
 @pytest.mark.parametrize("params, message", [

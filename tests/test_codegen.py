@@ -11,9 +11,16 @@ import threading
 
 import pytest
 
+from fleet.brains import fleet_brains
 from fleet.scenario import load_scenario
 from vessel_agent import codegen, ilmpc
 from vessel_agent.paper import tracking_problem
+
+
+def _context(name: str):
+    """Vessel A's brain context in a built-in scenario, as ``fleet run`` builds it."""
+    sc = load_scenario(name)
+    return fleet_brains(sc)["A"].context(sc, "A")
 
 ANSWER = "int answer(void) { return 42; }\n"
 
@@ -92,8 +99,8 @@ def test_the_controllers_key_ignores_the_model_and_changes_with_what_shapes_the_
     """The model's parameters are NLP parameters: the mismatched model of paper-docking-mismatch
     shares the library of the true model of paper-formation; a horizon, the solver or CasADi's
     version do not."""
-    true = tracking_problem(load_scenario("paper-formation"), "A")
-    mismatched = dataclasses.replace(tracking_problem(load_scenario("paper-docking-mismatch"), "A"),
+    true = tracking_problem(_context("paper-formation"))
+    mismatched = dataclasses.replace(tracking_problem(_context("paper-docking-mismatch")),
                                      Np=true.Np, Nc=true.Nc, Q=true.Q, R=true.R, dt=true.dt)
     assert (mismatched.params, mismatched.output_offset) != (true.params, true.output_offset)
     structure = ilmpc._structure(true, "sqp")

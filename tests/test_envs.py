@@ -53,7 +53,7 @@ def checked(check, *args, **kwargs):
 # -- the encoding ----------------------------------------------------------------------------------
 def test_the_observation_is_in_its_documented_order_with_neighbours_in_line_order():
     sc = load_scenario("paper-formation")  # A B C D
-    enc = Encoding(sc, "B")
+    enc = Encoding.of(sc, "B")
     assert enc.neighbours == ["A", "C", "D"]  # the nearest in the line first, the lower of a tie first
     assert enc.names[:len(OWN)] == OWN and len(enc.names) == len(OWN) + 3 * len(PER_NEIGHBOUR)
     obs = Obs(tick=3, t=0.6, nav=[6.0, 9.0, math.pi / 2, 0.1, -0.2, 0.3],
@@ -74,7 +74,7 @@ def test_the_observation_is_in_its_documented_order_with_neighbours_in_line_orde
 
 def test_the_docking_line_is_seen_in_the_vessels_frame():
     sc = load_scenario("paper-docking-current")  # port (2, 0, 0), origin (0, 1)
-    enc = Encoding(sc, "A")
+    enc = Encoding.of(sc, "A")
     obs = Obs(tick=0, t=0.0, nav=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
     o = dict(zip(enc.names, enc.observe(obs).tolist()))
     assert [o[k] for k in ("dock.present", "dock.port_dx", "dock.port_dy", "dock.port_dpsi", "dock.origin_dx",
@@ -84,7 +84,7 @@ def test_the_docking_line_is_seen_in_the_vessels_frame():
 
 def test_a_decision_says_what_the_rule_says_and_a_wrench_goes_through_the_allocation():
     sc = load_scenario("paper-docking-current")
-    enc = Encoding(sc, "A", action="wrench")
+    enc = Encoding.of(sc, "A", action="wrench")
     obs = Obs(tick=0, t=0.0, nav=[0.0, 1.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
     d = enc.decide([2.0, 1.0, 0.1], obs)
     assert d.phase == "docking" and d.attempt == 1 and [e.kind for e in d.events] == ["attempt_started"]
@@ -97,7 +97,7 @@ def test_a_decision_says_what_the_rule_says_and_a_wrench_goes_through_the_alloca
     assert (enc.decide([0, 0, 0], latched).phase, enc.decide([0, 0, 0], latched).docked_to) == ("docked", "dock")
     with pytest.raises(ValueError, match=r"a wrench action has shape \(3,\), not \(4,\)"):
         enc.decide([0.0] * 4, obs)
-    formation = Encoding(load_scenario("paper-formation"), "A")
+    formation = Encoding.of(load_scenario("paper-formation"), "A")
     at_slot = Obs(tick=1, t=0.2, nav=[0.05, 2.0, 0.0, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
     assert formation.decide([0.0] * 4, at_slot).phase == "formed"
     assert formation.decide([0.0] * 4, at_slot.model_copy(update={"nav": [1.0, 2.0, 0, 0, 0, 0]})).phase == "forming"

@@ -77,7 +77,7 @@ def test_twenty_random_starts_never_collide():
 @pytest.mark.parametrize("seed", [17, 18])
 def test_separation_constraint_keeps_what_the_paper_gains_lose(seed):
     plain, _ = run_summary(random_formation(seed))
-    guarded, _ = run_summary(random_formation(seed, extra="[controller]\nseparation = true"))
+    guarded, _ = run_summary(random_formation(seed, extra="[brain_params.controller]\nseparation = true"))
     assert plain.min_distance < 1.0  # these starts break the safe distance with the paper's gains
     assert guarded.min_distance >= 1.0 and guarded.collisions == 0
 
@@ -98,5 +98,5 @@ def test_sixteen_vessels_converge_without_oscillation():
 def test_a_diverged_controller_step_starts_again_instead_of_sending_nan():
     """Seed 46 with the separation constraint: one real-time iteration diverges to NaN mid-run; the
     controller solves again from the measured state, and the run completes without a collision."""
-    s, _ = run_summary(random_formation(46, extra="[controller]\nseparation = true\n"))
+    s, _ = run_summary(random_formation(46, extra="[brain_params.controller]\nseparation = true\n"))
     assert s.ok and s.collisions == 0

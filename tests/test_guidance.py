@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fleet.scenario import FormationConfig
+from vessel_agent.paper_params import FormationGains
 from vessel_agent.guidance import (
     FormationLaw,
     formation_velocity,
@@ -22,7 +22,7 @@ T = 0.2  # s, control period of the paper
 
 
 def make_law(n: int = 3, **changes) -> FormationLaw:
-    return replace(FormationLaw.from_config(FormationConfig(), n), **changes)
+    return replace(FormationLaw.from_config(FormationGains(), n), **changes)
 
 
 def line_slots_W(n: int, start=(0.0, 2.0), end=(10.0, 2.0)) -> np.ndarray:
@@ -49,8 +49,8 @@ def follower_pde(law: FormationLaw, w_W: np.ndarray, wd_W: np.ndarray, i: int) -
 # --- configuration --------------------------------------------------------------------------------
 
 
-def test_from_config_takes_the_table():
-    cfg = FormationConfig(k=0.05, theta_d_deg=30.0, max_speed=1.2, apf=False)
+def test_from_config_takes_the_gains():
+    cfg = FormationGains(k=0.05, theta_d_deg=30.0, max_speed=1.2, apf=False)
     law = FormationLaw.from_config(cfg, 5)
     assert (law.k, law.n, law.apf, law.max_speed) == (0.05, 5, False, 1.2)
     assert law.theta_d == pytest.approx(math.pi / 6)

@@ -7,6 +7,7 @@ import pytest
 
 from fleet.model import VesselParams, rk4_step
 from fleet.scenario import parse_scenario
+from fleet.brains import fleet_brains
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, TrackingProblem
 from vessel_agent.paper import tracking_problem
 
@@ -17,9 +18,9 @@ DT, STEPS = 0.2, 225  # 40 s of line + 5 s held at the port
 def problem(vessel: str = "", iterations: int = 50) -> TrackingProblem:
     """The controller's problem of vessel A of the paper's fixed-dock case, as its scenario builds it
     (``vessel``: more keys of its [[vessel]] table), with the SQP run to convergence by default."""
-    return tracking_problem(parse_scenario(f"""
+    sc = parse_scenario(f"""
 name = "dock"
-[controller]
+[brain_params.controller]
 sqp_iterations = {iterations}
 [docking]
 port = [2.0, 0.0, 0.0]
@@ -27,7 +28,8 @@ port = [2.0, 0.0, 0.0]
 id = "A"
 pose = [0.0, 1.0, 0.0]
 {vessel}
-"""), "A")
+""")
+    return tracking_problem(fleet_brains(sc)["A"].context(sc, "A"))
 
 
 def _line(t: float) -> np.ndarray:

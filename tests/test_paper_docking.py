@@ -85,16 +85,15 @@ def test_the_calibrated_current_pushes_sideways_in_the_body_frame(inprocess_run)
 def test_the_compiled_real_time_iteration_stays_within_1_mm_of_the_converged_solver(name):
     from fleet.run.inprocess import MemorySink, run_inprocess
     from fleet.protocol import Truth, decode
-    from fleet.scenario import load_scenario
+    from fleet.run.loading import load
 
-    def positions(**controller) -> np.ndarray:
-        sc = load_scenario(name)
-        sc = sc.model_copy(update={"controller": sc.controller.model_copy(update=controller)})
+    def positions(*sets: str) -> np.ndarray:
+        sc = load(name, sets=sets).scenario
         sink = MemorySink()
         run_inprocess(sc, sink=sink)
         return np.array([decode(p, Truth).state[:2] for k, p, _ in sink.messages if k.endswith("/truth")])
 
     default = positions()  # compiled, one SQP iteration per step
-    converged = positions(sqp_iterations=50, compiled=False)
+    converged = positions("brain_params.controller.sqp_iterations=50", "brain_params.controller.compiled=false")
     assert default.shape == converged.shape
     assert np.abs(default - converged).max() < 1e-3

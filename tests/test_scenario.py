@@ -8,6 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from fleet.brain import BrainError
+from fleet.brains import fleet_brains
+from vessel_agent.paper_params import PaperParams
 from fleet.scenario import (
     Scenario,
     ScenarioError,
@@ -71,7 +74,6 @@ def test_paper_docking_builtins_use_the_papers_line():
     assert sc.docking.port == (2.0, 0.0, 0.0)
     assert sc.vessel[0].pose == (0.0, 1.0, 0.0)
     assert sc.vessel[0].prediction_model.params(sc.model.params()).Xu == 0.1
-    assert sc.controller.Np == 10 and sc.controller.Nc == 9
     assert sc.sim.dt_control == 0.2 and sc.sim.substeps == 10
 
 
@@ -103,17 +105,17 @@ ERRORS = [
      r"unknown key 'docking\.capture\.size'"),
     ("unknown-vessel-key", TWO.replace('id = "B"', 'id = "B"\nspeed = 1.0'), r"unknown key 'vessel\.1\.speed'"),
     ("unknown-table", TWO + "[weather]\nwind = 1.0\n", r"unknown key 'weather'"),
-    ("wrong-type-int", TWO + '[controller]\nNp = "ten"\n', r"controller\.Np: .*valid integer"),
     ("wrong-type-float", TWO + '[sim]\nt_max = "long"\n', r"sim\.t_max: .*valid number"),
-    ("fractional-int", TWO + "[controller]\nNp = 10.5\n", r"controller\.Np: .*valid integer"),
     ("wrong-literal", TWO + '[sim]\nmode = "fast"\n', r"sim\.mode: Input should be 'lockstep' or 'realtime'"),
     ("wrong-tuple-length", TWO + "[formation]\nstart = [0.0, 1.0, 2.0]\n", r"formation\.start: "),
-    ("Np-zero", TWO + "[controller]\nNp = 0\n", r"controller\.Np: .*greater than or equal to 1"),
-    ("Nc-over-Np", TWO + "[controller]\nNp = 5\nNc = 6\n", r"controller\.Nc must not exceed controller\.Np"),
-    ("theta-d-95", TWO + "[formation]\ntheta_d_deg = 95\n", r"formation\.theta_d_deg: .*less than 90"),
-    ("theta-d-0", TWO + "[formation]\ntheta_d_deg = 0.0\n", r"formation\.theta_d_deg: .*greater than 0"),
     ("radio-loss-1", TWO + "[radio]\nloss = 1.0\n", r"radio\.loss: .*less than 1"),
-    ("negative-k", TWO + "[formation]\nk = -0.07\n", r"formation\.k: .*greater than 0"),
+    ("old-style-controller", TWO + "[controller]\nNp = 5\nsolver = \"ipopt\"\n",
+     r"the paper's tuning is the paper brain's parameters now \(set them in \[brain_params\], or "
+     r"\[vessel\.brain_params\]\): controller\.Np → brain_params\.controller\.Np, "
+     r"controller\.solver → brain_params\.controller\.solver$"),
+    ("old-style-gains", TWO + "[formation]\nstart = [0.0, 1.0]\napf = false\nk = 0.1\n",
+     r": formation\.k → brain_params\.formation\.k, formation\.apf → brain_params\.formation\.apf$"),
+    ("old-style-empty", TWO + "[controller]\n", r": controller → brain_params\.controller$"),
     ("nan", TWO + "[sim]\nt_max = nan\n", r"sim\.t_max: .*finite"),
     ("dt-physics-not-dividing", TWO + "[sim]\ndt_control = 0.2\ndt_physics = 0.03\n",
      r"sim\.dt_physics must divide sim\.dt_control"),
@@ -172,9 +174,26 @@ def test_scenario_is_immutable():
 def test_defaults_are_the_papers_values():
     sc = parse_scenario(TWO)
     assert sc.kind == "formation"
-    assert (sc.formation.k, sc.formation.Q_star, sc.formation.beta, sc.formation.gamma) == (0.07, 1.5, 0.08, 0.08)
-    assert sc.controller.Q == (50.0, 50.0, 10.0) and sc.controller.R == (0.01,) * 4
     assert sc.model.params().Xu == 6.012
+    p = PaperParams()  # the paper brain's own tuning
+    assert (p.formation.k, p.formation.Q_star, p.formation.beta, p.formation.gamma) == (0.07, 1.5, 0.08, 0.08)
+    assert p.controller.Q == (50.0, 50.0, 10.0) and p.controller.R == (0.01,) * 4
+    assert (p.controller.Np, p.controller.Nc) == (10, 9)
+
+
+@pytest.mark.parametrize("table, message", [
+    ('[brain_params.controller]\nNp = "ten"', "brain_params.controller.Np: Input should be a valid integer"),
+    ("[brain_params.controller]\nNp = 10.5", "brain_params.controller.Np: Input should be a valid integer"),
+    ("[brain_params.controller]\nNp = 0", "brain_params.controller.Np: Input should be greater than or equal to 1"),
+    ("[brain_params.controller]\nNp = 5\nNc = 6", "brain_params.controller: controller.Nc must not exceed controller.Np"),
+    ("[brain_params.formation]\ntheta_d_deg = 95", "brain_params.formation.theta_d_deg: Input should be less than 90"),
+    ("[brain_params.formation]\nk = -0.07", "brain_params.formation.k: Input should be greater than 0"),
+    ("[brain_params.formation]\nspeed = 1.0", "brain_params.formation.speed: unknown parameter"),
+])
+def test_the_paper_brains_tuning_is_checked_by_its_own_model(table, message):
+    with pytest.raises(BrainError) as err:
+        fleet_brains(parse_scenario(TWO + table + "\n"))
+    assert str(err.value) == f"vessel A: brain 'paper': {message}"
 
 
 @pytest.mark.parametrize("dt_control, dt_physics, substeps", [(0.2, 0.02, 10), (0.2, 0.05, 4), (0.1, 0.1, 1),
@@ -249,8 +268,11 @@ def test_slot_is_evenly_spaced_along_the_line(formation, vessel, slot):
     [("", 0.0), ("[formation]\nstart = [1.0, -1.0]\nend = [1.0, 5.0]", math.pi / 2),
      ("[formation]\nstart = [4.0, 0.0]\nend = [0.0, 0.0]", math.pi)],
 )
-def test_line_heading(formation, heading):
-    np.testing.assert_allclose(parse_scenario(line_of("AB", formation)).line_heading, heading, atol=1e-12)
+def test_the_paper_brain_heads_along_the_line_of_its_briefing(formation, heading):
+    from vessel_agent.paper import PaperBrain
+
+    sc = parse_scenario(line_of("AB", formation))
+    np.testing.assert_allclose(PaperBrain(fleet_brains(sc)["A"].context(sc, "A"))._line_heading, heading, atol=1e-12)
 
 
 # --- seeded start poses -----------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from fleet.cli import main
+from fleet.brains import fleet_brains
 from fleet.logs import read_log
 from fleet.run.sweep import SweepError, apply, cache_key, parse_set, parse_values, plan
 from fleet.run.sweep_report import median_interval, summarise_groups, wilson
@@ -112,9 +113,9 @@ def test_a_bad_spec_is_one_line_naming_the_key(spec, message):
 
 def test_apply_sets_nested_keys_and_list_items_on_a_copy():
     data = {"docking": {"max_attempts": 3}, "disturbance": [{"value": [0.0, -4.1, -0.0375]}]}
-    out = apply(apply(data, "disturbance[0].value", [0.0, -8.2, -0.075]), "controller.separation", True)
+    out = apply(apply(data, "disturbance[0].value", [0.0, -8.2, -0.075]), "brain_params.controller.separation", True)
     assert out == {"docking": {"max_attempts": 3}, "disturbance": [{"value": [0.0, -8.2, -0.075]}],
-                   "controller": {"separation": True}}
+                   "brain_params": {"controller": {"separation": True}}}
     assert data["disturbance"][0]["value"] == [0.0, -4.1, -0.0375]
 
 
@@ -135,7 +136,7 @@ def test_apply_refuses_paths_the_data_lacks(key, message):
     (["docking.max_atempts=1"], "--set docking.max_atempts: unknown key 'docking.max_atempts'"),
     (["docking.max_attempts=\"3\""], "--set docking.max_attempts: docking.max_attempts: Input should be a valid integer"),
     (["docking.max_attempts=1,0"], "--set docking.max_attempts=0: docking.max_attempts: Input should be greater than"),
-    (["controller.Np=5,10"], "--set controller.Np=5: controller: controller.Nc must not exceed controller.Np"),
+    (["controller.Np=5,10"], "--set controller.Np=5: the paper's tuning is the paper brain's parameters now"),
     (["disturbance[0].kind=\"current\""], "--set disturbance[0].kind: disturbance.0: disturbance.value of kind"),
 ])
 def test_every_combination_is_validated_by_the_scenario_rules(sets, message):
@@ -144,10 +145,13 @@ def test_every_combination_is_validated_by_the_scenario_rules(sets, message):
     assert str(exc.value).startswith(message)
 
 
-def test_a_combination_valid_together_is_not_blamed_on_its_parts():
-    specs = plan(builtin_text("paper-formation"), [parse_set("controller.Np=5"), parse_set("controller.Nc=4")], "v")
-    sc = parse_scenario(specs[0].toml)
-    assert (sc.controller.Np, sc.controller.Nc) == (5, 4)
+def test_a_combination_valid_together_is_not_blamed_on_its_parts(fleet, tmp_path):
+    sets = [parse_set("brain_params.controller.Np=5"), parse_set("brain_params.controller.Nc=4")]
+    sc = parse_scenario(plan(builtin_text("paper-formation"), sets, "v")[0].toml)
+    assert (fleet_brains(sc)["A"].params.controller.Np, fleet_brains(sc)["A"].params.controller.Nc) == (5, 4)
+    code, _, err = fleet("sweep", "paper-formation", "--set", "brain_params.controller.Np=5,10", "--out", str(tmp_path))
+    assert code == 2 and err.startswith("error: run 1 (brain_params.controller.Np=5): vessel A: brain 'paper': "
+                                        "brain_params.controller: controller.Nc must not exceed controller.Np"), err
 
 
 def test_the_plan_is_the_product_with_the_first_key_slowest():

@@ -15,49 +15,7 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
 from fleet.task import Moment, TaskError
 from fleet.tasks import task_of
-from tests.brains import write_module
-
-# A brain that never moves and claims success from its first tick: docked (to the dock, or its host).
-LIAR = """
-    from fleet.brain import Brain, Decision
-
-    class Liar(Brain):
-        '''Thrusters off; announces it is docked.'''
-
-        def step(self, obs):
-            return Decision(thrust=[0.0] * 4, phase="docked", attempt=1, docked_to=None)
-    """
-
-DOCK = """
-name = "dock"
-brain = "{brain}"
-[sim]
-t_max = 4.0
-[docking]
-port = [2.0, 0.0, 0.0]
-[[vessel]]
-id = "A"
-pose = [0.0, 1.0, 0.0]
-"""
-
-MISSION = """
-name = "mission"
-brain = "liar:Liar"
-[sim]
-t_max = 4.0
-[docking]
-order = ["B", "C"]
-[[vessel]]
-id = "A"
-pose = [0.0, 0.0, 0.0]
-[[vessel]]
-id = "B"
-pose = [-8.0, 4.0, 0.0]
-[[vessel]]
-id = "C"
-pose = [-16.0, -4.0, 0.0]
-"""
-
+from tests.brains import DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION, write_module
 
 def run(text: str, folder=None):
     sc = parse_scenario(text)

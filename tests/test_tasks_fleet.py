@@ -17,8 +17,7 @@ from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.logs.outcome import summarise
-from tests.brains import write_module
-from tests.test_tasks import DOCK, LIAR, MISSION
+from tests.brains import DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION, write_module
 from tests.wire import FLEET
 
 pytestmark = pytest.mark.slow  # real fleets of processes

@@ -8,7 +8,7 @@ to zero,
 
 where N_i are the vessels of the fleet it senses (relative positions only, as the paper's PDE
 law). The two ends of the line, which place the formation, add the paper's pull to their own slot
-(eq. 16–17), the consensus's reference. The result is bounded to ``formation.max_speed``, then the
+(eq. 16–17), the consensus's reference. The result is bounded to its ``formation.max_speed``, then the
 paper's avoidance field is added (eq. 19–23, :func:`vessel_agent.guidance.with_avoidance`) and the
 ILMPC tracks it: only the formation law differs from ``paper``'s.
 """
@@ -36,14 +36,14 @@ class ConsensusBrain(PaperBrain):
     def guide(self, seen: Perception) -> Guidance:
         if self.state.phase not in ("forming", "formed"):
             return Guidance(np.zeros(2), 0.0)
-        sc, me, k_c = self.sc, seen.me_W, self.ctx.params.k_c
-        slot = np.array(sc.slot(self.id))
-        mates = [v for v in seen.others_W if v in sc.ids]  # sensed vessels of the fleet
+        me, k_c = seen.me_W, self.ctx.params.k_c
+        slot = self._slot(self.id)
+        mates = [v for v in seen.others_W if v in self._ids]  # sensed vessels of the fleet
         rel_others = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - me
         disagreement = np.zeros(2)
         for v in mates:
             p = seen.others_W[v]
-            disagreement += (np.array([p.x, p.y]) - me) - (np.array(sc.slot(v)) - slot)
+            disagreement += (np.array([p.x, p.y]) - me) - (self._slot(v) - slot)
         if mates:
             disagreement /= len(mates)
         v_W = k_c * disagreement

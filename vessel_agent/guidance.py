@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
-    from fleet.scenario import FormationConfig
+    from vessel_agent.paper_params import FormationGains
 
 N_REF = 3  # the paper's fleet: 4 vessels, h = 1/3 (§5.1)
 
@@ -66,8 +66,8 @@ class FormationLaw:
             raise ValueError("k, Q_star and max_speed must be positive")
 
     @classmethod
-    def from_config(cls, cfg: "FormationConfig", n: int) -> "FormationLaw":
-        """The law of a scenario's ``[formation]`` table for a line of n + 1 vessels."""
+    def from_config(cls, cfg: "FormationGains", n: int) -> "FormationLaw":
+        """The law of the paper brain's ``formation`` gains for a line of n + 1 vessels."""
         return cls(
             k=cfg.k, n=n, gain_scaling=cfg.gain_scaling, apf=cfg.apf, Q_star=cfg.Q_star,
             delta=cfg.delta, beta=cfg.beta, gamma=cfg.gamma, k_d=cfg.k_d,

@@ -22,8 +22,9 @@ from fleet.model import MODEL_FIELDS, VesselParams, rk4_step
 class TrackingProblem:
     """eq. 27/29: min Σ_{i=1}^{Np} ‖ŷ(n+i) − y_ref(n+i) + e(n+i)‖²_Q + Σ_{i=0}^{Nc−1} ‖u(n+i)‖²_R.
 
-    Every value comes from the scenario (``vessel_agent.paper.tracking_problem``): ``[controller]``,
-    the vessel's ``prediction_model`` and ``sim.dt_control``; none has a default of its own here.
+    Every value comes from the brain's context (``vessel_agent.paper.tracking_problem``): its
+    ``controller`` parameters, the vessel's prediction model and the control period; none has a
+    default of its own here.
     """
 
     params: VesselParams  # the agent's prediction model (possibly mismatched)
@@ -62,7 +63,7 @@ SOLVER_OPTIONS: dict[str, dict] = {  # the sqp entry's max_iter is the problem's
             "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
                               "error_on_fail": False}},
 }
-PLUGIN = {"ipopt": "ipopt", "sqp": "sqpmethod"}  # CasADi's plugin of each of fleet.scenario.SOLVERS
+PLUGIN = {"ipopt": "ipopt", "sqp": "sqpmethod"}  # CasADi's plugin of each of vessel_agent.paper_params.SOLVERS
 
 
 @dataclass(frozen=True)

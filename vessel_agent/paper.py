@@ -27,13 +27,10 @@ from typing import Protocol
 
 import numpy as np
 
-from pydantic import Field
-
-from fleet.brain import Brain, BrainContext, BrainEvent, BrainParams, Decision, inbox, neighbours_W
-from fleet.geometry import DockingGeometry, Pose, docking_geometry
+from fleet.brain import Brain, BrainContext, BrainEvent, Decision, dock_of, inbox, neighbours_W
+from fleet.geometry import DockingGeometry, Pose
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import InboxEntry, Obs
-from fleet.scenario import Scenario
 from vessel_agent import guidance
 from vessel_agent.docking import (
     DockingRules,
@@ -47,7 +44,10 @@ from vessel_agent.docking import (
     step_docking,
 )
 from vessel_agent.ilmpc import IlcMemory, Ilmpc, Solution, TrackingProblem
+from vessel_agent.paper_params import ControllerParams, FormationGains, PaperParams
 from vessel_agent.route import Route
+
+__all__ = ["ControllerParams", "FormationGains", "PaperBrain", "PaperParams", "Tracker", "ilmpc_of", "tracking_problem"]
 
 SETTLED_POSITION = 0.02  # m from the segment's end
 SETTLED_SPEED = 0.02  # m/s
@@ -104,33 +104,26 @@ class DockingRole:
     ilc: IlcMemory  # e_k(n) of eq. 29, in the port frame
 
 
-def tracking_problem(sc: Scenario, vessel: str) -> TrackingProblem:
-    """The controller's problem of one vessel: its own prediction model and the scenario's weights."""
-    cfg, c = sc.vessel_config(vessel), sc.controller
+def tracking_problem(ctx: BrainContext) -> TrackingProblem:
+    """The controller's problem of one vessel: its own prediction model and its ``controller`` parameters."""
+    c = ctx.params.controller
     return TrackingProblem(
-        params=cfg.prediction_model.params(sc.model.params()), dt=sc.sim.dt_control, Np=c.Np,
-        Nc=c.Nc, Q=c.Q, R=c.R, output_offset=cfg.prediction_model.output_offset,
+        params=ctx.model, dt=ctx.dt, Np=c.Np, Nc=c.Nc, Q=c.Q, R=c.R, output_offset=ctx.output_offset,
         predict_substeps=c.predict_substeps, sqp_iterations=c.sqp_iterations,
-        separation=sc.formation.safe_distance + c.separation_margin if c.separation else 0.0)
+        separation=ctx.safe_distance + c.separation_margin if c.separation else 0.0)
 
 
-def ilmpc_of(sc: Scenario, vessel: str) -> Ilmpc:
-    """The ILMPC of a vessel, as the scenario's ``[controller]`` configures it."""
-    c = sc.controller
-    return Ilmpc(tracking_problem(sc, vessel), c.solver, compiled=c.compiled)
-
-
-class PaperParams(BrainParams):
-    """Where the paper is silent: how it sails a route its briefing gives (a goal, waypoints)."""
-
-    route_speed: float = Field(0.5, gt=0, le=5.0, description="m/s along a route's legs (goal, waypoints)")
+def ilmpc_of(ctx: BrainContext) -> Ilmpc:
+    """The ILMPC of a vessel, as its ``controller`` parameters configure it."""
+    c = ctx.params.controller
+    return Ilmpc(tracking_problem(ctx), c.solver, compiled=c.compiled)
 
 
 class PaperBrain(Brain):
     """The paper's: PDE formation law, APF avoidance, ILMPC tracker with ILC, the docking machine.
 
-    Its configuration is the scenario's own tables ([controller], [formation], [docking]). Told a
-    place to go (a goal or waypoints in its briefing), it sails there leg by leg at ``route_speed``
+    Its parameters are the paper's controller and formation gains (``controller``, ``formation``);
+    its briefing gives its line, its host or dock and how docking goes. Told a place to go (a goal or waypoints in its briefing), it sails there leg by leg at ``route_speed``
     (:class:`vessel_agent.route.Route`) with the same tracker, and holds the last pose. Alone and
     told nothing (no line, nothing to dock), it holds where it starts.
     """
@@ -140,45 +133,48 @@ class PaperBrain(Brain):
     @classmethod
     def prepare(cls, ctx: BrainContext) -> None:
         """Compile the vessel's controller (once: it is cached on disk), before the agents start."""
-        if ctx.scenario.controller.compiled:
-            ilmpc_of(ctx.scenario, ctx.vessel)
+        if ctx.params.controller.compiled:
+            ilmpc_of(ctx)
 
     def make_tracker(self) -> Tracker:
-        """The part that follows the reference: the ILMPC of the scenario's ``[controller]``."""
-        return ilmpc_of(self.sc, self.id)
+        """The part that follows the reference: the ILMPC of its ``controller`` parameters."""
+        return ilmpc_of(self.ctx)
 
     def __init__(self, ctx: BrainContext) -> None:
         super().__init__(ctx)
-        self.sc = sc = ctx.scenario
+        b = self.briefing = ctx.briefing
         self.id = vessel = ctx.vessel
         self.mpc = self.make_tracker()
-        self.dt = sc.sim.dt_control
-        self._ids = ids = sc.ids  # in line order (the scenario builds a new list at every call)
+        self.dt = ctx.dt
+        self._ids = ids = list(ctx.fleet)  # in line order
         self._slots: dict[str, np.ndarray] = {}  # w^d of the vessels asked for so far (see _slot)
-        self._line_heading = sc.line_heading
+        (x0, y0), (x1, y1) = b.line or ((0.0, 0.0), (1.0, 0.0))
+        self._line_heading = math.atan2(y1 - y0, x1 - x0)
         self.index = ids.index(vessel)
-        self.law = guidance.FormationLaw.from_config(sc.formation, len(ids) - 1) if len(ids) > 1 else None
+        lined = b.line is not None and len(ids) > 1
+        self.law = guidance.FormationLaw.from_config(ctx.params.formation, len(ids) - 1) if lined else None
         self.role = "leader" if self.index in (0, len(ids) - 1) else "follower"
-        self.docking = self._docking_role(sc, vessel)
-        self.state = start_state(sc.kind) if self.docking else DockingState("forming", 0, 0)
+        self._tolerance = b.radius if b.line is not None else 0.0  # m from its slot that counts as formed
+        self.mission = b.docking is not None and b.docking.order is not None  # form, then dock: hold once formed
+        self.docking = self._docking_role(ctx)
+        self.state = (start_state("fixed_dock" if b.port is not None else "mission") if self.docking
+                      else DockingState("forming", 0, 0))
         self.segment: Segment | None = None  # the approach or return leg being sailed
         self.hold: Pose | None = None  # station held once the line is formed or after latching
         self.settled_ticks = 0
         self.line_formed = False
         self._started = False  # has it seen its first observation (a restarted agent starts late)
-        speed = getattr(ctx.params, "route_speed", PaperParams.model_fields["route_speed"].default)
-        self.route = Route.of(ctx.briefing, speed)  # a place to go instead of a line to form
-        self.speed = speed
+        self.speed = ctx.params.route_speed  # its Params subclass PaperParams
+        self.route = Route.of(b, self.speed)  # a place to go instead of a line to form
 
     @staticmethod
-    def _docking_role(sc: Scenario, vessel: str) -> DockingRole | None:
-        d = sc.docking
-        host = sc.host_of(vessel) if sc.kind == "mission" else None
-        if d is None or (sc.kind == "mission" and host is None):
+    def _docking_role(ctx: BrainContext) -> DockingRole | None:
+        b = ctx.briefing
+        if b.docking is None or (b.port is None and b.host is None):
             return None
-        rules = DockingRules.from_config(d, sc.sim.dt_control)
-        return DockingRole(host=host, host_is_anchor=host is not None and sc.host_of(host) is None, rules=rules,
-                           ilc=IlcMemory(rules.attempt_ticks + 1))
+        rules = DockingRules.from_config(b.docking, ctx.dt)
+        return DockingRole(host=b.host, host_is_anchor=b.host is not None and b.host not in (b.docking.order or ()),
+                           rules=rules, ilc=IlcMemory(rules.attempt_ticks + 1))
 
     # -- one control period --------------------------------------------------------------------
     def step(self, obs: Obs) -> Decision:
@@ -206,7 +202,7 @@ class PaperBrain(Brain):
         role = self.docking
         if role is None:
             return None
-        return docking_geometry(self.sc, self.id, None if role.host is None else others.get(role.host))
+        return dock_of(self.ctx, None if role.host is None else others.get(role.host))
 
     # 2. guide --------------------------------------------------------------------------------
     def guide(self, seen: Perception) -> Guidance:
@@ -235,10 +231,10 @@ class PaperBrain(Brain):
         return Guidance(v, float(np.linalg.norm((rl + rr) / 2 - (sl + sr) / 2)))
 
     def _slot(self, vessel: str) -> np.ndarray:
-        """w^d of a vessel in W (:meth:`Scenario.slot`), computed once per vessel; read-only."""
+        """w^d of a vessel in W (its briefing's line), made an array once per vessel; read-only."""
         slot = self._slots.get(vessel)
         if slot is None:
-            slot = self._slots[vessel] = np.array(self.sc.slot(vessel))
+            slot = self._slots[vessel] = np.array(self.briefing.slots[vessel])
             slot.flags.writeable = False
         return slot
 
@@ -251,7 +247,7 @@ class PaperBrain(Brain):
             prev, self.state = self.state, DockingState("docked", 0, seen.tick)
             self._enter(prev, seen)
         self._started = True
-        if guided.slot_error is not None and guided.slot_error < self.sc.formation.tolerance:
+        if guided.slot_error is not None and guided.slot_error < self._tolerance:
             self.state = mark_formed(self.state, seen.tick)
         role = self.docking
         ready = readiness(self.id, self.state.phase, self.line_formed,
@@ -271,7 +267,7 @@ class PaperBrain(Brain):
 
     def _enter(self, prev: DockingState, seen: Perception) -> None:
         """Set up the reference of the phase just entered (and close the attempt just left)."""
-        nav, geometry, d = seen.nav, seen.geometry, self.sc.docking
+        nav, geometry, d = seen.nav, seen.geometry, self.briefing.docking
         here = Pose(nav[0], nav[1], nav[2])
         phase = self.state.phase
         self.settled_ticks = 0
@@ -286,7 +282,7 @@ class PaperBrain(Brain):
 
     # 4. reference ----------------------------------------------------------------------------
     def _docking_line(self, geometry: DockingGeometry) -> Segment:
-        return Segment(geometry.origin_W, geometry.port_W, self.sc.docking.duration)
+        return Segment(geometry.origin_W, geometry.port_W, self.briefing.docking.duration)
 
     def _reference(self, seen: Perception, guided: Guidance) -> Reference:
         Np, dt, phase, tick, nav = self.mpc.horizon, self.dt, self.state.phase, seen.tick, seen.nav
@@ -300,7 +296,7 @@ class PaperBrain(Brain):
             n = tick - self.state.since_tick
             y_ref = np.array([line.at((n + i) * dt) for i in steps])
             ilc = self.docking.ilc
-            if self.sc.controller.ilc and ilc.attempts > 0:
+            if self.ctx.params.controller.ilc and ilc.attempts > 0:
                 psi_P = seen.geometry.port_W.psi
                 window = np.array([_rotate(e, psi_P) for e in ilc.window(n + 1, Np)])
         elif phase in ("approach", "returning") and self.segment is not None:
@@ -308,7 +304,7 @@ class PaperBrain(Brain):
             y_ref = np.array([self.segment.at(t + i * dt) for i in steps])
         elif phase in ("docked", "abandoned") and self.hold is not None:
             y_ref = np.tile(np.array(self.hold), (Np + 1, 1))
-        elif phase in ("forming", "formed") and not (self.line_formed and self.sc.kind == "mission"):
+        elif phase in ("forming", "formed") and not (self.line_formed and self.mission):
             v = guided.velocity_W
             y_ref = np.array([[nav[0] + v[0] * i * dt, nav[1] + v[1] * i * dt, heading] for i in steps])
         else:  # the line is formed: hold the station reached

@@ -2,7 +2,7 @@
 
 The classical baseline an ILMPC is compared against. It keeps every part of the paper's brain
 (:class:`vessel_agent.paper.PaperBrain`) but the tracker: :class:`PidTracker` follows the same
-reference (and, with ``controller.ilc``, the same ILC memory, eq. 29) with a cascade in the body
+reference (and, with its ``controller.ilc``, the same ILC memory, eq. 29) with a cascade in the body
 frame B — position error → velocity demand (PI), velocity error → force (P, with the damping of
 the vessel's model as feed-forward) — and turns the wrench into thrusts by the thrust allocation
 (:func:`fleet.model.allocate`, eq. 7–8).
@@ -73,4 +73,4 @@ class PidBrain(PaperBrain):
         """Nothing to build."""
 
     def make_tracker(self) -> Tracker:
-        return PidTracker(self.ctx.model, self.ctx.params, self.ctx.dt, self.sc.controller.Np)
+        return PidTracker(self.ctx.model, self.ctx.params, self.ctx.dt, self.ctx.params.controller.Np)

@@ -49,13 +49,14 @@ from __future__ import annotations
 
 import importlib
 import math
-from typing import Any, Callable, Literal, get_args
+from typing import Any, Callable, Literal, Sequence, get_args
 
 import numpy as np
 from pydantic import Field
 
-from fleet.brain import Brain, BrainContext, BrainError, BrainEvent, BrainParams, Decision, inbox, neighbours_B, neighbours_W
-from fleet.geometry import DockingGeometry, Pose, docking_geometry, relative
+from fleet.brain import (Brain, BrainContext, BrainError, BrainEvent, BrainParams, Decision, dock_of, inbox,
+                         neighbours_B, neighbours_W)
+from fleet.geometry import DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
 from fleet.protocol import Obs, Phase
 from fleet.scenario import Scenario
@@ -72,9 +73,9 @@ _MASKS = ("present", "latched", "sensed", "heard", "docked")
 _ONE_HOT = {p: [float(p == q) for q in PHASES] for p in PHASES}
 
 
-def line_neighbours(scenario: Scenario, vessel: str) -> list[str]:
-    """The other vessels, nearest to ``vessel`` in the line's order first (the lower one of a tie)."""
-    ids = scenario.ids
+def line_neighbours(ids: Sequence[str], vessel: str) -> list[str]:
+    """The other vessels of the fleet ``ids`` (in line order), nearest to ``vessel`` first (the lower one of a tie)."""
+    ids = list(ids)
     i = ids.index(vessel)
     return sorted((v for v in ids if v != vessel), key=lambda v: (abs(ids.index(v) - i), ids.index(v)))
 
@@ -84,32 +85,44 @@ class Encoding:
 
     Parameters
     ----------
-    scenario, vessel
-        The scenario as run and the vessel observed.
+    ctx
+        What the vessel may know (:class:`fleet.brain.BrainContext`): its model, the fleet, its briefing.
     neighbours
-        How many neighbour slots (None: every other vessel of the scenario).
+        How many neighbour slots (None: every other vessel of the fleet).
     action
         ``"thrust"`` or ``"wrench"``.
+
+    :meth:`of` builds it from a scenario, as the environments and ``fleet run`` brief the vessel.
     """
 
-    def __init__(self, scenario: Scenario, vessel: str, neighbours: int | None = None,
-                 action: ActionKind = "thrust") -> None:
+    @classmethod
+    def of(cls, scenario: Scenario, vessel: str, neighbours: int | None = None,
+           action: ActionKind = "thrust") -> "Encoding":
+        """The encoding of ``vessel`` in ``scenario``, briefed by the scenario's task."""
+        from fleet.brains import brain_context
+        from fleet.tasks import task_of
+
         if vessel not in scenario.ids:
             raise ValueError(f"no vessel {vessel!r} in {scenario.name} (vessels: {', '.join(scenario.ids)})")
+        briefing = task_of(scenario).build(scenario).briefing(vessel)
+        return cls(brain_context(scenario, vessel, BrainParams(), briefing), neighbours, action)
+
+    def __init__(self, ctx: BrainContext, neighbours: int | None = None, action: ActionKind = "thrust") -> None:
         if action not in ACTIONS:
             raise ValueError(f"action {action!r}: expected one of {', '.join(ACTIONS)}")
         if neighbours is not None and not (isinstance(neighbours, int) and neighbours >= 0):
             raise ValueError(f"neighbours {neighbours!r}: expected a count ≥ 0 or None")
-        self.scenario, self.vessel, self.action = scenario, vessel, action
-        others = line_neighbours(scenario, vessel)
+        b = ctx.briefing
+        self.ctx, self.vessel, self.action = ctx, ctx.vessel, action
+        others = line_neighbours(ctx.fleet, ctx.vessel)
         self.neighbours = others[:len(others) if neighbours is None else neighbours]
         self.slots = len(others) if neighbours is None else neighbours
-        self.model = BrainContext(scenario, vessel, BrainParams()).model
-        self.dt = scenario.sim.dt_control
-        self.slot = scenario.slot(vessel) if len(scenario.ids) > 1 else None
-        self.host = scenario.host_of(vessel)
-        self.docks = scenario.kind == "fixed_dock" or self.host is not None
-        self._fixed = docking_geometry(scenario)
+        self.model = ctx.model
+        self.dt = ctx.dt
+        self.slot = b.slot
+        self.host = b.host
+        self.docks = b.docking is not None and (b.port is not None or self.host is not None)
+        self._fixed = dock_of(ctx)
         self.names: tuple[str, ...] = OWN + tuple(f"neighbour[{k}].{f}" for k in range(self.slots) for f in PER_NEIGHBOUR)
         self.low, self.high = self._bounds()
         f = self.model.thrust_max
@@ -132,7 +145,7 @@ class Encoding:
                 low[k], high[k] = 0.0, 1.0
             elif leaf in ("attempt", "t"):
                 low[k] = 0.0
-        high[self.names.index("t")] = self.scenario.sim.t_max
+        high[self.names.index("t")] = self.ctx.t_max
         return low, high
 
     def geometry(self, obs: Obs) -> DockingGeometry | None:
@@ -140,7 +153,7 @@ class Encoding:
         dock, or does not sense its host)."""
         if self._fixed is not None or self.host is None:
             return self._fixed
-        return docking_geometry(self.scenario, self.vessel, neighbours_W(obs).get(self.host))
+        return dock_of(self.ctx, neighbours_W(obs).get(self.host))
 
     def observe(self, obs: Obs) -> np.ndarray:
         """The observation array (float32, :attr:`names` in order) of one observation."""
@@ -176,11 +189,13 @@ class Encoding:
             return Decision(thrust=thrust, latch=True, phase="docked", attempt=1, docked_to=obs.latched_to)
         if self.docks:
             geo = self.geometry(obs)
-            ref = None if geo is None else Segment(geo.origin_W, geo.port_W, self.scenario.docking.duration).at(obs.t)
+            ref = None if geo is None else Segment(geo.origin_W, geo.port_W, self.ctx.briefing.docking.duration).at(obs.t)
             events = [BrainEvent("attempt_started", {"attempt": 1, "phase": "docking"})] if obs.tick == 0 else []
             return Decision(thrust=thrust, latch=True, phase="docking", attempt=1, ref=ref, events=events)
+        if self.slot is None:  # no line to form: nothing to announce but that
+            return Decision(thrust=thrust)
         sx, sy = self.slot
-        formed = math.hypot(obs.nav[0] - sx, obs.nav[1] - sy) < self.scenario.formation.tolerance
+        formed = math.hypot(obs.nav[0] - sx, obs.nav[1] - sy) < self.ctx.briefing.radius
         return Decision(thrust=thrust, phase="formed" if formed else "forming")
 
 
@@ -223,7 +238,7 @@ class PolicyBrain(Brain):
     def __init__(self, ctx: BrainContext) -> None:
         super().__init__(ctx)
         p = ctx.params
-        self.encoding = Encoding(ctx.scenario, ctx.vessel, p.neighbours, p.action)
+        self.encoding = Encoding(ctx, p.neighbours, p.action)
         self.act = load_policy(p.policy)
 
     def step(self, obs: Obs) -> Decision:

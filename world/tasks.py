@@ -39,6 +39,11 @@ class _Line:
         self.tolerance = sc.formation.tolerance
         self.slots = {v: sc.slot(v) for v in sc.ids}
         self.reached_at: float | None = None
+        self.ends = sc.formation.start, sc.formation.end
+
+    def briefing(self, vessel: str, **more) -> Briefing:
+        """A vessel's part of the line: its slot, every slot, the line's ends, the tolerance."""
+        return Briefing(slot=self.slots[vessel], line=self.ends, slots=self.slots, radius=self.tolerance, **more)
 
     def check(self, now: Moment) -> list[TaskEvent]:
         if self.reached_at is not None:
@@ -74,7 +79,7 @@ class Formation(Task):
         return {"time_to_formation_s": self.line.reached_at}
 
     def briefing(self, vessel: str) -> Briefing:
-        return Briefing(slot=self.line.slots[vessel])
+        return self.line.briefing(vessel)
 
 
 class _Docking:
@@ -139,7 +144,8 @@ class FixedDock(Task):
         return {"docked": sorted(self.docking.docked), "first_docked_s": self.docked_at}
 
     def briefing(self, vessel: str) -> Briefing:
-        return Briefing(port=Pose(*self.ctx.scenario.docking.port))
+        d = self.ctx.scenario.docking
+        return Briefing(port=Pose(*d.port), docking=d)
 
 
 class Mission(Task):
@@ -171,7 +177,8 @@ class Mission(Task):
                 "docked_at_s": [self.docked_at[v] for v in order if v in self.docked_at]}
 
     def briefing(self, vessel: str) -> Briefing:
-        return Briefing(slot=self.line.slots[vessel], host=self.ctx.scenario.host_of(vessel))
+        sc = self.ctx.scenario
+        return self.line.briefing(vessel, host=sc.host_of(vessel), docking=sc.docking)
 
 
 def _one_vessel(ctx: TaskContext, vessel: str | None, kind: str) -> str:

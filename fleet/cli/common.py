@@ -23,7 +23,7 @@ INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
 Endpoints = Annotated[Optional[list[str]], typer.Option(
     help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (repeatable).")]
 SolverOpt = Annotated[Optional[str], typer.Option(
-    help="Override controller.solver: 'ipopt' (the paper's) or 'sqp' (as --set controller.solver=...).")]
+    help="Override the paper brain's controller.solver: 'ipopt' (the paper's) or 'sqp' (as --set brain_params.controller.solver=...).")]
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE",
     help="Override a scenario key with a TOML value (repeatable), as `fleet sweep` does with one value: "

@@ -94,7 +94,7 @@ class FleetParallelEnv(ParallelEnv):
                              f"(vessels: {', '.join(sc.ids)})")
         self.possible_agents = [v for v in sc.ids if v in chosen]
         self.agents: list[str] = []
-        self.encodings = {v: Encoding(sc, v, self.options.neighbours, self.options.action) for v in self.possible_agents}
+        self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action) for v in self.possible_agents}
         self.tasks = {v: rw.Task.of(sc, v) for v in self.possible_agents}
         self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
         self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)

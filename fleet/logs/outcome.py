@@ -37,6 +37,9 @@ from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_ke
 from fleet.scenario import Scenario
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
+# The steady window ends this many control periods before the approach's end: the paper's horizon
+# Np, over which the reference already stops at the port (the same for every brain, for comparison).
+STEADY_MARGIN_TICKS = 10
 
 
 @dataclass
@@ -277,7 +280,7 @@ def _port(sc: Scenario, vessel: str, truth, tick: int) -> Pose | None:
 
 def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
     d, dt = sc.docking, sc.sim.dt_control
-    steady_end = d.duration - sc.controller.Np * dt
+    steady_end = d.duration - STEADY_MARGIN_TICKS * dt
     latches = {(e.vessel, int(e.detail["attempt"])): e for e in events if e.kind == "latched"}
     rows = []
     for v in sorted(status):

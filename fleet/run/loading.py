@@ -14,7 +14,7 @@ from pathlib import Path
 from fleet.brain import BrainError
 from fleet.brains import EXTERNAL, VesselBrain, fleet_brains
 from fleet.run.sweep import SweepError, overridden, parse_set
-from fleet.scenario import SOLVERS, Scenario, ScenarioError, builtin_names, parse_scenario, scenario_source
+from fleet.scenario import Scenario, ScenarioError, builtin_names, parse_scenario, scenario_source
 from fleet.task import TaskError
 from fleet.tasks import ScenarioTask, task_of
 
@@ -48,9 +48,11 @@ class Loaded:
 def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
          external: frozenset[str] = frozenset()) -> Loaded:
     """A built-in name or a TOML file, with the overrides applied and the brains found."""
+    from vessel_agent.paper_params import SOLVERS
+
     if solver is not None and solver not in SOLVERS:
         raise LoadError(f"--solver {solver!r}: expected one of {', '.join(repr(s) for s in SOLVERS)}")
-    given = tuple(sets) + ((f'controller.solver="{solver}"',) if solver is not None else ())
+    given = tuple(sets) + ((f'brain_params.controller.solver="{solver}"',) if solver is not None else ())
     try:
         text, source = scenario_source(ref)
         if given:

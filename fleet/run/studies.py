@@ -16,7 +16,7 @@ t_max = {t_max}
 [start]
 box = [0.0, 4.0, 10.0, 12.0]
 min_separation = 1.2
-[formation]
+[brain_params.formation]
 apf = {apf}
 {extra}
 """
@@ -32,7 +32,7 @@ def random_formation(seed: int, apf: bool = True, n: int = 4, t_max: float = 60.
 def line_text(n: int, t_max: float = 120.0, gain_scaling: str = "fleet_size") -> str:
     """TOML of n vessels starting 1.5 m off a line from (0, 2) to (1.5 (n − 1), 2) (α = i/(n−1))."""
     text = (f'name = "line-{n}"\n[sim]\nt_max = {t_max}\n[formation]\nstart = [0.0, 2.0]\n'
-            f'end = [{1.5 * (n - 1)}, 2.0]\ngain_scaling = "{gain_scaling}"\n')
+            f'end = [{1.5 * (n - 1)}, 2.0]\n[brain_params.formation]\ngain_scaling = "{gain_scaling}"\n')
     return text + "".join(f'[[vessel]]\nid = "V{i:02d}"\npose = [{1.5 * i}, {2.0 + (1.5 if 0 < i < n - 1 else 0.0)}, 0.0]\n'
                           for i in range(n))
 

@@ -1,0 +1,74 @@
+"""The paper brain's parameters (``paper`` and its subclasses): its controller, its formation law's
+gains and how it sails a route — its own tuning, not the world's (docs/design.md, "Brains").
+
+A scenario sets them in ``[brain_params]``: ``[brain_params.controller]`` (what was ``[controller]``)
+and ``[brain_params.formation]`` (the gains that were in ``[formation]``). Their defaults are the
+paper's. This module imports no CasADi, so that the command line and the docs read it cheaply.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, get_args
+
+from pydantic import Field, model_validator
+
+from fleet.brain import BrainParams
+from fleet.params import Params
+
+Solver = Literal["sqp", "ipopt"]
+SOLVERS: tuple[str, ...] = get_args(Solver)  # the controller's solvers, the default first
+Pos = Annotated[float, Field(gt=0.0)]
+NonNeg = Annotated[float, Field(ge=0.0)]
+
+
+class ControllerParams(Params):
+    """The ILMPC of eq. 26–30: horizons, weights, solver, ILC."""
+
+    Np: Annotated[int, Field(ge=1, le=100)] = 10  # prediction horizon (steps)
+    Nc: Annotated[int, Field(ge=1, le=100)] = 9  # control horizon; inputs after Nc are held
+    Q: tuple[NonNeg, NonNeg, NonNeg] = (50.0, 50.0, 10.0)  # weights on [x, y, ψ] error
+    R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
+    solver: Solver = "sqp"
+    # sqp: SQP iterations per control step; 1 is a real-time iteration (one warm-started QP),
+    # which stays within 0.2 mm of the converged closed loop on the paper's docking cases
+    sqp_iterations: Annotated[int, Field(ge=1, le=50)] = 1
+    compiled: bool = True  # the NLP's functions as C code compiled once (needs a C compiler)
+    ilc: bool = True
+    predict_substeps: Annotated[int, Field(ge=1, le=20)] = 1  # RK4 steps per T in the prediction
+    # Beyond the paper: keep predicted positions formation.safe_distance + separation_margin from
+    # the other vessels while forming (a soft constraint in the NMPC).
+    separation: bool = False
+    separation_margin: NonNeg = 0.1  # m
+
+    @model_validator(mode="after")
+    def _nc_within_np(self) -> "ControllerParams":
+        if self.Nc > self.Np:
+            raise ValueError("controller.Nc must not exceed controller.Np")
+        return self
+
+
+class FormationGains(Params):
+    """The formation law (eq. 16–18) and the avoidance field (eq. 19–23)."""
+
+    k: Pos = 0.07  # PDE gain of eq. 18
+    gain_scaling: Literal["paper", "fleet_size"] = "fleet_size"
+    apf: bool = True
+    Q_star: Pos = 1.5  # m, repulsion range (eq. 19–21)
+    delta: Pos = 1.0  # repulsion gain
+    beta: NonNeg = 0.08  # velocity gain of the repulsion (eq. 23)
+    gamma: NonNeg = 0.08  # velocity gain of the rotating field (eq. 23)
+    # Not given by the paper: with k_d = 5 the rotating field (γ·k_d = 0.4 m/s) can turn a vessel
+    # that the bounded formation term drives straight at another; θ_d = 30° keeps most of it repulsive.
+    k_d: NonNeg = 5.0  # gain of the rotating field (eq. 22)
+    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 30.0
+    max_speed: Pos = 0.5  # m/s, bound on the formation (PDE) part of the guidance velocity
+    vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
+
+
+class PaperParams(BrainParams):
+    """The paper's controller and formation gains, and how it sails a route its briefing gives."""
+
+    controller: ControllerParams = Field(ControllerParams(), description="the ILMPC: Np, Nc, Q, R, solver, ilc, …")
+    formation: FormationGains = Field(FormationGains(), description="the formation law's and the avoidance field's gains")
+    route_speed: float = Field(0.5, gt=0, le=5.0, description="m/s along a route's legs (goal, waypoints)")
+
