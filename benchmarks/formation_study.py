@@ -1,7 +1,7 @@
 """Random formation starts: the paper's gains against the NMPC separation constraint, side by side.
 
 Four vessels from seeded random starts in a 10 m × 8 m box form the paper's line with the PDE law and
-the artificial potential field; each seed runs twice, without and with `controller.separation`.
+the artificial potential field; each seed runs twice, without and with `brain_params.controller.separation`.
 Prints per-seed minimum centre distances, collisions and the share of runs keeping ≥ 1 m.
 
     python benchmarks/formation_study.py [--seeds 20]

@@ -109,7 +109,7 @@ def _reachable(root):
             stack += [*obj.keys(), *obj.values()]
         elif isinstance(obj, (list, tuple, set, frozenset)):
             stack += list(obj)
-        elif hasattr(obj, "model_fields"):  # a pydantic model
+        elif hasattr(type(obj), "model_fields"):  # a pydantic model
             stack += [getattr(obj, f) for f in type(obj).model_fields]
         elif hasattr(obj, "__dataclass_fields__"):
             stack += [getattr(obj, f) for f in obj.__dataclass_fields__]

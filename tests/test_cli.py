@@ -30,8 +30,8 @@ def test_scenarios_lists_the_built_ins(_fleet):
     ('name = "x"\n[docking.capture]\nsize = 1\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n',
      "unknown key 'docking.capture.size'"),
     ('name = "x"\n[sim]\nt_max = "300"\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n', "sim.t_max: "),
-    ('name = "x"\n[brain_params.controller]\nNp = 0\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n',
-     "brain_params.controller.Np: "),
+    ('name = "x"\n[brain_params.controller]\nNp = 0\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n'
+     '[[vessel]]\nid = "B"\npose = [3, 1, 0]\n', "brain_params.controller.Np: "),
     ('name = "x"\n[controller]\nNp = 0\n[[vessel]]\nid = "A"\npose = [0, 1, 0]\n',
      "controller.Np → brain_params.controller.Np"),
 ])

@@ -155,7 +155,7 @@ def test_a_combination_valid_together_is_not_blamed_on_its_parts(fleet, tmp_path
 
 
 def test_the_plan_is_the_product_with_the_first_key_slowest():
-    specs = plan(builtin_text("paper-formation"), [parse_set("controller.separation=true,false"),
+    specs = plan(builtin_text("paper-formation"), [parse_set("brain_params.controller.separation=true,false"),
                                                    parse_set("seed=1..3")], "v")
     assert [tuple(s.overrides.values()) for s in specs] == [(a, b) for a in (True, False) for b in (1, 2, 3)]
     assert [parse_scenario(s.toml).seed for s in specs] == [1, 2, 3, 1, 2, 3]
@@ -266,9 +266,9 @@ def test_a_run_that_raises_is_a_row_naming_the_error_and_where():
 @pytest.mark.slow
 def test_the_local_pool_and_a_dask_cluster_give_the_same_rows(fleet, tmp_path):
     distributed = pytest.importorskip("distributed")
-    args = ["sweep", "paper-formation", *SHORT_FORMATION, "--seeds", "1..8", "--set", "controller.separation=true,false"]
+    args = ["sweep", "paper-formation", *SHORT_FORMATION, "--seeds", "1..8", "--set", "brain_params.controller.separation=true,false"]
     code, out, _ = fleet(*args, "--jobs", "2", "--out", str(tmp_path / "pool"))
-    assert code == 0 and "by controller.separation" in out
+    assert code == 0 and "by brain_params.controller.separation" in out
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         code, _, err = fleet(*args, "--scheduler", cluster.scheduler_address, "--out", str(tmp_path / "dask"))
     assert code == 0, err
