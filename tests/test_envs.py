@@ -25,7 +25,7 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.scenario import load_scenario
 from vessel_agent.policy import OWN, PER_NEIGHBOUR, Encoding, PolicyBrain, load_policy
-from tests.brains import POLICIES, drive
+from tests.brains import LIAR, MISSION_OF_LIARS, POLICIES, drive, write_module
 from tests.logs import log_messages, truths
 
 SIX = "examples/six-vessel-mission.toml"
@@ -263,6 +263,15 @@ def test_a_latch_is_rewarded_and_the_episode_terminates_as_the_run_ends(policies
     latch = [k for k, s in enumerate(steps) if s[4]["A"]["terms"]["latch"]]
     assert len(latch) == 1 and latch[0] == len(steps) - 2  # the task ends the run once it is docked: still latched
     assert steps[latch[0]][1]["A"] > 9.0 and steps[-1][2] == {"A": True} and steps[-1][3] == {"A": False}
+
+
+def test_the_referee_ends_an_episode_not_what_the_other_vessels_claim(tmp_path):
+    # B and C announce "docked" from their first tick without moving; the learner holds A still
+    write_module(tmp_path, "liar", LIAR)
+    (tmp_path / "s.toml").write_text(MISSION_OF_LIARS)
+    steps = drive(fleet.envs.parallel_env(str(tmp_path / "s.toml"), "A"), lambda o: np.zeros(4))
+    assert len(steps) == 20 and steps[-1][2] == {"A": False} and steps[-1][3] == {"A": True}  # to the time limit
+    assert steps[-1][4]["A"]["goal_met"] is False and all("goal_met" not in s[4]["A"] for s in steps[:-1])
 
 
 def test_the_time_limit_truncates():

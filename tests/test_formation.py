@@ -10,6 +10,7 @@ import pytest
 from fleet.protocol import Truth, decode, parse_key
 from fleet.run.studies import random_formation, random_formation_study, run_summary, straight_line
 from tests.conftest import summary_of
+from vessel_agent.paper_params import PaperParams
 
 pytestmark = pytest.mark.slow  # each in-process run of a paper case takes 2–4 s
 
@@ -57,7 +58,7 @@ def test_with_apf_c_swerves_around_b(inprocess_run):
     sc, messages = inprocess_run("paper-formation")
     apf, plain = _positions(messages), _positions(inprocess_run("paper-formation-noapf")[1])
     v_apf, v_plain = np.diff(apf["C"], axis=0), np.diff(plain["C"], axis=0)
-    close = _distance(apf, "B", "C")[:-1] < sc.formation.Q_star
+    close = _distance(apf, "B", "C")[:-1] < PaperParams().formation.Q_star
     assert close.any()
     cos = np.sum(v_apf * v_plain, axis=1) / (np.hypot(*v_apf.T) * np.hypot(*v_plain.T) + 1e-12)
     turn_deg = np.degrees(np.arccos(np.clip(cos[close], -1.0, 1.0)))

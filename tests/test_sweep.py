@@ -275,7 +275,7 @@ def test_the_local_pool_and_a_dask_cluster_give_the_same_rows(fleet, tmp_path):
     pool, dask = _rows(tmp_path / "pool"), _rows(tmp_path / "dask")
     assert len(pool) == 16 and len({r["min_distance_m"] for r in pool}) > 2  # the seeds draw different starts
     assert _without_timing(pool) == _without_timing(dask)
-    assert (tmp_path / "pool" / "plots" / "controller_separation.png").stat().st_size > 0
+    assert (tmp_path / "pool" / "plots" / "brain_params_controller_separation.png").stat().st_size > 0
     summary = list(csv.DictReader((tmp_path / "pool" / "summary.csv").open()))
     assert [(r["value"], r["runs"]) for r in summary] == [("true", "8"), ("false", "8")]
 
