@@ -5,6 +5,7 @@ a real `fleet run` are in tests/test_tasks_fleet.py."""
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 
 import pytest
@@ -101,7 +102,9 @@ def test_a_fleet_that_claims_a_mission_without_moving_fails_and_forms_no_line(tm
     result, summary, events = run(MISSION, tmp_path)
     assert (result.reason, result.mission_ok) == ("time limit", False)
     assert not summary.ok and summary.time_to_formation is None
-    assert summary.figures == {"time_to_formation_s": None, "docked": [], "docked_at_s": []}
+    f = summary.figures
+    assert (f["time_to_formation_s"], f["docked"], f["docked_at_s"], f["closest_line_s"]) == (None, [], [], 0.2)
+    assert f["closest_line_m"] == pytest.approx(math.hypot(-16.0 - 10.0, -4.0 - 2.0))  # C, unmoved, from its slot
     assert {t.vessel: t.outcome for t in summary.timeline}["B"] == "announced docked, not latched"
     assert [e.kind for e in events if e.kind in ("formation_reached", "mission_complete")] == []
 

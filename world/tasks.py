@@ -39,6 +39,7 @@ class _Line:
         self.tolerance = sc.formation.tolerance
         self.slots = {v: sc.slot(v) for v in sc.ids}
         self.reached_at: float | None = None
+        self.closest: tuple[float, float | None] = (math.inf, None)  # (m, s) until it formed
         self.ends = sc.formation.start, sc.formation.end
 
     def briefing(self, vessel: str, **more) -> Briefing:
@@ -48,12 +49,21 @@ class _Line:
     def check(self, now: Moment) -> list[TaskEvent]:
         if self.reached_at is not None:
             return []
-        tol, slots = self.tolerance, self.slots
-        if all(math.hypot(vt.state[0] - slots[i][0], vt.state[1] - slots[i][1]) < tol
-               for i, vt in now.vessels.items()):
+        slots = self.slots
+        worst = max(math.hypot(vt.state[0] - slots[i][0], vt.state[1] - slots[i][1]) for i, vt in now.vessels.items())
+        if worst < self.closest[0]:
+            self.closest = worst, now.t
+        if worst < self.tolerance:
             self.reached_at = now.t
-            return [TaskEvent("formation_reached", None, {"tolerance": tol})]
+            return [TaskEvent("formation_reached", None, {"tolerance": self.tolerance})]
         return []
+
+    def figures(self) -> dict[str, Figure]:
+        """When the line formed, and how close it came until then: the least, over time, of the
+        largest distance of a vessel from its slot."""
+        error, t = self.closest
+        return {"time_to_formation_s": self.reached_at, "closest_line_m": error if t is not None else None,
+                "closest_line_s": t}
 
 
 def _fleet_of_two(ctx: TaskContext, kind: str) -> None:
@@ -76,7 +86,7 @@ class Formation(Task):
         return Verdict(over=False, ok=self.line.reached_at is not None, events=events)
 
     def figures(self) -> dict[str, Figure]:
-        return {"time_to_formation_s": self.line.reached_at}
+        return self.line.figures()
 
     def briefing(self, vessel: str) -> Briefing:
         return self.line.briefing(vessel)
@@ -172,7 +182,7 @@ class Mission(Task):
 
     def figures(self) -> dict[str, Figure]:
         order = self.ctx.scenario.docking.order
-        return {"time_to_formation_s": self.line.reached_at,
+        return {**self.line.figures(),
                 "docked": [v for v in order if v in self.docking.docked],
                 "docked_at_s": [self.docked_at[v] for v in order if v in self.docked_at]}
 
