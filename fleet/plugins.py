@@ -9,6 +9,7 @@ line naming the kind, the name and, for a parameter, the field.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import inspect
 import sys
@@ -20,6 +21,13 @@ from typing import Any
 from pydantic import BaseModel, ValidationError
 
 from fleet.params import Params, first_error
+
+
+@functools.cache
+def installed() -> metadata.EntryPoints:
+    """Every entry point of the installed packages, read once per process (a scan of every package's
+    metadata: the fork server reads it once for all the agents it forks)."""
+    return metadata.entry_points()
 
 
 @dataclass(frozen=True)
@@ -51,7 +59,7 @@ class Kind:
 
     def registered(self) -> dict[str, metadata.EntryPoint]:
         """Every plug-in of this kind an installed package registers, by name."""
-        return {ep.name: ep for ep in metadata.entry_points(group=self.group)}
+        return {ep.name: ep for ep in installed().select(group=self.group)}
 
     def _checked(self, name: str, obj: Any) -> type:
         w, base = self.word, self.base

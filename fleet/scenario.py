@@ -29,6 +29,7 @@ Damping = Annotated[float, Field(ge=0.0, le=1e9)]  # N·s/m, or N·m·s/rad
 Thrust = Annotated[float, Field(gt=0.0, le=1e7)]  # N
 Seconds = Annotated[float, Field(gt=0.0, le=1e6)]
 Coordinate = Annotated[float, Field(ge=-1e6, le=1e6)]  # m, rad, N or m/s: a finite, bounded input
+MAX_NAME_LENGTH = 100  # a scenario's name: it names runs, logs and keys
 MAX_TICKS = 10_000_000  # t_max / dt_control: a run longer than this is a typo
 RK4_STABLE = 2.5  # λ·h below RK4's real-axis stability limit (≈ 2.785), with a margin
 NonNeg = Annotated[float, Field(ge=0.0)]
@@ -249,7 +250,7 @@ def moved_keys(data: dict[str, Any]) -> list[str]:
 
 
 class Scenario(_Table):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_\-.]+$")]
+    name: Annotated[str, Field(min_length=1, max_length=MAX_NAME_LENGTH, pattern=r"^[A-Za-z0-9_\-.]+$")]
     description: str = ""
     seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 1
     brain: BrainName = DEFAULT_BRAIN  # every vessel's, unless its [[vessel]] names its own

@@ -53,6 +53,30 @@ def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
     assert info["brains"]["A"]["params"]["kp"] == 1.5
 
 
+def test_a_brain_that_prints_leaves_json_as_json_and_a_module_in_the_working_folder_is_not_imported(tmp_path):
+    # a user's inspect.py beside them must not replace the standard library's in any process of the run
+    (tmp_path / "inspect.py").write_text("raise ImportError('the working folder was imported from')\n")
+    write_module(tmp_path, "chatty", """
+        from fleet.brain import Brain, Decision
+
+        class Chatty(Brain):
+            '''Prints at every tick; thrusters off.'''
+
+            def step(self, obs):
+                print(f"tick {obs.tick}: NaN Infinity {{")
+                return Decision(thrust=[0.0] * 4)
+        """)
+    (tmp_path / "s.toml").write_text('name = "chatty"\nbrain = "chatty:Chatty"\n[sim]\nt_max = 2.0\n'
+                                     '[docking]\nport = [2.0, 0.0, 0.0]\n[[vessel]]\nid = "A"\npose = [0.0, 1.0, 0.0]\n')
+    console_script = Path(sys.executable).with_name("fleet")  # as a user runs it: no folder put first on the path
+    proc = subprocess.run([str(console_script), "run", "s.toml", "--json", "--port", str(free_port())], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr  # not docked
+    summary = json.loads(proc.stdout, parse_constant=lambda name: pytest.fail(f"{name} in --json"))
+    assert summary["ok"] is False and summary["figures"]["docked"] == []
+    assert "tick 9: NaN Infinity {" in proc.stderr and "working folder" not in proc.stderr
+
+
 def test_a_brain_that_fails_is_named_in_the_summary_and_the_run_fails(tmp_path):
     write_module(tmp_path, "failing", FAILING)
     # A on the paper's brain, B on the failing one; long enough for B to be started again and rejoin

@@ -274,6 +274,23 @@ def test_the_referee_ends_an_episode_not_what_the_other_vessels_claim(tmp_path):
     assert steps[-1][4]["A"]["goal_met"] is False and all("goal_met" not in s[4]["A"] for s in steps[:-1])
 
 
+def test_a_wrong_action_map_is_a_clear_error_and_nothing_is_stepped():
+    env = fleet.envs.parallel_env("paper-formation", "B", overrides=("sim.t_max=2.0",))
+    env.reset()
+    with pytest.raises(TypeError, match=r"^actions: expected a dict of agent → action, not list$"):
+        env.step([np.zeros(4)])
+    with pytest.raises(ValueError, match=r"^actions for Z: not agents of this episode \(B\)$"):
+        env.step({"B": np.zeros(4), "Z": np.zeros(4)})
+    assert env.episode.tick == 0 and env.agents == ["B"]
+
+
+def test_a_log_folder_that_cannot_be_written_fails_at_construction(tmp_path):
+    with pytest.raises(ValueError, match=r"^record: cannot write logs in /proc/1 "):
+        fleet.envs.parallel_env("paper-formation", record="/proc/1/ep-{episode}.mcap")
+    with pytest.raises(ValueError, match=f"^record: cannot write logs in {tmp_path / 'no-such-folder'} "):
+        fleet.envs.parallel_env("paper-formation", record=str(tmp_path / "no-such-folder" / "ep.mcap"))
+
+
 def test_the_time_limit_truncates():
     steps = drive(fleet.envs.parallel_env("paper-docking-current", overrides=("sim.t_max=2.0",)), lambda o: np.zeros(4))
     assert len(steps) == 10 and steps[-1][2] == {"A": False} and steps[-1][3] == {"A": True}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import sys
 from pathlib import Path
@@ -12,7 +10,8 @@ from typing import TYPE_CHECKING, Annotated, Optional
 import typer
 
 from fleet.cli.common import (BAD_INPUT, FAILED, INTERRUPTED, CompressionOpt, Endpoints, ExcludeOpt, SetOpt,
-                              SolverOpt, VizHzOpt, ZenohConfigOpt, fail, load, run_id, zenoh_config_file)
+                              SolverOpt, VizHzOpt, ZenohConfigOpt, fail, json_text, load, run_id,
+                              zenoh_config_file)
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings
@@ -153,8 +152,8 @@ def _report_run(spec: Launch, ending: FleetEnding, as_json: bool, err: Console) 
     summary.ok = summary.ok and ending.world_code == 0  # what the exit status, the table and --json say
     log_state = "complete" if not contents.truncated else f"truncated: {contents.damage}"
     if as_json:
-        print(json.dumps({**summary.to_dict(), "ended_by": ending.ended_by, "log": str(path),
-                          "log_complete": not contents.truncated}, default=_json_default))
+        print(json_text({**summary.to_dict(), "ended_by": ending.ended_by, "log": str(path),
+                         "log_complete": not contents.truncated}))
     else:
         from fleet.cli.report import print_summary
 
@@ -204,12 +203,6 @@ def _check_log_folder(runs_dir: Path, path: Path) -> None:
         fail(f"--runs {runs_dir}: the folder is not writable")
     if path.exists():
         fail(f"{path} exists: choose another --run or move the old log away")
-
-
-def _json_default(o):
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    raise TypeError(type(o).__name__)
 
 
 def _settings(connect: list[str] | None, listen: list[str] | None, mode: str, config: Path | None) -> ZenohSettings:

@@ -7,7 +7,6 @@ when the work itself fails (a live view that cannot start). Plotting imports mat
 
 from __future__ import annotations
 
-import json
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -15,7 +14,7 @@ from typing import TYPE_CHECKING, Annotated, Optional
 
 import typer
 
-from fleet.cli.common import FAILED, INTERRUPTED, fail, run_option
+from fleet.cli.common import FAILED, INTERRUPTED, fail, json_text, run_option
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
 from fleet.net import discovery
@@ -60,7 +59,7 @@ def info(
     except logs.LogError as exc:
         fail(str(exc))
     if as_json:
-        typer.echo(json.dumps(summary.to_dict(), indent=2, default=str))
+        typer.echo(json_text(summary.to_dict(), indent=2))
         return
     report.print_log_info(report.console(), summary)
 

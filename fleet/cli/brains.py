@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from fleet.cli.common import FAILED, fail
+from fleet.cli.common import FAILED, fail, json_text
 
 
 def brains(
@@ -52,7 +52,7 @@ def _list(kind, plural: str, as_json: bool) -> None:
         except kind.error as exc:  # an installed package whose plug-in does not load: say so, list the rest
             broken.append(str(exc))
     if as_json:
-        print(json.dumps({plural: found, "errors": broken}, indent=2, default=str))
+        print(json_text({plural: found, "errors": broken}, indent=2))
     else:
         from rich.console import Console
         from rich.markup import escape

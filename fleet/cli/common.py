@@ -4,9 +4,11 @@ failure of the run itself is one line and exit status 1 (:data:`FAILED`)."""
 
 from __future__ import annotations
 
+import json
+import math
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, NoReturn, Optional
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn, Optional
 
 import typer
 
@@ -32,6 +34,22 @@ ZenohConfigOpt = Annotated[Optional[Path], typer.Option(
     "--zenoh-config", metavar="FILE",
     help="Zenoh JSON5 config (TLS, user/password, access control, e.g. from `fleet secure`); its "
          "endpoints are used unless --connect/--listen are given.")]
+
+
+def json_text(data: Any, indent: int | None = None) -> str:
+    """``data`` as JSON that every parser reads: a figure with no value (NaN, ±inf) is ``null``, and
+    what JSON has no type for (a path, a date) is its text."""
+    return json.dumps(_finite(data), indent=indent, allow_nan=False, default=str, ensure_ascii=False)
+
+
+def _finite(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    return x
 
 
 def fail(message: str, code: int = BAD_INPUT) -> NoReturn:

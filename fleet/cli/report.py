@@ -31,8 +31,8 @@ def _mm(v: float) -> str:
 
 def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_by: str = "world finished",
                   log_state: str = "complete") -> None:
-    console.print(f"[bold]{sc.name}[/bold] ({s.kind}), {s.duration:.1f} s simulated — "
-                  f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}")
+    console.print(f"[bold]{escape(sc.name)}[/bold] ({escape(s.kind)}), {s.duration:.1f} s simulated — "
+                  f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}", highlight=False)
     if ended_by != "world finished" or log_state != "complete":
         console.print(f"[yellow]ended: {ended_by}; log {log_state}[/yellow]", highlight=False)
     by_brain: dict[str, list[str]] = {}

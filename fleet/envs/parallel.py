@@ -11,8 +11,9 @@ docked, or given up), and is truncated at ``sim.t_max``.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from gymnasium import spaces
@@ -103,6 +104,10 @@ class FleetParallelEnv(ParallelEnv):
         self.episodes = 0  # started so far
         self.episode: Episode | None = None
         self._recorder: Recorder | None = None
+        if self.options.record is not None:  # a folder it cannot write in fails now, not at the first reset
+            folder = Path(str(self.options.record)).parent
+            if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+                raise ValueError(f"record: cannot write logs in {folder} (not a folder this process may write in)")
 
     @property
     def scenario(self) -> Scenario:
@@ -139,9 +144,14 @@ class FleetParallelEnv(ParallelEnv):
         ep = self.episode
         if ep is None or ep.result is not None or not self.agents:
             raise RuntimeError("the episode is over: call reset() first")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"actions: expected a dict of agent → action, not {type(actions).__name__}")
         missing = [v for v in self.agents if v not in actions]
         if missing:
             raise ValueError(f"no action for {', '.join(missing)}")
+        unknown = [str(v) for v in actions if v not in self.agents]
+        if unknown:
+            raise ValueError(f"actions for {', '.join(unknown)}: not agents of this episode ({', '.join(self.agents)})")
         ep.step({v: self.encodings[v].decide(actions[v], self._obs[v]) for v in self.agents}, self._obs)
         dt = ep.sc.sim.dt_control
         collisions = {v: 0 for v in self.agents}

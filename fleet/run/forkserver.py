@@ -26,9 +26,10 @@ import sys
 from vessel_agent.process import AgentSpec
 
 # What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again). The
-# agent process module imports the shell and the contract; the built-in brains their numerics.
+# agent process module imports the shell and the contract; the built-in brains their numerics;
+# fleet.run.preload reads the installed plug-ins and imports the built-in tasks.
 PRELOAD = ["vessel_agent.process", "vessel_agent.paper", "vessel_agent.pid", "vessel_agent.consensus",
-           "vessel_agent.policy", "setproctitle"]
+           "vessel_agent.policy", "fleet.run.preload", "setproctitle"]
 
 _context: multiprocessing.context.BaseContext | None = None
 
@@ -44,13 +45,21 @@ def _fork_server() -> multiprocessing.context.BaseContext:
 
 def start() -> None:
     """Start the fork server now, without waiting for its imports: ``fleet run`` calls it before it
-    starts the world, so that the two import side by side."""
+    starts the world, so that the two import side by side. The server takes this process's path but
+    the working folder, so that a user's ``inspect.py`` there is never imported in place of the
+    standard library's (as the other children's ``python -P``)."""
     _fork_server()
-    multiprocessing.forkserver.ensure_running()
+    here, kept = os.getcwd(), sys.path
+    sys.path = [p for p in kept if os.path.abspath(p or ".") != here]
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        sys.path = kept
 
 
 def _child(spec: AgentSpec) -> None:
-    """In the forked child: die with the fork server, take the command's title, run the agent."""
+    """In the forked child: die with the fork server, take the command's title, print to stderr, run
+    the agent."""
     from setproctitle import setproctitle
 
     from fleet.net.shell import die_with_parent
@@ -58,7 +67,9 @@ def _child(spec: AgentSpec) -> None:
 
     die_with_parent()
     setproctitle(spec.title)
-    sys.exit(run(spec))  # the agent's status becomes the process's exit code
+    sys.stdout.flush()
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # what a brain prints goes to stderr, never into
+    sys.exit(run(spec))  # the launcher's stdout (its --json); the agent's status becomes the exit code
 
 
 class AgentProcess:

@@ -109,7 +109,9 @@ class FleetEnding:
 
 
 def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "fleet", *args]
+    """A ``fleet`` command as a child process. ``-P``: the working folder is not put first on its
+    path, so that a user's ``inspect.py`` or ``zenoh.py`` there is never imported in its place."""
+    return [sys.executable, "-P", "-m", "fleet", *args]
 
 
 class Fleet:
