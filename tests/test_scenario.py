@@ -100,7 +100,7 @@ def test_load_scenario_of_a_missing_path_lists_the_builtins(tmp_path):
 ERRORS = [
     # (id, text, regex naming the key)
     ("not-toml", "name = ", r"not valid TOML"),
-    ("name-too-long", TWO.replace('name = "t"', f'name = "{"n" * 101}"'), r"^<string>: name: String should have at most 100 characters$"),
+    ("name-too-long", TWO.replace('name = "t"', f'name = "{"n" * 101}"'), r"^case.toml: name: String should have at most 100 characters$"),
     ("unknown-top-level-key", "colour = 1\n" + TWO, r"unknown key 'colour'"),
     ("unknown-nested-key", TWO + '[docking]\norder = ["B"]\n[docking.capture]\nsize = 1.0\n',
      r"unknown key 'docking\.capture\.size'"),
