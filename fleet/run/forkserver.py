@@ -45,12 +45,12 @@ def _fork_server() -> multiprocessing.context.BaseContext:
 
 def start() -> None:
     """Start the fork server now, without waiting for its imports: ``fleet run`` calls it before it
-    starts the world, so that the two import side by side. The server takes this process's path but
-    the working folder, so that a user's ``inspect.py`` there is never imported in place of the
-    standard library's (as the other children's ``python -P``)."""
+    starts the world, so that the two import side by side. The server takes this process's path
+    but the working folder put first on it, so that a user's ``inspect.py`` there is never imported
+    in place of the standard library's (as the other children's ``python -P``)."""
     _fork_server()
-    here, kept = os.getcwd(), sys.path
-    sys.path = [p for p in kept if os.path.abspath(p or ".") != here]
+    kept = sys.path  # ``python -m`` and ``-c`` put the working folder first; PYTHONPATH's entries stay
+    sys.path = kept[1:] if kept and os.path.abspath(kept[0] or ".") == os.getcwd() else kept
     try:
         multiprocessing.forkserver.ensure_running()
     finally:
