@@ -285,7 +285,23 @@ def test_cli_bad_files_are_one_line_and_exit_2(tmp_path, command):
     assert "no such file" in line and "missing.mcap" in line
     bogus = tmp_path / "bogus.mcap"
     bogus.write_bytes(b"PK\x03\x04 certainly not an mcap file")
-    assert "not an MCAP file" in _one_line_error(runner.invoke(bag_app, [command, str(bogus)]))
+    assert "not an MCAP file (bad magic)" in _one_line_error(runner.invoke(bag_app, [command, str(bogus)]))
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    assert "empty.mcap: not an MCAP file (it is empty)" in _one_line_error(runner.invoke(bag_app, [command, str(empty)]))
+
+
+def test_cli_info_counts_what_does_not_decode_and_what_follows_the_footer(mission, tmp_path):
+    path, _ = mission
+    data = json.loads(runner.invoke(bag_app, ["info", str(path), "--json"]).stdout)
+    assert data["undecodable"] == {f"fleet/{RUN}/usv/B/truth": 1} and data["trailing_bytes"] == 0
+    appended = tmp_path / "appended.mcap"
+    appended.write_bytes(path.read_bytes() + bytes(range(200)))
+    result = runner.invoke(bag_app, ["info", str(appended)])
+    assert result.exit_code == 0 and "200 after the footer: not part of the log" in result.stdout
+    assert f"fleet/{RUN}/usv/B/truth ×1" in result.stdout
+    data = json.loads(runner.invoke(bag_app, ["info", str(appended), "--json"]).stdout)
+    assert data["trailing_bytes"] == 200 and not data["truncated"]
 
 
 def test_cli_play_bad_arguments_are_one_line_and_exit_2(mission):

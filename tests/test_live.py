@@ -149,6 +149,27 @@ def test_list_finds_every_key_with_its_type_rate_encoding_and_publisher(observer
     assert found[KEYS.clock].encodings == ("zenoh/bytes",)
 
 
+def test_list_counts_apart_what_does_not_come_from_the_keys_speaker(observer, fleet_endpoint):
+    """A session no process of the run claims, putting statuses on vessel B's key."""
+    stop = threading.Event()
+    with open_session(ZenohSettings(connect=(fleet_endpoint,), mode="client")) as forger, ZenohBus(forger) as bus:
+        def forge() -> None:
+            while not stop.is_set():
+                bus.put(KEYS.status("B"), encode(STATUS_A))
+                stop.wait(0.05)  # pacing, not waiting for a result
+
+        thread = threading.Thread(target=forge, daemon=True)
+        thread.start()
+        try:
+            found = {t.key: t for t in topics.list_topics(observer, duration_s=1.0, run=RUN)}
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+    forged = found[KEYS.status("B")]
+    assert forged.count >= 1 and forged.not_the_speaker == forged.count
+    assert found[KEYS.status("A")].not_the_speaker == 0 and found[KEYS.obs("A")].not_the_speaker == 0
+
+
 def test_list_of_another_run_is_empty(observer):
     assert topics.list_topics(observer, duration_s=0.3, run="other") == []
 

@@ -364,6 +364,26 @@ def test_kill_9_of_a_sweep_takes_its_pool_workers_with_it(tmp_path):
             os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
+def test_sigterm_ends_a_sweep_as_ctrl_c_does_keeping_the_finished_rows(tmp_path):
+    sweep = subprocess.Popen([*FLEET, "sweep", "paper-formation", "--set", "sim.t_max=10.0", "--set", FOUR_DRAWN,
+                              "--seeds", "1..40", "--jobs", "2", "--out", str(tmp_path), "--no-progress"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((tmp_path / "cache").glob("*.json")):  # the first row written
+            assert sweep.poll() is None and time.monotonic() < deadline, "no run finished"
+            time.sleep(0.05)  # another process's files: nothing to wait on
+        sweep.send_signal(signal.SIGTERM)
+        out, err = sweep.communicate(timeout=60)
+    finally:
+        if sweep.poll() is None:
+            sweep.kill()
+    kept = len(list((tmp_path / "cache").glob("*.json")))
+    assert sweep.returncode == 130, err
+    assert f"error: interrupted: {kept} of 40 runs done (cached)" in err and "leaked" not in err and 1 <= kept < 40
+
+
 def _cmdline(pid: int) -> bytes:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:

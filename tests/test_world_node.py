@@ -17,7 +17,7 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, load_scenario
 from vessel_agent.node import AgentNode
 from fleet.logs.outcome import bad_messages
-from world.node import REJECTED_BYTES_PER_TICK, AllPresent, WorldNode
+from world.node import LATE_IN_A_ROW, REJECTED_BYTES_PER_TICK, AllPresent, WorldNode
 
 RUN = "node"
 K = Keys(RUN)
@@ -117,6 +117,29 @@ def test_a_silent_agent_is_late_every_tick_and_its_last_command_is_held():
     assert [e.tick for e in late] == [0, 1, 2, 3, 4] and all(e.detail["held"] for e in late)
     assert [decode(p, Truth).thrust for p in truths(sink)] == [[0.0] * 4] * 5  # held: the first, none
     assert clock.now >= 5 * sc.sim.cmd_timeout  # it did wait out each timeout, on the node's clock
+
+
+def test_an_agent_that_only_sends_bad_commands_is_named_once_on_stderr_with_the_reason(capsys):
+    """A foreign agent's commands beyond the thrust limit: every tick waits out its timeout, and after
+    LATE_IN_A_ROW of them one line says which vessel and why."""
+    sc = short("paper-docking-mismatch", 3.0)
+    clock, bus, sink = FakeClock(), MemoryBus(), MemorySink()
+    world = WorldNode(bus.session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
+    wrong = bus.session()
+    wrong.subscribe(K.obs("A"), lambda key, p: wrong.put(K.cmd("A"), cmd(decode(p, Obs).tick, (99.0, 0, 0, 0))),
+                    remote=True)
+    result = world.run()
+    assert result.late_cmds == 15 and result.bad_messages == 15
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("warning: vessel A")]
+    assert lines == [f"warning: vessel A: no command taken for {LATE_IN_A_ROW} ticks in a row (its last one is "
+                     f"held); the last bad message: {bad_thrust_reason()} (on {K.cmd('A')})"]
+
+
+def bad_thrust_reason() -> str:
+    """What the world says of a thrust of 99 N on the paper's 6 N thrusters."""
+    from world.core import World
+
+    return World(short("paper-docking-mismatch", 1.0)).command_error("A", decode(cmd(0, (99.0, 0, 0, 0)), Cmd))
 
 
 def test_a_vanished_agent_is_lost_not_late_and_its_vessel_drifts():

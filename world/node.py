@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import socket
+import sys
 import threading
 import time
 from collections import deque
@@ -39,6 +40,7 @@ NS_PER_S = 1_000_000_000
 PRESENCE_POLL_S = 0.05  # s of wall time between liveliness checks while waiting for commands
 BAD_MESSAGE_EVENT_S = 1.0  # s of wall time: after a key's bad_message event, the next sums those since
 REJECTED_BYTES_PER_TICK = 1 << 20  # rejected payloads held for the log per tick; beyond: counted, not kept
+LATE_IN_A_ROW = 10  # ticks without a command taken before stderr says so (once per streak)
 
 EndReason = Literal["goal met", "goal not met", "time limit", "interrupted", "task error"]
 
@@ -130,6 +132,8 @@ class WorldNode:
         self._reported_late: set[tuple[str, int]] = set()  # (vessel, tick) reported as late_cmd
         self._over = False  # the run has ended: what comes after is not part of it
         self.bad_messages = 0
+        self._late_in_a_row: dict[str, int] = {}  # vessel → ticks late since its last command taken
+        self._last_bad: str | None = None  # the reason and key of the last bad message
         self.late_cmds = 0
         self.stop_requested = threading.Event()
         bus.subscribe(self.keys.all, self._on_remote, remote=True)
@@ -207,6 +211,7 @@ class WorldNode:
                     self._reported_late.discard((vessel, msg.tick))
                 else:
                     self._cmds[vessel] = msg
+                    self._late_in_a_row[vessel] = 0
                     self._answered += 1
                     if self._answered >= self._expected:
                         self._cond.notify_all()
@@ -222,6 +227,7 @@ class WorldNode:
             if self._over:
                 return
             self.bad_messages += 1
+            self._last_bad = f"{reason[:200]} (on {key[:200]})"
             keep = self._rejected_bytes + len(payload) <= REJECTED_BYTES_PER_TICK
             if keep:
                 self._rejected_bytes += len(payload)
@@ -327,10 +333,17 @@ class WorldNode:
 
     def _late(self, vessel: str, tick: int, detail: dict) -> None:
         """The vessel's last command is held this tick (``late_cmd``); its answer, if it comes, is not a
-        bad message."""
+        bad message. Late LATE_IN_A_ROW ticks in a row, one line on stderr says so (with the last bad
+        message, if any: a foreign agent's commands for another id, beyond the thrust limit, NaN)."""
         self.late_cmds += 1
         with self._cond:
             self._reported_late.add((vessel, tick))
+            self._late_in_a_row[vessel] = n = self._late_in_a_row.get(vessel, 0) + 1
+            last_bad = self._last_bad
+        if n == LATE_IN_A_ROW:
+            why = f"; the last bad message: {last_bad}" if last_bad else ""
+            print(f"warning: vessel {vessel}: no command taken for {n} ticks in a row (its last one is held)"
+                  f"{why}", file=sys.stderr, flush=True)
         self._publish_event("late_cmd", vessel, {**detail, "held": True})
 
     def _realtime_cmds(self, tick: int) -> dict[str, Cmd | None]:

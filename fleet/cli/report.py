@@ -124,6 +124,10 @@ def print_log_info(console: Console, summary: LogInfo) -> None:
         ("mission complete", "yes" if summary.mission_complete else "no"),
         ("bad messages", _bad_messages(summary)),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
+        ("trailing bytes", f"[red]{summary.trailing_bytes}[/] after the footer: not part of the log"
+         if summary.trailing_bytes else "none"),
+        ("undecodable", "[red]" + escape(", ".join(f"{t} ×{n}" for t, n in summary.undecodable.items())) + "[/]"
+         if summary.undecodable else "none"),
     ):
         overview.add_row(label, value)
     console.print(overview)

@@ -8,8 +8,10 @@ imported inside the command.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import signal
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -94,7 +96,7 @@ def sweep(
     (success and collision-free rates with 95 % Wilson intervals, medians); plots/<key>.png. Each row
     is cached in <out>/cache, so an interrupted sweep resumes where it stopped. A run that raises is
     a row with its error. Exit status 0 when every run ran (whatever its outcome), 1 if one raised,
-    2 on bad input, 130 when interrupted.
+    2 on bad input, 130 when interrupted (Ctrl-C, SIGTERM or SIGHUP: the finished rows are kept).
     """
     from fleet.run.sweep import SweepError, plan, swept_keys
     from fleet.run.sweep_runner import ROW_COLUMNS, code_version
@@ -151,6 +153,20 @@ def _check_brains(specs, beside: Path | None) -> None:
             fail(f"run {spec.index + 1} ({', '.join(f'{k}={v!r}' for k, v in spec.overrides.items())}): {exc}")
 
 
+@contextlib.contextmanager
+def _stop_signals_interrupt():
+    """SIGTERM and SIGHUP end a sweep as Ctrl-C does: the rows so far kept, the pool closed."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
     from rich.console import Console
     from rich.progress import (
@@ -179,7 +195,7 @@ def _run(specs, folder: Path, jobs, scheduler, keep_logs, show: bool):
                    description=f"runs ({cached} from the cache)" if cached else "runs")
 
     try:
-        with bar:
+        with bar, _stop_signals_interrupt():
             result = run_sweep(specs, folder, jobs, scheduler, keep_logs, update)
     except OSError as exc:
         fail(f"--scheduler {scheduler}: {exc}" if scheduler else str(exc), FAILED)

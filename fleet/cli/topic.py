@@ -112,9 +112,12 @@ def list_(
     A publisher is the Zenoh session its samples say they come from, named with the process that
     claims it when asked (`fleet ps`): e.g. usv/A (zid 3f1a…); a session no process claims (a
     `fleet bag play`) shows as its Zenoh id. Samples that carry no source at all (a foreign tool's)
-    are marked (inferred): named from the key space.
+    are marked (inferred): named from the key space. Samples from a session that the key's speaker
+    (the key table's: the world, or that vessel's agent) does not claim are counted apart, in red:
+    a process speaking on another's key, or a replay.
     """
     from fleet.cli.report import console
+    from rich.markup import escape
     from rich.table import Table
 
     with _session(connect, listen, mode, zenoh_config, run) as session:
@@ -123,8 +126,9 @@ def list_(
         fail(f"no fleet messages on {topics.subscription_scope(run)} within {duration:g} s", FAILED)
     table = Table("key", "type", "count", "rate Hz", "bandwidth", "publishers", box=None)
     for t in found:
+        apart = f"  [red]{t.not_the_speaker} not from the key's speaker[/red]" if t.not_the_speaker else ""
         table.add_row(t.key, t.msg_type or "?", str(t.count), f"{t.rate_hz:.1f}",
-                      _bandwidth(t.bandwidth_bps), ", ".join(map(str, t.publishers)))
+                      _bandwidth(t.bandwidth_bps), escape(", ".join(map(str, t.publishers))) + apart)
     console().print(table)
 
 

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fleet.logs.outcome import VesselOutcome, bad_messages, summarise, task_figures, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
-from fleet.protocol import BRAINS_METADATA, RECORDING_METADATA, Event, parse_key, trusted_event
+from fleet.protocol import (BRAINS_METADATA, RECORDING_METADATA, Event, ProtocolError, decode, parse_key,
+                            trusted_event)
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,8 @@ class LogInfo:
     task: str | None = None  # the scenario's task (None: the log has no scenario)
     goal_met: bool | None = None  # the task's verdict, as the world ended the run (None: it did not end)
     figures: dict[str, Any] | None = None  # the task's figures (None: not recorded)
+    trailing_bytes: int = 0  # bytes after the footer's closing magic (no writer puts any)
+    undecodable: dict[str, int] = field(default_factory=dict)  # topic → payloads that do not decode
 
     @property
     def duration_s(self) -> float:
@@ -65,6 +68,7 @@ class LogInfo:
                                                              "exclude": self.excluded},
             "brains": self.brains,
             "task": self.task, "goal_met": self.goal_met, "figures": self.figures,
+            "trailing_bytes": self.trailing_bytes, "undecodable": self.undecodable,
         }
 
 
@@ -144,4 +148,19 @@ def log_info(path: Path | str) -> LogInfo:
         task=scenario.kind if scenario is not None else None,
         goal_met=goal_met,
         figures=figures,
+        trailing_bytes=contents.trailing_bytes,
+        undecodable=_undecodable(contents),
     )
+
+
+def _undecodable(contents) -> dict[str, int]:
+    """Topic → how many of its payloads do not decode as the key table's message (the readers skip them)."""
+    out: Counter[str] = Counter()
+    for rec in contents.wire:
+        info = parse_key(rec.topic)
+        if info is not None and info.msg_type is not None:
+            try:
+                decode(rec.data, info.msg_type)
+            except ProtocolError:
+                out[rec.topic] += 1
+    return dict(out)

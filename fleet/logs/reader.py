@@ -9,6 +9,7 @@ lz4 or uncompressed), so the compression each chunk was written with is known. N
 from __future__ import annotations
 
 import functools
+import os
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
@@ -70,6 +71,7 @@ class LogContents:
     last_complete_ns: int | None  # log time of the last complete message
     # chunk compression as the chunk records say ("zstd", "lz4", "none") → number of chunks read
     chunk_compression: dict[str, int] = field(default_factory=dict)
+    trailing_bytes: int = 0  # bytes after the footer's closing magic: not written by any writer
 
     @property
     def scenario_metadata(self) -> dict[str, str] | None:
@@ -127,9 +129,9 @@ def _open_checked(path: Path) -> Any:
     except OSError as exc:
         raise LogError(f"{path}: cannot open: {exc.strerror}") from None
     head = f.read(MAGIC_SIZE)
-    if head != _MAGIC[: len(head)]:
+    if head != _MAGIC:
         f.close()
-        raise LogError(f"{path}: not an MCAP file (bad magic)")
+        raise LogError(f"{path}: not an MCAP file ({'it is empty' if not head else 'bad magic'})")
     f.seek(0)
     return f
 
@@ -207,6 +209,8 @@ def read_log(path: Path | str) -> LogContents:
             if not got.messages and not got.channels and not got.metadata:
                 raise LogError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
             damage = f"damaged data after the last complete record ({type(exc).__name__}: {exc})"
+        # what follows the footer's closing magic is no part of the log (the writer never puts any)
+        trailing = os.fstat(f.fileno()).st_size - f.tell() if got.finished else 0
     if damage is None and not got.finished:
         damage = "the file ends without a footer"
     schemas = got.schemas
@@ -225,4 +229,5 @@ def read_log(path: Path | str) -> LogContents:
         damage=damage,
         last_complete_ns=max((m.log_time_ns for m in got.messages), default=None),
         chunk_compression=dict(chunk_compression),
+        trailing_bytes=trailing,
     )

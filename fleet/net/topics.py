@@ -65,6 +65,9 @@ class TopicStats:
     bandwidth_bps: float  # payload bytes per second
     encodings: tuple[str, ...]  # as the samples carried them, e.g. application/msgpack;fleet.Truth
     publishers: tuple[Source, ...]
+    # samples whose source is a session the key's speaker (the key table's) does not claim: a
+    # process that is not the key's, or no process of the run at all
+    not_the_speaker: int = 0
 
 
 def _inferred_publisher(key: str) -> str:
@@ -92,7 +95,7 @@ def list_topics(session: zenoh.Session, duration_s: float, run: str | None = Non
     counts: dict[str, int] = {}
     sizes: dict[str, int] = {}
     encodings: dict[str, set[str]] = {}
-    zids: dict[str, set[str | None]] = {}
+    zids: dict[str, dict[str | None, int]] = {}  # key → source zid → samples
 
     def on_sample(sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -101,7 +104,8 @@ def list_topics(session: zenoh.Session, duration_s: float, run: str | None = Non
             counts[key] = counts.get(key, 0) + 1
             sizes[key] = sizes.get(key, 0) + len(sample.payload)
             encodings.setdefault(key, set()).add(encoding)
-            zids.setdefault(key, set()).add(zid)
+            by_zid = zids.setdefault(key, {})
+            by_zid[zid] = by_zid.get(zid, 0) + 1
 
     asking = Asking(session, keys_of(run).ps_all, max(duration_s, 1.0))
     start = time.monotonic()
@@ -115,6 +119,8 @@ def list_topics(session: zenoh.Session, duration_s: float, run: str | None = Non
             info = parse_key(key)
             sources = {Source(_inferred_publisher(key), None) if zid is None else Source(names.get(zid), zid)
                        for zid in zids[key]}
+            speaker = _inferred_publisher(key)
+            foreign = sum(n for zid, n in zids[key].items() if zid is not None and names.get(zid) != speaker)
             stats.append(TopicStats(
                 key=key,
                 msg_type=info.msg_type.msg_name if info else None,
@@ -123,6 +129,7 @@ def list_topics(session: zenoh.Session, duration_s: float, run: str | None = Non
                 bandwidth_bps=sizes[key] / elapsed,
                 encodings=tuple(sorted(encodings[key])),
                 publishers=tuple(sorted(sources, key=str)),
+                not_the_speaker=foreign,
             ))
     return stats
 
