@@ -225,12 +225,16 @@ def test_sigkill_loses_at_most_one_flush_period(tmp_path):
     assert "anything after it was lost" in info.truncation_note
 
 
-@pytest.mark.parametrize("fraction", [0.0, 0.001, 0.01, 0.1, 0.33, 0.5, 0.77, 0.99])
-def test_truncated_log_info_does_not_crash_and_says_truncated(mission_log, tmp_path, fraction):
+@pytest.mark.parametrize("size", [0, 3, 0.001, 0.01, 0.1, 0.33, 0.5, 0.77, 0.99])
+def test_truncated_log_info_does_not_crash_and_says_truncated(mission_log, tmp_path, size):
     path, records = mission_log
     data = path.read_bytes()
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: int(len(data) * fraction)])
+    cut.write_bytes(data[: size if isinstance(size, int) else int(len(data) * size)])
+    if size == 0:  # nothing of a log at all
+        with pytest.raises(LogError, match=r"cut\.mcap: not an MCAP file \(it is empty\)$"):
+            log_info(cut)
+        return
     info = log_info(cut)
     assert info.truncated and info.truncation_note
     assert info.message_count <= len(records) * 2

@@ -129,7 +129,7 @@ def _open_checked(path: Path) -> Any:
     except OSError as exc:
         raise LogError(f"{path}: cannot open: {exc.strerror}") from None
     head = f.read(MAGIC_SIZE)
-    if head != _MAGIC:
+    if not head or head != _MAGIC[: len(head)]:  # a part of the magic: a log cut short, read as truncated
         f.close()
         raise LogError(f"{path}: not an MCAP file ({'it is empty' if not head else 'bad magic'})")
     f.seek(0)
