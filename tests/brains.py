@@ -1,9 +1,11 @@
-"""Brains the tests write: a module beside a scenario, a brain that fails at a chosen tick, a brain that
-claims success without moving (and the scenarios it lies in), policies in the environments'
-encoding, and an episode of an environment driven by one."""
+"""Brains and tasks the tests write: a module beside a scenario, a brain that fails at a chosen tick, a
+brain that claims success without moving (and the scenarios it lies in), a task that fails,
+policies in the environments' encoding, an episode of an environment driven by one, and the
+README's examples as written."""
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -106,3 +108,27 @@ pose = [-8.0, 4.0, 0.0]
 id = "C"
 pose = [-16.0, -4.0, 0.0]
 """
+
+
+# A task that fails at tick 5, and a scenario that names it (its module beside it, as "broken").
+BROKEN_TASK = """
+    from fleet.task import Task, Verdict
+
+    class Broken(Task):
+        '''Fails at tick 5.'''
+
+        def judge(self, now):
+            if now.tick == 5:
+                raise ZeroDivisionError("the referee divided by zero")
+            return Verdict(over=False, ok=True)
+    """
+BROKEN_TASK_SCENARIO = 'name = "broken"\nbrain = "pid"\n[task]\nkind = "broken:Broken"\n[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n'
+
+
+def readme_blocks(heading: str) -> tuple[str, str]:
+    """The ```python and ```toml blocks of the README's section ``heading`` (as "## Write your own brain")."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = text[text.index(heading):]
+    section = section[:section.index("\n## ", 1)]
+    return (re.search(r"```python\n(.*?)```", section, re.S).group(1),
+            re.search(r"```toml\n(.*?)```", section, re.S).group(1))

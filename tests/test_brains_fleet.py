@@ -5,7 +5,6 @@ no import of this project) through --external."""
 from __future__ import annotations
 
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -16,7 +15,7 @@ import pytest
 from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
-from tests.brains import FAILING, write_module
+from tests.brains import FAILING, readme_blocks, write_module
 from tests.logs import log_messages, truths
 from tests.wire import FLEET
 
@@ -25,21 +24,12 @@ pytestmark = pytest.mark.slow  # real fleets of processes
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def readme_blocks() -> tuple[str, str]:
-    """The ```python and ```toml blocks of the README's "Write your own brain"."""
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Write your own brain"):]
-    section = section[:section.index("\n## ", 1)]
-    return (re.search(r"```python\n(.*?)```", section, re.S).group(1),
-            re.search(r"```toml\n(.*?)```", section, re.S).group(1))
-
-
 def fleet(*args: str, cwd: Path, env: dict | None = None, timeout: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([*FLEET, *args], cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
-    brain, scenario = readme_blocks()
+    brain, scenario = readme_blocks("## Write your own brain")
     assert len(brain.splitlines()) <= 40
     (tmp_path / "mybrain.py").write_text(brain)
     (tmp_path / "mybrain.toml").write_text(scenario)
@@ -132,7 +122,7 @@ def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_p
     summary = json.loads(out)
     assert summary["ok"] and summary["brains"] == {"A": "external"}
     # the same PD law as the README's brain, run in process: the same truth, bit for bit
-    brain, _ = readme_blocks()
+    brain, _ = readme_blocks("## Write your own brain")
     (tmp_path / "mybrain.py").write_text(brain)
     (tmp_path / "dock.toml").write_text((ROOT / "fleet" / "scenarios" / "paper-docking-mismatch.toml").read_text())
     loaded = load(str(tmp_path / "dock.toml"), sets=('brain="mybrain:GoTo"',))

@@ -16,7 +16,8 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
 from fleet.task import Moment, TaskError
 from fleet.tasks import task_of
-from tests.brains import DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION, write_module
+from tests.brains import (BROKEN_TASK, BROKEN_TASK_SCENARIO, DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION,
+                          write_module)
 
 def run(text: str, folder=None):
     sc = parse_scenario(text)
@@ -110,19 +111,8 @@ def test_a_fleet_that_claims_a_mission_without_moving_fails_and_forms_no_line(tm
 
 
 def test_a_task_that_raises_ends_the_run_with_a_task_error_and_a_complete_log(tmp_path):
-    write_module(tmp_path, "broken", """
-        from fleet.task import Task, Verdict
-
-        class Broken(Task):
-            '''Fails at tick 5.'''
-
-            def judge(self, now):
-                if now.tick == 5:
-                    raise ZeroDivisionError("the referee divided by zero")
-                return Verdict(over=False, ok=True)
-        """)
-    result, summary, events = run('name = "broken"\nbrain = "pid"\n[task]\nkind = "broken:Broken"\n'
-                                  '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n', tmp_path)
+    write_module(tmp_path, "broken", BROKEN_TASK)
+    result, summary, events = run(BROKEN_TASK_SCENARIO, tmp_path)
     assert (result.reason, result.ticks, result.mission_ok) == ("task error", 5, False)
     errors = [e for e in events if e.kind == "task_error"]
     assert [(e.tick, e.detail) for e in errors] == [

@@ -17,12 +17,12 @@ from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.logs.outcome import summarise
-from tests.brains import DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION, write_module
+from tests.brains import (BROKEN_TASK, BROKEN_TASK_SCENARIO, DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION,
+                          readme_blocks, write_module)
 from tests.wire import FLEET
 
 pytestmark = pytest.mark.slow  # real fleets of processes
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def fleet(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -60,19 +60,8 @@ def test_a_brain_that_claims_success_without_moving_fails_in_every_reader(tmp_pa
 
 
 def test_a_task_that_raises_ends_the_run_with_exit_1_and_a_complete_log(tmp_path):
-    write_module(tmp_path, "broken", """
-        from fleet.task import Task, Verdict
-
-        class Broken(Task):
-            '''Fails at tick 5.'''
-
-            def judge(self, now):
-                if now.tick == 5:
-                    raise ZeroDivisionError("the referee divided by zero")
-                return Verdict(over=False, ok=True)
-        """)
-    (tmp_path / "s.toml").write_text('name = "broken"\nbrain = "pid"\n[task]\nkind = "broken:Broken"\n'
-                                     '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n')
+    write_module(tmp_path, "broken", BROKEN_TASK)
+    (tmp_path / "s.toml").write_text(BROKEN_TASK_SCENARIO)
     proc = fleet("run", "s.toml", "--json", "--port", str(free_port()), "--runs", "runs", cwd=tmp_path)
     assert proc.returncode == 1, proc.stderr
     summary = json.loads(proc.stdout)
@@ -81,17 +70,8 @@ def test_a_task_that_raises_ends_the_run_with_exit_1_and_a_complete_log(tmp_path
     assert not info["truncated"] and info["events"]["task_error"] == 1 and info["goal_met"] is False
 
 
-def readme_task() -> tuple[str, str]:
-    """The ```python and ```toml blocks of the README's "Write your own task"."""
-    text = (ROOT / "README.md").read_text()
-    section = text[text.index("## Write your own task"):]
-    section = section[:section.index("\n## ", 1)]
-    return (re.search(r"```python\n(.*?)```", section, re.S).group(1),
-            re.search(r"```toml\n(.*?)```", section, re.S).group(1))
-
-
 def test_the_readme_task_runs_as_written_in_an_empty_folder(tmp_path):
-    task, scenario = readme_task()
+    task, scenario = readme_blocks("## Write your own task")
     (tmp_path / "reach.py").write_text(task)
     (tmp_path / "reach.toml").write_text(scenario)
     proc = fleet("run", "reach.toml", "--json", "--port", str(free_port()), cwd=tmp_path)
