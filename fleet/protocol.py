@@ -58,6 +58,7 @@ COMPRESSIONS = ("zstd", "lz4", "none")  # chunk compression of a log; "none": un
 VIZ_HZ = 1.0
 # Each vessel's brain: {<vessel id>: JSON {name, source, package, version, params}} (fleet.brains).
 BRAINS_METADATA = "brains"
+TASK_METADATA = "task"  # {"record": the JSON of the task's name, source, package, version and parameters}
 # What the world rejected is recorded as it came, apart: on the channel ``/rejected/<key>``, a topic
 # that no key of the key space begins with, so that no reader of the wire channels takes it for one.
 REJECTED_PREFIX = "/rejected/"

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from fleet.plugins import Found, Kind, describe
 from fleet.scenario import Scenario
@@ -43,6 +44,12 @@ class ScenarioTask:
         if getattr(task, "ctx", None) is not ctx:
             raise TaskError(f"task {self.name!r}: {self.found.cls.__name__}.__init__ must call super().__init__(ctx)")
         return task
+
+    def record(self) -> dict[str, Any]:
+        """What the log keeps of it: name, source, package and version, parameters."""
+        f = self.found
+        return {"name": f.name, "source": f.source, "package": f.package, "version": f.version,
+                "params": self.params.model_dump(mode="json")}
 
 
 def task_of(scenario: Scenario, beside: Path | None = None) -> ScenarioTask:

@@ -307,6 +307,7 @@ def test_episodes_are_recorded_as_run_logs_numbered_and_never_overwritten(tmp_pa
     info = log_info(tmp_path / "ep-1.mcap")
     assert info.scenario_name == "paper-formation" and not info.truncated and info.duration_s == pytest.approx(2.0)
     assert info.brains["B"]["name"] == "env" and info.brains["A"]["name"] == "paper"
+    assert info.task_record["name"] == "formation" and info.task_record["package"] == "usv-fleet"
     assert "seed = 2" in read_log(tmp_path / "ep-1.mcap").scenario_metadata["toml"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ep-0.mcap", "ep-1.mcap"]
     once = VesselEnv("paper-formation", "B", record=str(tmp_path / "ep-0.mcap"))

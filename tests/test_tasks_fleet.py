@@ -80,6 +80,10 @@ def test_the_readme_task_runs_as_written_in_an_empty_folder(tmp_path):
     assert summary["ok"] and summary["kind"] == "reach:Reach" and summary["figures"]["reached_s"] > 5.0
     info = json.loads(fleet("bag", "info", "--json", summary["log"], cwd=tmp_path).stdout)
     assert (info["task"], info["goal_met"], info["figures"]) == ("reach:Reach", True, summary["figures"])
+    assert info["task_record"] == {"name": "reach:Reach", "source": f"module {tmp_path / 'reach.py'}", "package": None,
+                                   "version": None, "params": {"point": [8.0, 3.0], "radius": 1.0, "speed": 0.05}}
+    text = fleet("bag", "info", summary["log"], cwd=tmp_path).stdout
+    assert f"reach:Reach (module {tmp_path / 'reach.py'}): goal met" in text
 
 
 @pytest.mark.parametrize("brain", ["paper", "pid"])

@@ -12,7 +12,7 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
@@ -35,10 +35,11 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
          exclude: Sequence[str] = (), compression: str = "zstd", viz_hz: float | None = VIZ_HZ,
          move_if_taken: bool = False,
          listening: Callable[[tuple[str, ...]], None] | None = None,
-         brains: Mapping[str, dict] | None = None, task: Task | None = None) -> RunResult:
+         brains: Mapping[str, dict] | None = None, task: Task | None = None,
+         task_record: Mapping[str, Any] | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
     (with the recorder's ``exclude`` patterns, chunk ``compression`` and drawing rate ``viz_hz``;
-    ``brains``: what the log records of each vessel's brain).
+    ``brains`` and ``task_record``: what the log records of each vessel's brain and of the task).
 
     With ``move_if_taken`` the router moves to a free port when the first listening endpoint's is
     taken (:func:`fleet.net.transport.open_listening`); ``listening(endpoints)`` is told where it
@@ -70,7 +71,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
                                  f"{', '.join(missing)}")
             try:
                 node.sink = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude,
-                                     compression=compression, viz_hz=viz_hz, brains=brains)
+                                     compression=compression, viz_hz=viz_hz, brains=brains, task=task_record)
             except (OSError, RecorderError) as exc:
                 raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
             with node.sink:

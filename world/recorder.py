@@ -49,7 +49,8 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from fleet.bus import topic_matcher
-from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, VIZ_HZ, Message,
+from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, TASK_METADATA, VIZ_HZ,
+                            Message,
                             ProtocolError, Status, Truth, decode, json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
@@ -130,6 +131,8 @@ class Recorder:
         Chunk compression, one of :data:`fleet.protocol.COMPRESSIONS`.
     brains
         What to record of each vessel's brain (:data:`fleet.protocol.BRAINS_METADATA`), if known.
+    task
+        What to record of the run's task (:data:`fleet.protocol.TASK_METADATA`), if known.
     viz_hz
         Hz of log time at which a vessel's hull, frame and plan are drawn; None: every message.
 
@@ -138,7 +141,8 @@ class Recorder:
 
     def __init__(self, path: Path, run: str, scenario_toml: str, dt_control: float,
                  flush_every_s: float = 1.0, exclude: Sequence[str] = (), compression: str = "zstd",
-                 brains: Mapping[str, dict] | None = None, viz_hz: float | None = VIZ_HZ) -> None:
+                 brains: Mapping[str, dict] | None = None, viz_hz: float | None = VIZ_HZ,
+                 task: Mapping[str, Any] | None = None) -> None:
         if not flush_every_s > 0:
             raise ValueError(f"flush_every_s must be > 0, got {flush_every_s}")
         if compression not in COMPRESSIONS:
@@ -177,6 +181,8 @@ class Recorder:
                 "viz_hz": "every message" if viz_hz is None else f"{viz_hz:g}"})
             if brains is not None:
                 self._writer.write_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
+            if task is not None:
+                self._writer.write_metadata(TASK_METADATA, {"record": json.dumps(task)})
             if self._scene.dock is not None:
                 self._write_viz(self._scene.dock, 0)
             self._flush(0)  # header, metadata and dock are on disk from the start

@@ -119,8 +119,8 @@ def print_log_info(console: Console, summary: LogInfo) -> None:
         ("time", span), ("duration", f"{summary.duration_s:.3f} s"), ("messages", str(summary.message_count)),
         ("compression", _compression(summary)), ("excluded", _excluded(summary)),
         ("brains", _brains(summary)),
-        ("task", f"{summary.task or '?'}: " + ("not ended" if summary.goal_met is None
-                                              else "goal met" if summary.goal_met else "goal not met")),
+        ("task", escape(f"{summary.task or '?'}{_origin(summary.task_record)}: ") + (
+            "not ended" if summary.goal_met is None else "goal met" if summary.goal_met else "goal not met")),
         ("mission complete", "yes" if summary.mission_complete else "no"),
         ("bad messages", _bad_messages(summary)),
         ("truncated", f"[red]yes[/]: {summary.truncation_note}" if summary.truncated else "no"),
@@ -166,10 +166,17 @@ def _brains(summary: LogInfo) -> str:
         return "not recorded"
     lines = []
     for vessel, b in summary.brains.items():
-        origin = f"{b.get('package')} {b.get('version')}" if b.get("package") else b.get("source")
         params = ", ".join(f"{k}={json.dumps(v)}" for k, v in (b.get("params") or {}).items())
-        lines.append(f"{vessel}: {b['name']}" + (f" ({origin})" if origin else "") + (f" {{{params}}}" if params else ""))
+        lines.append(f"{vessel}: {b['name']}{_origin(b)}" + (f" {{{params}}}" if params else ""))
     return escape("\n".join(lines))
+
+
+def _origin(record: dict | None) -> str:
+    """Where a plug-in came from, as `` (package version)`` or `` (source)``, from its record."""
+    if not record:
+        return ""
+    origin = f"{record.get('package')} {record.get('version')}" if record.get("package") else record.get("source")
+    return f" ({origin})" if origin else ""
 
 
 def _bad_messages(summary: LogInfo) -> str:

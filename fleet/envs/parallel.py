@@ -227,7 +227,8 @@ class FleetParallelEnv(ParallelEnv):
                        "params": {"action": self.options.action, "neighbours": self.options.neighbours}}
                    for v in self.possible_agents}
         try:
-            return Recorder(path, run, text, sc.sim.dt_control, brains={v: brains[v] for v in sc.ids})
+            return Recorder(path, run, text, sc.sim.dt_control, brains={v: brains[v] for v in sc.ids},
+                            task=self._loaded.task.record())
         except FileExistsError:
             raise ValueError(f"record: {path} exists (a log is never overwritten; put {EPISODE} in the path "
                              "to record every episode)") from None

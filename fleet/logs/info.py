@@ -15,8 +15,8 @@ from typing import Any
 
 from fleet.logs.outcome import VesselOutcome, bad_messages, summarise, task_figures, vessel_outcomes
 from fleet.logs.reader import ChannelInfo, read_log
-from fleet.protocol import (BRAINS_METADATA, RECORDING_METADATA, Event, ProtocolError, decode, parse_key,
-                            trusted_event)
+from fleet.protocol import (BRAINS_METADATA, RECORDING_METADATA, TASK_METADATA, Event, ProtocolError, decode,
+                            parse_key, trusted_event)
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,8 @@ class LogInfo:
     # vessel → {name, source, package, version, params} of its brain (None: the log does not say)
     brains: dict[str, dict[str, Any]] | None = None
     task: str | None = None  # the scenario's task (None: the log has no scenario)
+    # {name, source, package, version, params} of the task (None: the log does not say)
+    task_record: dict[str, Any] | None = None
     goal_met: bool | None = None  # the task's verdict, as the world ended the run (None: it did not end)
     figures: dict[str, Any] | None = None  # the task's figures (None: not recorded)
     trailing_bytes: int = 0  # bytes after the footer's closing magic (no writer puts any)
@@ -67,7 +69,7 @@ class LogInfo:
             "recording": None if self.excluded is None else {"compression": self.recorded_compression,
                                                              "exclude": self.excluded},
             "brains": self.brains,
-            "task": self.task, "goal_met": self.goal_met, "figures": self.figures,
+            "task": self.task, "task_record": self.task_record, "goal_met": self.goal_met, "figures": self.figures,
             "trailing_bytes": self.trailing_bytes, "undecodable": self.undecodable,
         }
 
@@ -98,6 +100,15 @@ def _brains(meta: dict[str, str] | None) -> dict[str, dict[str, Any]] | None:
         if isinstance(record, dict) and isinstance(record.get("name"), str):
             out[vessel] = record
     return out
+
+
+def _task_record(meta: dict[str, str] | None) -> dict[str, Any] | None:
+    """The task from a ``task`` record; None if absent or unreadable."""
+    try:
+        record = json.loads((meta or {})["record"])
+    except (KeyError, ValueError):
+        return None
+    return record if isinstance(record, dict) and isinstance(record.get("name"), str) else None
 
 
 def log_info(path: Path | str) -> LogInfo:
@@ -146,6 +157,7 @@ def log_info(path: Path | str) -> LogInfo:
         excluded=excluded,
         brains=_brains(contents.metadata.get(BRAINS_METADATA)),
         task=scenario.kind if scenario is not None else None,
+        task_record=_task_record(contents.metadata.get(TASK_METADATA)),
         goal_met=goal_met,
         figures=figures,
         trailing_bytes=contents.trailing_bytes,
