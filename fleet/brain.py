@@ -1,10 +1,12 @@
 """The brain interface: what decides for one vessel (docs/design.md, "Brains").
 
-A brain is a class, constructed once per vessel with a :class:`BrainContext` (the scenario as run,
-its vessel id, its validated parameters, and its briefing: its part of the task) and stepped once per control period with that vessel's
-observation (:class:`fleet.protocol.Obs`: its own navigation, its neighbours' relative poses in its
-body frame, the radio inbox, the latch sensor — never the truth). It returns a :class:`Decision`:
-the four thrusts, what it announces over the radio, and optionally what it wants logged::
+A brain is a class, constructed once per vessel with a :class:`BrainContext` (what its vessel may
+know: its id, its own model, the fleet's order, its validated parameters, and its briefing — its
+part of the task) and stepped once per control period with that vessel's observation
+(:class:`fleet.protocol.Obs`: its own navigation, its neighbours' relative poses in its body frame,
+the radio inbox, the latch sensor — never the truth). It returns a :class:`Decision`:
+its actuators (the four thrusts, the latch), what it announces over the radio, and optionally
+what it wants logged::
 
     from fleet.brain import Brain, BrainParams, Decision, neighbours_W
     from fleet.model import allocate
