@@ -161,6 +161,15 @@ def test_two_builders_at_once_make_one_build_under_the_lock_and_both_get_it(own_
     assert got["first"] == got["second"] == own_cache / "controller_k2.so" and got["first"].is_file()
 
 
+def test_a_half_built_controller_of_a_killed_builder_is_removed_by_the_next(own_cache):
+    own_cache.mkdir(parents=True, exist_ok=True)
+    stale = own_cache / "controller_k6.build-x1y2z3"  # what a builder killed mid-compile leaves
+    stale.mkdir()
+    (stale / "controller_k6.c").write_text("int half")
+    lib = codegen.library("k6", lambda c_file: c_file.write_text(ANSWER))
+    assert sorted(p.name for p in own_cache.iterdir()) == ["controller_k6.lock", "controller_k6.so"] and lib.is_file()
+
+
 def test_code_that_does_not_compile_is_one_line_naming_the_compiler_and_leaves_nothing(own_cache):
     with pytest.raises(codegen.CompileError, match=r"^compiling the controller failed \(.*cc\): .*error") as err:
         codegen.library("k3", lambda c_file: c_file.write_text("int answer(void) { return 42 }\n"))
@@ -180,5 +189,5 @@ def test_a_compiler_that_fails_without_a_word_is_still_one_line(own_cache, monke
 def test_no_compiler_at_all_says_how_to_do_without(own_cache, monkeypatch, tmp_path):
     monkeypatch.setenv("CC", "no-such-cc")
     monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
-    with pytest.raises(codegen.CompileError, match=r"no C compiler .*set controller\.compiled = false"):
+    with pytest.raises(codegen.CompileError, match=r"no C compiler .*set brain_params\.controller\.compiled = false"):
         codegen.library("k5", lambda c_file: pytest.fail("nothing to compile it with"))

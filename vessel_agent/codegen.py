@@ -24,6 +24,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
+from fleet.net.shell import die_with_parent
+
 COMPILE_FLAGS = ("-O2", "-fPIC", "-shared")
 CACHE_ENV = "USV_FLEET_CACHE"
 
@@ -107,17 +109,20 @@ def library(key: str, generate: Callable[[Path], None]) -> Path:
     cc = compiler()
     if cc is None:
         raise CompileError("no C compiler ($CC, cc or gcc) to build the controller; install one or set "
-                           "controller.compiled = false")
+                           "brain_params.controller.compiled = false")
     with open(folder / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # one builder; the others wait here, then find the library
         if lib.exists():
             return lib
-        with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        for stale in folder.glob(f"{name}.build-*"):  # a builder that was killed: the lock was its
+            shutil.rmtree(stale, ignore_errors=True)
+        with tempfile.TemporaryDirectory(dir=folder, prefix=f"{name}.build-") as tmp:
             c_file = Path(tmp) / f"{name}.c"
             generate(c_file)
             built = Path(tmp) / f"{name}.so"
+            # the compiler dies with its builder (a sweep's worker killed with the sweep, say)
             proc = subprocess.run([cc, *COMPILE_FLAGS, str(c_file), "-o", str(built), "-lm"],
-                                  capture_output=True, text=True)
+                                  capture_output=True, text=True, preexec_fn=die_with_parent)
             if proc.returncode != 0:
                 raise CompileError(f"compiling the controller failed ({cc}): {_first_error(proc.stderr)}")
             os.replace(built, lib)  # atomic: a reader sees the whole library or none
