@@ -73,11 +73,12 @@ def run(
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
-    Each vessel's agent runs the brain its scenario names (brain = "...", see `fleet brains`).
-    Writes runs/<run>.mcap and prints the summary: which brains ran, what ended the run and whether
-    the log is complete. Exit status 0 when the scenario's goal is met (mission complete, docking
-    captured, formation reached), no brain failed and the world exited cleanly — what the summary's
-    ok says — 1 otherwise, 2 on bad input (a scenario, an override, a brain or its parameters), 130
+    Each vessel's agent runs the brain its scenario names (brain = "...", see `fleet brains`); the
+    world judges the run by the scenario's task ([task], see `fleet tasks`) from the truth alone.
+    Writes runs/<run>.mcap and prints the summary: which brains ran, the task's figures, what ended
+    the run and whether the log is complete. Exit status 0 when the task's goal is met, no brain
+    failed and the world exited cleanly — what the summary's ok says — 1 otherwise (a task that
+    fails too), 2 on bad input (a scenario, an override, a brain or its parameters), 130
     when interrupted. The summary is read from the log: keys left out with --exclude are left out of
     it too.
     """
