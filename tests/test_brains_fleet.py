@@ -44,8 +44,9 @@ def test_the_readme_brain_runs_as_written_in_an_empty_folder(tmp_path):
 
 
 def test_a_brain_that_prints_leaves_json_as_json_and_a_module_in_the_working_folder_is_not_imported(tmp_path):
-    # a user's inspect.py beside them must not replace the standard library's in any process of the run
-    (tmp_path / "inspect.py").write_text("raise ImportError('the working folder was imported from')\n")
+    # modules beside the user named like the standard library's or Zenoh's: no process of the run imports them
+    for name in ("inspect", "threading", "zenoh"):
+        (tmp_path / f"{name}.py").write_text(f"raise RuntimeError('{name}.py of the working folder was imported')\n")
     write_module(tmp_path, "chatty", """
         from fleet.brain import Brain, Decision
 

@@ -2,7 +2,8 @@
 
 A shell stops cleanly on SIGINT, SIGTERM and SIGHUP (the run loop notices within a tick or a wait
 slice). A child of ``fleet run`` also asks Linux to send it SIGTERM when the launcher dies, however
-it dies (``PR_SET_PDEATHSIG``), so no process of a fleet outlives its launcher.
+it dies (``PR_SET_PDEATHSIG``), so no process of a fleet outlives its launcher. The Python processes
+a launcher or a sweep starts import nothing from the working folder (:func:`safe_path`).
 """
 
 from __future__ import annotations
@@ -14,9 +15,30 @@ import queue
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
+SAFE_PATH_ENV = "PYTHONSAFEPATH"  # Python 3.11's -P: neither the working folder nor '' first on sys.path
+PACKAGES_ROOT = Path(__file__).resolve().parents[2]  # the folder that holds fleet/, world/, vessel_agent/
+
+
+@contextmanager
+def safe_path() -> Iterator[None]:
+    """While inside, the Python processes started here (``python -m fleet``, and the ``python -c``
+    of multiprocessing's fork server, resource tracker and spawned workers) do not put the working
+    folder first on their path: an ``inspect.py`` or ``zenoh.py`` beside the user is never imported in
+    place of the real one. A source checkout run from its own folder goes on their PYTHONPATH."""
+    saved = dict(os.environ)
+    os.environ[SAFE_PATH_ENV] = "1"
+    if Path.cwd().resolve() == PACKAGES_ROOT:
+        os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(PACKAGES_ROOT), saved.get("PYTHONPATH")]))
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)

@@ -23,6 +23,7 @@ import signal
 import subprocess
 import sys
 
+from fleet.net.shell import safe_path
 from vessel_agent.process import AgentSpec
 
 # What the fork server imports once; never ``__main__`` (``python -m fleet`` would run again). The
@@ -45,16 +46,10 @@ def _fork_server() -> multiprocessing.context.BaseContext:
 
 def start() -> None:
     """Start the fork server now, without waiting for its imports: ``fleet run`` calls it before it
-    starts the world, so that the two import side by side. The server takes this process's path
-    but the working folder put first on it, so that a user's ``inspect.py`` there is never imported
-    in place of the standard library's (as the other children's ``python -P``)."""
+    starts the world, so that the two import side by side."""
     _fork_server()
-    kept = sys.path  # ``python -m`` and ``-c`` put the working folder first; PYTHONPATH's entries stay
-    sys.path = kept[1:] if kept and os.path.abspath(kept[0] or ".") == os.getcwd() else kept
-    try:
+    with safe_path():  # it starts as ``python -c``, which would import from the working folder first
         multiprocessing.forkserver.ensure_running()
-    finally:
-        sys.path = kept
 
 
 def _child(spec: AgentSpec) -> None:

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from fleet.net.shell import STOP_SIGNALS, die_with_parent, stop_handler
+from fleet.net.shell import STOP_SIGNALS, die_with_parent, safe_path, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
 from fleet.run import forkserver
@@ -109,9 +109,7 @@ class FleetEnding:
 
 
 def _cli(*args: str) -> list[str]:
-    """A ``fleet`` command as a child process. ``-P``: the working folder is not put first on its
-    path, so that a user's ``inspect.py`` or ``zenoh.py`` there is never imported in its place."""
-    return [sys.executable, "-P", "-m", "fleet", *args]
+    return [sys.executable, "-m", "fleet", *args]
 
 
 class Fleet:
@@ -177,7 +175,9 @@ class Fleet:
 
     @staticmethod
     def _spawn(args: list[str], stdout: int | None = None) -> subprocess.Popen:
-        return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL, stdout=stdout, text=True)
+        with safe_path():  # a user's inspect.py beside them is not imported in the standard library's place
+            return subprocess.Popen(args, preexec_fn=die_with_parent, stdin=subprocess.DEVNULL, stdout=stdout,
+                                    text=True)
 
     def processes(self) -> list[Child]:
         return [self.world, *self.agents.values(), *([self.view] if self.view is not None else [])]

@@ -25,7 +25,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any, Literal
 
-from fleet.net.shell import die_with_parent
+from fleet.net.shell import die_with_parent, safe_path
 from fleet.run.sweep import RunSpec
 
 KeepLogs = Literal["none", "failed", "all"]
@@ -189,11 +189,14 @@ def _local(specs: list[RunSpec], keep_logs: KeepLogs, jobs: int) -> Iterator[tup
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    # Fresh interpreters: the same start as a Dask worker's, and no fork of a threaded parent.
-    pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_start_worker,
-                               initargs=(os.getpid(),))
-    try:
+    # Fresh interpreters: the same start as a Dask worker's, and no fork of a threaded parent. The
+    # workers and the resource tracker start (as ``python -c``) here, importing nothing from the
+    # working folder.
+    with safe_path():
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_start_worker, initargs=(os.getpid(),))
         futures = {pool.submit(run_one, s.toml, s.run, keep_logs, s.beside): s for s in specs}
+    try:
         for future in as_completed(futures):
             yield futures[future], _result(future.result)
     except BaseException:  # Ctrl-C, or the sweep stopped taking rows: end the runs under way
