@@ -60,8 +60,7 @@ def _list(kind, plural: str, as_json: bool) -> None:
 
         table = Table(kind.word, "summary", "parameters (default)", "from")
         for b in found:
-            params = "\n".join(p["name"] + (" (required)" if p["required"] else f" = {json.dumps(p['default'], default=str)}")
-                               + (f"  ({p['help']})" if p["help"] else "") for p in b["params"]) or "—"
+            params = "\n".join(_param_line(p) for p in b["params"]) or "—"
             origin = f"{b['package']} {b['version']}" if b["package"] else b["source"]
             table.add_row(b["name"], escape(b["summary"]), escape(params), escape(origin))
         Console().print(table)
@@ -69,6 +68,18 @@ def _list(kind, plural: str, as_json: bool) -> None:
             Console(stderr=True).print(f"error: {escape(line)}", highlight=False)
     if broken:
         raise typer.Exit(FAILED)
+
+
+def _param_line(p: dict) -> str:
+    """One parameter as `fleet brains` prints it: its default (a table's keys and theirs), its help."""
+    default = p["default"]
+    if p["required"]:
+        shown = " (required)"
+    elif isinstance(default, dict):  # a table of parameters, as [brain_params.NAME] sets it
+        shown = ": " + ", ".join(f"{k} = {json.dumps(v, default=str)}" for k, v in default.items())
+    else:
+        shown = f" = {json.dumps(default, default=str)}"
+    return p["name"] + shown + (f"  — {p['help']}" if p["help"] else "")
 
 
 def schema(
