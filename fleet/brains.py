@@ -18,7 +18,7 @@ from fleet.brain import Brain, BrainContext, BrainError, BrainParams
 from fleet.plugins import Found, Kind, describe
 from fleet.scenario import Scenario
 from fleet.task import Briefing
-from fleet.tasks import task_of
+from fleet.tasks import ScenarioTask, task_of
 
 __all__ = ["BRAINS", "EXTERNAL", "Found", "VesselBrain", "brain_context", "describe", "find", "fleet_brains", "params_of", "registered"]
 
@@ -53,9 +53,7 @@ class VesselBrain:
 
     def record(self) -> dict[str, Any]:
         """What the log keeps of it: name, source, package and version, parameters."""
-        f = self.found
-        return {"name": f.name, "source": f.source, "package": f.package, "version": f.version,
-                "params": self.params.model_dump(mode="json")}
+        return self.found.record(self.params)
 
 
 def brain_context(scenario: Scenario, vessel: str, params: BrainParams, briefing: Briefing = Briefing()) -> BrainContext:
@@ -82,11 +80,12 @@ def params_of(found: Found, given: dict[str, Any]) -> BrainParams:
     return BRAINS.params(found, given, "brain_params")
 
 
-def fleet_brains(scenario: Scenario, beside: Path | None = None,
-                 external: frozenset[str] = frozenset()) -> dict[str, VesselBrain]:
+def fleet_brains(scenario: Scenario, beside: Path | None = None, external: frozenset[str] = frozenset(),
+                 task: ScenarioTask | None = None) -> dict[str, VesselBrain]:
     """Every vessel's brain (but the ``external`` ones'), found once per name and validated, with the
-    vessel's briefing from the scenario's task (TaskError if the task cannot be built)."""
-    task = task_of(scenario, beside).build(scenario)
+    vessel's briefing from the scenario's task (``task``, if the caller has found it; TaskError if
+    the task cannot be found or built)."""
+    briefed = (task or task_of(scenario, beside)).build(scenario)
     found: dict[str, Found] = {}
     out = {}
     for v in scenario.ids:
@@ -96,7 +95,7 @@ def fleet_brains(scenario: Scenario, beside: Path | None = None,
         if name not in found:
             found[name] = find(name, beside)
         try:
-            out[v] = VesselBrain(found[name], params_of(found[name], given), task.briefing(v))
+            out[v] = VesselBrain(found[name], params_of(found[name], given), briefed.briefing(v))
         except BrainError as exc:
             raise BrainError(f"vessel {v}: {exc}") from None
     return out

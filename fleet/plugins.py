@@ -45,6 +45,11 @@ class Found:
         doc = inspect.getdoc(self.cls) or ""
         return doc.splitlines()[0] if doc else ""
 
+    def record(self, params: Params) -> dict[str, Any]:
+        """What a log keeps of it with its validated ``params``: name, source, package, version, parameters."""
+        return {"name": self.name, "source": self.source, "package": self.package, "version": self.version,
+                "params": params.model_dump(mode="json")}
+
 
 @dataclass(frozen=True)
 class Kind:

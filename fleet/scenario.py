@@ -42,7 +42,8 @@ Vec3 = Annotated[tuple[float, float, float], Field()]
 ScenarioKind = Literal["formation", "fixed_dock", "mission"]
 # A plug-in (a brain, a task): a registered name (``paper``) or ``module:Class`` (docs/design.md, "Plug-ins").
 PLUGIN_NAME = r"^[A-Za-z_][A-Za-z0-9_.\-]*(:[A-Za-z_][A-Za-z0-9_.]*)?$"
-BrainName = Annotated[str, Field(min_length=1, max_length=200, pattern=PLUGIN_NAME)]
+PLUGIN_NAME_MAX = 200
+BrainName = Annotated[str, Field(min_length=1, max_length=PLUGIN_NAME_MAX, pattern=PLUGIN_NAME)]
 DEFAULT_BRAIN = "paper"
 
 
@@ -281,7 +282,7 @@ class Scenario(_Table):
     def _consistent(self) -> "Scenario":
         if self.task is not None:
             kind = self.task.get("kind")
-            if not isinstance(kind, str) or not re.match(PLUGIN_NAME, kind) or len(kind) > 200:
+            if not isinstance(kind, str) or not re.match(PLUGIN_NAME, kind) or len(kind) > PLUGIN_NAME_MAX:
                 raise ValueError("task.kind: name a task (see `fleet tasks`) or module:Class")
         ids = [v.id for v in self.vessel]
         if len(set(ids)) != len(ids):

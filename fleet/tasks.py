@@ -47,9 +47,7 @@ class ScenarioTask:
 
     def record(self) -> dict[str, Any]:
         """What the log keeps of it: name, source, package and version, parameters."""
-        f = self.found
-        return {"name": f.name, "source": f.source, "package": f.package, "version": f.version,
-                "params": self.params.model_dump(mode="json")}
+        return self.found.record(self.params)
 
 
 def task_of(scenario: Scenario, beside: Path | None = None) -> ScenarioTask:

@@ -12,7 +12,7 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
@@ -22,7 +22,7 @@ from fleet.net.zenoh_bus import ZenohBus
 from fleet.protocol import VIZ_HZ, Keys
 from fleet.scenario import Scenario
 from world.node import RunResult, WorldNode
-from fleet.task import Task
+from fleet.tasks import ScenarioTask, task_of
 from world.recorder import Recorder, RecorderError
 
 
@@ -35,11 +35,11 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
          exclude: Sequence[str] = (), compression: str = "zstd", viz_hz: float | None = VIZ_HZ,
          move_if_taken: bool = False,
          listening: Callable[[tuple[str, ...]], None] | None = None,
-         brains: Mapping[str, dict] | None = None, task: Task | None = None,
-         task_record: Mapping[str, Any] | None = None) -> RunResult:
+         brains: Mapping[str, dict] | None = None, task: ScenarioTask | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
     (with the recorder's ``exclude`` patterns, chunk ``compression`` and drawing rate ``viz_hz``;
-    ``brains`` and ``task_record``: what the log records of each vessel's brain and of the task).
+    ``brains``: what the log records of each vessel's brain; ``task``: the scenario's task, found,
+    which it judges by and records; by default the scenario's own, built-in or registered).
 
     With ``move_if_taken`` the router moves to a free port when the first listening endpoint's is
     taken (:func:`fleet.net.transport.open_listening`); ``listening(endpoints)`` is told where it
@@ -54,7 +54,9 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
     except RuntimeError as exc:
         raise WorldError(str(exc)) from None
     with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
-        node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out), task=task)
+        task = task or task_of(scenario)
+        node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out),
+                         task=task.build(scenario))
         node.stop_requested = stop
         token = session.liveliness().declare_token(keys.alive_world)
         if endpoints:  # tools find the run here (fleet/net/discovery.py)
@@ -71,7 +73,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
                                  f"{', '.join(missing)}")
             try:
                 node.sink = Recorder(out, run, scenario_text, scenario.sim.dt_control, exclude=exclude,
-                                     compression=compression, viz_hz=viz_hz, brains=brains, task=task_record)
+                                     compression=compression, viz_hz=viz_hz, brains=brains, task=task.record())
             except (OSError, RecorderError) as exc:
                 raise WorldError(f"cannot write the log {out}: {getattr(exc, 'strerror', None) or exc}") from None
             with node.sink:

@@ -19,16 +19,13 @@ latched one control period later: it has seen its latch and holds it.
 from __future__ import annotations
 
 import math
-from typing import Annotated
-
 from pydantic import Field
 
 from fleet.geometry import Pose, cross_track
 from fleet.model import wrap_angle
 from fleet.protocol import FIXED_DOCK
+from fleet.scenario import Coordinate
 from fleet.task import Briefing, Figure, Moment, Task, TaskContext, TaskEvent, TaskParams, TrueVessel, Verdict
-
-Coordinate = Annotated[float, Field(ge=-1e6, le=1e6)]
 
 
 class _Line:

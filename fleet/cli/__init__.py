@@ -251,7 +251,7 @@ def world_cmd(
     err = _console(stderr=True)
     options = dict(exclude=exclude or (), compression=compression, viz_hz=viz_hz or None, move_if_taken=or_free_port,
                    listening=lambda endpoints: print(" ".join(endpoints), flush=True),  # what a launcher waits for
-                   brains=loaded.brain_records(), task=loaded.task.build(sc), task_record=loaded.task.record())
+                   brains=loaded.brain_records(), task=loaded.task)
     try:
         if quiet:
             result = world_main(sc, text, run_name, path, settings, **options)

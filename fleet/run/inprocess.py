@@ -13,6 +13,7 @@ from typing import Callable
 from fleet.bus import MemoryBus
 from fleet.protocol import LOCAL_RUN, Message
 from fleet.scenario import Scenario
+from fleet.brains import fleet_brains
 from fleet.tasks import task_of
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
@@ -45,8 +46,11 @@ def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = 
     named module:Class may sit)."""
     bus = MemoryBus()
     agents: list[AgentNode] = []
-    world = WorldNode(bus.session(), scenario, run, Running(agents), sink, task=task_of(scenario, beside).build(scenario))
-    agents += [AgentNode.of(bus.session(), scenario, run, v, synchronous=True, beside=beside) for v in scenario.ids]
+    task = task_of(scenario, beside)
+    brains = fleet_brains(scenario, beside, task=task)
+    world = WorldNode(bus.session(), scenario, run, Running(agents), sink, task=task.build(scenario))
+    agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True)
+               for v in scenario.ids]
     result = world.run(progress)
     unfinished = [a.vessel for a in agents if not a.finished.is_set()]
     if unfinished:

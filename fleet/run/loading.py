@@ -66,7 +66,7 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
     beside = None if ref in builtin_names() else Path(ref).resolve().parent
     try:
         task = task_of(sc, beside)
-        brains = fleet_brains(sc, beside, external)
+        brains = fleet_brains(sc, beside, external, task)
     except (BrainError, TaskError) as exc:
         raise LoadError(str(exc)) from None
     return Loaded(sc, text, source, beside, brains, task, given)
