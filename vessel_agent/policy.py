@@ -60,6 +60,7 @@ from fleet.geometry import DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
 from fleet.protocol import Obs, Phase
 from fleet.scenario import Scenario
+from fleet.task import Task
 from vessel_agent.docking import Segment
 
 ActionKind = Literal["thrust", "wrench"]
@@ -97,14 +98,15 @@ class Encoding:
 
     @classmethod
     def of(cls, scenario: Scenario, vessel: str, neighbours: int | None = None,
-           action: ActionKind = "thrust") -> "Encoding":
-        """The encoding of ``vessel`` in ``scenario``, briefed by the scenario's task."""
+           action: ActionKind = "thrust", task: Task | None = None) -> "Encoding":
+        """The encoding of ``vessel`` in ``scenario``, briefed by its ``task`` (by default the
+        scenario's own, built here)."""
         from fleet.brains import brain_context
         from fleet.tasks import task_of
 
         if vessel not in scenario.ids:
             raise ValueError(f"no vessel {vessel!r} in {scenario.name} (vessels: {', '.join(scenario.ids)})")
-        briefing = task_of(scenario).build(scenario).briefing(vessel)
+        briefing = (task or task_of(scenario).build(scenario)).briefing(vessel)
         return cls(brain_context(scenario, vessel, BrainParams(), briefing), neighbours, action)
 
     def __init__(self, ctx: BrainContext, neighbours: int | None = None, action: ActionKind = "thrust") -> None:

@@ -17,6 +17,7 @@ from fleet.brains import VesselBrain
 from fleet.bus import MemoryBus
 from fleet.protocol import Event, Keys, Obs, decode, encode
 from fleet.scenario import Scenario
+from fleet.task import Task
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
 
@@ -34,15 +35,16 @@ class _Alive:
 class Episode:
     """The run of ``scenario`` (its TOML ``text`` recorded as run) as run ``run``, at tick 0 once built.
 
-    ``brains`` holds the brain of every vessel not ``controlled``; ``sink`` records the run.
+    ``brains`` holds the brain of every vessel not ``controlled``; ``sink`` records the run; ``task``
+    judges it (by default the scenario's own, built-in or registered).
     """
 
     def __init__(self, scenario: Scenario, brains: Mapping[str, VesselBrain], controlled: Sequence[str],
-                 run: str, sink: Sink | None = None) -> None:
+                 run: str, sink: Sink | None = None, task: Task | None = None) -> None:
         bus = MemoryBus()
         self.sc, self.keys, self.controlled = scenario, Keys(run), tuple(controlled)
         self.agents: list[AgentNode] = []
-        self.node = WorldNode(bus.session(), scenario, run, _Alive(set(controlled), self.agents), sink)
+        self.node = WorldNode(bus.session(), scenario, run, _Alive(set(controlled), self.agents), sink, task=task)
         self.agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True)
                         for v in scenario.ids if v not in self.controlled]
         self._bus = bus.session()  # the controlled vessels' own

@@ -95,7 +95,9 @@ class FleetParallelEnv(ParallelEnv):
                              f"(vessels: {', '.join(sc.ids)})")
         self.possible_agents = [v for v in sc.ids if v in chosen]
         self.agents: list[str] = []
-        self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action) for v in self.possible_agents}
+        task = loaded.task.build(sc)  # the briefings; each episode judges by a task of its own
+        self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action, task)
+                          for v in self.possible_agents}
         self.tasks = {v: rw.Task.of(sc, v) for v in self.possible_agents}
         self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
         self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)
@@ -129,7 +131,8 @@ class FleetParallelEnv(ParallelEnv):
         sc, text = self._seeded(s)
         run = f"{sc.name}-episode-{self.episodes}"
         self._recorder = self._record(run, text, sc)
-        self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder)
+        self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder,
+                               self._loaded.task.build(sc))
         self.episodes += 1
         self.agents = list(self.possible_agents)
         self._obs = self.episode.observations()
