@@ -13,7 +13,7 @@ import threading
 import time
 from typing import Callable, Iterable, Protocol
 
-Callback = Callable[[str, bytes], None]
+Callback = Callable[[str, bytes, "str | None"], None]  # (key, payload, the Zenoh id of its sender or None)
 Answer = Callable[[], bytes]  # the payload of an answer, from state already stored: it never waits
 
 
@@ -21,7 +21,10 @@ class Bus(Protocol):
     """One process's view of the network (a Zenoh session, or a :class:`MemoryBus` session).
 
     ``remote=True`` subscribes to what *other* processes put only, so a process that records what
-    it publishes itself does not receive it twice. ``serve`` answers every query whose key
+    it publishes itself does not receive it twice. A callback is told each sample's key, payload and
+    source: the Zenoh id of the session it says it comes from (its source info; None when it says
+    nothing — a process of another kind may not). Over an open router that is the sender's claim;
+    what a router with access control admits on a key is what that key's user may put. ``serve`` answers every query whose key
     expression matches ``key`` with ``answer()``, on whatever thread the query arrives; ``query``
     collects the answers to one (tests and tools). ``zid`` identifies the session (its Zenoh id).
     """
@@ -150,7 +153,7 @@ class MemoryBus:
             self._subs.append((key_expr, callback, owner if remote else None))
             self._by_key = {}
 
-    def _deliver(self, sender: object, key: str, payload: bytes) -> None:
+    def _deliver(self, sender: "MemoryBus | MemorySession", key: str, payload: bytes) -> None:
         subs = self._by_key.get(key)
         if subs is None:
             with self._lock:
@@ -158,7 +161,7 @@ class MemoryBus:
                                                  if key_matches(expr, key))
         for cb, skip in subs:
             if skip is not sender:
-                cb(key, payload)
+                cb(key, payload, sender.zid)
 
 
 class MemorySession:

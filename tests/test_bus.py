@@ -60,10 +60,10 @@ def test_key_matches_the_protocols_expressions():
 def test_memory_bus_delivers_synchronously_to_matching_subscribers_only():
     bus = MemoryBus()
     got: dict[str, list[tuple[str, bytes]]] = {"all": [], "obs_A": [], "any_obs": [], "clock": []}
-    bus.subscribe("fleet/r/**", lambda k, p: got["all"].append((k, p)))
-    bus.subscribe("fleet/r/usv/A/obs", lambda k, p: got["obs_A"].append((k, p)))
-    bus.subscribe("fleet/r/usv/*/obs", lambda k, p: got["any_obs"].append((k, p)))
-    bus.subscribe("fleet/r/clock", lambda k, p: got["clock"].append((k, p)))
+    bus.subscribe("fleet/r/**", lambda k, p, _s: got["all"].append((k, p)))
+    bus.subscribe("fleet/r/usv/A/obs", lambda k, p, _s: got["obs_A"].append((k, p)))
+    bus.subscribe("fleet/r/usv/*/obs", lambda k, p, _s: got["any_obs"].append((k, p)))
+    bus.subscribe("fleet/r/clock", lambda k, p, _s: got["clock"].append((k, p)))
 
     bus.put("fleet/r/usv/B/obs", b"1")
     # delivered before put returns
@@ -82,7 +82,7 @@ def test_memory_bus_put_without_subscribers_is_a_no_op():
     bus = MemoryBus()
     bus.put("fleet/r/clock", b"x")  # nothing to deliver to, nothing raised
     got = []
-    bus.subscribe("fleet/r/clock", lambda k, p: got.append(p))
+    bus.subscribe("fleet/r/clock", lambda k, p, _s: got.append(p))
     assert got == []  # no replay of earlier samples
     bus.put("fleet/r/clock", b"y")
     assert got == [b"y"]
@@ -90,8 +90,8 @@ def test_memory_bus_put_without_subscribers_is_a_no_op():
 
 def test_memory_bus_calls_two_subscribers_of_the_same_key_in_order():
     bus, calls = MemoryBus(), []
-    bus.subscribe("k", lambda k, p: calls.append(("first", p)))
-    bus.subscribe("k", lambda k, p: calls.append(("second", p)))
+    bus.subscribe("k", lambda k, p, _s: calls.append(("first", p)))
+    bus.subscribe("k", lambda k, p, _s: calls.append(("second", p)))
     bus.put("k", b"z")
     assert calls == [("first", b"z"), ("second", b"z")]
 
@@ -99,15 +99,15 @@ def test_memory_bus_calls_two_subscribers_of_the_same_key_in_order():
 def test_memory_bus_allows_a_callback_to_publish():
     # the world and agents publish from inside callbacks (lockstep); that must not deadlock or recurse wrongly
     bus, seen = MemoryBus(), []
-    bus.subscribe("fleet/r/usv/A/cmd", lambda k, p: bus.put("fleet/r/usv/A/status", p + b"!"))
-    bus.subscribe("fleet/r/usv/A/status", lambda k, p: seen.append(p))
+    bus.subscribe("fleet/r/usv/A/cmd", lambda k, p, _s: bus.put("fleet/r/usv/A/status", p + b"!"))
+    bus.subscribe("fleet/r/usv/A/status", lambda k, p, _s: seen.append(p))
     bus.put("fleet/r/usv/A/cmd", b"go")
     assert seen == [b"go!"]
 
 
 def test_memory_bus_subscriber_added_in_a_callback_gets_later_samples_only():
     bus, late = MemoryBus(), []
-    bus.subscribe("k", lambda k, p: bus.subscribe("k", lambda k2, p2: late.append(p2)) if p == b"1" else None)
+    bus.subscribe("k", lambda k, p, _s: bus.subscribe("k", lambda k2, p2, _s2: late.append(p2)) if p == b"1" else None)
     bus.put("k", b"1")
     assert late == []
     bus.put("k", b"2")

@@ -94,7 +94,7 @@ class Intruder:
         self.session, self.at_tick, self.puts = bus.session(), at_tick, puts
         self.session.subscribe(K.obs("A"), self._on_obs, remote=True)
 
-    def _on_obs(self, key: str, payload: bytes) -> None:
+    def _on_obs(self, key: str, payload: bytes, source: str | None) -> None:
         if decode(payload, Obs).tick == self.at_tick:
             for k, p in self.puts:
                 self.session.put(k, p)
@@ -126,7 +126,7 @@ def test_an_agent_that_only_sends_bad_commands_is_named_once_on_stderr_with_the_
     clock, bus, sink = FakeClock(), MemoryBus(), MemorySink()
     world = WorldNode(bus.session(), sc, RUN, Presence({"A"}), sink, **clock.node_args())
     wrong = bus.session()
-    wrong.subscribe(K.obs("A"), lambda key, p: wrong.put(K.cmd("A"), cmd(decode(p, Obs).tick, (99.0, 0, 0, 0))),
+    wrong.subscribe(K.obs("A"), lambda key, p, _s: wrong.put(K.cmd("A"), cmd(decode(p, Obs).tick, (99.0, 0, 0, 0))),
                     remote=True)
     result = world.run()
     assert result.late_cmds == 15 and result.bad_messages == 15
@@ -276,7 +276,7 @@ def test_a_flood_is_counted_in_the_log_and_published_a_key_a_second():
     Intruder(bus, 3, sent)
     live: list[Event] = []
     watcher = bus.session()
-    watcher.subscribe(K.events, lambda k, p: live.append(decode(p, Event)), remote=True)
+    watcher.subscribe(K.events, lambda k, p, _s: live.append(decode(p, Event)), remote=True)
     result = world.run()
     published = [e for e in live if e.kind == "bad_message"]
     assert result.bad_messages == 10_000 and bad_messages(published) == 10_000
@@ -384,7 +384,7 @@ def test_the_agent_answers_its_phase_attempt_and_last_solve():
 def test_queries_of_any_shape_during_a_run_change_nothing(selector):
     sc, bus, sink, world, _ = dock_run()
     asker, asked = bus.session(), []
-    asker.subscribe(K.obs("A"), lambda k, p: asked.append(asker.query(selector)), remote=True)
+    asker.subscribe(K.obs("A"), lambda k, p, _s: asked.append(asker.query(selector)), remote=True)
     world.run()
     assert len(asked) == 30 and all(asked)
     assert truths(sink) == clean_truths() and world.bad_messages == 0

@@ -21,7 +21,7 @@ def test_closing_while_a_flood_arrives_drops_the_late_callbacks_quietly(capfd):
         flooder = open_session(ZenohSettings(connect=(endpoint,), mode="client"))
         bus = ZenohBus(world)
         answered = threading.Semaphore(0)
-        bus.subscribe("fleet/r/**", lambda key, payload: (bus.put("fleet/r/events", payload), answered.release()),
+        bus.subscribe("fleet/r/**", lambda key, payload, _s: (bus.put("fleet/r/events", payload), answered.release()),
                       remote=True)
         stop = threading.Event()
 

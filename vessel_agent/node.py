@@ -2,9 +2,10 @@
 
 Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
 wires it to Zenoh. The shell is the same for every brain (:mod:`fleet.brain`): it steps the brain
-once per observation and checks its decision (:func:`fleet.brain.messages`). A malformed observation
-is counted, reported as a ``bad_message`` event on the vessel's own events key (stamped with the last
-tick it knew) and dropped; no callback raises. A brain that raises, or decides what cannot be sent,
+once per observation and checks its decision (:func:`fleet.brain.messages`). It acts only on what
+the world's session sends (given its Zenoh id): an observation, or a ``run_finished``, from any
+other session is a bad message. A bad message is counted, reported as a ``bad_message`` event on the
+vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises. A brain that raises, or decides what cannot be sent,
 sends nothing: the shell reports a ``brain_error`` event (the traceback on stderr) and stops
 (:attr:`AgentNode.failure`), so the world sees the vessel lost. It answers ``fleet ps`` on
 ``fleet/<run>/ps/usv/<id>`` from its last observation and status.
@@ -35,14 +36,15 @@ POLL_S = 0.2  # s of wall time between checks of the stop request while no obser
 class AgentNode:
     """Steps ``brain`` (named ``brain_name`` in ``fleet ps``) for vessel ``vessel`` of run ``run``.
 
-    ``clock`` (wall time, s) only measures the uptime that ``fleet ps`` shows; ``timer`` (s) the
-    brain's compute time when it does not report its own.
+    ``world`` is the Zenoh id of the world's session, the one it takes observations from (None: any,
+    for tests that play the world by hand). ``clock`` (wall time, s) only measures the uptime that
+    ``fleet ps`` shows; ``timer`` (s) the brain's compute time when it does not report its own.
     """
 
     def __init__(self, bus: Bus, run: str, vessel: str, brain: Brain, brain_name: str,
                  synchronous: bool = False, clock: Callable[[], float] = time.monotonic,
-                 timer: Callable[[], float] = time.perf_counter) -> None:
-        self.bus, self.keys, self.vessel = bus, Keys(run), vessel
+                 timer: Callable[[], float] = time.perf_counter, *, world: str | None = None) -> None:
+        self.bus, self.keys, self.vessel, self.world = bus, Keys(run), vessel, world
         self.brain, self.brain_name = brain, brain_name
         self._thrust_max = brain.ctx.model.thrust_max
         self._timer = timer
@@ -85,8 +87,15 @@ class AgentNode:
             solve_ms=status.solve_ms if status else None, solver_ok=status.solver_ok if status else None,
             brain=self.brain_name[:200])
 
-    def _on_obs(self, key: str, payload: bytes) -> None:
-        if self.failure is not None:
+    def _from_world(self, key: str, source: str | None) -> bool:
+        """Whether a sample comes from the world's session; if not, it is a bad message."""
+        if self.world is None or source == self.world:
+            return True
+        self._bad(key, f"from session {source or '(no source)'}, not the world's ({self.world})")
+        return False
+
+    def _on_obs(self, key: str, payload: bytes, source: str | None) -> None:
+        if self.failure is not None or not self._from_world(key, source):
             return
         try:
             obs = decode_obs(payload)  # as strict as decode(payload, Obs), without pydantic objects
@@ -107,7 +116,9 @@ class AgentNode:
         self._put_event(Event(tick=self._tick, t=self._t, kind="bad_message", vessel=self.vessel,
                               detail={"key": key[:200], "reason": reason[:500]}))
 
-    def _on_world_event(self, key: str, payload: bytes) -> None:
+    def _on_world_event(self, key: str, payload: bytes, source: str | None) -> None:
+        if self.world is not None and source != self.world:
+            return  # another process's events (an agent's own are on its events key): not the world's word
         try:
             ev = decode(payload, Event)
         except Exception:

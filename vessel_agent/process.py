@@ -3,8 +3,9 @@
 An agent is started from an :class:`AgentSpec` (plain data: the scenario as run, the run, the
 vessel, how to reach the world), by ``fleet agent`` or forked by ``fleet run``
 (:mod:`fleet.run.forkserver`). It finds and builds its vessel's brain (:mod:`fleet.brains`),
-connects (retrying while the world's router starts), waits for the world's liveliness token, and
-runs until the world's token disappears: at the end of the run, or within about a second when the
+connects (retrying while the world's router starts), waits for the world's liveliness token, learns
+the Zenoh id of the world's session (its ``fleet ps`` answer; the one it takes observations from),
+and runs until the world's token disappears: at the end of the run, or within about a second when the
 world dies (the router's link drops). A ``run_finished`` event does not end it. It exits early,
 with status 1, when its brain fails. SIGINT, SIGTERM and SIGHUP stop it at every stage.
 """
@@ -18,6 +19,7 @@ from pathlib import Path
 
 from fleet.brain import BrainError
 from fleet.brains import fleet_brains
+from fleet.net import processes
 from fleet.net.presence import WORLD, ZenohPresence
 from fleet.net.shell import stop_on_signals
 from fleet.net.transport import ZenohSettings, connect_retrying, open_session
@@ -71,6 +73,12 @@ def _connect(settings: ZenohSettings, timeout_s: float, stop: threading.Event):
         raise AgentError(str(exc)) from None
 
 
+def _sole_router(session) -> str | None:
+    """The Zenoh id of the one router this client session is linked to: the world's, on one host."""
+    routers = [str(z) for z in session.info.routers_zid()]
+    return routers[0] if len(routers) == 1 else None
+
+
 def main(spec: AgentSpec) -> int:
     """Run one agent over Zenoh until the run ends; 0 when it ended normally or was stopped."""
     run, vessel, settings, quiet = spec.run, spec.vessel, spec.settings, spec.quiet
@@ -95,15 +103,20 @@ def main(spec: AgentSpec) -> int:
         return 0
     world_lost = threading.Event()
     with session, ZenohPresence(session, keys, watch=WORLD) as presence, ZenohBus(session) as bus:
+        if not presence.wait_for({WORLD}, timeout, stop):
+            if stop.is_set():
+                return 0
+            raise AgentError(f"no world of run {run!r} alive after {timeout:g} s")
+        world = processes.world_zid(session, run) or _sole_router(session)
+        if world is None:
+            raise AgentError(f"the world of run {run!r} did not say who it is (its fleet ps answer)")
         # Lockstep: answer inside the sample's callback (no hand-off to another thread); realtime:
-        # queue them and always compute on the newest.
-        node = AgentNode(bus, run, vessel, brain, chosen.name, synchronous=scenario.sim.mode == "lockstep")
+        # queue them and always compute on the newest. Subscribed before its token is declared: the
+        # world's first observation after it comes to the node.
+        node = AgentNode(bus, run, vessel, brain, chosen.name, synchronous=scenario.sim.mode == "lockstep",
+                         world=world)
         token = session.liveliness().declare_token(keys.alive_usv(vessel))
         try:
-            if not presence.wait_for({WORLD}, timeout, stop):
-                if stop.is_set():
-                    return 0
-                raise AgentError(f"no world of run {run!r} alive after {timeout:g} s")
 
             def watch_world() -> None:
                 if presence.wait_gone(WORLD, None, stop):

@@ -8,6 +8,10 @@ Transport-agnostic: it talks through a :class:`fleet.bus.Bus`, learns who is ali
 - a vessel's command, status or event counts only if it is stamped with the tick being computed,
   for a vessel of the run and the first of its kind that tick (a command also within the thrust
   bound); any other is a ``bad_message`` that replaces nothing;
+- a vessel's keys are bound to one session: the first whose message on them counts while the
+  vessel is in the run. What comes on them from another session is a ``bad_message``, whatever its
+  tick. The binding holds until the vessel is lost — its token gone, or its bound session gone
+  even if a token on its key remains — and the next session to speak for it then takes it over;
 - only the world publishes on its own keys (clock, observations, truths, its events);
 - every payload that is not what its key should carry from its sender is counted once as a
   ``bad_message`` and recorded apart, on ``/rejected/<key>``; no callback raises;
@@ -102,14 +106,16 @@ class WorldNode:
     ``clock``, ``sleep`` and ``wait`` (wall time, s) pace realtime mode and bound the lockstep wait
     for commands (``wait(condition, s)`` waits on the held condition); tests may replace them.
     ``scenario_text`` (the TOML as run) is served on ``fleet/<run>/scenario`` when given; ``log``
-    names the file the sink writes, for ``fleet ps``.
+    names the file the sink writes, for ``fleet ps``. ``session_gone(zid)``: whether the session of
+    that Zenoh id has left the network (in one process, none ever does).
     """
 
     def __init__(self, bus: Bus, scenario: Scenario, run: str, presence: Presence,
                  sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
-                 *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None) -> None:
+                 *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None,
+                 session_gone: Callable[[str], bool] = lambda zid: False) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario, task)
         self._clock, self._sleep, self._wait = clock, sleep, wait
@@ -123,6 +129,9 @@ class WorldNode:
         # wait is woken once all have come, not once per command (each wake looks at every vessel)
         self._answered, self._expected = 0, 0
         self._taken = FirstOfTick()  # what each vessel said that counts
+        self._session_gone = session_gone
+        self._bound: dict[str, str | None] = {}  # vessel → the session whose messages on its keys count
+        self._departed: set[str] = set()  # lost because their bound session left: back once another speaks
         self._cond = threading.Condition()
         # (key, payload, log tick, decoded message or None) to record: the world's own at their
         # tick, remote ones at arrival (the rejected ones on /rejected/<key>)
@@ -163,11 +172,11 @@ class WorldNode:
         self.loop_state = LoopState(state, w.tick, w.t, tuple(self.lost), tuple(waiting_for))
 
     # -- inbound ---------------------------------------------------------------------------------
-    def _on_remote(self, key: str, payload: bytes) -> None:
+    def _on_remote(self, key: str, payload: bytes, source: str | None) -> None:
         """Every message another process puts under fleet/<run>/: check it, queue it for the log."""
         tick = self.world.tick
         try:
-            reason, msg = self._check(key, payload, tick)
+            reason, msg = self._check(key, payload, tick, source)
         except Exception as exc:  # a callback never raises: whatever went wrong is the payload's fault
             reason, msg = f"unreadable: {type(exc).__name__}: {exc}", None
         if reason is None:
@@ -177,7 +186,7 @@ class WorldNode:
         else:
             self._reject(key, payload, tick, reason)
 
-    def _check(self, key: str, payload: bytes, tick: int) -> tuple[str | None, Message | None]:
+    def _check(self, key: str, payload: bytes, tick: int, source: str | None) -> tuple[str | None, Message | None]:
         """(None, the message) if it is acceptable (a command is then taken), else (why it is bad, None)."""
         info = parse_key(key)
         if info is None:
@@ -194,18 +203,24 @@ class WorldNode:
             return str(exc), None
         if isinstance(msg, Event) and not trusted_event(info, msg):
             return f"{msg.kind} from {key} is not that process's to report", None
-        reason = self._take(info.vessel, msg, tick)
+        reason = self._take(info.vessel, msg, tick, source)
         return (reason, None) if reason is not None else (None, msg)
 
-    def _take(self, vessel: str, msg: Cmd | Status | Event, tick: int) -> str | None:
-        """Why a vessel's message does not count (:class:`FirstOfTick`), or None: it counts, and a
-        command is applied this tick — unless it is the late answer of an agent already reported
-        late, which is only recorded."""
+    def _take(self, vessel: str, msg: Cmd | Status | Event, tick: int, source: str | None) -> str | None:
+        """Why a vessel's message does not count (its session is not the vessel's, or
+        :class:`FirstOfTick`), or None: it counts, and a command is applied this tick — unless it is
+        the late answer of an agent already reported late, which is only recorded."""
         if isinstance(msg, Cmd) and (reason := self.world.command_error(vessel, msg)) is not None:
             return reason
         with self._cond:
+            if vessel in self._bound and self._bound[vessel] != source:
+                return (f"from session {source or '(no source)'}, not vessel {vessel}'s "
+                        f"({self._bound[vessel] or 'no source'})")
             late = (vessel, msg.tick) in self._reported_late
             reason = self._taken.take(vessel, msg, tick, late)
+            if reason is None and vessel not in self._bound:
+                self._bound[vessel] = source  # the first session whose message counts speaks for it
+                self._departed.discard(vessel)
             if reason is None and isinstance(msg, Cmd):
                 if late:
                     self._reported_late.discard((vessel, msg.tick))
@@ -294,19 +309,33 @@ class WorldNode:
         return [v for v, vt in self.world.v.items() if vt.lost]
 
     def _check_presence(self) -> None:
-        """An agent whose liveliness token is gone is lost."""
+        """An agent whose liveliness token is gone, or whose bound session has left, is lost; its
+        keys are free for the next session to speak for it. (A token says nothing of who declared
+        it: one put on the vessel's key by another session cannot keep a dead agent in the run.)"""
         alive = self.presence.alive()
         for v in self._order:
-            if v not in alive and not self.world.v[v].lost:
-                self.publish(self.world.lose(v))
+            if self.world.v[v].lost:
+                continue
+            with self._cond:
+                bound = self._bound.get(v)
+                left = bound is not None and self._session_gone(bound)
+                if v in alive and not left:
+                    continue
+                self._bound.pop(v, None)
+                if left:
+                    self._departed.add(v)
+            self.publish(self.world.lose(v, "its session left" if left else "liveliness token gone"))
 
     def _check_rejoin(self) -> None:
-        """At a tick's start, before its observations: a lost vessel whose token is back rejoins.
+        """At a tick's start, before its observations: a lost vessel whose token is back rejoins —
+        one lost with its session, once another session has spoken for it.
 
         Its agent subscribed before declaring the token, so it hears this tick's observation."""
         alive = self.presence.alive()
         for v in self.lost:
-            if v in alive:
+            with self._cond:
+                back = v in alive and v not in self._departed
+            if back:
                 self.publish(self.world.rejoin(v))
 
     def _wait_for_cmds(self, tick: int) -> dict[str, Cmd | None]:

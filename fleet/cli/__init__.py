@@ -70,8 +70,14 @@ def run(
     view: Annotated[bool, typer.Option("--view", help="Start a live Foxglove view beside the fleet (see `fleet view`).")] = False,
     view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
+    insecure: Annotated[bool, typer.Option("--insecure", help="Run the world's router open, as a plain Zenoh router: any client that reaches it may put on any of the run's keys (a forged command, observation, status or liveliness token changes the run). By default it admits only the run's own users, each to its own keys.")] = False,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
+
+    The run is secured: the world's router admits only the run's own processes, with credentials
+    made for the run (the user's runtime folder, mode 0600, removed at its end), each to its own
+    keys; `fleet ps`, `topic` and `view` of the same user find the read-only observer's by the run
+    id. --external prints where that vessel's credentials are. --insecure leaves the router open.
 
     Each vessel's agent runs the brain its scenario names (brain = "...", see `fleet brains`); the
     world judges the run by the scenario's task ([task], see `fleet tasks`) from the truth alone.
@@ -92,8 +98,11 @@ def run(
     _check_log_folder(runs_dir, path)
     endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
     spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
-                         (view_host, view_port) if view else None, viz_hz)
+                         (view_host, view_port) if view else None, viz_hz, insecure)
     err = _console(stderr=True)
+    if insecure:
+        err.print("warning: --insecure: the world's router admits any client, and any client may steer the run",
+                  highlight=False)
     _prepare_brains(loaded, err)
     ending = _supervise(spec, progress and not as_json, err)
     raise typer.Exit(_report_run(spec, ending, as_json, err))

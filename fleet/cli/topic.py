@@ -54,14 +54,19 @@ ZenohConfig = Annotated[Path | None, typer.Option(
 
 @contextmanager
 def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | None,
-             config: Path | None = None, run: str | None = None) -> Iterator[zenoh.Session]:
-    """A session to the fleet: the given endpoints, else the run going on (the newest, or ``run``;
-    fleet/net/discovery.py), else the default endpoint — never a foreign router by mistake."""
+             config: Path | None = None, run: str | None = None) -> Iterator[tuple[zenoh.Session, str | None]]:
+    """A session to the fleet and the run to look at: the given endpoints (and ``run``), else the
+    run going on (the newest, or ``run``; fleet/net/discovery.py) — a secured one as its observer,
+    who may look at that run only — else the default endpoint; never a foreign router by mistake."""
     chosen = connect or listen or config
     record = None if chosen else discovery.find_run(run)
+    observer = None
     if record is not None:
         endpoints = record.connect_endpoints
-        typer.echo(f"run {record.run} ({record.scenario}) at {', '.join(endpoints)}", err=True)
+        observer = discovery.observer_config(record.run)  # a secured run: its read-only user
+        config = Path(observer) if observer else None
+        typer.echo(f"run {record.run} ({record.scenario}) at {', '.join(endpoints)}"
+                   + (" as its observer" if observer else ""), err=True)
     else:
         endpoints = tuple(connect or ([] if listen or config else [DEFAULT_ENDPOINT]))
     if mode is None:
@@ -77,6 +82,10 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
     except RuntimeError as exc:
         if "Unable to connect" in str(exc):
             where = ", ".join(endpoints) or f"the endpoints of {config}"
+            secured = discovery.secured_run_at(endpoints) if config is None else None
+            if secured is not None:
+                fail(f"the router at {where} admits only run {secured.run}'s users: give --zenoh-config "
+                     f"{discovery.observer_config(secured.run)} (its observer), or no --connect", FAILED)
             fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)", FAILED)
         fail(str(exc).split(" at /")[0], FAILED)  # drop the Rust source location
     with session:
@@ -84,7 +93,16 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
             reason = discovery.foreign_router(session, record, run, ", ".join(endpoints))
             if reason is not None:
                 fail(reason, FAILED)
-        yield session
+        yield session, record.run if observer else run
+
+
+def _scoped(key_expr: str, run: str | None) -> str:
+    """``key_expr`` within run ``run`` when it names none (``fleet/*/…``, ``fleet/**``): what an observer
+    may subscribe to."""
+    parts = key_expr.split("/")
+    if run is None or run_of(key_expr) is not None or parts[0] != "fleet" or len(parts) < 2:
+        return key_expr
+    return "/".join(["fleet", run, *parts[1:]] if parts[1] == "**" else ["fleet", run, *parts[2:]])
 
 
 def _key_expr(value: str) -> str:
@@ -120,7 +138,7 @@ def list_(
     from rich.markup import escape
     from rich.table import Table
 
-    with _session(connect, listen, mode, zenoh_config, run) as session:
+    with _session(connect, listen, mode, zenoh_config, run) as (session, run):
         found = topics.list_topics(session, duration, run)
     if not found:
         fail(f"no fleet messages on {topics.subscription_scope(run)} within {duration:g} s", FAILED)
@@ -156,7 +174,8 @@ def echo(
     if field is not None and info is not None and field.split(".")[0] not in info.msg_type.model_fields:
         raise typer.BadParameter(f"{info.msg_type.msg_name} has no field {field.split('.')[0]!r}",
                                  param_hint="--field")
-    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
+    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as (session, scope):
+        key_expr = _scoped(key_expr, scope)
         try:
             n = topics.echo(session, key_expr, _print_json, once=once, field=field, count=count,
                           first_timeout_s=timeout)
@@ -182,7 +201,8 @@ def hz(
     connect: Connect = None, listen: Listen = None, mode: ModeOpt = None, zenoh_config: ZenohConfig = None,
 ) -> None:
     """Print the average rate of KEY_EXPR every second, with min/max/std of the period."""
-    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as session:
+    with _session(connect, listen, mode, zenoh_config, run_of(key_expr)) as (session, scope):
+        key_expr = _scoped(key_expr, scope)
         try:
             stats = topics.measure_rate(session, key_expr, window, duration_s=duration,
                                       first_timeout_s=timeout, on_update=_print_rate)
@@ -217,7 +237,7 @@ def ps(
     from fleet.cli.report import console
     from rich.table import Table
 
-    with _session(connect, listen, mode, zenoh_config, run) as session:
+    with _session(connect, listen, mode, zenoh_config, run) as (session, run):
         view = processes.list_processes(session, run, timeout)
     if view.empty:
         keys = topics.subscription_scope(run).removesuffix("/**")

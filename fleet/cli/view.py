@@ -68,7 +68,8 @@ def view(
     sc = load(scenario).scenario if scenario is not None else None
     endpoints = tuple(connect or ()) or (record.connect_endpoints if record else
                                          (() if zenoh_config else (DEFAULT_ENDPOINT,)))
-    settings = ZenohSettings(connect=endpoints, mode="client", config_file=zenoh_config_file(zenoh_config))
+    observer = discovery.observer_config(record.run) if record is not None else None  # a secured run's
+    settings = ZenohSettings(connect=endpoints, mode="client", config_file=observer or zenoh_config_file(zenoh_config))
     stop = threading.Event()
     stop_on_signals(stop)
     where = ", ".join(endpoints) or f"the endpoints of {zenoh_config}"

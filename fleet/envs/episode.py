@@ -44,12 +44,14 @@ class Episode:
         bus = MemoryBus()
         self.sc, self.keys, self.controlled = scenario, Keys(run), tuple(controlled)
         self.agents: list[AgentNode] = []
-        self.node = WorldNode(bus.session(), scenario, run, _Alive(set(controlled), self.agents), sink, task=task)
-        self.agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True)
+        session = bus.session()
+        self.node = WorldNode(session, scenario, run, _Alive(set(controlled), self.agents), sink, task=task)
+        self.agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name,
+                                  synchronous=True, world=session.zid)
                         for v in scenario.ids if v not in self.controlled]
         self._bus = bus.session()  # the controlled vessels' own
         self.events: list[Event] = []  # the world's events of the last control period
-        self._bus.subscribe(self.keys.events, lambda key, payload: self.events.append(decode(payload, Event)))
+        self._bus.subscribe(self.keys.events, lambda key, payload, source: self.events.append(decode(payload, Event)))
         self.result: RunResult | None = None  # once the run is over
         self._ticks = self.node.ticks()
         self.tick = next(self._ticks)

@@ -6,12 +6,18 @@ runtime dir is ``$USV_FLEET_RUNTIME``, else ``$XDG_RUNTIME_DIR/usv-fleet``, else
 ``/tmp/usv-fleet-<uid>`` (mode 0700; files 0600). A record whose process is gone (a killed world) is
 stale: it is skipped and removed. Tools given no endpoint reach the newest live run (or the one
 ``--run`` names) at its endpoint, and check that the router they reached is that run's world.
+
+A run that ``fleet run`` secured keeps its credentials beside, in ``<runtime dir>/<run>.credentials/``
+(:func:`fleet.net.security.for_run`), with the pid of the launcher that owns them: a tool of the
+same user takes the observer's from there (:func:`observer_config`); the folder of a launcher that
+is gone is removed with the stale records.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,6 +26,7 @@ import zenoh
 
 from fleet.protocol import Keys, check_run_id
 
+OWNER_FILE = "owner"  # in a run's credentials folder: the pid of the launcher that made them
 WORLD_CHECK_S = 1.0  # s to see a world's liveliness token behind a default endpoint
 
 
@@ -63,6 +70,25 @@ def record_path(run: str) -> Path:
     return runtime_dir() / f"{check_run_id(run)}.json"
 
 
+def credentials_dir(run: str) -> Path:
+    """Where ``fleet run`` keeps run ``run``'s credentials on this host."""
+    return runtime_dir() / f"{check_run_id(run)}.credentials"
+
+
+def credentials_owner(folder: Path) -> int | None:
+    """The pid of the launcher that owns a credentials folder (None: no folder, or unreadable)."""
+    try:
+        return int((folder / OWNER_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def observer_config(run: str) -> str | None:
+    """The observer's Zenoh configuration of run ``run``, if ``fleet run`` secured it on this host."""
+    path = credentials_dir(run) / "observer.json5"
+    return str(path) if path.is_file() else None
+
+
 def publish(record: RunRecord) -> Path:
     """Write the run's record (atomically) and return its path."""
     directory = runtime_dir()
@@ -86,7 +112,7 @@ def withdraw(run: str) -> None:
         pass
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -105,10 +131,14 @@ def live_runs() -> list[RunRecord]:
             record = RunRecord.from_json(path.read_text())
         except (OSError, ValueError, KeyError, TypeError):
             record = None
-        if record is None or not _alive(record.pid):
+        if record is None or not pid_alive(record.pid):
             path.unlink(missing_ok=True)
             continue
         records.append(record)
+    for folder in directory.glob("*.credentials") if directory.is_dir() else ():
+        owner = credentials_owner(folder)
+        if owner is not None and not pid_alive(owner):  # its launcher was killed: nothing removed them
+            shutil.rmtree(folder, ignore_errors=True)
     return sorted(records, key=lambda r: r.started, reverse=True)
 
 
@@ -116,6 +146,15 @@ def find_run(run: str | None) -> RunRecord | None:
     """The live run named ``run``, or the newest one when ``run`` is None; None if there is none."""
     for record in live_runs():
         if run is None or record.run == run:
+            return record
+    return None
+
+
+def secured_run_at(endpoints: tuple[str, ...] | list[str]) -> RunRecord | None:
+    """The live run on this host listening at one of ``endpoints`` whose router ``fleet run``
+    secured, if any: why a client without credentials is refused there."""
+    for record in live_runs():
+        if set(record.connect_endpoints) & set(endpoints) and observer_config(record.run):
             return record
     return None
 

@@ -2,7 +2,10 @@
 
 The world watches the agents' tokens (``alive/usv/<id>``: a vanished token is a lost vessel); an
 agent watches the world's (``alive/world``: a vanished world ends the agent). A token disappears
-when its process undeclares it or dies, since the router drops the dead process's link.
+when its process undeclares it or dies, since the router drops the dead process's link. A token
+says nothing of who declared it, and tokens on one key are one to their watcher; so the world also
+watches the sessions themselves (:meth:`ZenohPresence.session_gone`): the link of each process to
+its router.
 """
 
 from __future__ import annotations
@@ -27,6 +30,22 @@ class ZenohPresence:
         self._cond = threading.Condition()
         expr = keys.alive_usv("*") if watch == "usv" else keys.alive_world
         self._sub = session.liveliness().declare_subscriber(expr, self._on_token, history=True)
+        self._left: set[str] = set()  # Zenoh ids of the sessions whose link to this one has closed
+        self._links = session.info.declare_transport_events_listener(self._on_transport, history=True) \
+            if watch == "usv" else None
+
+    def _on_transport(self, event: zenoh.TransportEvent) -> None:
+        zid = str(event.transport.zid)
+        with self._cond:
+            if event.kind == zenoh.SampleKind.DELETE:
+                self._left.add(zid)
+            else:
+                self._left.discard(zid)
+
+    def session_gone(self, zid: str) -> bool:
+        """Whether the session with Zenoh id ``zid`` was linked to this one and its link has closed."""
+        with self._cond:
+            return zid in self._left
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         parsed = parse_alive_key(str(sample.key_expr))
@@ -64,6 +83,8 @@ class ZenohPresence:
 
     def close(self) -> None:
         self._sub.undeclare()
+        if self._links is not None:
+            self._links.undeclare()
 
     def __enter__(self) -> "ZenohPresence":
         return self

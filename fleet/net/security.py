@@ -1,4 +1,7 @@
-"""Zenoh TLS, user/password authentication and access control for a run on several hosts.
+"""Zenoh TLS, user/password authentication and access control: every ``fleet run``'s, and a run on several hosts'.
+
+``fleet run`` makes a run's files itself, in the user's runtime folder (:func:`for_run`), unless
+given ``--insecure``; ``fleet secure`` writes them where a user copies them to other hosts.
 
 With a ``tls/HOST:PORT`` endpoint the files also encrypt every link: a new certificate authority
 signs the router's certificate for HOST (its name or address), the router's configuration carries
@@ -43,10 +46,13 @@ import json
 import os
 import re
 import secrets
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+from fleet.net import discovery
+from fleet.net.transport import DEFAULT_ENDPOINT
 from fleet.protocol import KEY_TABLE, Keys
 from fleet.scenario import Scenario
 
@@ -192,6 +198,9 @@ def grants(scenario: Scenario, run: str) -> list[Grant]:
             # `fleet ps`: it answers on its own ps key the queries asked of every process's.
             Grant(u, "answer-ps", ("ingress",), ("declare_queryable", "reply"), agent_keys(v, "queryable", speaks=True)),
             Grant(u, "asked-ps", ("egress",), ("query",), (k.ps_all,)),
+            # who the world is: the session an agent takes observations from
+            Grant(u, "ask-world", ("ingress",), ("query",), (k.ps_world,)),
+            Grant(u, "world-answers", ("egress",), ("reply",), (k.ps_world,)),
         ]
     out += [
         Grant(OBSERVER_USER, "subscribe", ("ingress",),
@@ -283,6 +292,49 @@ def write_configs(scenario: Scenario, run: str, out: Path, endpoint: str) -> dic
         with os.fdopen(fd, "w") as f:
             f.write(text)
     return {name: out / name for name in files}
+
+
+@dataclass(frozen=True)
+class RunCredentials:
+    """A local run's files (:func:`for_run`): where each process finds its own."""
+
+    folder: Path
+
+    @property
+    def router(self) -> Path:
+        return self.folder / ROUTER_FILE
+
+    @property
+    def observer(self) -> Path:
+        return self.folder / client_file(OBSERVER_USER)
+
+    def vessel(self, vessel: str) -> Path:
+        return self.folder / client_file(vessel_user(vessel))
+
+    def remove(self) -> None:
+        """Remove the files and their folder (what is already gone is no error)."""
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def for_run(scenario: Scenario, run: str) -> RunCredentials:
+    """Fresh credentials and access control for ``run`` on this host, written into
+    :func:`fleet.net.discovery.credentials_dir` (folder 0700, files 0600) and owned by this process;
+    the endpoint in them is the default one (the processes are told where the router really listens).
+
+    A folder left by a launcher that died is replaced; one of a launcher still running is a
+    FileExistsError: that run id is in use.
+    """
+    folder = discovery.credentials_dir(run)
+    owner = discovery.credentials_owner(folder)
+    if owner is not None and owner != os.getpid() and discovery.pid_alive(owner):
+        raise FileExistsError(f"run {run} is going on (its credentials are in {folder}): choose another --run")
+    shutil.rmtree(folder, ignore_errors=True)
+    discovery.runtime_dir().mkdir(mode=0o700, parents=True, exist_ok=True)
+    write_configs(scenario, run, folder, DEFAULT_ENDPOINT)
+    fd = os.open(folder / discovery.OWNER_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(str(os.getpid()))
+    return RunCredentials(folder)
 
 
 def _json(config: dict[str, Any]) -> str:

@@ -81,7 +81,9 @@ class ZenohBus:
     def subscribe(self, key_expr: str, callback: Callback, remote: bool = False) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
             if not self._closed:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
+                info = sample.source_info
+                callback(str(sample.key_expr), sample.payload.to_bytes(),
+                         None if info is None else str(info.source_id.zid))
 
         origin = zenoh.Locality.REMOTE if remote else zenoh.Locality.ANY
         self._subs.append(self.session.declare_subscriber(key_expr, on_sample, allowed_origin=origin))

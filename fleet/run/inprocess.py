@@ -48,9 +48,10 @@ def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = 
     agents: list[AgentNode] = []
     task = task_of(scenario, beside)
     brains = fleet_brains(scenario, beside, task=task)
-    world = WorldNode(bus.session(), scenario, run, Running(agents), sink, task=task.build(scenario))
-    agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True)
-               for v in scenario.ids]
+    session = bus.session()
+    world = WorldNode(session, scenario, run, Running(agents), sink, task=task.build(scenario))
+    agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True,
+                         world=session.zid) for v in scenario.ids]
     result = world.run(progress)
     unfinished = [a.vessel for a in agents if not a.finished.is_set()]
     if unfinished:

@@ -2,8 +2,12 @@
 
 The world opens a Zenoh router session listening on one loopback port (multicast scouting off, no
 external router needed) — the default one, or a free one it binds itself if that is taken — and
-prints where; the launcher reads it, and every agent, the view and the launcher connect there. The
-launcher owns its children (docs/design.md, "Lifecycle"):
+prints where; the launcher reads it, and every agent, the view and the launcher connect there.
+Unless ``insecure``, the router admits only the run's own users, each to its own keys: the launcher
+makes the run's credentials first (:func:`fleet.net.security.for_run`), hands each process its own
+(the world the router's, each agent its vessel's, the view and the launcher's watcher the
+observer's) and removes them when the run is over. The launcher owns its children (docs/design.md,
+"Lifecycle"):
 
 - each child dies with the launcher, however the launcher dies (Linux parent-death signal);
 - SIGINT, SIGTERM or SIGHUP to the launcher stop the world, which ends the run after the tick in
@@ -24,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from fleet.net import discovery, security
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, safe_path, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
@@ -69,6 +74,7 @@ class Launch:
     compression: str = "zstd"  # chunk compression of the log
     view: tuple[str, int] | None = None  # (host, port) of a live view started beside the fleet
     viz_hz: float = VIZ_HZ  # how often the log draws each vessel (0: at every message)
+    insecure: bool = False  # an open router: any client of it may put on any key
 
     @property
     def scenario(self) -> Scenario:
@@ -79,19 +85,32 @@ class Launch:
         """The vessels whose agents the user starts (``--external``)."""
         return self.loaded.external
 
+    @property
+    def credentials(self) -> security.RunCredentials | None:
+        """Where the run's credentials are (made by :func:`supervise`); None when insecure."""
+        return None if self.insecure else security.RunCredentials(discovery.credentials_dir(self.run))
+
+    def settings(self, endpoint: str, config: Path | None, **extra: str) -> ZenohSettings:
+        """A client of the world's router at ``endpoint``, as the user of ``config`` (a file of
+        :attr:`credentials`; ignored when insecure)."""
+        return ZenohSettings(connect=(endpoint,), mode="client", extra=extra,
+                             config_file=None if self.insecure or config is None else str(config))
+
     def agent_spec(self, vessel: str, endpoint: str) -> AgentSpec:
         """What vessel ``vessel``'s agent runs, its world's router at ``endpoint``."""
-        loaded = self.loaded
+        loaded, creds = self.loaded, self.credentials
         return AgentSpec(loaded.text, loaded.source, str(loaded.beside) if loaded.beside else None, self.run,
-                         vessel, ZenohSettings(connect=(endpoint,), mode="client"), quiet=True)
+                         vessel, self.settings(endpoint, creds and creds.vessel(vessel)), quiet=True)
 
 
 def external_help(launch: Launch, vessel: str, endpoint: str) -> str:
     """What the user's process for vessel ``vessel`` needs to take part (docs/design.md, "An agent in
     any language")."""
-    k, sc = Keys(launch.run), launch.scenario
+    k, sc, creds = Keys(launch.run), launch.scenario, launch.credentials
+    who = (f" as user {security.vessel_user(vessel)}, its Zenoh configuration {creds.vessel(vessel)} (password "
+           f"inside; only its own keys)" if creds is not None else "")
     return (f"vessel {vessel} is external: start its agent now (within sim.startup_timeout = "
-            f"{sc.sim.startup_timeout:g} s). Zenoh client of {endpoint}, run {launch.run}: "
+            f"{sc.sim.startup_timeout:g} s). Zenoh client of {endpoint}{who}, run {launch.run}: "
             f"declare the liveliness token {k.alive_usv(vessel)}, subscribe to {k.obs(vessel)}, answer each "
             f"observation on {k.status(vessel)} then {k.cmd(vessel)} (events: {k.vessel_events(vessel)}); "
             f"the run ends when {k.alive_world} goes.")
@@ -130,8 +149,10 @@ class Fleet:
             except OSError as exc:
                 raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
+        creds = launch.credentials
+        router = ["--zenoh-config", str(creds.router)] if creds is not None else []
         self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
-                                      *recording, "--quiet"), stdout=subprocess.PIPE)
+                                      *router, *recording, "--quiet"), stdout=subprocess.PIPE)
         # where it listens: the first endpoint of the line it prints (it prints no more on the pipe)
         self.endpoint = self._ready_line(self.world, WORLD_READY_S, "the world").split()[0]
         if launch.view is not None:
@@ -146,10 +167,11 @@ class Fleet:
 
     def _start_view(self, host: str, port: int) -> None:
         """Start ``fleet view`` and wait for the address it prints once it draws."""
-        launch = self.launch
+        launch, creds = self.launch, self.launch.credentials
+        observer = ["--zenoh-config", str(creds.observer)] if creds is not None else []
         self.view = self._spawn(
             _cli("view", "--run", launch.run, "--scenario", launch.scenario_ref, "--connect", self.endpoint,
-                 "--view-host", host, "--view-port", str(port), "--quiet"), stdout=subprocess.PIPE)
+                 *observer, "--view-host", host, "--view-port", str(port), "--quiet"), stdout=subprocess.PIPE)
         self.view_url = self._ready_line(self.view, VIEW_READY_S, "the live view")
 
     def _ready_line(self, child: subprocess.Popen, timeout_s: float, what: str) -> str:
@@ -211,13 +233,14 @@ class Watcher:
     """Follows the run's clock and events from the launcher's own Zenoh session, once the world's
     router takes it (tried at each look, for WATCH_CONNECT_S)."""
 
-    def __init__(self, run: str, endpoint: str) -> None:
+    def __init__(self, launch: Launch, endpoint: str) -> None:
         self.t = 0.0
         self.last_event = ""
         self.lock = threading.Lock()
-        self.keys = Keys(run)
-        self.settings = ZenohSettings(connect=(endpoint,), mode="client",
-                                      extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"})
+        self.keys = Keys(launch.run)
+        creds = launch.credentials
+        self.settings = launch.settings(endpoint, creds and creds.observer,
+                                        **{"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"})
         self._deadline = time.monotonic() + WATCH_CONNECT_S
         self._session = None
         self._subs: list = []
@@ -262,9 +285,17 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     stop = threading.Event()
     on_signal = stop_handler(stop)
     previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
+    made: security.RunCredentials | None = None  # removed when the run is over, however it ends
     try:
+        if not launch.insecure:
+            try:
+                made = security.for_run(launch.scenario, launch.run)
+            except OSError as exc:
+                raise RuntimeError(f"cannot make the run's credentials: {exc}") from None
         fleet = Fleet(launch)
     except BaseException:
+        if made is not None:
+            made.remove()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         raise
@@ -272,7 +303,7 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     if fleet.view_url is not None:
         say(connection_help(fleet.view_url))
     ending = FleetEnding(None, "world finished")
-    watcher = Watcher(launch.run, fleet.endpoint)
+    watcher = Watcher(launch, fleet.endpoint)
     try:
         _follow(fleet, launch, watcher, ending, stop, show_progress, say)
         if stop.is_set():
@@ -281,6 +312,8 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     finally:
         watcher.close()
         fleet.stop()
+        if made is not None:
+            made.remove()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     ending.world_code = code = fleet.world.returncode
