@@ -569,8 +569,11 @@ class Keys:
     def alive_world(self) -> str:
         return self.of(ALIVE_WORLD)
 
-    def alive_usv(self, vessel: str) -> str:
-        return self.of(ALIVE_USV, vessel)
+    def alive_usv(self, vessel: str, session: str | None = None) -> str:
+        """Vessel ``vessel``'s liveliness token; naming its ``session`` (Zenoh id) binds the vessel's
+        keys to that session (docs/design.md, "The wire")."""
+        key = self.of(ALIVE_USV, vessel)
+        return key if session is None else f"{key}/{session}"
 
     @property
     def alive_all(self) -> str:
@@ -611,6 +614,7 @@ class KeyInfo:
     run: str
     channel: Channel
     vessel: str | None
+    session: str | None = None  # a vessel's token: the Zenoh id of the session it names, if any
 
     @property
     def msg_type(self) -> type[Message]:
@@ -661,8 +665,19 @@ def parse_key(key: str) -> KeyInfo | None:
 
 
 def parse_alive_key(key: str) -> KeyInfo | None:
-    """Classify a liveliness key: ``fleet/<run>/alive/world`` or ``.../alive/usv/<id>``; else None."""
-    return _classify(key, frozenset({"token"}))
+    """Classify a liveliness key: ``fleet/<run>/alive/world``, ``.../alive/usv/<id>`` or
+    ``.../alive/usv/<id>/<session>`` (the token names its session's Zenoh id); else None."""
+    info = _classify(key, _TOKEN)
+    if info is None:
+        head, _, session = key.rpartition("/")
+        info = _classify(head, _TOKEN)
+        if info is None or info.vessel is None or not session:
+            return None
+        info = KeyInfo(info.run, info.channel, info.vessel, session)
+    return info
+
+
+_TOKEN = frozenset({"token"})
 
 
 def run_of(key_expr: str) -> str | None:

@@ -115,7 +115,7 @@ def main(spec: AgentSpec) -> int:
         # world's first observation after it comes to the node.
         node = AgentNode(bus, run, vessel, brain, chosen.name, synchronous=scenario.sim.mode == "lockstep",
                          world=world)
-        token = session.liveliness().declare_token(keys.alive_usv(vessel))
+        token = session.liveliness().declare_token(keys.alive_usv(vessel, str(session.zid())))  # names its session
         try:
 
             def watch_world() -> None:

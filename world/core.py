@@ -162,11 +162,11 @@ class World:
                                 list(self.inbox[i].values()), vt.latched_to)
         return out
 
-    def lose(self, vessel: str, reason: str = "liveliness token gone") -> Event:
+    def lose(self, vessel: str) -> Event:
         """The vessel's agent is gone: thrusters off from now on."""
         vt = self.v[vessel]
         vt.lost, vt.thrust = True, [0.0] * 4
-        return self._event("vessel_lost", vessel, {"reason": reason})
+        return self._event("vessel_lost", vessel, {"reason": "liveliness token gone"})
 
     def rejoin(self, vessel: str) -> Event:
         """A lost vessel's agent is back (restarted): its commands count again from this tick."""

@@ -8,10 +8,9 @@ Transport-agnostic: it talks through a :class:`fleet.bus.Bus`, learns who is ali
 - a vessel's command, status or event counts only if it is stamped with the tick being computed,
   for a vessel of the run and the first of its kind that tick (a command also within the thrust
   bound); any other is a ``bad_message`` that replaces nothing;
-- a vessel's keys are bound to one session: the first whose message on them counts while the
-  vessel is in the run. What comes on them from another session is a ``bad_message``, whatever its
-  tick. The binding holds until the vessel is lost — its token gone, or its bound session gone
-  even if a token on its key remains — and the next session to speak for it then takes it over;
+- a vessel's keys are bound to the session its liveliness token names (:mod:`fleet.net.presence`):
+  what comes on them from another session, and another session's token, is a ``bad_message``
+  whatever its tick;
 - only the world publishes on its own keys (clock, observations, truths, its events);
 - every payload that is not what its key should carry from its sender is counted once as a
   ``bad_message`` and recorded apart, on ``/rejected/<key>``; no callback raises;
@@ -106,8 +105,8 @@ class WorldNode:
     ``clock``, ``sleep`` and ``wait`` (wall time, s) pace realtime mode and bound the lockstep wait
     for commands (``wait(condition, s)`` waits on the held condition); tests may replace them.
     ``scenario_text`` (the TOML as run) is served on ``fleet/<run>/scenario`` when given; ``log``
-    names the file the sink writes, for ``fleet ps``. ``session_gone(zid)``: whether the session of
-    that Zenoh id has left the network (in one process, none ever does).
+    names the file the sink writes, for ``fleet ps``. ``speaks_for(vessel, source)``: whether a
+    message from the session of Zenoh id ``source`` may speak for ``vessel`` (in one process, any).
     """
 
     def __init__(self, bus: Bus, scenario: Scenario, run: str, presence: Presence,
@@ -115,7 +114,7 @@ class WorldNode:
                  sleep: Callable[[float], None] = time.sleep,
                  wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
                  *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None,
-                 session_gone: Callable[[str], bool] = lambda zid: False) -> None:
+                 speaks_for: Callable[[str, str | None], bool] = lambda vessel, source: True) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario, task)
         self._clock, self._sleep, self._wait = clock, sleep, wait
@@ -129,9 +128,7 @@ class WorldNode:
         # wait is woken once all have come, not once per command (each wake looks at every vessel)
         self._answered, self._expected = 0, 0
         self._taken = FirstOfTick()  # what each vessel said that counts
-        self._session_gone = session_gone
-        self._bound: dict[str, str | None] = {}  # vessel → the session whose messages on its keys count
-        self._departed: set[str] = set()  # lost because their bound session left: back once another speaks
+        self._speaks_for = speaks_for
         self._cond = threading.Condition()
         # (key, payload, log tick, decoded message or None) to record: the world's own at their
         # tick, remote ones at arrival (the rejected ones on /rejected/<key>)
@@ -212,15 +209,11 @@ class WorldNode:
         the late answer of an agent already reported late, which is only recorded."""
         if isinstance(msg, Cmd) and (reason := self.world.command_error(vessel, msg)) is not None:
             return reason
+        if not self._speaks_for(vessel, source):
+            return f"from session {source or '(no source)'}, which does not speak for vessel {vessel}"
         with self._cond:
-            if vessel in self._bound and self._bound[vessel] != source:
-                return (f"from session {source or '(no source)'}, not vessel {vessel}'s "
-                        f"({self._bound[vessel] or 'no source'})")
             late = (vessel, msg.tick) in self._reported_late
             reason = self._taken.take(vessel, msg, tick, late)
-            if reason is None and vessel not in self._bound:
-                self._bound[vessel] = source  # the first session whose message counts speaks for it
-                self._departed.discard(vessel)
             if reason is None and isinstance(msg, Cmd):
                 if late:
                     self._reported_late.discard((vessel, msg.tick))
@@ -309,34 +302,24 @@ class WorldNode:
         return [v for v, vt in self.world.v.items() if vt.lost]
 
     def _check_presence(self) -> None:
-        """An agent whose liveliness token is gone, or whose bound session has left, is lost; its
-        keys are free for the next session to speak for it. (A token says nothing of who declared
-        it: one put on the vessel's key by another session cannot keep a dead agent in the run.)"""
+        """An agent whose liveliness token is gone (or whose session's link closed) is lost."""
         alive = self.presence.alive()
         for v in self._order:
-            if self.world.v[v].lost:
-                continue
-            with self._cond:
-                bound = self._bound.get(v)
-                left = bound is not None and self._session_gone(bound)
-                if v in alive and not left:
-                    continue
-                self._bound.pop(v, None)
-                if left:
-                    self._departed.add(v)
-            self.publish(self.world.lose(v, "its session left" if left else "liveliness token gone"))
+            if v not in alive and not self.world.v[v].lost:
+                self.publish(self.world.lose(v))
 
     def _check_rejoin(self) -> None:
-        """At a tick's start, before its observations: a lost vessel whose token is back rejoins —
-        one lost with its session, once another session has spoken for it.
+        """At a tick's start, before its observations: a lost vessel whose token is back rejoins.
 
         Its agent subscribed before declaring the token, so it hears this tick's observation."""
         alive = self.presence.alive()
         for v in self.lost:
-            with self._cond:
-                back = v in alive and v not in self._departed
-            if back:
+            if v in alive:
                 self.publish(self.world.rejoin(v))
+
+    def foreign_token(self, key: str, why: str) -> None:
+        """A liveliness token of another session than the vessel's: a bad message, kept apart."""
+        self._reject(key, b"", self.world.tick, why)
 
     def _wait_for_cmds(self, tick: int) -> dict[str, Cmd | None]:
         """Lockstep: wait (bounded by sim.cmd_timeout) until every live agent has answered for this tick."""

@@ -56,7 +56,8 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
     with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
         task = task or task_of(scenario)
         node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out),
-                         task=task.build(scenario), session_gone=presence.session_gone)
+                         task=task.build(scenario), speaks_for=presence.speaks_for)
+        presence.report_foreign(node.foreign_token)
         node.stop_requested = stop
         token = session.liveliness().declare_token(keys.alive_world)
         if endpoints:  # tools find the run here (fleet/net/discovery.py)

@@ -2,10 +2,16 @@
 
 The world watches the agents' tokens (``alive/usv/<id>``: a vanished token is a lost vessel); an
 agent watches the world's (``alive/world``: a vanished world ends the agent). A token disappears
-when its process undeclares it or dies, since the router drops the dead process's link. A token
-says nothing of who declared it, and tokens on one key are one to their watcher; so the world also
-watches the sessions themselves (:meth:`ZenohPresence.session_gone`): the link of each process to
-its router.
+when its process undeclares it or dies, since the router drops the dead process's link.
+
+A token says nothing of who declared it, and tokens on one key are one to their watcher, so an
+agent's token names its session: ``alive/usv/<id>/<its Zenoh id>``. The first token of a vessel
+binds the vessel's keys to the session it names (:meth:`ZenohPresence.speaks_for`), until that token
+goes or that session's link closes (the world watches the links too); the next token declared then
+takes it over, as a restarted agent's. Another session's token while the vessel is bound is
+foreign: it is reported (:meth:`ZenohPresence.report_foreign`), never counts, and never takes over.
+A token that names no session (``alive/usv/<id>``, a process of another kind) binds the vessel to
+no session: any message on its keys may speak for it.
 """
 
 from __future__ import annotations
@@ -20,56 +26,82 @@ from fleet.protocol import Keys, parse_alive_key
 
 WORLD = "world"
 WAKE_S = 0.1  # s: waits wake up this often to see a stop request set by a signal handler
+UNNAMED = ""  # the session of a token that names none
 
 
 class ZenohPresence:
     """The live set of one kind of process: vessel ids (``watch="usv"``) or ``{"world"}``."""
 
     def __init__(self, session: zenoh.Session, keys: Keys, watch: Literal["usv", "world"] = "usv") -> None:
-        self._alive: set[str] = set()
+        self._bound: dict[str, str] = {}  # who → the session of the token that keeps it alive
+        self._reported: list[tuple[str, str]] = []  # (key, why) of foreign tokens not yet reported
+        self._report: Callable[[str, str], None] | None = None
         self._cond = threading.Condition()
-        expr = keys.alive_usv("*") if watch == "usv" else keys.alive_world
+        expr = f"{keys.alive_usv('*')}/**" if watch == "usv" else keys.alive_world
         self._sub = session.liveliness().declare_subscriber(expr, self._on_token, history=True)
-        self._left: set[str] = set()  # Zenoh ids of the sessions whose link to this one has closed
-        self._links = session.info.declare_transport_events_listener(self._on_transport, history=True) \
+        self._links = session.info.declare_transport_events_listener(self._on_link, history=False) \
             if watch == "usv" else None
 
-    def _on_transport(self, event: zenoh.TransportEvent) -> None:
-        zid = str(event.transport.zid)
-        with self._cond:
-            if event.kind == zenoh.SampleKind.DELETE:
-                self._left.add(zid)
-            else:
-                self._left.discard(zid)
-
-    def session_gone(self, zid: str) -> bool:
-        """Whether the session with Zenoh id ``zid`` was linked to this one and its link has closed."""
-        with self._cond:
-            return zid in self._left
-
     def _on_token(self, sample: zenoh.Sample) -> None:
-        parsed = parse_alive_key(str(sample.key_expr))
+        key = str(sample.key_expr)
+        parsed = parse_alive_key(key)
         if parsed is None:
             return
-        who = WORLD if parsed.vessel is None else parsed.vessel
+        who, by = WORLD if parsed.vessel is None else parsed.vessel, parsed.session or UNNAMED
         with self._cond:
+            bound = self._bound.get(who)
             if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(who)
-            else:
-                self._alive.discard(who)
+                if bound is None:
+                    self._bound[who] = by
+                elif bound != by:
+                    self._reported.append((key, f"a token of vessel {who} from session {by or '(unnamed)'}, "
+                                                f"while {bound or 'an unnamed session'} speaks for it"))
+            elif bound == by:
+                del self._bound[who]
             self._cond.notify_all()
+        self._flush()
+
+    def _on_link(self, event: zenoh.TransportEvent) -> None:
+        """A session whose link closed speaks for nothing any more, whatever tokens remain."""
+        if event.kind != zenoh.SampleKind.DELETE:
+            return
+        zid = str(event.transport.zid)
+        with self._cond:
+            for who in [w for w, by in self._bound.items() if by == zid]:
+                del self._bound[who]
+            self._cond.notify_all()
+
+    def report_foreign(self, report: Callable[[str, str], None]) -> None:
+        """Call ``report(key, why)`` for each foreign token, those seen so far included."""
+        self._report = report
+        self._flush()
+
+    def _flush(self) -> None:
+        if self._report is None:
+            return
+        with self._cond:
+            due, self._reported = self._reported, []
+        for key, why in due:
+            self._report(key, why)
+
+    def speaks_for(self, who: str, source: str | None) -> bool:
+        """Whether a message from session ``source`` may speak for ``who``: its token is present and
+        names that session, or names none."""
+        with self._cond:
+            bound = self._bound.get(who)
+        return bound is not None and (bound == UNNAMED or bound == source)
 
     def alive(self) -> set[str]:
         with self._cond:
-            return set(self._alive)
+            return set(self._bound)
 
     def wait_for(self, ids: set[str], timeout: float, stop: threading.Event) -> bool:
         """Wait until every one of ``ids`` is alive; False on the timeout or a stop request."""
-        return self._wait(lambda: ids <= self._alive, timeout, stop)
+        return self._wait(lambda: ids <= self._bound.keys(), timeout, stop)
 
     def wait_gone(self, who: str, timeout: float | None, stop: threading.Event) -> bool:
         """Wait until ``who`` is no longer alive; False on the timeout or a stop request."""
-        return self._wait(lambda: who not in self._alive, timeout, stop)
+        return self._wait(lambda: who not in self._bound, timeout, stop)
 
     def _wait(self, done: Callable[[], bool], timeout: float | None, stop: threading.Event) -> bool:
         deadline = None if timeout is None else time.monotonic() + timeout

@@ -185,7 +185,9 @@ def grants(scenario: Scenario, run: str) -> list[Grant]:
         watched = agent_keys(v, "token", speaks=False)
         out += [
             Grant(u, "publish", ("ingress",), ("put",), agent_keys(v, "message", speaks=True)),
-            Grant(u, "alive", ("ingress",), ("liveliness_token",), agent_keys(v, "token", speaks=True)),
+            # its token, naming its session (alive/usv/<id>/<zid>) or not
+            Grant(u, "alive", ("ingress",), ("liveliness_token",),
+                  (*agent_keys(v, "token", speaks=True), *(f"{key}/*" for key in agent_keys(v, "token", speaks=True)))),
             # The agent lives as long as the world: it watches the world's liveliness token.
             Grant(u, "watch-world", ("ingress",), ("declare_liveliness_subscriber", "liveliness_query"), watched),
             Grant(u, "world-alive", ("egress",), ("liveliness_token",), watched),
