@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fleet.logs import read_log
+from fleet.net import discovery
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from fleet.protocol import Clock, Status, decode
 from fleet.run.inprocess import run_inprocess
@@ -75,8 +76,9 @@ def _pss_kb(pid: int) -> int:
         return 0
 
 
-def measure(n: int, t_max: float, workdir: Path, text: str | None = None) -> dict:
-    """One `fleet run` of a formation line of n vessels, or of the scenario ``text`` (of n vessels)."""
+def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecure: bool = False) -> dict:
+    """One `fleet run` of a formation line of n vessels, or of the scenario ``text`` (of n vessels);
+    secured (the default: it listens as the run's observer) or ``insecure``."""
     scenario = workdir / f"run-{n}.toml"
     scenario.write_text(text if text is not None else line_text(n, t_max))
     if text is not None:
@@ -85,13 +87,17 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None) -> dic
     run = f"scale-{n}-{time.monotonic_ns()}"
     t_launch = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), "--port", str(port), "--runs",
-                             str(workdir), "--run", run, "--no-progress", "--json", "--max-vessels", str(n)],
+                             str(workdir), "--run", run, "--no-progress", "--json", "--max-vessels", str(n),
+                             *(["--insecure"] if insecure else [])],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     first, ticks = threading.Event(), []
     session = None
     while session is None and proc.poll() is None:
+        observer = None if insecure else discovery.observer_config(run)
+        if not insecure and observer is None:
+            continue  # the launcher is making the run's credentials
         try:
-            session = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
+            session = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client", config_file=observer,
                                                  extra={"connect/timeout_ms": "500", "connect/exit_on_failure": "true"}))
         except RuntimeError:
             continue
@@ -165,6 +171,7 @@ def main() -> None:
     ap.add_argument("--no-inprocess", action="store_true", help="skip the in-process runner's figures")
     ap.add_argument("--scenario", action="append", default=[], metavar="NAME",
                     help="also measure this built-in scenario, to its own t_max (repeatable), e.g. paper-mission")
+    ap.add_argument("--insecure", action="store_true", help="run the fleets with an open router (fleet run --insecure)")
     args = ap.parse_args()
     cases = {f"line-{n}": (n, None) for n in args.sizes}
     for name in args.scenario:
@@ -174,7 +181,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
             for label, (n, text) in cases.items():
-                rows[label].append({"run": label, **measure(n, args.t_max, Path(tmp), text)})
+                rows[label].append({"run": label, **measure(n, args.t_max, Path(tmp), text, args.insecure)})
                 print(f"  {label}: {rows[label][-1]}", file=sys.stderr, flush=True)
     table = []
     for label, (n, text) in cases.items():

@@ -8,7 +8,11 @@ law to a goal pose in the body frame, through the thrust allocation of eq. 7–8
 the fleet first:
 
     fleet run paper-docking-mismatch --external A --run demo --port 7450
-    python examples/foreign_agent.py --connect tcp/127.0.0.1:7450 --run demo --vessel A --goal 2 0 0
+    python examples/foreign_agent.py --connect tcp/127.0.0.1:7450 --run demo --vessel A --goal 2 0 0 \
+        --zenoh-config "$XDG_RUNTIME_DIR/usv-fleet/demo.credentials/vessel-A.json5"
+
+(the path the fleet prints for vessel A). Its token names no session, so the world binds its keys
+to none: it may put without source info.
 """
 
 from __future__ import annotations
@@ -52,17 +56,18 @@ def decide(obs: dict, goal: tuple[float, float, float]) -> tuple[dict, dict]:
     return status, cmd
 
 
-def open_session(endpoint: str, timeout_s: float) -> zenoh.Session:
-    """A client session to the world's router, retried while the router starts."""
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("connect/timeout_ms", "1000")
-    conf.insert_json5("connect/exit_on_failure", "true")
-    conf.insert_json5("scouting/multicast/enabled", "false")
+def open_session(endpoint: str, config: str | None, timeout_s: float) -> zenoh.Session:
+    """A client session to the world's router, as the vessel's user of ``config`` if given (a Zenoh
+    JSON5 file with its user and password), retried while the router starts."""
     deadline = time.monotonic() + timeout_s
     while True:
         try:
+            conf = zenoh.Config.from_file(config) if config else zenoh.Config()
+            conf.insert_json5("mode", '"client"')
+            conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+            conf.insert_json5("connect/timeout_ms", "1000")
+            conf.insert_json5("connect/exit_on_failure", "true")
+            conf.insert_json5("scouting/multicast/enabled", "false")
             return zenoh.open(conf)
         except Exception:
             if time.monotonic() > deadline:
@@ -70,10 +75,10 @@ def open_session(endpoint: str, timeout_s: float) -> zenoh.Session:
             time.sleep(0.2)
 
 
-def main(endpoint: str, run: str, vessel: str, goal: tuple[float, float, float]) -> int:
+def main(endpoint: str, config: str | None, run: str, vessel: str, goal: tuple[float, float, float]) -> int:
     prefix = f"fleet/{run}"
     world_gone, world_seen = threading.Event(), threading.Event()
-    with open_session(endpoint, 60.0) as session:
+    with open_session(endpoint, config, 60.0) as session:
         def on_world(sample: zenoh.Sample) -> None:
             (world_seen if sample.kind == zenoh.SampleKind.PUT else world_gone).set()
 
@@ -99,9 +104,11 @@ def main(endpoint: str, run: str, vessel: str, goal: tuple[float, float, float])
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    ap.add_argument("--zenoh-config", metavar="FILE",
+                    help="the vessel's credentials, which `fleet run --external ID` prints (none: --insecure)")
     ap.add_argument("--run", required=True, help="the run id")
     ap.add_argument("--vessel", required=True, help="the vessel id")
     ap.add_argument("--goal", nargs=3, type=float, default=(2.0, 0.0, 0.0), metavar=("X", "Y", "PSI"),
                     help="the pose to reach and hold, in W (m, rad)")
     args = ap.parse_args()
-    sys.exit(main(args.connect, args.run, args.vessel, tuple(args.goal)))
+    sys.exit(main(args.connect, args.zenoh_config, args.run, args.vessel, tuple(args.goal)))

@@ -15,6 +15,7 @@ import pytest
 from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
+from fleet.net import discovery
 from tests.brains import FAILING, readme_blocks, write_module
 from tests.logs import log_messages, truths
 from tests.wire import FLEET
@@ -113,13 +114,16 @@ def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_p
     launcher = subprocess.Popen([*FLEET, "run", "paper-docking-mismatch", "--external", "A", "--run", "foreign",
                                  "--port", str(port), "--runs", "runs", "--json"], cwd=tmp_path,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    credentials = discovery.credentials_dir("foreign") / "vessel-A.json5"  # the launcher makes them, prints where
     agent = subprocess.run([sys.executable, str(ROOT / "examples" / "foreign_agent.py"), "--connect",
-                            f"tcp/127.0.0.1:{port}", "--run", "foreign", "--vessel", "A", "--goal", "2", "0", "0"],
-                           capture_output=True, text=True, timeout=300)
+                            f"tcp/127.0.0.1:{port}", "--run", "foreign", "--vessel", "A", "--goal", "2", "0", "0",
+                            "--zenoh-config", str(credentials)], capture_output=True, text=True, timeout=300)
     out, err = launcher.communicate(timeout=300)
     assert agent.returncode == 0, agent.stderr
     assert launcher.returncode == 0, err
     assert "vessel A is external" in err and "fleet/foreign/usv/A/obs" in err
+    assert f"its Zenoh configuration {credentials}" in err
+    assert not credentials.exists()  # removed with the run
     summary = json.loads(out)
     assert summary["ok"] and summary["brains"] == {"A": "external"}
     # the same PD law as the README's brain, run in process: the same truth, bit for bit

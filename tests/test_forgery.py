@@ -1,6 +1,15 @@
-"""Forged messages change nothing a run reports: a client of a real `fleet run`'s router puts
-well-formed messages that the world must reject, and the summary, `--json`, the exit status and
-`fleet bag info` equal a clean run's; `fleet bag play` refuses to replay onto a live run.
+"""Forged messages change nothing a run reports.
+
+Against a default `fleet run`, a forger who holds what any process of the user may read — the
+run's observer credentials — puts the four forgeries that once steered a run (a command, an
+observation, a status, a liveliness token) and finds the summary, `--json`, the exit status, the
+timeline, `fleet bag info` and the truth equal to a clean run's; without credentials it cannot
+even connect. With `--insecure` the same four from a plain client are refused by the shells (the
+world binds a vessel's keys to its agent's session; an agent takes observations from the world's
+only), counted as bad messages, and change nothing else. Beyond those, forged world events, a
+vessel's statuses of other ticks and a replay of the world's own keys from a plain client of an
+`--insecure` run's router are rejected by the world's other checks; `fleet bag play` refuses to
+replay onto a live run.
 
 The scenario fails by design (paper-docking-mismatch with one attempt): forged events that claimed
 a capture, a collision or a goal met would show.
@@ -21,15 +30,19 @@ import zenoh
 
 from fleet.logs import play, read_log
 from fleet.net.processes import query_processes
-from fleet.net.transport import free_port, loopback_endpoint
-from fleet.protocol import Clock, Event, Keys, Status, decode, encode, is_rejected_topic
+from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.protocol import Clock, Cmd, Event, Keys, Obs, Status, decode, encode, is_rejected_topic
 from fleet.scenario import builtin_text
+from tests.brains import FAILING, write_module
+from tests.logs import log_messages, truths
 from tests.wire import FLEET, connect
 
 pytestmark = pytest.mark.slow
 RUN = "forged"
 K = Keys(RUN)
 TIMEOUT_S = 300
+DOCKED = dict(phase="docked", attempt=1, solve_ms=1.0, solver_ok=True, cost=0.0, ref=[0.0, 1.0, 0.0], pred=[],
+              formation_error=0.0)
 
 
 @dataclass
@@ -38,6 +51,7 @@ class Report:
     summary: dict  # fleet run --json
     info: dict  # fleet bag info --json
     log: Path
+    stderr: str
 
 
 @pytest.fixture(scope="module")
@@ -49,14 +63,21 @@ def scenario(tmp_path_factory) -> str:
     return str(path)
 
 
-def fleet_run(scenario: str, runs: Path, forge: Callable[[object], None] | None = None) -> Report:
-    """`fleet run` of ``scenario``; ``forge(session)`` puts what it likes from a client of its router
-    (on its own thread, until the run ends)."""
+def fleet_run(scenario: str, runs: Path, forge: Callable[[object], None] | None = None,
+              insecure: bool = True) -> Report:
+    """`fleet run` of ``scenario`` (secured unless ``insecure``); ``forge(session)`` puts what it likes
+    from a client of its router — a plain one, or the run's observer when it is secured — on its own
+    thread, until the run ends."""
     port = free_port()
     proc = subprocess.Popen([*FLEET, "run", scenario, "--json", "--no-progress", "--port", str(port),
-                             "--runs", str(runs), "--run", RUN], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    session = connect(loopback_endpoint(port), proc, TIMEOUT_S) if forge is not None else None
+                             "--runs", str(runs), "--run", RUN, *(["--insecure"] if insecure else [])],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    session = connect(loopback_endpoint(port), proc, TIMEOUT_S, observer_of=None if insecure else RUN) \
+        if forge is not None else None
+    if session is not None and not insecure:  # without the credentials, not even a connection
+        with pytest.raises(RuntimeError, match="Unable to connect"):
+            open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
+                                       extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"}))
     try:
         if session is not None:
             forge(session)
@@ -71,7 +92,7 @@ def fleet_run(scenario: str, runs: Path, forge: Callable[[object], None] | None 
                           timeout=TIMEOUT_S)
     assert info.returncode == 0, info.stderr
     assert out, err
-    return Report(proc.returncode, json.loads(out), json.loads(info.stdout), log)
+    return Report(proc.returncode, json.loads(out), json.loads(info.stdout), log, err)
 
 
 @pytest.fixture(scope="module")
@@ -84,15 +105,24 @@ def clean(scenario, tmp_path_factory) -> Report:
 
 def reported(report: Report) -> dict:
     """What a run reports, without what a forger may add (bad messages, the channels of what the
-    world rejected and the events drawn of them) and the machine's timings."""
+    world rejected and the events drawn of them, an agent's reports of what it refused) and the
+    machine's timings."""
     s = {k: v for k, v in report.summary.items() if k not in ("bad_messages", "log")}
     s["events"] = {k: n for k, n in s["events"].items() if k != "bad_message"}
     s["attempts"] = [{k: v for k, v in a.items() if not k.startswith("solve_ms")} for a in s["attempts"]]
     info = {k: v for k, v in report.info.items() if k not in ("path", "messages", "bad_messages", "channels")}
     info["events"] = {k: n for k, n in info["events"].items() if k != "bad_message"}
     info["channels"] = {c["topic"]: c["count"] for c in report.info["channels"]
-                        if not is_rejected_topic(c["topic"]) and c["topic"] not in (K.events, "/viz/events")}
+                        if not is_rejected_topic(c["topic"])
+                        and c["topic"] not in (K.events, K.vessel_events("A"), "/viz/events")}
     return {"exit": report.code, "summary": s, "info": info}
+
+
+def assert_unchanged(forged: Report, clean: Report) -> None:
+    """Everything the run reports, its timeline and its truth are the clean run's."""
+    assert reported(forged) == reported(clean)
+    assert forged.summary["timeline"] == clean.summary["timeline"]
+    assert truths(log_messages(forged.log)) == truths(log_messages(clean.log))
 
 
 def rejected(report: Report) -> dict[str, int]:
@@ -125,6 +155,103 @@ def until_finished(session, then: Callable[[], None] = lambda: None) -> None:
 
     with session.declare_subscriber(K.events, on_event, allowed_origin=zenoh.Locality.REMOTE):
         assert finished.wait(TIMEOUT_S), "the run did not finish"
+
+
+def forge_commands(session) -> None:
+    """Forgery 1: a full-ahead command for A at the tick being computed, the moment A's observation
+    arrives (it once replaced the honest one)."""
+    def on_obs(sample) -> None:
+        tick = decode(sample.payload.to_bytes(), Obs).tick
+        session.put(K.cmd("A"), encode(Cmd(tick=tick, thrust=[5.0, 5.0, 0.0, 0.0], phase="docking", attempt=1, docked_to=None)))
+
+    with session.declare_subscriber(K.obs("A"), on_obs):
+        until_finished(session)
+
+
+def forge_observations(session) -> None:
+    """Forgery 2: each observation of A again, stamped a tick ahead with y + 0.5 m (it once moved the
+    true trajectory)."""
+    def on_obs(sample) -> None:
+        obs = decode(sample.payload.to_bytes(), Obs)
+        nav = list(obs.nav)
+        nav[1] += 0.5
+        session.put(K.obs("A"), encode(obs.model_copy(update={"tick": obs.tick + 1, "nav": nav})))
+
+    with session.declare_subscriber(K.obs("A"), on_obs, allowed_origin=zenoh.Locality.REMOTE):
+        until_finished(session)
+
+
+def forge_statuses(session) -> None:
+    """Forgery 3: a "docked" status of A stamped one tick ahead, at every clock (it once won the
+    race and put false docked intervals into the timeline)."""
+    with on_clocks(session, 0, lambda tick: session.put(K.status("A"), encode(Status(tick=tick + 1, **DOCKED)))):
+        until_finished(session)
+
+
+FOUR = {"command": forge_commands, "observation": forge_observations, "status": forge_statuses}
+
+
+@pytest.mark.parametrize("insecure", [False, True], ids=["secured", "insecure"])
+@pytest.mark.parametrize("forgery", list(FOUR))
+def test_a_forged_command_observation_or_status_changes_nothing(scenario, clean, tmp_path, forgery, insecure):
+    """Secured (the default), the router drops what the observer puts; --insecure, the shells refuse
+    it as another session's: counted as bad messages, kept apart, nothing else changed."""
+    forged = fleet_run(scenario, tmp_path, FOUR[forgery], insecure=insecure)
+    assert_unchanged(forged, clean)
+    if not insecure:
+        assert forged.summary["bad_messages"] == 0 and rejected(forged) == {}  # nothing reached the world
+        return
+    assert forged.summary["bad_messages"] >= 50 and sum(rejected(forged).values()) >= 50
+    if forgery == "observation":  # the agent refused them too, and said so on its own events key
+        refusals = [m for m in read_log(forged.log).messages if m.topic == K.vessel_events("A")
+                    and decode(m.data, Event).kind == "bad_message"]
+        assert refusals and "not the world's" in decode(refusals[0].data, Event).detail["reason"]
+
+
+@pytest.fixture(scope="module")
+def failing(tmp_path_factory) -> str:
+    """A vessel whose brain fails at tick 20 of 100: its agent exits and its token goes."""
+    folder = tmp_path_factory.mktemp("failing")
+    write_module(folder, "failing", FAILING)
+    (folder / "s.toml").write_text(
+        'name = "failing"\nbrain = "failing:Failing"\n[brain_params.failing]\nat_tick = 20\n'
+        '[sim]\nt_max = 20.0\ncmd_timeout = 2.0\n[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n')
+    return str(folder / "s.toml")
+
+
+def forge_tokens(session) -> None:
+    """Forgery 4: tokens on A's key — the plain one, and one naming A's own session — declared
+    while A runs, kept to the end (a plain one once hid A's death: each tick then waited the
+    whole cmd_timeout)."""
+    (a,) = [p for p in query_processes(session, RUN, 10) if p.process == "usv/A"]
+    started = threading.Event()
+    with on_clocks(session, 5, lambda tick: started.set()):
+        assert started.wait(TIMEOUT_S)
+    tokens = [session.liveliness().declare_token(K.alive_usv("A")),
+              session.liveliness().declare_token(K.alive_usv("A", a.zid))]
+    try:
+        until_finished(session)
+    finally:
+        for t in tokens:
+            t.undeclare()
+
+
+@pytest.fixture(scope="module")
+def clean_death(failing, tmp_path_factory) -> Report:
+    report = fleet_run(failing, tmp_path_factory.mktemp("clean-death"))
+    assert report.code == 1 and report.summary["events"]["vessel_lost"] == 1
+    assert report.summary["late_cmds"] == 0
+    return report
+
+
+@pytest.mark.parametrize("insecure", [False, True], ids=["secured", "insecure"])
+def test_a_forged_token_does_not_hide_a_vessels_death(failing, clean_death, tmp_path, insecure):
+    """Secured, the observer may declare no token; --insecure, another session's token on A's key
+    is refused, and one naming A's session dies with that session's link."""
+    forged = fleet_run(failing, tmp_path, forge_tokens, insecure=insecure)
+    assert_unchanged(forged, clean_death)
+    assert forged.summary["late_cmds"] == 0  # no tick waited out the cmd_timeout
+    assert forged.summary["bad_messages"] == (1 if insecure else 0)  # the plain token, kept apart
 
 
 def test_forged_world_events_change_nothing_the_run_reports(scenario, clean, tmp_path):

@@ -21,10 +21,10 @@ from pathlib import Path
 import pytest
 
 from fleet.logs import read_log
-from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import Clock, Event, Keys, Truth, decode
 from tests.conftest import short_scenario
-from tests.wire import all_gone, descendants
+from tests.wire import all_gone, connect, descendants
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
@@ -52,15 +52,7 @@ class Clocked:
     def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen) -> None:
         self.reached = threading.Event()
         self.events: list[Event] = []
-        deadline = time.monotonic() + 60
-        self.session = None
-        while self.session is None:
-            assert alive.poll() is None, "the process exited before its router listened"
-            assert time.monotonic() < deadline, "no router"
-            try:
-                self.session = open_session(ZenohSettings(connect=(endpoint,), mode="client"))
-            except RuntimeError:
-                continue  # the router is still starting; the failed attempt took its own time
+        self.session = connect(endpoint, alive, 60, observer_of=run)  # the run is secured: as its observer
         keys = Keys(run)
         self._subs = [self.session.declare_subscriber(keys.clock, self._on_clock(tick)),
                       self.session.declare_subscriber(keys.events, self._on_event)]

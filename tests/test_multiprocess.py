@@ -21,7 +21,7 @@ import pytest
 
 from fleet.logs import read_log
 from fleet.protocol import REJECTED_PREFIX, Clock, Event, Keys, Truth, decode
-from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.transport import free_port, loopback_endpoint
 from tests.conftest import summary_of
 from tests.logs import mcap_verify, truths
 from tests.wire import FLEET, Tap, connect
@@ -93,13 +93,7 @@ def test_ctrl_c_stops_every_process_and_leaves_a_readable_log(tmp_path):
     reached = threading.Event()
     session = None
     try:
-        deadline = time.monotonic() + 60
-        while session is None and time.monotonic() < deadline:
-            try:
-                session = open_session(ZenohSettings(connect=(endpoint,), mode="client"))
-            except RuntimeError:
-                assert launcher.poll() is None, launcher.communicate()
-        assert session is not None
+        session = connect(endpoint, launcher, 60, observer_of="interrupted")  # as the secured run's observer
 
         def on_clock(sample) -> None:
             if decode(sample.payload.to_bytes(), Clock).tick >= 100:

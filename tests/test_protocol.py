@@ -176,7 +176,8 @@ def test_a_key_classified_again_is_classified_the_same_and_made_up_keys_do_not_g
         ("fleet/run-1/alive", None),
         ("fleet/run-1/alive/usv", None),
         ("fleet/run-1/alive/world/extra", None),
-        ("fleet/run-1/alive/usv/A/extra", None),
+        (K.alive_usv("A", "3f1a9c"), KeyInfo("run-1", P.ALIVE_USV, "A", "3f1a9c")),  # it names its session
+        ("fleet/run-1/alive/usv/A/3f1a9c/extra", None),
         ("fleet/run-1/alive/agent/A", None),
         ("other/run-1/alive/world", None),
         (K.clock, None),

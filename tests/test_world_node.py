@@ -15,7 +15,9 @@ from fleet.protocol import (REJECTED_PREFIX, Cmd, Event, Keys, Obs, ProcessInfo,
                             encode, is_rejected_topic, parse_key)
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, load_scenario
+from fleet.brains import fleet_brains
 from vessel_agent.node import AgentNode
+from world.core import World
 from fleet.logs.outcome import bad_messages
 from world.node import LATE_IN_A_ROW, REJECTED_BYTES_PER_TICK, AllPresent, WorldNode
 
@@ -388,3 +390,44 @@ def test_queries_of_any_shape_during_a_run_change_nothing(selector):
     world.run()
     assert len(asked) == 30 and all(asked)
     assert truths(sink) == clean_truths() and world.bad_messages == 0
+
+
+# -- who speaks: a vessel's keys bound to its agent's session, an agent's observations the world's --
+
+
+def test_a_command_from_a_session_that_does_not_speak_for_the_vessel_is_refused_even_first():
+    """An intruder's command of the tick being computed, put before the agent's, is refused: the
+    vessel's keys are its agent's session's (the world's presence binds them over Zenoh)."""
+    sc = short("paper-docking-mismatch", 6.0)
+    bus, sink = MemoryBus(), MemorySink()
+    agent_session = bus.session()
+    world = WorldNode(bus.session(), sc, RUN, AllPresent({"A"}), sink,
+                      speaks_for=lambda vessel, source: source == agent_session.zid)
+    Intruder(bus, 3, [(K.cmd("A"), cmd(3, (6.0, 6.0, 0.0, 0.0)))])  # subscribed first: it speaks first
+    AgentNode.of(agent_session, sc, RUN, "A", synchronous=True)
+    result = world.run()
+    assert result.bad_messages == 1 and result.late_cmds == 0
+    (reason,) = [e.detail["reason"] for e in events(sink) if e.kind == "bad_message"]
+    assert "does not speak for vessel A" in reason
+    assert truths(sink) == clean_truths()
+
+
+def test_an_agent_acts_only_on_the_worlds_observations():
+    """An observation from another session, stamped a tick ahead with y + 0.5 m, is a bad message
+    the agent reports; the truth is a clean run's."""
+    sc = short("paper-docking-mismatch", 6.0)
+    bus, sink = MemoryBus(), MemorySink()
+    world_session = bus.session()
+    world = WorldNode(world_session, sc, RUN, AllPresent({"A"}), sink)
+    shifted = World(sc).observation_payloads()["A"]
+    obs = decode(shifted, Obs)
+    forged = encode(obs.model_copy(update={"tick": 4, "nav": [obs.nav[0], obs.nav[1] + 0.5, *obs.nav[2:]]}))
+    agent = AgentNode(bus.session(), RUN, "A", fleet_brains(sc)["A"].build(sc, "A"), "paper", synchronous=True,
+                      world=world_session.zid)
+    Intruder(bus, 3, [(K.obs("A"), forged)])  # after the agent has answered tick 3
+    world.run()
+    assert agent.bad_messages == 1
+    (report,) = [e for e in (decode(p, Event) for k, p, _ in sink.messages if k == K.vessel_events("A"))
+                 if e.kind == "bad_message"]
+    assert "not the world's" in report.detail["reason"]
+    assert truths(sink) == clean_truths()

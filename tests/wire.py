@@ -12,20 +12,27 @@ import sys
 import threading
 import time
 
+from fleet.net import discovery
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Event, Keys, decode
 
 FLEET = [sys.executable, "-m", "fleet"]
 
 
-def connect(endpoint: str, process: subprocess.Popen, timeout: float = 30.0):
+def connect(endpoint: str, process: subprocess.Popen, timeout: float = 30.0, *, observer_of: str | None = None):
     """A client session to the router at ``endpoint`` of ``process`` (a world or a launcher), once it
-    accepts connections."""
+    accepts connections; ``observer_of``: as the observer of that run, which `fleet run` secured
+    (the credentials its launcher made, found as the tools find them)."""
     deadline = time.monotonic() + timeout
+    config = None
     while time.monotonic() < deadline:
         assert process.poll() is None, "the process exited before accepting connections"
+        if observer_of is not None and config is None:
+            config = discovery.observer_config(observer_of)
+            if config is None:
+                continue  # the launcher has not made them yet
         try:
-            return open_session(ZenohSettings(connect=(endpoint,), mode="client"))
+            return open_session(ZenohSettings(connect=(endpoint,), mode="client", config_file=config))
         except RuntimeError:
             continue  # the router is not listening yet: the failed attempt itself took time
     raise TimeoutError(f"no router at {endpoint}")

@@ -111,7 +111,8 @@ def external_help(launch: Launch, vessel: str, endpoint: str) -> str:
            f"inside; only its own keys)" if creds is not None else "")
     return (f"vessel {vessel} is external: start its agent now (within sim.startup_timeout = "
             f"{sc.sim.startup_timeout:g} s). Zenoh client of {endpoint}{who}, run {launch.run}: "
-            f"declare the liveliness token {k.alive_usv(vessel)}, subscribe to {k.obs(vessel)}, answer each "
+            f"declare the liveliness token {k.alive_usv(vessel)}/<your session's Zenoh id> (or without it, "
+            f"unbound), subscribe to {k.obs(vessel)}, answer each "
             f"observation on {k.status(vessel)} then {k.cmd(vessel)} (events: {k.vessel_events(vessel)}); "
             f"the run ends when {k.alive_world} goes.")
 
