@@ -3,8 +3,8 @@
 Against a default `fleet run`, a forger who holds what any process of the user may read — the
 run's observer credentials — puts the four forgeries that once steered a run (a command, an
 observation, a status, a liveliness token) and finds the summary, `--json`, the exit status, the
-timeline, `fleet bag info` and the truth equal to a clean run's; without credentials it cannot
-even connect. With `--insecure` the same four from a plain client are refused by the shells (the
+timeline, `fleet bag info` and the truth equal to a clean run's (without credentials it cannot
+even connect: tests/test_run_security.py). With `--insecure` the same four from a plain client are refused by the shells (the
 world binds a vessel's keys to its agent's session; an agent takes observations from the world's
 only), counted as bad messages, and change nothing else. Beyond those, forged world events, a
 vessel's statuses of other ticks and a replay of the world's own keys from a plain client of an
@@ -30,7 +30,7 @@ import zenoh
 
 from fleet.logs import play, read_log
 from fleet.net.processes import query_processes
-from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
+from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import Clock, Cmd, Event, Keys, Obs, Status, decode, encode, is_rejected_topic
 from fleet.scenario import builtin_text
 from tests.brains import FAILING, write_module
@@ -74,10 +74,6 @@ def fleet_run(scenario: str, runs: Path, forge: Callable[[object], None] | None 
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     session = connect(loopback_endpoint(port), proc, TIMEOUT_S, observer_of=None if insecure else RUN) \
         if forge is not None else None
-    if session is not None and not insecure:  # without the credentials, not even a connection
-        with pytest.raises(RuntimeError, match="Unable to connect"):
-            open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
-                                       extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"}))
     try:
         if session is not None:
             forge(session)
@@ -210,12 +206,13 @@ def test_a_forged_command_observation_or_status_changes_nothing(scenario, clean,
 
 @pytest.fixture(scope="module")
 def failing(tmp_path_factory) -> str:
-    """A vessel whose brain fails at tick 20 of 100: its agent exits and its token goes."""
+    """A vessel whose brain fails at tick 100 of 150: its agent exits and its token goes."""
     folder = tmp_path_factory.mktemp("failing")
     write_module(folder, "failing", FAILING)
     (folder / "s.toml").write_text(
-        'name = "failing"\nbrain = "failing:Failing"\n[brain_params.failing]\nat_tick = 20\n'
-        '[sim]\nt_max = 20.0\ncmd_timeout = 2.0\n[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n')
+        'name = "failing"\nbrain = "failing:Failing"\n[brain_params]\nat_tick = 100\n'
+        '[sim]\nt_max = 30.0\ncmd_timeout = 2.0\n[task]\nkind = "station_keeping"\npose = [6.0, 5.0, 0.0]\n'
+        '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n')
     return str(folder / "s.toml")
 
 
@@ -223,10 +220,10 @@ def forge_tokens(session) -> None:
     """Forgery 4: tokens on A's key — the plain one, and one naming A's own session — declared
     while A runs, kept to the end (a plain one once hid A's death: each tick then waited the
     whole cmd_timeout)."""
-    (a,) = [p for p in query_processes(session, RUN, 10) if p.process == "usv/A"]
     started = threading.Event()
     with on_clocks(session, 5, lambda tick: started.set()):
         assert started.wait(TIMEOUT_S)
+    (a,) = [p for p in query_processes(session, RUN, 10) if p.process == "usv/A"]  # it has answered 5 ticks
     tokens = [session.liveliness().declare_token(K.alive_usv("A")),
               session.liveliness().declare_token(K.alive_usv("A", a.zid))]
     try:

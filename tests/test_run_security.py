@@ -17,7 +17,7 @@ import threading
 
 import pytest
 
-from fleet.net import discovery, security
+from fleet.net import discovery, processes, security
 from fleet.net.presence import ZenohPresence
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from fleet.protocol import Keys
@@ -123,6 +123,11 @@ def test_a_default_run_admits_only_its_own_and_insecure_says_so_in_one_line(tmp_
         open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
                                    extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"}))
     ps = subprocess.run([*FLEET, "ps", "--run", RUN, "--json"], capture_output=True, text=True, timeout=60)
+    vessel = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
+                                        config_file=str(folder / "vessel-A.json5")))
+    world_zid = processes.world_zid(vessel, RUN, timeout_s=10)  # what an agent asks: the world answers it
+    assert world_zid is not None and world_zid in {str(z) for z in vessel.info.routers_zid()}
+    vessel.close()
     observer.close()
     launcher.send_signal(signal.SIGINT)
     out, err = launcher.communicate(timeout=120)
