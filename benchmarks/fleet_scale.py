@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fleet.logs import read_log
-from fleet.net import discovery
+from fleet.net import security
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
 from fleet.protocol import Clock, Status, decode
 from fleet.run.inprocess import run_inprocess
@@ -93,7 +93,7 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecu
     first, ticks = threading.Event(), []
     session = None
     while session is None and proc.poll() is None:
-        observer = None if insecure else discovery.observer_config(run)
+        observer = None if insecure else security.observer_config(run)
         if not insecure and observer is None:
             continue  # the launcher is making the run's credentials
         try:

@@ -49,10 +49,11 @@ def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
 class Clocked:
     """A client of the run's router that signals when the world's clock reaches ``tick``."""
 
-    def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen) -> None:
+    def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen, *, secured: bool = True) -> None:
         self.reached = threading.Event()
         self.events: list[Event] = []
-        self.session = connect(endpoint, alive, 60, observer_of=run)  # the run is secured: as its observer
+        # a `fleet run` is secured: as its observer; a `fleet world` by hand is open
+        self.session = connect(endpoint, alive, 60, observer_of=run if secured else None)
         keys = Keys(run)
         self._subs = [self.session.declare_subscriber(keys.clock, self._on_clock(tick)),
                       self.session.declare_subscriber(keys.events, self._on_event)]
@@ -206,7 +207,7 @@ def test_sigint_reaches_a_world_waiting_for_its_agents(tmp_path):
     endpoint = loopback_endpoint(free_port())
     world = subprocess.Popen([*FLEET, "world", "paper-mission", "--run", "lonely", "--out",
                               str(tmp_path / "lonely.mcap"), "--listen", endpoint, "--quiet"])
-    probe = Clocked(endpoint, "lonely", 0, world)  # its router is up: it is waiting for agents
+    probe = Clocked(endpoint, "lonely", 0, world, secured=False)  # its router is up: it is waiting for agents
     probe.close()
     t0 = time.monotonic()
     world.send_signal(signal.SIGINT)
@@ -225,7 +226,7 @@ def test_a_world_whose_port_is_taken_listens_on_a_free_one_and_says_where(tmp_pa
         try:
             (moved,) = world.stdout.readline().split()  # printed once it listens
             assert moved != endpoint and moved.startswith("tcp/127.0.0.1:")
-            Clocked(moved, "moved", 0, world).close()  # its router is there: it waits for its agents
+            Clocked(moved, "moved", 0, world, secured=False).close()  # its router is there: it waits for its agents
         finally:
             world.send_signal(signal.SIGINT)
             assert world.wait(EXIT_BOUND_S) == 130
@@ -270,7 +271,7 @@ def test_agents_exit_when_their_world_dies(tmp_path):
     run = "orphans"
     world = subprocess.Popen([*FLEET, "world", "paper-mission", "--run", run, "--out", str(tmp_path / "o.mcap"),
                               "--listen", endpoint, "--quiet"])
-    watch = Clocked(endpoint, run, 20, world)
+    watch = Clocked(endpoint, run, 20, world, secured=False)
     agents = [subprocess.Popen([*FLEET, "agent", "paper-mission", v, "--run", run, "--connect", endpoint],
                                stderr=subprocess.PIPE, text=True) for v in "ABCD"]
     try:

@@ -42,14 +42,14 @@ def test_the_run_credentials_are_private_owned_and_replaced_only_when_their_laun
                          *(f"vessel-{v}.json5" for v in sc.ids)}
         assert all(mode(p) == 0o600 for p in creds.folder.iterdir())
         assert discovery.credentials_owner(creds.folder) == os.getpid()
-        assert discovery.observer_config(RUN) == str(creds.observer)
+        assert security.observer_config(RUN) == str(creds.observer)
         (creds.folder / "owner").write_text(str(os.getppid()))  # a launcher that is still running
         with pytest.raises(FileExistsError, match=f"run {RUN} is going on"):
             security.for_run(sc, RUN)
         dead = _dead_pid()
         (creds.folder / "owner").write_text(str(dead))  # one killed: its folder is stale
         discovery.live_runs()
-        assert not creds.folder.exists() and discovery.observer_config(RUN) is None
+        assert not creds.folder.exists() and security.observer_config(RUN) is None
         again = security.for_run(sc, RUN)
         assert json.loads(again.vessel("A").read_text())["transport"]["auth"]["usrpwd"]["user"] == "vessel-A"
     finally:
@@ -89,13 +89,16 @@ def test_the_presence_binds_a_vessel_to_the_session_its_first_token_names():
         with changed:
             assert changed.wait_for(lambda: foreign, 10.0)
         assert foreign[0][0] == K.alive_usv("A") and "while" in foreign[0][1]
+        agent_zid = str(agent.zid())
         agent.close()  # its link closes: A is gone, though a token on its very key remains
         until(lambda: "A" not in presence.alive())
         assert not presence.speaks_for("A", None)
+        assert presence.speaks_for("A", agent_zid)  # its last words, in flight, are still its own
         again = client()  # a restarted agent's session takes the vessel over
         token = again.liveliness().declare_token(K.alive_usv("A", str(again.zid())))
         until(lambda: "A" in presence.alive())
         assert presence.speaks_for("A", str(again.zid())) and not presence.speaks_for("A", str(forger.zid()))
+        assert not presence.speaks_for("A", agent_zid)
         for t in (token, plain, copied, own):
             t.undeclare()
         again.close()

@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 
-from fleet.net import discovery
+from fleet.net import security
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Event, Keys, decode
 
@@ -28,7 +28,7 @@ def connect(endpoint: str, process: subprocess.Popen, timeout: float = 30.0, *, 
     while time.monotonic() < deadline:
         assert process.poll() is None, "the process exited before accepting connections"
         if observer_of is not None and config is None:
-            config = discovery.observer_config(observer_of)
+            config = security.observer_config(observer_of)
             if config is None:
                 continue  # the launcher has not made them yet
         try:

@@ -21,7 +21,7 @@ import zenoh
 
 from fleet.bus import check_key_expr
 from fleet.cli.common import FAILED, fail, run_option
-from fleet.net import discovery, processes, topics
+from fleet.net import discovery, processes, security, topics
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import ProcessInfo, parse_key, run_of
 
@@ -63,7 +63,7 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
     observer = None
     if record is not None:
         endpoints = record.connect_endpoints
-        observer = discovery.observer_config(record.run)  # a secured run: its read-only user
+        observer = security.observer_config(record.run)  # a secured run: its read-only user
         config = Path(observer) if observer else None
         typer.echo(f"run {record.run} ({record.scenario}) at {', '.join(endpoints)}"
                    + (" as its observer" if observer else ""), err=True)
@@ -82,10 +82,10 @@ def _session(connect: list[str] | None, listen: list[str] | None, mode: Mode | N
     except RuntimeError as exc:
         if "Unable to connect" in str(exc):
             where = ", ".join(endpoints) or f"the endpoints of {config}"
-            secured = discovery.secured_run_at(endpoints) if config is None else None
+            secured = security.secured_run_at(endpoints) if config is None else None
             if secured is not None:
                 fail(f"the router at {where} admits only run {secured.run}'s users: give --zenoh-config "
-                     f"{discovery.observer_config(secured.run)} (its observer), or no --connect", FAILED)
+                     f"{security.observer_config(secured.run)} (its observer), or no --connect", FAILED)
             fail(f"no Zenoh peer reachable at {where} ({mode.value} mode)", FAILED)
         fail(str(exc).split(" at /")[0], FAILED)  # drop the Rust source location
     with session:

@@ -59,7 +59,7 @@ def view(
     from fleet.view.feed import watching
     from fleet.view.server import FleetView
 
-    from fleet.net import discovery
+    from fleet.net import discovery, security
 
     record = None if connect or zenoh_config else discovery.find_run(run)
     if run is None and record is None:
@@ -68,7 +68,7 @@ def view(
     sc = load(scenario).scenario if scenario is not None else None
     endpoints = tuple(connect or ()) or (record.connect_endpoints if record else
                                          (() if zenoh_config else (DEFAULT_ENDPOINT,)))
-    observer = discovery.observer_config(record.run) if record is not None else None  # a secured run's
+    observer = security.observer_config(record.run) if record is not None else None  # a secured run's
     settings = ZenohSettings(connect=endpoints, mode="client", config_file=observer or zenoh_config_file(zenoh_config))
     stop = threading.Event()
     stop_on_signals(stop)

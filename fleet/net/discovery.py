@@ -9,8 +9,8 @@ stale: it is skipped and removed. Tools given no endpoint reach the newest live 
 
 A run that ``fleet run`` secured keeps its credentials beside, in ``<runtime dir>/<run>.credentials/``
 (:func:`fleet.net.security.for_run`), with the pid of the launcher that owns them: a tool of the
-same user takes the observer's from there (:func:`observer_config`); the folder of a launcher that
-is gone is removed with the stale records.
+same user takes the observer's from there (:func:`fleet.net.security.observer_config`); the folder
+of a launcher that is gone is removed with the stale records.
 """
 
 from __future__ import annotations
@@ -83,12 +83,6 @@ def credentials_owner(folder: Path) -> int | None:
         return None
 
 
-def observer_config(run: str) -> str | None:
-    """The observer's Zenoh configuration of run ``run``, if ``fleet run`` secured it on this host."""
-    path = credentials_dir(run) / "observer.json5"
-    return str(path) if path.is_file() else None
-
-
 def publish(record: RunRecord) -> Path:
     """Write the run's record (atomically) and return its path."""
     directory = runtime_dir()
@@ -146,15 +140,6 @@ def find_run(run: str | None) -> RunRecord | None:
     """The live run named ``run``, or the newest one when ``run`` is None; None if there is none."""
     for record in live_runs():
         if run is None or record.run == run:
-            return record
-    return None
-
-
-def secured_run_at(endpoints: tuple[str, ...] | list[str]) -> RunRecord | None:
-    """The live run on this host listening at one of ``endpoints`` whose router ``fleet run``
-    secured, if any: why a client without credentials is refused there."""
-    for record in live_runs():
-        if set(record.connect_endpoints) & set(endpoints) and observer_config(record.run):
             return record
     return None
 

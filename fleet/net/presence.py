@@ -7,8 +7,8 @@ when its process undeclares it or dies, since the router drops the dead process'
 A token says nothing of who declared it, and tokens on one key are one to their watcher, so an
 agent's token names its session: ``alive/usv/<id>/<its Zenoh id>``. The first token of a vessel
 binds the vessel's keys to the session it names (:meth:`ZenohPresence.speaks_for`), until that token
-goes or that session's link closes (the world watches the links too); the next token declared then
-takes it over, as a restarted agent's. Another session's token while the vessel is bound is
+goes or that session's link closes (the world watches the links too); what that session put before
+is still its own, and the next token declared takes the vessel over, as a restarted agent's. Another session's token while the vessel is bound is
 foreign: it is reported (:meth:`ZenohPresence.report_foreign`), never counts, and never takes over.
 A token that names no session (``alive/usv/<id>``, a process of another kind) binds the vessel to
 no session: any message on its keys may speak for it.
@@ -34,6 +34,7 @@ class ZenohPresence:
 
     def __init__(self, session: zenoh.Session, keys: Keys, watch: Literal["usv", "world"] = "usv") -> None:
         self._bound: dict[str, str] = {}  # who → the session of the token that keeps it alive
+        self._last: dict[str, str] = {}  # who → the session bound last, while none is
         self._reported: list[tuple[str, str]] = []  # (key, why) of foreign tokens not yet reported
         self._report: Callable[[str, str], None] | None = None
         self._cond = threading.Condition()
@@ -57,7 +58,7 @@ class ZenohPresence:
                     self._reported.append((key, f"a token of vessel {who} from session {by or '(unnamed)'}, "
                                                 f"while {bound or 'an unnamed session'} speaks for it"))
             elif bound == by:
-                del self._bound[who]
+                self._last[who] = self._bound.pop(who)
             self._cond.notify_all()
         self._flush()
 
@@ -68,7 +69,7 @@ class ZenohPresence:
         zid = str(event.transport.zid)
         with self._cond:
             for who in [w for w, by in self._bound.items() if by == zid]:
-                del self._bound[who]
+                self._last[who] = self._bound.pop(who)
             self._cond.notify_all()
 
     def report_foreign(self, report: Callable[[str, str], None]) -> None:
@@ -85,10 +86,11 @@ class ZenohPresence:
             self._report(key, why)
 
     def speaks_for(self, who: str, source: str | None) -> bool:
-        """Whether a message from session ``source`` may speak for ``who``: its token is present and
-        names that session, or names none."""
+        """Whether a message from session ``source`` may speak for ``who``: the session its token
+        names (any, if it names none) — or, while no token binds it, the session bound last, whose
+        last words (a ``brain_error`` put just before its token went) may still be on their way."""
         with self._cond:
-            bound = self._bound.get(who)
+            bound = self._bound.get(who, self._last.get(who))
         return bound is not None and (bound == UNNAMED or bound == source)
 
     def alive(self) -> set[str]:

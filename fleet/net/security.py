@@ -318,6 +318,21 @@ class RunCredentials:
         shutil.rmtree(self.folder, ignore_errors=True)
 
 
+def observer_config(run: str) -> str | None:
+    """The observer's Zenoh configuration of run ``run``, if ``fleet run`` secured it on this host."""
+    path = RunCredentials(discovery.credentials_dir(run)).observer
+    return str(path) if path.is_file() else None
+
+
+def secured_run_at(endpoints: tuple[str, ...] | list[str]) -> discovery.RunRecord | None:
+    """The live run on this host listening at one of ``endpoints`` whose router ``fleet run``
+    secured, if any: why a client without credentials is refused there."""
+    for record in discovery.live_runs():
+        if set(record.connect_endpoints) & set(endpoints) and observer_config(record.run):
+            return record
+    return None
+
+
 def for_run(scenario: Scenario, run: str) -> RunCredentials:
     """Fresh credentials and access control for ``run`` on this host, written into
     :func:`fleet.net.discovery.credentials_dir` (folder 0700, files 0600) and owned by this process;

@@ -90,11 +90,12 @@ class Launch:
         """Where the run's credentials are (made by :func:`supervise`); None when insecure."""
         return None if self.insecure else security.RunCredentials(discovery.credentials_dir(self.run))
 
-    def settings(self, endpoint: str, config: Path | None, **extra: str) -> ZenohSettings:
+    @staticmethod
+    def settings(endpoint: str, config: Path | None, **extra: str) -> ZenohSettings:
         """A client of the world's router at ``endpoint``, as the user of ``config`` (a file of
-        :attr:`credentials`; ignored when insecure)."""
+        :attr:`credentials`; None: no user, for an insecure run)."""
         return ZenohSettings(connect=(endpoint,), mode="client", extra=extra,
-                             config_file=None if self.insecure or config is None else str(config))
+                             config_file=str(config) if config is not None else None)
 
     def agent_spec(self, vessel: str, endpoint: str) -> AgentSpec:
         """What vessel ``vessel``'s agent runs, its world's router at ``endpoint``."""
@@ -133,25 +134,39 @@ def _cli(*args: str) -> list[str]:
 
 
 class Fleet:
-    """The child processes of one run."""
+    """The child processes of one run, and its credentials (made first, removed by :meth:`stop`)."""
 
     def __init__(self, launch: Launch) -> None:
         self.launch = launch
+        self.world: subprocess.Popen | None = None
+        self.agents: dict[str, AgentProcess] = {}
+        self.view: subprocess.Popen | None = None
+        self.view_url: str | None = None
+        self.credentials = None
+        if not launch.insecure:
+            try:
+                self.credentials = security.for_run(launch.scenario, launch.run)
+            except OSError as exc:  # FileExistsError included: the run id is another launcher's
+                raise RuntimeError(f"cannot make the run's credentials: {exc}") from None
+        try:
+            self._start()
+        except BaseException:
+            self.stop()  # whatever was started, and the credentials
+            raise
+
+    def _start(self) -> None:
+        launch = self.launch
         scenario = [launch.scenario_ref, *(f"--set={s}" for s in launch.loaded.sets),
                     *(f"--external={v}" for v in launch.external)]
         recording = ["--compression", launch.compression, f"--viz-hz={launch.viz_hz:g}",
                      *(f"--exclude={p}" for p in launch.exclude)]
-        self.agents: dict[str, AgentProcess] = {}
-        self.view: subprocess.Popen | None = None
-        self.view_url: str | None = None
         if launch.loaded.brains:  # every vessel may be left to --external
             try:
                 forkserver.start()  # its imports and the world's side by side
             except OSError as exc:
                 raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
-        creds = launch.credentials
-        router = ["--zenoh-config", str(creds.router)] if creds is not None else []
+        router = ["--zenoh-config", str(self.credentials.router)] if self.credentials is not None else []
         self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
                                       *router, *recording, "--quiet"), stdout=subprocess.PIPE)
         # where it listens: the first endpoint of the line it prints (it prints no more on the pipe)
@@ -162,13 +177,12 @@ class Fleet:
             for v in launch.loaded.brains:
                 self.agents[v] = AgentProcess(launch.agent_spec(v, self.endpoint))
         except (OSError, EOFError) as exc:  # the fork server could not start, or fork failed
-            self.stop()
             raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         self.started = {v: time.monotonic() for v in self.agents}
 
     def _start_view(self, host: str, port: int) -> None:
         """Start ``fleet view`` and wait for the address it prints once it draws."""
-        launch, creds = self.launch, self.launch.credentials
+        launch, creds = self.launch, self.credentials
         observer = ["--zenoh-config", str(creds.observer)] if creds is not None else []
         self.view = self._spawn(
             _cli("view", "--run", launch.run, "--scenario", launch.scenario_ref, "--connect", self.endpoint,
@@ -177,7 +191,7 @@ class Fleet:
 
     def _ready_line(self, child: subprocess.Popen, timeout_s: float, what: str) -> str:
         """The line ``child`` prints on its stdout once it is ready; if none comes within
-        ``timeout_s``, stop everything started so far and raise RuntimeError (one line)."""
+        ``timeout_s``, RuntimeError (one line; what was started is stopped by the caller)."""
         line: list[str] = []
         reader = threading.Thread(target=lambda: line.append(child.stdout.readline()), daemon=True)
         reader.start()
@@ -188,7 +202,6 @@ class Fleet:
             code = child.wait(KILL_GRACE_S) if line else None  # it closed its stdout: it is exiting
         except subprocess.TimeoutExpired:
             code = None
-        self.stop()
         raise RuntimeError(f"{what} did not start" + (f" (exit status {code})" if code is not None
                                                       else f" within {timeout_s:g} s"))
 
@@ -203,13 +216,15 @@ class Fleet:
                                     text=True)
 
     def processes(self) -> list[Child]:
-        return [self.world, *self.agents.values(), *([self.view] if self.view is not None else [])]
+        return [*([self.world] if self.world is not None else []), *self.agents.values(),
+                *([self.view] if self.view is not None else [])]
 
     def stop(self) -> None:
-        """Ask the world to end the run (it closes its log), then everything else; in parallel."""
-        if self.world.poll() is None:
+        """Ask the world to end the run (it closes its log), then everything else, in parallel; and
+        remove the run's credentials."""
+        if self.world is not None and self.world.poll() is None:
             self.world.send_signal(signal.SIGINT)
-        _wait_all([self.world], STOP_GRACE_S)
+        _wait_all(self.processes()[:1] if self.world is not None else [], STOP_GRACE_S)
         live = [p for p in self.processes() if p.poll() is None]
         for p in live:
             p.terminate()
@@ -218,6 +233,8 @@ class Fleet:
             if p.poll() is None:
                 p.kill()
         _wait_all(live, KILL_GRACE_S)
+        if self.credentials is not None:
+            self.credentials.remove()
 
 
 def _wait_all(procs: list[Child], timeout_s: float) -> None:
@@ -286,17 +303,9 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     stop = threading.Event()
     on_signal = stop_handler(stop)
     previous = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS}
-    made: security.RunCredentials | None = None  # removed when the run is over, however it ends
     try:
-        if not launch.insecure:
-            try:
-                made = security.for_run(launch.scenario, launch.run)
-            except OSError as exc:
-                raise RuntimeError(f"cannot make the run's credentials: {exc}") from None
         fleet = Fleet(launch)
     except BaseException:
-        if made is not None:
-            made.remove()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         raise
@@ -313,8 +322,6 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
     finally:
         watcher.close()
         fleet.stop()
-        if made is not None:
-            made.remove()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
     ending.world_code = code = fleet.world.returncode
