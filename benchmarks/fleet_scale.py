@@ -34,6 +34,7 @@ from fleet.run.studies import line_text
 from fleet.scenario import builtin_text, load_scenario, parse_scenario
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+SECURED = hasattr(security, "observer_config")  # False on a tree from before runs were secured (side_by_side.py)
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 
 
@@ -88,13 +89,14 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecu
     t_launch = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), "--port", str(port), "--runs",
                              str(workdir), "--run", run, "--no-progress", "--json", "--max-vessels", str(n),
-                             *(["--insecure"] if insecure else [])],
+                             *(["--insecure"] if insecure and SECURED else [])],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     first, ticks = threading.Event(), []
     session = None
+    secured = SECURED and not insecure
     while session is None and proc.poll() is None:
-        observer = None if insecure else security.observer_config(run)
-        if not insecure and observer is None:
+        observer = security.observer_config(run) if secured else None
+        if secured and observer is None:
             continue  # the launcher is making the run's credentials
         try:
             session = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client", config_file=observer,

@@ -17,7 +17,7 @@ import typer
 from fleet.cli.common import FAILED, INTERRUPTED, fail, json_text, run_option
 from fleet.cli.view import ViewHost, ViewPort
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT as DEFAULT_VIEW_PORT
-from fleet.net import discovery
+from fleet.net import discovery, security
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Keys
 
@@ -186,6 +186,10 @@ def _player_session(contents: logs.LogContents, connect: list[str] | None, liste
     try:
         session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
     except RuntimeError as exc:
+        secured = security.secured_run_at(connect or ())
+        if secured is not None:  # a run's router admits its own processes only: no replay puts there
+            fail(f"the router at {', '.join(connect or ())} is run {secured.run}'s and admits only its own "
+                 "processes: replay onto a network of the player's own (--listen)")
         fail(str(exc))
     run = new_run or (contents.scenario_metadata or {}).get("run")
     if run and discovery.run_is_live(session, run):
