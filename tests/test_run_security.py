@@ -112,9 +112,15 @@ def _notify(cond: threading.Condition) -> None:
 
 @pytest.mark.slow
 def test_a_default_run_admits_only_its_own_and_insecure_says_so_in_one_line(tmp_path):
-    """A run that waits for its external vessel: the credentials are private while it goes on, a
-    client without them cannot connect, `fleet ps` finds the run and reads it as its observer, the
-    external vessel is told where its file is; all gone with the run."""
+    """An --insecure run warns in one line. A run that waits for its external vessel: the credentials
+    are private while it goes on, a client without them cannot connect, `fleet ps` finds the run and
+    reads it as its observer, `fleet bag play` refuses its router in one line, the external vessel
+    is told where its file is; all gone with the run."""
+    insecure = subprocess.run([*FLEET, "run", "station-keeping", "--json", "--no-progress", "--port", str(free_port()),
+                               "--runs", str(tmp_path), "--insecure"], capture_output=True, text=True, timeout=300)
+    assert insecure.returncode == 0 and json.loads(insecure.stdout)["ok"]
+    (warning,) = [line for line in insecure.stderr.splitlines() if line.startswith("warning:")]
+    assert "--insecure" in warning and "any client may steer the run" in warning
     port = free_port()
     launcher = subprocess.Popen([*FLEET, "run", "station-keeping", "--external", "A", "--no-progress", "--port",
                                  str(port), "--runs", str(tmp_path), "--run", RUN], stdout=subprocess.PIPE,
@@ -126,6 +132,10 @@ def test_a_default_run_admits_only_its_own_and_insecure_says_so_in_one_line(tmp_
         open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
                                    extra={"connect/timeout_ms": "1000", "connect/exit_on_failure": "true"}))
     ps = subprocess.run([*FLEET, "ps", "--run", RUN, "--json"], capture_output=True, text=True, timeout=60)
+    play = subprocess.run([*FLEET, "bag", "play", json.loads(insecure.stdout)["log"], "--connect",
+                           loopback_endpoint(port), "--run", "replayed", "--rate", "0"],
+                          capture_output=True, text=True, timeout=60)
+    assert play.returncode == 2 and play.stderr.count("\n") == 1 and f"is run {RUN}'s" in play.stderr, play.stderr
     vessel = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client",
                                         config_file=str(folder / "vessel-A.json5")))
     world_zid = processes.world_zid(vessel, RUN, timeout_s=10)  # what an agent asks: the world answers it
@@ -141,8 +151,3 @@ def test_a_default_run_admits_only_its_own_and_insecure_says_so_in_one_line(tmp_
     assert "as its observer" in ps.stderr
     (world,) = json.loads(ps.stdout)
     assert world["process"] == "world" and world["info"]["waiting_for"] == ["A"]
-    insecure = subprocess.run([*FLEET, "run", "station-keeping", "--json", "--no-progress", "--port", str(free_port()),
-                               "--runs", str(tmp_path), "--insecure"], capture_output=True, text=True, timeout=300)
-    assert insecure.returncode == 0 and json.loads(insecure.stdout)["ok"]
-    (warning,) = [line for line in insecure.stderr.splitlines() if line.startswith("warning:")]
-    assert "--insecure" in warning and "any client may steer the run" in warning

@@ -3,10 +3,11 @@
 Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
 wires it to Zenoh. The shell is the same for every brain (:mod:`fleet.brain`): it steps the brain
 once per observation and checks its decision (:func:`fleet.brain.messages`). It acts only on what
-the world's session sends (given its Zenoh id): an observation, or a ``run_finished``, from any
-other session is a bad message. A bad message is counted, reported as a ``bad_message`` event on the
-vessel's own events key (stamped with the last tick it knew) and dropped; no callback raises. A brain that raises, or decides what cannot be sent,
-sends nothing: the shell reports a ``brain_error`` event (the traceback on stderr) and stops
+the world's session sends (given its Zenoh id): an observation from any other session is a bad
+message, and a ``run_finished`` from one is ignored. A bad message is counted, reported as a
+``bad_message`` event on the vessel's own events key (stamped with the last tick it knew) and
+dropped; no callback raises. A brain that raises, or decides what cannot be sent, sends nothing:
+the shell reports a ``brain_error`` event (the traceback on stderr) and stops
 (:attr:`AgentNode.failure`), so the world sees the vessel lost. It answers ``fleet ps`` on
 ``fleet/<run>/ps/usv/<id>`` from its last observation and status.
 """

@@ -5,8 +5,8 @@ vessel, how to reach the world), by ``fleet agent`` or forked by ``fleet run``
 (:mod:`fleet.run.forkserver`). It finds and builds its vessel's brain (:mod:`fleet.brains`),
 connects (retrying while the world's router starts), waits for the world's liveliness token, learns
 the Zenoh id of the world's session (its ``fleet ps`` answer; the one it takes observations from),
-and runs until the world's token disappears: at the end of the run, or within about a second when the
-world dies (the router's link drops). A ``run_finished`` event does not end it. It exits early,
+and runs until the world's token disappears: at the end of the run, or within about a second when
+the world dies (the router's link drops). A ``run_finished`` event does not end it. It exits early,
 with status 1, when its brain fails. SIGINT, SIGTERM and SIGHUP stop it at every stage.
 """
 

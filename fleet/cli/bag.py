@@ -183,13 +183,13 @@ def _replayable(path: Path, rate: float, start: float, topic: list[str] | None,
 def _player_session(contents: logs.LogContents, connect: list[str] | None, listen: list[str] | None,
                     new_run: str | None) -> tuple[zenoh.Session, str | None]:
     """The player's session and the run it replays onto; exit 2 when that run is live."""
+    secured = security.secured_run_at(connect or ())
+    if secured is not None:  # its router admits the run's own processes only: a replay would go nowhere
+        fail(f"the router at {', '.join(connect or ())} is run {secured.run}'s, which admits only its own "
+             "processes: replay onto a network of the player's own (--listen)")
     try:
         session = open_session(ZenohSettings(connect=tuple(connect or ()), listen=tuple(listen or ())))
     except RuntimeError as exc:
-        secured = security.secured_run_at(connect or ())
-        if secured is not None:  # a run's router admits its own processes only: no replay puts there
-            fail(f"the router at {', '.join(connect or ())} is run {secured.run}'s and admits only its own "
-                 "processes: replay onto a network of the player's own (--listen)")
         fail(str(exc))
     run = new_run or (contents.scenario_metadata or {}).get("run")
     if run and discovery.run_is_live(session, run):

@@ -8,10 +8,11 @@ A token says nothing of who declared it, and tokens on one key are one to their 
 agent's token names its session: ``alive/usv/<id>/<its Zenoh id>``. The first token of a vessel
 binds the vessel's keys to the session it names (:meth:`ZenohPresence.speaks_for`), until that token
 goes or that session's link closes (the world watches the links too); what that session put before
-is still its own, and the next token declared takes the vessel over, as a restarted agent's. Another session's token while the vessel is bound is
-foreign: it is reported (:meth:`ZenohPresence.report_foreign`), never counts, and never takes over.
-A token that names no session (``alive/usv/<id>``, a process of another kind) binds the vessel to
-no session: any message on its keys may speak for it.
+is still its own, and the next token declared takes the vessel over, as a restarted agent's.
+Another session's token while the vessel is bound is foreign: it is reported
+(:meth:`ZenohPresence.report_foreign`), never counts, and never takes over. A token that names no
+session (``alive/usv/<id>``, a process of another kind) binds the vessel to no session: any message
+on its keys may speak for it.
 """
 
 from __future__ import annotations

@@ -187,7 +187,7 @@ def grants(scenario: Scenario, run: str) -> list[Grant]:
             Grant(u, "publish", ("ingress",), ("put",), agent_keys(v, "message", speaks=True)),
             # its token, naming its session (alive/usv/<id>/<zid>) or not
             Grant(u, "alive", ("ingress",), ("liveliness_token",),
-                  (*agent_keys(v, "token", speaks=True), *(f"{key}/*" for key in agent_keys(v, "token", speaks=True)))),
+                  tuple(e for key in agent_keys(v, "token", speaks=True) for e in (key, f"{key}/*"))),
             # The agent lives as long as the world: it watches the world's liveliness token.
             Grant(u, "watch-world", ("ingress",), ("declare_liveliness_subscriber", "liveliness_query"), watched),
             Grant(u, "world-alive", ("egress",), ("liveliness_token",), watched),
