@@ -330,6 +330,14 @@ def test_a_wrong_option_is_one_line_naming_it(kwargs, message):
         fleet.envs.parallel_env("paper-formation", **kwargs)
 
 
+@pytest.mark.parametrize("scenario", ["station-keeping", "waypoints"])
+def test_a_task_without_rewards_is_refused_in_one_line(scenario):
+    """Not a formation slot's reward for a task that has none (it runs with fleet run)."""
+    with pytest.raises(ValueError, match=f"^{scenario}: task '{scenario.replace('-', '_')}' has no reward in "
+                                         "the environments .*; it runs with `fleet run` and `fleet sweep`$"):
+        fleet.envs.parallel_env(scenario)
+
+
 def test_the_wrench_action_space_bounds_the_body_force():
     space = fleet.envs.parallel_env("paper-formation", action="wrench").action_space("A")
     assert space.low.tolist() == [-12.0, -12.0, pytest.approx(-6.0 * 1.35)] and space.shape == (3,)

@@ -14,6 +14,9 @@ and the true poses at (n+1)T:
   period it latches;
 
 c is the number of collisions it started in the period. The weights are :class:`RewardWeights`.
+The rewards are those of the tasks ``formation``, ``fixed_dock`` and ``mission``
+(:data:`REWARDED`); an environment of any other task is refused when it is made, in one line,
+rather than rewarded for a formation slot its task does not have.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from fleet.model import wrap_angle
 from fleet.scenario import Scenario
 
 TaskKind = Literal["formation", "docking"]
+REWARDED = ("formation", "fixed_dock", "mission")  # the scenario tasks these rewards are written for
 
 
 class RewardWeights(BaseModel):
@@ -57,6 +61,11 @@ class Task:
 
     @classmethod
     def of(cls, sc: Scenario, vessel: str) -> "Task":
+        """Vessel ``vessel``'s reward task in ``sc``; ValueError (one line) for a scenario task that has
+        no rewards here."""
+        if sc.kind not in REWARDED:
+            raise ValueError(f"{sc.name}: task {sc.kind!r} has no reward in the environments (they reward "
+                             f"{', '.join(REWARDED)}); it runs with `fleet run` and `fleet sweep`")
         kind: TaskKind = "docking" if sc.kind == "fixed_dock" or sc.host_of(vessel) is not None else "formation"
         exempt = frozenset(v for v in sc.ids if sc.host_of(v) == vessel or sc.host_of(vessel) == v)
         return cls(sc, vessel, kind, exempt, docking_geometry(sc))
