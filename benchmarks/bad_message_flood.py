@@ -1,7 +1,8 @@
 """A flood of malformed messages during a run: its wall time against a clean run's.
 
 `fleet run paper-formation --insecure` as real processes (the open router lets a plain client put
-what the world's own checks then refuse); in the flooded run a client of the world's router puts FLOOD random 32-byte payloads on a vessel's command key over FLOOD_S seconds once the run has
+what the world's own checks then refuse); in the flooded run a client of the world's router puts
+FLOOD random 32-byte payloads on a vessel's command key over FLOOD_S seconds once the run has
 started. Prints each run's wall time, the bad messages the summary counts and the bad_message
 events published for them, clean and flooded runs interleaved.
 

@@ -99,8 +99,9 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecu
         if secured and observer is None:
             continue  # the launcher is making the run's credentials
         try:
-            session = open_session(ZenohSettings(connect=(loopback_endpoint(port),), mode="client", config_file=observer,
-                                                 extra={"connect/timeout_ms": "500", "connect/exit_on_failure": "true"}))
+            session = open_session(ZenohSettings(
+                connect=(loopback_endpoint(port),), mode="client", config_file=observer,
+                extra={"connect/timeout_ms": "500", "connect/exit_on_failure": "true"}))
         except RuntimeError:
             continue
 

@@ -24,7 +24,8 @@ class Bus(Protocol):
     it publishes itself does not receive it twice. A callback is told each sample's key, payload and
     source: the Zenoh id of the session it says it comes from (its source info; None when it says
     nothing — a process of another kind may not). Over an open router that is the sender's claim;
-    what a router with access control admits on a key is what that key's user may put. ``serve`` answers every query whose key
+    what a router with access control admits on a key is what that key's user may put. ``serve``
+    answers every query whose key
     expression matches ``key`` with ``answer()``, on whatever thread the query arrives; ``query``
     collects the answers to one (tests and tools). ``zid`` identifies the session (its Zenoh id).
     """

@@ -23,7 +23,7 @@ from fleet.bus import check_key_expr
 from fleet.cli.common import FAILED, fail, run_option
 from fleet.net import discovery, processes, security, topics
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
-from fleet.protocol import ProcessInfo, parse_key, run_of
+from fleet.protocol import ROOT, ProcessInfo, parse_key, run_of
 
 CONNECT_TIMEOUT_MS = 2000  # fail fast, rather than retry forever in the background
 
@@ -100,9 +100,9 @@ def _scoped(key_expr: str, run: str | None) -> str:
     """``key_expr`` within run ``run`` when it names none (``fleet/*/…``, ``fleet/**``): what an observer
     may subscribe to."""
     parts = key_expr.split("/")
-    if run is None or run_of(key_expr) is not None or parts[0] != "fleet" or len(parts) < 2:
+    if run is None or run_of(key_expr) is not None or parts[0] != ROOT or len(parts) < 2:
         return key_expr
-    return "/".join(["fleet", run, *parts[1:]] if parts[1] == "**" else ["fleet", run, *parts[2:]])
+    return "/".join([ROOT, run, *parts[1:]] if parts[1] == "**" else [ROOT, run, *parts[2:]])
 
 
 def _key_expr(value: str) -> str:

@@ -1,4 +1,5 @@
-"""Zenoh TLS, user/password authentication and access control: every ``fleet run``'s, and a run on several hosts'.
+"""Zenoh TLS, user/password authentication and access control: of every ``fleet run``, and of a run
+on several hosts.
 
 ``fleet run`` makes a run's files itself, in the user's runtime folder (:func:`for_run`), unless
 given ``--insecure``; ``fleet secure`` writes them where a user copies them to other hosts.
@@ -302,6 +303,11 @@ class RunCredentials:
 
     folder: Path
 
+    @classmethod
+    def of(cls, run: str) -> "RunCredentials":
+        """Where run ``run``'s are on this host (:func:`fleet.net.discovery.credentials_dir`)."""
+        return cls(discovery.credentials_dir(run))
+
     @property
     def router(self) -> Path:
         return self.folder / ROUTER_FILE
@@ -320,7 +326,7 @@ class RunCredentials:
 
 def observer_config(run: str) -> str | None:
     """The observer's Zenoh configuration of run ``run``, if ``fleet run`` secured it on this host."""
-    path = RunCredentials(discovery.credentials_dir(run)).observer
+    path = RunCredentials.of(run).observer
     return str(path) if path.is_file() else None
 
 
@@ -341,7 +347,7 @@ def for_run(scenario: Scenario, run: str) -> RunCredentials:
     A folder left by a launcher that died is replaced; one of a launcher still running is a
     FileExistsError: that run id is in use.
     """
-    folder = discovery.credentials_dir(run)
+    folder = RunCredentials.of(run).folder
     owner = discovery.credentials_owner(folder)
     if owner is not None and owner != os.getpid() and discovery.pid_alive(owner):
         raise FileExistsError(f"run {run} is going on (its credentials are in {folder}): choose another --run")

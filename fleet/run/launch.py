@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from fleet.net import discovery, security
+from fleet.net import security
 from fleet.net.shell import STOP_SIGNALS, die_with_parent, safe_path, stop_handler
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
@@ -87,8 +87,8 @@ class Launch:
 
     @property
     def credentials(self) -> security.RunCredentials | None:
-        """Where the run's credentials are (made by :func:`supervise`); None when insecure."""
-        return None if self.insecure else security.RunCredentials(discovery.credentials_dir(self.run))
+        """Where the run's credentials are (:class:`Fleet` makes them); None when insecure."""
+        return None if self.insecure else security.RunCredentials.of(self.run)
 
     @staticmethod
     def settings(endpoint: str, config: Path | None, **extra: str) -> ZenohSettings:
@@ -224,7 +224,7 @@ class Fleet:
         remove the run's credentials."""
         if self.world is not None and self.world.poll() is None:
             self.world.send_signal(signal.SIGINT)
-        _wait_all(self.processes()[:1] if self.world is not None else [], STOP_GRACE_S)
+        _wait_all([self.world] if self.world is not None else [], STOP_GRACE_S)
         live = [p for p in self.processes() if p.poll() is None]
         for p in live:
             p.terminate()
