@@ -20,7 +20,7 @@ from fleet.envs.single import REGISTERED, VesselEnv
 from fleet.logs import read_log
 from fleet.logs.info import log_info
 from fleet.model import body_force
-from fleet.protocol import InboxEntry, Neighbour, Obs
+from fleet.protocol import Event, InboxEntry, Neighbour, Obs
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.scenario import load_scenario
@@ -70,6 +70,23 @@ def test_the_observation_is_in_its_documented_order_with_neighbours_in_line_orde
     assert sum(o[f"neighbour[2].{f}"] for f in PER_NEIGHBOUR) == 0.0  # D: neither sensed nor heard
     space = fleet.envs.parallel_env("paper-formation").observation_space("B")
     assert enc.observe(obs) in space and space.shape == (len(enc.names),)
+
+
+def test_the_goal_and_the_next_waypoint_are_seen_in_the_vessels_frame():
+    def seen(enc, x, y, psi):
+        obs = Obs(tick=0, t=0.0, nav=[x, y, psi, 0.0, 0.0, 0.0], neighbours=[], inbox=[], latched_to=None)
+        o = dict(zip(enc.names, enc.observe(obs).tolist()))
+        return [o[f"target.{f}"] for f in ("present", "dx", "dy", "dpsi")]
+
+    goal = Encoding.of(load_scenario("station-keeping"), "A")  # the goal (6, 5, π/2)
+    assert seen(goal, 6.0, 3.0, 1.5708) == pytest.approx([1.0, 2.0, 0.0, 0.0], abs=1e-5)  # 2 m ahead
+    way = Encoding.of(load_scenario("waypoints"), "A")  # (10, 0), (10, 6), (0, 6), (0, 0); radius 1 m
+    assert seen(way, 2.0, 0.0, 0.0) == pytest.approx([1.0, 8.0, 0.0, 0.0], abs=1e-6)
+    assert seen(way, 9.5, 0.0, 0.0) == pytest.approx([1.0, 0.5, 6.0, math.pi / 2], abs=1e-6)  # passed: the next
+    assert seen(way, 2.0, 0.0, 0.0)[1:3] == pytest.approx([8.0, 6.0], abs=1e-6)  # and it stays passed
+    way.restart()
+    assert seen(way, 2.0, 0.0, 0.0)[1:3] == pytest.approx([8.0, 0.0], abs=1e-6)
+    assert seen(Encoding.of(load_scenario("paper-formation"), "A"), 0.0, 0.0, 0.0) == [0.0] * 4
 
 
 def test_the_docking_line_is_seen_in_the_vessels_frame():
@@ -204,34 +221,102 @@ def test_a_policy_of_the_wrong_shape_is_a_brain_error_and_its_vessel_is_lost(pol
 
 
 # -- rewards and endings ----------------------------------------------------------------------------
+def rewarder(scenario: str, vessel: str, sets: tuple[str, ...] = ()) -> rw.VesselReward:
+    """``vessel``'s reward in ``scenario``, as an environment makes it: from its task's briefing."""
+    loaded = load(scenario, sets=sets)
+    return rw.VesselReward(loaded.scenario, vessel, loaded.task.build(loaded.scenario).briefing(vessel))
+
+
+def event(kind: str, vessel: str | None, **detail) -> Event:
+    return Event(tick=1, t=0.2, kind=kind, vessel=vessel, detail=detail)
+
+
 def test_the_docking_terms_are_the_distances_to_the_line_and_the_port():
-    sc = load_scenario("paper-docking-current")  # origin (0, 1), port (2, 0, 0)
-    states = {"A": [1.0, 1.0, 0.1, 0, 0, 0]}
-    t = rw.Task.of(sc, "A").terms(states, collisions=0, latched=False, previous_distance=1.5)
-    assert t["cross_track"] == pytest.approx(1.0 / math.sqrt(5.0))  # |(1, 0) × (2, −1)| / √5
+    r = rewarder("paper-docking-current", "A")  # origin (0, 1), port (2, 0, 0)
+    r.distance = 1.5
+    t = r.terms({"A": [1.0, 1.0, 0.1, 0, 0, 0]}, [event("latched", "A")])
+    assert r.kind == "docking" and t["cross_track"] == pytest.approx(1.0 / math.sqrt(5.0))  # |(1, 0) × (2, −1)| / √5
     assert t["heading"] == pytest.approx(0.1) and t["distance"] == pytest.approx(math.sqrt(2.0))
-    assert t["progress"] == pytest.approx(1.5 - math.sqrt(2.0))
+    assert t["progress"] == pytest.approx(1.5 - math.sqrt(2.0)) and t["latch"] == 1.0
     w = rw.RewardWeights(cross_track=2.0, heading=3.0, progress=4.0, latch=5.0)
-    assert rw.reward(w, {**t, "latch": 1.0}, 0.2) == pytest.approx(
-        -0.2 * (2.0 / math.sqrt(5.0) + 0.3) + 4.0 * (1.5 - math.sqrt(2.0)) + 5.0)
+    assert rw.reward(w, t, 0.2) == pytest.approx(-0.2 * (2.0 / math.sqrt(5.0) + 0.3) + 4.0 * (1.5 - math.sqrt(2.0)) + 5.0)
+    assert r.distance == pytest.approx(math.sqrt(2.0))  # d(n+1): the next period's d(n)
 
 
 def test_a_docking_vessel_may_come_close_to_its_host_only():
     sc = load_scenario("paper-mission")  # order C, B, A: C docks onto D, B onto C, A onto B
-    assert [rw.Task.of(sc, v).kind for v in sc.ids] == ["docking", "docking", "docking", "formation"]
-    assert rw.Task.of(sc, "B").exempt == {"A", "C"} and rw.Task.of(sc, "D").exempt == {"C"}
+    assert [rewarder("paper-mission", v).kind for v in sc.ids] == ["docking", "docking", "docking", "formation"]
+    assert rewarder("paper-mission", "B").exempt == {"A", "C"} and rewarder("paper-mission", "D").exempt == {"C"}
     states = {v: [10.0 * k, 0.0, 0.0, 0, 0, 0] for k, v in enumerate(sc.ids)} | {"C": [9.5, 0.0, 0.0, 0, 0, 0]}
-    assert rw.Task.of(sc, "D").terms(states, 0)["separation"] == 0.0  # C, its docker, 0.5 m from it
+    assert rewarder("paper-mission", "D").terms(states)["separation"] == 0.0  # C, its docker, 0.5 m from it
 
 
 def test_the_formation_terms_are_the_slot_error_and_the_intrusions():
-    sc = load_scenario("paper-formation")  # slots (0, 2), (10/3, 2), (20/3, 2), (10, 2); safe 1 m
+    # slots (0, 2), (10/3, 2), (20/3, 2), (10, 2); safe 1 m
     states = {"A": [0.0, 2.0, 0, 0, 0, 0], "B": [0.5, 2.0, 0, 0, 0, 0], "C": [20 / 3, 2.0, 0, 0, 0, 0],
               "D": [10.0, 5.0, 0, 0, 0, 0]}
-    t = rw.Task.of(sc, "A").terms(states, collisions=1)
-    assert t == pytest.approx({"slot": 0.0, "separation": 0.5, "collision": 1.0})
-    assert rw.reward(rw.RewardWeights(), t, 0.2) == pytest.approx(-0.2 * 10.0 * 0.5 - 10.0)
-    assert rw.Task.of(sc, "D").terms(states, 0)["slot"] == pytest.approx(3.0)
+    t = rewarder("paper-formation", "A").terms(states, [event("collision", "B", other="A"),
+                                                        event("formation_reached", None)])
+    assert t == pytest.approx({"slot": 0.0, "separation": 0.5, "collision": 1.0, "milestone": 1.0, "outcome": 0.0})
+    assert rw.reward(rw.RewardWeights(), t, 0.2) == pytest.approx(-0.2 * 10.0 * 0.5 - 10.0 + 10.0)
+    assert rewarder("paper-formation", "D").terms(states)["slot"] == pytest.approx(3.0)
+
+
+def test_station_keeping_is_rewarded_for_the_goal_its_briefing_gives():
+    r = rewarder("station-keeping", "A")  # the goal (6, 5, π/2)
+    r.start({"A": [0.0, 5.0, 0.0, 0, 0, 0]})
+    t = r.terms({"A": [2.0, 5.0, 0.5, 0, 0, 0]}, [event("goal_reached", "B")])  # another's goal: not its own
+    assert r.kind == "goal" and t["position"] == pytest.approx(4.0) and t["progress"] == pytest.approx(2.0)
+    assert t["heading"] == pytest.approx(1.5708 - 0.5) and t["milestone"] == 0.0
+    assert rw.reward(rw.RewardWeights(), t, 0.2) == pytest.approx(-0.2 * (4.0 + 1.5708 - 0.5) + 10.0 * 2.0)
+
+
+def test_waypoints_are_rewarded_leg_by_leg_as_the_task_passes_them():
+    r = rewarder("waypoints", "A")  # from (0, 0): (10, 0), (10, 6), (0, 6), (0, 0)
+    r.start({"A": [0.0, 0.0, 0.0, 0, 0, 0]})
+    t = r.terms({"A": [4.0, 1.0, 0.0, 0, 0, 0]})
+    assert r.kind == "waypoints" and t["cross_track"] == pytest.approx(1.0)
+    assert t["progress"] == pytest.approx(10.0 - math.hypot(6.0, 1.0))
+    t = r.terms({"A": [9.5, 0.0, 0.0, 0, 0, 0]}, [event("waypoint_reached", "A", waypoint=1)])
+    assert t["milestone"] == 1.0 and t["progress"] == pytest.approx(math.hypot(6.0, 1.0) - 0.5)
+    assert r.leg == 1 and t["distance"] == pytest.approx(math.hypot(0.5, 6.0))  # now to (10, 6)
+    t = r.terms({"A": [9.0, 3.0, 0.0, 0, 0, 0]}, [event("waypoint_reached", "A", waypoint=3),
+                                                  event("waypoint_missed", "A", waypoint=2)])
+    assert t["cross_track"] == pytest.approx(1.0) and t["milestone"] == 0.0  # from (10, 0) to (10, 6)
+    assert r.leg == 3 and t["distance"] == pytest.approx(math.hypot(9.0, 3.0))  # now to (0, 0)
+
+
+def test_a_station_kept_is_a_milestone_and_a_success_at_the_end_of_the_episode():
+    # the goal where it starts, held for 1 s: reached at once, and the task ends the run a success
+    env = fleet.envs.parallel_env("station-keeping", overrides=(
+        'task={kind="station_keeping", pose=[0.0, 0.0, 0.0], hold=1.0}',))
+    steps = drive(env, lambda o: np.zeros(4))
+    terms = [s[4]["A"]["terms"] for s in steps]
+    assert [t["milestone"] for t in terms] == [1.0] + [0.0] * (len(steps) - 1)
+    assert [t["outcome"] for t in terms] == [0.0] * (len(steps) - 1) + [1.0]
+    assert steps[-1][2] == {"A": True} and steps[-1][4]["A"]["goal_met"] is True
+
+
+DEADLINE = """
+    from fleet.task import Task, Verdict
+
+    class Deadline(Task):
+        '''Over after 1 s, a failure.'''
+
+        def judge(self, now):
+            return Verdict(over=now.t >= 1.0, ok=False)
+    """
+
+
+def test_a_plug_in_task_is_rewarded_by_its_verdict(tmp_path):
+    write_module(tmp_path, "deadline", DEADLINE)
+    (tmp_path / "s.toml").write_text('name = "deadline"\n[task]\nkind = "deadline:Deadline"\n'
+                                     '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n')
+    env = fleet.envs.parallel_env(str(tmp_path / "s.toml"))
+    steps = drive(env, lambda o: np.zeros(4))
+    assert env.rewards["A"].kind == "events" and len(steps) == 5
+    assert [s[1]["A"] for s in steps] == [0.0] * 4 + [-10.0]  # nothing to shape: the verdict alone
+    assert steps[-1][2] == {"A": True} and steps[-1][4]["A"]["goal_met"] is False
 
 
 def test_the_rewards_weights_are_options():
@@ -328,14 +413,6 @@ def test_episodes_are_recorded_as_run_logs_numbered_and_never_overwritten(tmp_pa
 def test_a_wrong_option_is_one_line_naming_it(kwargs, message):
     with pytest.raises(ValueError, match=message):
         fleet.envs.parallel_env("paper-formation", **kwargs)
-
-
-@pytest.mark.parametrize("scenario", ["station-keeping", "waypoints"])
-def test_a_task_without_rewards_is_refused_in_one_line(scenario):
-    """Not a formation slot's reward for a task that has none (it runs with fleet run)."""
-    with pytest.raises(ValueError, match=f"^{scenario}: task '{scenario.replace('-', '_')}' has no reward in "
-                                         "the environments .*; it runs with `fleet run` and `fleet sweep`$"):
-        fleet.envs.parallel_env(scenario)
 
 
 def test_the_wrench_action_space_bounds_the_body_force():

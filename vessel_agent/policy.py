@@ -21,6 +21,10 @@ dock.present          1/0    it docks and knows where: a fixed dock, or its host
 dock.port_dx, _dy     m      the port (where its centre latches) in B
 dock.port_dpsi        rad    the port's heading minus its own, wrapped
 dock.origin_dx, _dy   m      the docking line's origin in B
+target.present        1/0    it has a place to go: its goal, or the next of its waypoints
+target.dx, target.dy  m      that place in B (the next waypoint: the first it has not yet been within
+                             the briefing's radius of, by its sensed position)
+target.dpsi           rad    the place's heading (a waypoint's: along its leg) minus its own, wrapped
 latched               1/0    the latch sensor
 t                     s      the simulation time
 ====================  =====  ============================================================================
@@ -67,9 +71,10 @@ ActionKind = Literal["thrust", "wrench"]
 ACTIONS: tuple[str, ...] = get_args(ActionKind)
 PHASES: tuple[str, ...] = get_args(Phase)
 OWN = ("x", "y", "psi", "u", "v", "r", "slot.present", "slot.dx", "slot.dy", "dock.present", "dock.port_dx",
-       "dock.port_dy", "dock.port_dpsi", "dock.origin_dx", "dock.origin_dy", "latched", "t")
+       "dock.port_dy", "dock.port_dpsi", "dock.origin_dx", "dock.origin_dy", "target.present", "target.dx", "target.dy",
+       "target.dpsi", "latched", "t")
 PER_NEIGHBOUR = ("sensed", "dx", "dy", "dpsi", "heard", *(f"phase.{p}" for p in PHASES), "attempt", "docked")
-_BOUND = {"psi": math.pi, "dpsi": math.pi, "port_dpsi": math.pi}  # |angle| ≤ π; masks and one-hots in [0, 1]
+_BOUND = {"psi": math.pi, "dpsi": math.pi, "port_dpsi": math.pi}  # target.dpsi: its leaf is dpsi  # |angle| ≤ π; masks and one-hots in [0, 1]
 _MASKS = ("present", "latched", "sensed", "heard", "docked")
 _ONE_HOT = {p: [float(p == q) for q in PHASES] for p in PHASES}
 
@@ -125,12 +130,18 @@ class Encoding:
         self.host = b.host
         self.docks = b.docking is not None and (b.port is not None or self.host is not None)
         self._fixed = dock_of(ctx)
+        self.targets = (b.goal,) if b.goal is not None else b.waypoints  # the places it is told to go
+        self.leg = 0  # the one it sails for
         self.names: tuple[str, ...] = OWN + tuple(f"neighbour[{k}].{f}" for k in range(self.slots) for f in PER_NEIGHBOUR)
         self.low, self.high = self._bounds()
         f = self.model.thrust_max
         reach = f * (self.model.a + self.model.b)  # N·m: the largest yaw moment, all four at ±f
         self.action_high = np.array([f] * 4 if action == "thrust" else [2 * f, 2 * f, reach], dtype=np.float32)
         self.action_low = -self.action_high
+
+    def restart(self) -> None:
+        """A new episode: back to the first waypoint."""
+        self.leg = 0
 
     @property
     def size(self) -> int:
@@ -169,6 +180,8 @@ class Encoding:
         else:
             port, origin = relative(me, geo.port_W), relative(me, geo.origin_W)
             out += [1.0, port.x, port.y, port.psi, origin.x, origin.y]
+        target = self._target(x, y)
+        out += [0.0] * 4 if target is None else [1.0, *relative(me, target)]
         out += [float(obs.latched_to is not None), obs.t]
         sensed, heard = neighbours_B(obs), inbox(obs)
         for k in range(self.slots):
@@ -180,6 +193,16 @@ class Encoding:
             else:
                 out += [1.0, *_ONE_HOT[e.phase], float(e.attempt), float(e.docked_to is not None)]
         return np.array(out, dtype=np.float32)
+
+    def _target(self, x: float, y: float) -> Pose | None:
+        """The place it sails for from (x, y): the next waypoint once within the radius of this one."""
+        if not self.targets:
+            return None
+        reach = self.ctx.briefing.radius
+        while (self.leg + 1 < len(self.targets) and reach is not None
+               and math.hypot(x - self.targets[self.leg].x, y - self.targets[self.leg].y) <= reach):
+            self.leg += 1
+        return self.targets[self.leg]
 
     def decide(self, action: Any, obs: Obs) -> Decision:
         """The decision of an action array: its thrusts, and what the vessel announces (the rule above)."""

@@ -98,7 +98,7 @@ class FleetParallelEnv(ParallelEnv):
         task = loaded.task.build(sc)  # the briefings; each episode judges by a task of its own
         self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action, task)
                           for v in self.possible_agents}
-        self.tasks = {v: rw.Task.of(sc, v) for v in self.possible_agents}
+        self.rewards = {v: rw.VesselReward(sc, v, task.briefing(v)) for v in self.possible_agents}
         self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
         self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)
                                for v, e in self.encodings.items()}
@@ -135,10 +135,12 @@ class FleetParallelEnv(ParallelEnv):
                                self._loaded.task.build(sc))
         self.episodes += 1
         self.agents = list(self.possible_agents)
+        for e in self.encodings.values():
+            e.restart()
         self._obs = self.episode.observations()
         states = self._states()
-        self._distance = {v: self.tasks[v].terms(states, 0)["distance"] for v in self.agents
-                          if self.tasks[v].kind == "docking"}
+        for v in self.agents:
+            self.rewards[v].start(states)
         t = self.episode.world.t
         return ({v: self.encodings[v].observe(self._obs[v]) for v in self.agents},
                 {v: {"t": t, "seed": s} for v in self.agents})
@@ -157,29 +159,20 @@ class FleetParallelEnv(ParallelEnv):
             raise ValueError(f"actions for {', '.join(unknown)}: not agents of this episode ({', '.join(self.agents)})")
         ep.step({v: self.encodings[v].decide(actions[v], self._obs[v]) for v in self.agents}, self._obs)
         dt = ep.sc.sim.dt_control
-        collisions = {v: 0 for v in self.agents}
-        latched = set()
-        for e in ep.events:
-            if e.kind == "collision":
-                for v in (e.vessel, e.detail.get("other")):
-                    if v in collisions:
-                        collisions[v] += 1
-            elif e.kind == "latched" and e.vessel in collisions:
-                latched.add(e.vessel)
-        collided = any(collisions.values())
+        collided = any(rw.collisions_of(v, ep.events) for v in self.agents)
         if collided:
             ep.end()
+        terminated, truncated = self._ending(collided)
+        over = ep.result is not None and ep.world.verdict.over  # the task ended the run
+        outcome = (1 if ep.result.mission_ok else -1) if over else 0
         states = self._states()
         rewards, infos = {}, {}
         for v in self.agents:
-            terms = self.tasks[v].terms(states, collisions[v], v in latched, self._distance.get(v))
-            if "distance" in terms:
-                self._distance[v] = terms["distance"]
+            terms = self.rewards[v].terms(states, ep.events, outcome)
             rewards[v] = rw.reward(self.options.rewards, terms, dt)
             infos[v] = {"t": ep.world.t, "terms": terms}
             if ep.result is not None:  # the run's end: the referee's verdict, as fleet run's summary says it
                 infos[v]["goal_met"] = ep.result.mission_ok
-        terminated, truncated = self._ending(collided)
         self._obs = ep.observations()
         obs = {v: self.encodings[v].observe(self._obs[v]) for v in self.agents}
         agents = self.agents
