@@ -97,8 +97,12 @@ class Decision:
         (and counted in the status); non-finite or not four numbers, it is a brain error.
     latch : arm the latch (an actuator): the world latches the vessel to its host or dock once it is
         inside the capture envelope, and lets go when it is disarmed.
-    phase, attempt, docked_to : what the vessel announces over the radio — labels, never a verdict:
-        the task judges from the truth. Announcing ``abandoned`` gives up, and the run fails.
+    phase, attempt, docked_to : what the vessel announces over the radio, the standard label —
+        labels, never a verdict: the task judges from the truth. Announcing ``abandoned`` gives up,
+        and the run fails.
+    announce : the brain's own radio content, a small map its neighbours find in their inbox
+        (``entry.announce``): at most 8 snake_case keys, each to a bool, an integer, a finite number,
+        a text of at most 64 characters, a list of at most 16 numbers, or None.
     ref : [x, y, ψ] in W, the pose it steers to at this tick; None: where it is (no reference).
     pred : [[x, y], …] in W, its predicted path.   cost : its objective, if any.
     solve_ms : its own compute time; None: the shell measures the step.   solver_ok : its solver's.
@@ -110,6 +114,7 @@ class Decision:
     phase: Phase = "forming"
     attempt: int = 0
     docked_to: str | None = None
+    announce: Mapping[str, Any] = field(default_factory=dict)
     ref: Sequence[float] | None = None
     pred: Sequence[Sequence[float]] = ()
     cost: float = 0.0
@@ -205,7 +210,7 @@ def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
     solve_ms = measured_ms if decision.solve_ms is None else decision.solve_ms
     try:
         cmd = Cmd(tick=obs.tick, thrust=forces, phase=decision.phase, attempt=decision.attempt,
-                  docked_to=decision.docked_to, latch=decision.latch)
+                  docked_to=decision.docked_to, latch=decision.latch, announce=dict(decision.announce))
         status = Status(tick=obs.tick, phase=decision.phase, attempt=decision.attempt, solve_ms=solve_ms,
                         solver_ok=decision.solver_ok, cost=decision.cost, ref=ref,
                         pred=_plan_xy(decision.pred),

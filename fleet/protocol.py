@@ -21,7 +21,7 @@ import secrets
 
 import msgpack
 import msgspec
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, WithJsonSchema, model_serializer, model_validator
 
 SCHEMA_VERSION = 1
 ROOT = "fleet"
@@ -110,6 +110,64 @@ Vec4 = Annotated[list[float], Field(min_length=4, max_length=4)]
 Vec6 = Annotated[list[float], Field(min_length=6, max_length=6)]
 DetailValue = str | bool | int | float | list[float] | list[str] | None
 
+# A brain's own announcement over the radio, beside the standard label (phase, attempt, docked-to):
+# a small bounded map, so that no vessel can flood another's inbox. Its rule is written once, here.
+ANNOUNCE_ENTRIES = 8  # at most this many keys
+ANNOUNCE_KEY = r"^[a-z][a-z0-9_]{0,31}$"  # snake_case, ≤ 32 characters
+ANNOUNCE_TEXT = 64  # characters in a text value
+ANNOUNCE_LIST = 16  # numbers in a list value
+INT64 = (-2**63, 2**63 - 1)  # what msgpack carries as an integer
+_ANNOUNCE_KEY = re.compile(ANNOUNCE_KEY.removeprefix("^").removesuffix("$"))
+
+
+def _announce_value_ok(x: Any) -> bool:
+    t = type(x)
+    if t is bool or x is None:
+        return True
+    if t is int:
+        return INT64[0] <= x <= INT64[1]
+    if t is float:
+        return math.isfinite(x)
+    if t is str:
+        return len(x) <= ANNOUNCE_TEXT
+    return (t is list and len(x) <= ANNOUNCE_LIST
+            and all((type(f) is float and math.isfinite(f)) or (type(f) is int and INT64[0] <= f <= INT64[1])
+                    for f in x))
+
+
+def announcement_problem(a: Any) -> str | None:
+    """Why ``a`` is not an announcement (None: it is one): a map of at most ANNOUNCE_ENTRIES
+    snake_case keys, each to a bool, an int64, a finite number, a text of at most ANNOUNCE_TEXT
+    characters, a list of at most ANNOUNCE_LIST finite numbers, or None."""
+    if type(a) is not dict:
+        return f"expected a map, got {type(a).__name__}"
+    if len(a) > ANNOUNCE_ENTRIES:
+        return f"{len(a)} entries, at most {ANNOUNCE_ENTRIES}"
+    for k, x in a.items():
+        if type(k) is not str or not _ANNOUNCE_KEY.fullmatch(k):
+            return f"key {k!r} is not snake_case of at most 32 characters"
+        if not _announce_value_ok(x):
+            return (f"{k} is not a bool, an int64, a finite number, a text of at most {ANNOUNCE_TEXT} characters, "
+                    f"a list of at most {ANNOUNCE_LIST} finite numbers or null")
+    return None
+
+
+def _checked_announcement(a: dict[str, Any]) -> dict[str, Any]:
+    problem = announcement_problem(a)
+    if problem is not None:
+        raise ValueError(problem)
+    return a
+
+
+_NUMBER = {"type": "number"}
+Announcement = Annotated[dict[str, Any], AfterValidator(_checked_announcement), WithJsonSchema({
+    "type": "object", "maxProperties": ANNOUNCE_ENTRIES, "propertyNames": {"pattern": ANNOUNCE_KEY},
+    "additionalProperties": {"anyOf": [
+        {"type": "boolean"}, {"type": "integer", "minimum": INT64[0], "maximum": INT64[1]}, _NUMBER,
+        {"type": "string", "maxLength": ANNOUNCE_TEXT}, {"type": "array", "items": _NUMBER, "maxItems": ANNOUNCE_LIST},
+        {"type": "null"}]},
+    "description": "the brain's own announcement: a small bounded map, carried by the radio as it is"})]
+
 
 class ProtocolError(ValueError):
     """A payload that is not a valid message of the expected type."""
@@ -171,7 +229,19 @@ class Neighbour(BaseModel):
     dpsi: float  # rad, its heading minus ours, wrapped
 
 
-class InboxEntry(BaseModel):
+class _Announces(BaseModel):
+    """A message with an ``announce`` map, left out of its encoding when empty (the world's radio
+    entries are built that way, and a brain that announces nothing of its own sends what it did)."""
+
+    @model_serializer(mode="wrap")
+    def _without_an_empty_announcement(self, handler: Any) -> dict[str, Any]:
+        out = handler(self)
+        if not out.get("announce", True):
+            del out["announce"]
+        return out
+
+
+class InboxEntry(_Announces):
     """What a neighbour announced over the emulated radio (as of ``tick``)."""
 
     model_config = Message.model_config
@@ -180,6 +250,7 @@ class InboxEntry(BaseModel):
     phase: Phase
     attempt: Annotated[int, Field(ge=0)]
     docked_to: VesselId | None
+    announce: Announcement = {}  # the brain's own (the world leaves it out when empty)
 
 
 class Obs(Message):
@@ -192,12 +263,13 @@ class Obs(Message):
     latched_to: VesselId | None  # the latch's contact sensor: what this vessel is latched to
 
 
-class Cmd(Message):
+class Cmd(Message, _Announces):
     """A vessel's command of one tick: its actuators (``thrust``, ``latch``) and its announcement.
 
     Only the actuators act on the world. ``phase``, ``attempt`` and ``docked_to`` are what it
-    announces over the radio: labels in the log and the view, never a verdict (an announced
-    ``abandoned`` is the vessel giving up, which fails the run).
+    announces over the radio, the standard label every vessel gives: labels in the log, the view
+    and ``fleet ps``, never a verdict (an announced ``abandoned`` is the vessel giving up, which
+    fails the run). ``announce`` is the brain's own, a bounded map the radio carries as it is.
     """
 
     msg_name: ClassVar[str] = "cmd"
@@ -207,6 +279,7 @@ class Cmd(Message):
     attempt: Annotated[int, Field(ge=0)]
     docked_to: VesselId | None
     latch: bool = False  # actuator: the latch armed (it latches inside the capture envelope; disarmed, it lets go)
+    announce: Announcement = {}  # radio content of the brain's own: never read by the world
 
 
 class Status(Message):
@@ -377,6 +450,7 @@ class InboxRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True, gc=Fa
     phase: str
     attempt: int
     docked_to: str | None
+    announce: dict[str, Any] = msgspec.field(default_factory=dict)
 
 
 class ObsRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -417,7 +491,8 @@ def _obs_rules_hold(o: ObsRecord) -> bool:
             and len(o.nav) == 6 and all(map(isfinite, o.nav)) and (o.latched_to is None or _is_id(o.latched_to))
             and all(_is_id(n.id) and isfinite(n.dx) and isfinite(n.dy) and isfinite(n.dpsi) for n in o.neighbours)
             and all(_is_id(e.id) and e.tick >= 0 and e.phase in _PHASES and e.attempt >= 0
-                    and (e.docked_to is None or _is_id(e.docked_to)) for e in o.inbox))
+                    and (e.docked_to is None or _is_id(e.docked_to)) and (not e.announce or announcement_problem(e.announce) is None)
+                    for e in o.inbox))
 
 
 def decode_obs(payload: bytes) -> ObsRecord:

@@ -16,6 +16,7 @@ from fleet.net.transport import free_port
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.net import discovery
+from fleet.protocol import Cmd, Obs, decode
 from tests.brains import FAILING, readme_blocks, write_module
 from tests.logs import log_messages, truths
 from tests.wire import FLEET
@@ -135,3 +136,35 @@ def test_a_foreign_agent_through_external_completes_the_run_as_the_same_law_in_p
     run_inprocess(loaded.scenario, sink=sink, beside=loaded.beside)
     python_truths = [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
     assert truths(log_messages(tmp_path / "runs" / "foreign.mcap")) == python_truths
+
+
+GOSSIP = """
+    from fleet.brain import Brain, Decision, inbox
+
+    class Gossip(Brain):
+        '''Thrusters off; announces its tick and echoes the tick it last heard from the other.'''
+
+        def step(self, obs):
+            heard = [e.announce["tick"] for e in inbox(obs).values() if "tick" in e.announce]
+            return Decision(thrust=[0.0] * 4, announce={"tick": obs.tick, "echo": heard[0] if heard else -1,
+                                                        "who": self.ctx.vessel, "where": list(obs.nav[:2])})
+    """
+
+
+def test_a_brains_own_announcement_reaches_its_neighbours_over_the_radio(tmp_path):
+    write_module(tmp_path, "gossip", GOSSIP)
+    (tmp_path / "s.toml").write_text(
+        'name = "gossip"\nbrain = "gossip:Gossip"\n[sim]\nt_max = 10.0\n'
+        '[task]\nkind = "station_keeping"\npose = [0.0, 2.0, 0.0]\nhold = 1.0\n'
+        '[[vessel]]\nid = "A"\npose = [0.0, 2.0, 0.0]\n[[vessel]]\nid = "B"\npose = [5.0, 2.0, 0.0]\n')
+    proc = fleet("run", "s.toml", "--json", "--port", str(free_port()), "--runs", "runs", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["ok"] and summary["bad_messages"] == 0
+    messages = log_messages(tmp_path / summary["log"])
+    cmds = [decode(p, Cmd) for k, p in messages if k.endswith("/usv/A/cmd")]
+    heard = [e for k, p in messages if k.endswith("/usv/A/obs") for e in decode(p, Obs).inbox]
+    assert len(cmds) >= round(summary["duration"] / 0.2) and cmds[0].announce["echo"] == -1  # none heard at tick 0
+    assert [c.announce["echo"] for c in cmds[1:]] == [c.tick - 1 for c in cmds[1:]]  # B's, a period old
+    assert [e.announce["tick"] for e in heard] == [e.tick for e in heard] and len(heard) == len(cmds) - 1
+    assert {e.announce["who"] for e in heard} == {"B"} and heard[0].announce["where"] == [5.0, 2.0]

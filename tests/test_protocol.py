@@ -56,7 +56,9 @@ def test_an_agents_process_info_round_trips():
 def test_round_trip_keeps_nested_neighbours_and_inbox():
     back = decode(encode(SAMPLES["obs"]), Obs)
     assert [n.id for n in back.neighbours] == ["B", "C_2"]
-    assert back.inbox[1] == InboxEntry(id="C_2", tick=5, phase="docked", attempt=1, docked_to="D")
+    assert back.inbox[1] == InboxEntry(id="C_2", tick=5, phase="docked", attempt=1, docked_to="D", announce={
+        "estimate": [1.5, -2.0], "mode": "hold", "k": 3, "ok": True, "gain": 0.5, "x": None})
+    assert back.inbox[0].announce == {} and "announce" not in msgpack.unpackb(encode(back.inbox[0]))  # none: left out
 
 
 # --- strict decoding ------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ def _same(payload: bytes) -> None:
     assert msgspec.structs.asdict(record) | {"neighbours": None, "inbox": None} == \
         model.model_dump() | {"neighbours": None, "inbox": None}
     assert [msgspec.structs.asdict(n) for n in record.neighbours] == [n.model_dump() for n in model.neighbours]
-    assert [msgspec.structs.asdict(e) for e in record.inbox] == [e.model_dump() for e in model.inbox]
+    assert [msgspec.structs.asdict(e) for e in record.inbox] == [dict(e) for e in model.inbox]  # announce: {} if none
 
 
 def test_a_sample_observation_decodes_to_the_same_attributes():
@@ -69,6 +69,10 @@ EDGES = [  # what the two decoders could tell apart
     {"v": True}, {"v": 1.0}, {"tick": 2**64 - 1}, {"tick": 2**63}, {"t": 1}, {"t": -0.0}, {"nav": [1, 2, 3, 4, 5, 6]},
     {"latched_to": "A\n"}, {"latched_to": "x" * 32}, {"latched_to": "x" * 33}, {"latched_to": "é"},
     {"latched_to": b"A"}, {"nav": (1.0,) * 6}, {"neighbours": []}, {"inbox": None},
+    *({"inbox": [{"id": "B", "tick": 6, "phase": "docking", "attempt": 2, "docked_to": None, "announce": a}]}
+      for a in ({}, {"k": 2**63 - 1}, {"k": 2**63}, {"k": -2**63}, {"k": [2**63]}, {"k": [True]}, {"k": True},
+                {"k": "é" * 64}, {"k": "é" * 65}, {"k\n": 1}, {"k" * 33: 1}, {"k" * 32: 1}, {"_k": 1}, {1: 1},
+                {"k": -0.0}, {"k": [1, 2.5]}, {"k": b"x"}, None, [])),
 ]
 
 
@@ -79,7 +83,8 @@ def test_edge_cases_get_the_same_answer(change):
 
 PATHS = ["v", "tick", "t", "nav", "nav.0", "neighbours", "neighbours.0", "neighbours.0.id", "neighbours.1.dx",
          "neighbours.0.dpsi", "inbox", "inbox.0", "inbox.0.id", "inbox.1.tick", "inbox.0.phase", "inbox.1.attempt",
-         "inbox.1.docked_to", "latched_to"]
+         "inbox.1.docked_to", "inbox.1.announce", "inbox.1.announce.estimate",
+         "inbox.1.announce.estimate.0", "inbox.1.announce.mode", "latched_to"]
 
 
 def _mutated(path: str, how: str, value: object) -> bytes:

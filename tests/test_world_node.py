@@ -207,6 +207,7 @@ HOSTILE = [
     (f"{K.prefix}/debug/x", b"\x81\xa1v\x01"),  # outside the key space
     (K.cmd("A"), msgpack.packb({"v": 1, "tick": 10**12, "thrust": [0, 0, 0, 0]})),
     (K.cmd("A"), msgpack.packb([1, 2, 3])),
+    (K.cmd("A"), msgpack.packb({**msgpack.unpackb(cmd(3)), "announce": {f"k{i}": i for i in range(9)}})),  # too long
     (K.ps_world, b"\x80"),  # queryables' keys: answered, never put
     (K.ps_usv("A"), b"\x80"),
     (K.scenario, encode(ScenarioInfo(run=RUN, name="forged", toml=""))),

@@ -198,8 +198,11 @@ class World:
             vt.latch = cmd.latch
             vt.gave_up = vt.gave_up or cmd.phase == "abandoned"  # the one announcement that counts
             # an InboxEntry's dump, in its fields' order, of a command the shell has strictly decoded
-            self._announce(i, {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt,
-                               "docked_to": cmd.docked_to})
+            # (its brain's own announcement only when it has one: the paper's radio stays as it was)
+            entry = {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt, "docked_to": cmd.docked_to}
+            if cmd.announce:
+                entry["announce"] = cmd.announce
+            self._announce(i, entry)
         self._deliver()
         return events
 
