@@ -21,7 +21,7 @@ import secrets
 
 import msgpack
 import msgspec
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, WithJsonSchema, model_serializer, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, WithJsonSchema, model_validator
 
 SCHEMA_VERSION = 1
 ROOT = "fleet"
@@ -167,6 +167,9 @@ Announcement = Annotated[dict[str, Any], AfterValidator(_checked_announcement), 
         {"type": "string", "maxLength": ANNOUNCE_TEXT}, {"type": "array", "items": _NUMBER, "maxItems": ANNOUNCE_LIST},
         {"type": "null"}]},
     "description": "the brain's own announcement: a small bounded map, carried by the radio as it is"})]
+# An empty announcement is left out of a message's encoding: a brain that announces nothing of its
+# own sends what it sent before there were announcements, and the world builds radio entries so.
+_NO_ANNOUNCEMENT = Field(default_factory=dict, exclude_if=lambda a: not a)
 
 
 class ProtocolError(ValueError):
@@ -229,19 +232,7 @@ class Neighbour(BaseModel):
     dpsi: float  # rad, its heading minus ours, wrapped
 
 
-class _Announces(BaseModel):
-    """A message with an ``announce`` map, left out of its encoding when empty (the world's radio
-    entries are built that way, and a brain that announces nothing of its own sends what it did)."""
-
-    @model_serializer(mode="wrap")
-    def _without_an_empty_announcement(self, handler: Any) -> dict[str, Any]:
-        out = handler(self)
-        if not out.get("announce", True):
-            del out["announce"]
-        return out
-
-
-class InboxEntry(_Announces):
+class InboxEntry(BaseModel):
     """What a neighbour announced over the emulated radio (as of ``tick``)."""
 
     model_config = Message.model_config
@@ -250,7 +241,7 @@ class InboxEntry(_Announces):
     phase: Phase
     attempt: Annotated[int, Field(ge=0)]
     docked_to: VesselId | None
-    announce: Announcement = {}  # the brain's own (the world leaves it out when empty)
+    announce: Announcement = _NO_ANNOUNCEMENT  # the brain's own (left out when empty, as the world builds it)
 
 
 class Obs(Message):
@@ -263,7 +254,7 @@ class Obs(Message):
     latched_to: VesselId | None  # the latch's contact sensor: what this vessel is latched to
 
 
-class Cmd(Message, _Announces):
+class Cmd(Message):
     """A vessel's command of one tick: its actuators (``thrust``, ``latch``) and its announcement.
 
     Only the actuators act on the world. ``phase``, ``attempt`` and ``docked_to`` are what it
@@ -279,7 +270,7 @@ class Cmd(Message, _Announces):
     attempt: Annotated[int, Field(ge=0)]
     docked_to: VesselId | None
     latch: bool = False  # actuator: the latch armed (it latches inside the capture envelope; disarmed, it lets go)
-    announce: Announcement = {}  # radio content of the brain's own: never read by the world
+    announce: Announcement = _NO_ANNOUNCEMENT  # radio content of the brain's own: never read by the world
 
 
 class Status(Message):

@@ -115,16 +115,8 @@ class DockingConfig(_Table):
     port: Vec3 | None = None  # a fixed dock [x, y, ψ] in W
     host_port: Vec3 = (-0.9, 0.0, 0.0)  # where a docking vessel's centre latches, in the host's frame B
     # (for a host lying behind the docking vessel, x of host_port and approach is mirrored)
-    approach: Vec2 = (-2.0, 1.0)  # the line's origin, from the port, in the port's frame
-    duration: Pos = 40.0  # s from origin to port
-    settle: NonNeg = 5.0  # s the reference holds at the port before the attempt ends
-    return_duration: Pos = 15.0  # s to go back to the origin after a failed attempt
-    approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin
-    capture: CaptureEnvelope = CaptureEnvelope()
-    hold_min: NonNeg = 2.0  # s settled at the line's origin before an attempt starts
-    hold_max: Pos = 30.0  # s at most waiting to settle there; then the attempt starts anyway
-    max_attempts: Annotated[int, Field(ge=1, le=50)] = 3
-    repeat_after_capture: bool = False  # fixed dock: release and run every attempt (the paper's Fig. 10–15)
+    approach: Vec2 = (-2.0, 1.0)  # the docking line's origin, from the port, in the port's frame
+    capture: CaptureEnvelope = CaptureEnvelope()  # the world's latch: inside it, an armed latch holds
 
     @model_validator(mode="after")
     def _one_kind(self) -> "DockingConfig":
@@ -231,10 +223,13 @@ class Disturbance(_Table):
         return self.vessels is None or vessel in self.vessels
 
 
-# What a scenario held before the paper's tuning became the paper brain's parameters: [controller]
-# and the formation law's gains (vessel_agent/paper_params.py). An old-style file names where each went.
+# What a scenario held before the paper's tuning became the paper brain's parameters: [controller],
+# the formation law's gains and the docking timings (vessel_agent/paper_params.py). An old-style file
+# names where each went.
 MOVED_FORMATION_GAINS = ("k", "gain_scaling", "apf", "Q_star", "delta", "beta", "gamma", "k_d", "theta_d_deg",
                          "max_speed", "vessel_speed")
+MOVED_DOCKING_TIMINGS = ("duration", "settle", "return_duration", "approach_speed", "hold_min", "hold_max",
+                         "max_attempts", "repeat_after_capture")
 
 
 def moved_keys(data: dict[str, Any]) -> list[str]:
@@ -247,6 +242,9 @@ def moved_keys(data: dict[str, Any]) -> list[str]:
     formation = data.get("formation")
     if isinstance(formation, dict):
         out += [f"formation.{k} → brain_params.formation.{k}" for k in MOVED_FORMATION_GAINS if k in formation]
+    docking = data.get("docking")
+    if isinstance(docking, dict):
+        out += [f"docking.{k} → brain_params.docking.{k}" for k in MOVED_DOCKING_TIMINGS if k in docking]
     return out
 
 

@@ -111,7 +111,8 @@ class Briefing:
     slots: Mapping[str, tuple[float, float]] = field(default_factory=dict)  # every vessel's slot on the line
     host: str | None = None  # the vessel it docks onto
     port: Pose | None = None  # a fixed dock it docks onto (W)
-    docking: DockingConfig | None = None  # how docking goes: the ports, the approach, the capture, the timings
+    docking: DockingConfig | None = None  # how docking goes: the ports, the docking line's origin, the capture
+    attempts: int | None = None  # a rehearsal: the task gives this many docking attempts, each to be sailed
     goal: Pose | None = None  # a pose to reach and hold (W)
     radius: float | None = None  # m: how close counts as there (a slot, a goal, a waypoint)
     waypoints: tuple[Pose, ...] = ()  # to pass in order (W; ψ along the leg)

@@ -52,8 +52,8 @@ def test_the_built_in_brains_are_registered_as_any_package_registers_its_own():
     assert {p["name"]: p["default"] for p in pid["params"]}["kp"] == 0.8
     # the rest of its configuration is the scenario's own tables
     paper = {p["name"]: p["default"] for p in describe(find("paper"))["params"]}
-    assert list(paper) == ["controller", "formation", "route_speed"] and paper["route_speed"] == 0.5
-    assert paper["controller"]["Np"] == 10 and paper["formation"]["k"] == 0.07
+    assert list(paper) == ["controller", "formation", "docking", "route_speed"] and paper["route_speed"] == 0.5
+    assert paper["controller"]["Np"] == 10 and paper["formation"]["k"] == 0.07 and paper["docking"]["duration"] == 40.0
 
 
 def test_a_brain_module_beside_the_scenario_is_found(tmp_path):

@@ -212,10 +212,10 @@ def test_readiness_of_a_fixed_dock_needs_nobody():
     assert r.host_ready and not r.host_abandoned and r.line_formed  # a fleet of one is formed once out of forming
 
 
-def test_rules_from_the_scenario_scale_the_hold_times_with_the_control_period():
-    from fleet.scenario import load_scenario
+def test_the_rules_of_the_paper_timings_scale_the_hold_times_with_the_control_period():
+    from vessel_agent.paper_params import DockingTimings
 
-    d = load_scenario("paper-mission").docking
+    d = DockingTimings()  # the paper brain's: 40 s + 5 s an attempt, holding 2–30 s
     rules = DockingRules.from_config(d, 0.2)
     assert (rules.attempt_ticks, rules.min_hold_ticks, rules.max_hold_ticks) == (225, 10, 150)
     assert DockingRules.from_config(d, 0.1).max_hold_ticks == 300  # the same 30 s

@@ -57,8 +57,8 @@ class Report:
 @pytest.fixture(scope="module")
 def scenario(tmp_path_factory) -> str:
     path = tmp_path_factory.mktemp("scenario") / "once.toml"
-    text = builtin_text("paper-docking-mismatch").replace("max_attempts = 3", "max_attempts = 1")
-    assert "max_attempts = 1" in text
+    text = builtin_text("paper-docking-mismatch").replace("\nattempts = 3\n", "\nattempts = 1\n")  # one rehearsed
+    assert "\nattempts = 1\n" in text
     path.write_text(text)
     return str(path)
 

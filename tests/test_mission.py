@@ -8,6 +8,7 @@ from pathlib import Path
 
 
 from fleet.scenario import load_scenario, parse_scenario
+from fleet.run.loading import load
 from fleet.run.studies import run_summary
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -42,8 +43,7 @@ def test_reversed_order_docks_onto_the_hosts_bow():
 
 @pytest.mark.slow
 def test_exhausted_attempts_abandon_the_mission_and_its_dependants():
-    sc = load_scenario("paper-mission").model_copy(update={
-        "docking": load_scenario("paper-mission").docking.model_copy(update={"max_attempts": 1})})
+    sc = load("paper-mission", sets=("brain_params.docking.max_attempts=1",)).scenario
     s, _ = run_summary(sc)
     assert not s.ok and "mission_complete" not in s.events
     assert s.events["docking_abandoned"] == 3  # C gives up; B and A have nothing to dock onto

@@ -117,17 +117,19 @@ ERRORS = [
     ("old-style-gains", TWO + "[formation]\nstart = [0.0, 1.0]\napf = false\nk = 0.1\n",
      r": formation\.k → brain_params\.formation\.k, formation\.apf → brain_params\.formation\.apf$"),
     ("old-style-empty", TWO + "[controller]\n", r": controller → brain_params\.controller$"),
+    ("old-style-timings", TWO + '[docking]\norder = ["B"]\nduration = 30.0\nrepeat_after_capture = true\n',
+     r": docking\.duration → brain_params\.docking\.duration, "
+     r"docking\.repeat_after_capture → brain_params\.docking\.repeat_after_capture$"),
     ("nan", TWO + "[sim]\nt_max = nan\n", r"sim\.t_max: .*finite"),
     ("dt-physics-not-dividing", TWO + "[sim]\ndt_control = 0.2\ndt_physics = 0.03\n",
      r"sim\.dt_physics must divide sim\.dt_control"),
     ("docking-both", TWO + '[docking]\norder = ["B"]\nport = [1.0, 0.0, 0.0]\n',
      r"exactly one of docking\.order or docking\.port"),
-    ("docking-neither", TWO + "[docking]\nmax_attempts = 2\n", r"exactly one of docking\.order or docking\.port"),
+    ("docking-neither", TWO + "[docking]\napproach = [-2.0, 1.0]\n", r"exactly one of docking\.order or docking\.port"),
     ("port-with-two-vessels", TWO + "[docking]\nport = [1.0, 0.0, 0.0]\n", r"docking\.port .*exactly one vessel"),
     ("order-unknown-vessel", TWO + '[docking]\norder = ["Z"]\n', r"docking\.order names unknown vessel 'Z'"),
     ("order-twice", TWO + '[docking]\norder = ["B", "B"]\n', r"docking\.order names a vessel twice"),
     ("order-without-anchor", TWO + '[docking]\norder = ["A", "B"]\n', r"docking\.order: 'A' has no line neighbour"),
-    ("max-attempts-0", TWO + '[docking]\norder = ["B"]\nmax_attempts = 0\n', r"docking\.max_attempts: "),
     ("duplicate-vessel-id", TWO + '[[vessel]]\nid = "A"\npose = [6.0, 0.0, 0.0]\n', r"vessel\.id must be unique"),
     ("bad-vessel-id", TWO.replace('"B"', '"B C"'), r"vessel\.1\.id: .*pattern"),
     ("no-vessel", 'name = "t"\n', r"vessel: Field required"),
@@ -190,6 +192,8 @@ def test_defaults_are_the_papers_values():
     ("[brain_params.formation]\ntheta_d_deg = 95", "brain_params.formation.theta_d_deg: Input should be less than 90"),
     ("[brain_params.formation]\nk = -0.07", "brain_params.formation.k: Input should be greater than 0"),
     ("[brain_params.formation]\nspeed = 1.0", "brain_params.formation.speed: unknown parameter"),
+    ("[brain_params.docking]\nmax_attempts = 0", "brain_params.docking.max_attempts: Input should be greater than or equal to 1"),
+    ("[brain_params.docking]\nduration = -1.0", "brain_params.docking.duration: Input should be greater than 0"),
 ])
 def test_the_paper_brains_tuning_is_checked_by_its_own_model(table, message):
     with pytest.raises(BrainError) as err:

@@ -34,7 +34,7 @@ from tests.wire import FLEET, all_gone, descendants, running
 
 FOUR_DRAWN = 'vessel=[{id="A"},{id="B"},{id="C"},{id="D"}]'  # no poses: drawn from [start] by the seed
 SHORT_FORMATION = ["--set", "sim.t_max=3.0", "--set", FOUR_DRAWN]
-SHORT_DOCKING = ["--set", "docking.repeat_after_capture=false", "--set", "sim.t_max=130.0"]
+SHORT_DOCKING = ["--set", 'task={kind="fixed_dock"}', "--set", "sim.t_max=130.0"]  # no rehearsal: until docked
 
 
 def _fleet_cli(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
@@ -134,8 +134,11 @@ def test_apply_refuses_paths_the_data_lacks(key, message):
 
 @pytest.mark.parametrize("sets, message", [
     (["docking.max_atempts=1"], "--set docking.max_atempts: unknown key 'docking.max_atempts'"),
-    (["docking.max_attempts=\"3\""], "--set docking.max_attempts: docking.max_attempts: Input should be a valid integer"),
-    (["docking.max_attempts=1,0"], "--set docking.max_attempts=0: docking.max_attempts: Input should be greater than"),
+    (["radio.delay_ticks=\"3\""], "--set radio.delay_ticks: radio.delay_ticks: Input should be a valid integer"),
+    (["radio.delay_ticks=1,-1"], "--set radio.delay_ticks=-1: radio.delay_ticks: Input should be greater than"),
+    (["docking.max_attempts=1,2"], "--set docking.max_attempts=1: the paper's tuning is the paper brain's parameters now "
+                                   "(set them in [brain_params], or [vessel.brain_params]): docking.max_attempts → "
+                                   "brain_params.docking.max_attempts"),
     (["controller.Np=5,10"], "--set controller.Np=5: the paper's tuning is the paper brain's parameters now"),
     (["disturbance[0].kind=\"current\""], "--set disturbance[0].kind: disturbance.0: disturbance.value of kind"),
 ])
@@ -246,7 +249,7 @@ def _spec(name: str, *sets: str):
 
 
 def test_a_run_is_a_plain_row_of_the_outcome():
-    spec = _spec("paper-docking-current", "docking.max_attempts=1", "sim.t_max=60.0")[0]
+    spec = _spec("paper-docking-current", "task.attempts=1", "sim.t_max=60.0")[0]
     row = run_one(spec.toml, spec.run)
     assert list(row) == list(ROW_COLUMNS)
     assert (row["ok"], row["error"], row["attempts"], row["captured_attempt"]) == (False, "", 1, None)
@@ -322,7 +325,7 @@ def test_a_failing_run_is_a_row_and_the_others_complete(tmp_path):
 
 @pytest.mark.slow
 def test_keep_logs_failed_writes_only_the_failed_runs_logs(fleet, tmp_path):
-    code, _, err = fleet("sweep", "paper-docking-current", *SHORT_DOCKING, "--set", "docking.max_attempts=1,2",
+    code, _, err = fleet("sweep", "paper-docking-current", *SHORT_DOCKING, "--set", "brain_params.docking.max_attempts=1,2",
                          "--keep-logs", "failed", "--jobs", "2", "--out", str(tmp_path))
     assert code == 0, err
     once, twice = _rows(tmp_path)

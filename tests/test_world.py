@@ -277,7 +277,7 @@ def test_no_latching_outside_the_docking_phase(phase):
 
 
 def test_fixed_dock_releases_the_vessel_when_it_returns():
-    w = World(dock_scenario((2.0, 0.0, 0.0), "repeat_after_capture = true"))
+    w = World(dock_scenario((2.0, 0.0, 0.0)))
     step(w, {"A": cmd(0, "docking", 1)})
     assert w.v["A"].latched_to == FIXED_DOCK
     step(w, {"A": cmd(1, "returning", 1, thrust=(-2.0, -2.0, 0.0, 0.0))})

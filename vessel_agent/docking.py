@@ -17,7 +17,8 @@ import numpy as np
 from fleet.geometry import Pose
 
 if TYPE_CHECKING:
-    from fleet.scenario import DockingConfig, ScenarioKind
+    from fleet.scenario import ScenarioKind
+    from vessel_agent.paper_params import DockingTimings
 
 SEGMENT_MIN_DURATION = 1e-9  # s: a segment from a pose to itself is reached at once
 
@@ -58,8 +59,8 @@ class DockingRules:
     max_hold_ticks: int  # then it starts anyway
 
     @classmethod
-    def from_config(cls, d: "DockingConfig", dt: float) -> "DockingRules":
-        """The rules of a scenario's ``[docking]`` table at control period ``dt`` (s)."""
+    def from_config(cls, d: "DockingTimings", dt: float) -> "DockingRules":
+        """The rules of the paper brain's docking timings at control period ``dt`` (s)."""
         return cls(attempt_ticks=round((d.duration + d.settle) / dt), max_attempts=d.max_attempts,
                    repeat_after_capture=d.repeat_after_capture, min_hold_ticks=round(d.hold_min / dt),
                    max_hold_ticks=round(d.hold_max / dt))

@@ -22,7 +22,7 @@ top to bottom as the pipeline of one control period:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -122,10 +122,12 @@ def ilmpc_of(ctx: BrainContext) -> Ilmpc:
 class PaperBrain(Brain):
     """The paper's: PDE formation law, APF avoidance, ILMPC tracker with ILC, the docking machine.
 
-    Its parameters are the paper's controller and formation gains (``controller``, ``formation``);
-    its briefing gives its line, its host or dock and how docking goes. Told a place to go (a goal or waypoints in its briefing), it sails there leg by leg at ``route_speed``
-    (:class:`vessel_agent.route.Route`) with the same tracker, and holds the last pose. Alone and
-    told nothing (no line, nothing to dock), it holds where it starts.
+    Its parameters are the paper's controller, formation gains and docking timings
+    (``controller``, ``formation``, ``docking``); its briefing gives its line, its host or dock, the
+    docking line and the capture envelope. Told a place to go (a goal or waypoints in its briefing),
+    it sails there leg by leg at ``route_speed`` (:class:`vessel_agent.route.Route`) with the same
+    tracker, and holds the last pose. Alone and told nothing (no line, nothing to dock), it holds
+    where it starts.
     """
 
     Params = PaperParams
@@ -172,7 +174,9 @@ class PaperBrain(Brain):
         b = ctx.briefing
         if b.docking is None or (b.port is None and b.host is None):
             return None
-        rules = DockingRules.from_config(b.docking, ctx.dt)
+        rules = DockingRules.from_config(ctx.params.docking, ctx.dt)
+        if b.attempts is not None:  # a rehearsal: every attempt the task gives is sailed, latched or not
+            rules = replace(rules, max_attempts=b.attempts, repeat_after_capture=True)
         return DockingRole(host=b.host, host_is_anchor=b.host is not None and b.host not in (b.docking.order or ()),
                            rules=rules, ilc=IlcMemory(rules.attempt_ticks + 1))
 
@@ -267,7 +271,7 @@ class PaperBrain(Brain):
 
     def _enter(self, prev: DockingState, seen: Perception) -> None:
         """Set up the reference of the phase just entered (and close the attempt just left)."""
-        nav, geometry, d = seen.nav, seen.geometry, self.briefing.docking
+        nav, geometry, d = seen.nav, seen.geometry, self.ctx.params.docking
         here = Pose(nav[0], nav[1], nav[2])
         phase = self.state.phase
         self.settled_ticks = 0
@@ -282,7 +286,7 @@ class PaperBrain(Brain):
 
     # 4. reference ----------------------------------------------------------------------------
     def _docking_line(self, geometry: DockingGeometry) -> Segment:
-        return Segment(geometry.origin_W, geometry.port_W, self.briefing.docking.duration)
+        return Segment(geometry.origin_W, geometry.port_W, self.ctx.params.docking.duration)
 
     def _reference(self, seen: Perception, guided: Guidance) -> Reference:
         Np, dt, phase, tick, nav = self.mpc.horizon, self.dt, self.state.phase, seen.tick, seen.nav

@@ -1,9 +1,10 @@
 """The paper brain's parameters (``paper`` and its subclasses): its controller, its formation law's
-gains and how it sails a route — its own tuning, not the world's (docs/design.md, "Brains").
+gains, how it docks and how it sails a route — its own tuning, not the world's (docs/design.md,
+"Brains").
 
-A scenario sets them in ``[brain_params]``: ``[brain_params.controller]`` (what was ``[controller]``)
-and ``[brain_params.formation]`` (the gains that were in ``[formation]``). Their defaults are the
-paper's. This module imports no CasADi, so that the command line and the docs read it cheaply.
+A scenario sets them in ``[brain_params]``: ``[brain_params.controller]`` (what was ``[controller]``),
+``[brain_params.formation]`` (the gains that were in ``[formation]``) and ``[brain_params.docking]``
+(the timings and attempts that were in ``[docking]``). Their defaults are the paper's. This module imports no CasADi, so that the command line and the docs read it cheaply.
 """
 
 from __future__ import annotations
@@ -65,10 +66,26 @@ class FormationGains(Params):
     vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
 
 
+class DockingTimings(Params):
+    """How the paper's docking machine sails its attempts (§4, Fig. 16): the docking line's timing,
+    the legs to and from its origin, and how many attempts it makes."""
+
+    duration: Pos = 40.0  # s from the line's origin to the port
+    settle: NonNeg = 5.0  # s the reference holds at the port before the attempt ends
+    return_duration: Pos = 15.0  # s to go back to the origin after a failed attempt
+    approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin
+    hold_min: NonNeg = 2.0  # s settled at the line's origin before an attempt starts
+    hold_max: Pos = 30.0  # s at most waiting to settle there; then the attempt starts anyway
+    max_attempts: Annotated[int, Field(ge=1, le=50)] = 3
+    repeat_after_capture: bool = False  # fixed dock: release and run every attempt (the paper's Fig. 10–15)
+
+
 class PaperParams(BrainParams):
-    """The paper's controller and formation gains, and how it sails a route its briefing gives."""
+    """The paper's controller, formation gains and docking timings, and how it sails a route its briefing gives."""
 
     controller: ControllerParams = Field(ControllerParams(), description="the ILMPC: Np, Nc, Q, R, solver, ilc, …")
     formation: FormationGains = Field(FormationGains(), description="the formation law's and the avoidance field's gains")
+    docking: DockingTimings = Field(DockingTimings(), description="the docking line's timing, the legs to and from it, "
+                                                               "the attempts")
     route_speed: float = Field(0.5, gt=0, le=5.0, description="m/s along a route's legs (goal, waypoints)")
 

@@ -152,7 +152,7 @@ class FixedDock(Task):
 
     def briefing(self, vessel: str) -> Briefing:
         d = self.ctx.scenario.docking
-        return Briefing(port=Pose(*d.port), docking=d)
+        return Briefing(port=Pose(*d.port), docking=d, attempts=self.ctx.params.attempts)
 
 
 class Mission(Task):

@@ -29,7 +29,7 @@ SolverOpt = Annotated[Optional[str], typer.Option(
 SetOpt = Annotated[Optional[list[str]], typer.Option(
     "--set", metavar="KEY=VALUE",
     help="Override a scenario key with a TOML value (repeatable), as `fleet sweep` does with one value: "
-         "e.g. --set 'brain=\"pid\"' --set docking.max_attempts=1.")]
+         "e.g. --set 'brain=\"pid\"' --set brain_params.docking.max_attempts=1.")]
 ZenohConfigOpt = Annotated[Optional[Path], typer.Option(
     "--zenoh-config", metavar="FILE",
     help="Zenoh JSON5 config (TLS, user/password, access control, e.g. from `fleet secure`); its "

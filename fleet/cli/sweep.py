@@ -71,7 +71,7 @@ def sweep(
     scenario: Annotated[str, typer.Argument(help="Built-in scenario name (see `fleet scenarios`) or a TOML file.")],
     sets: Annotated[Optional[list[str]], typer.Option(
         "--set", metavar="KEY=VALUES",
-        help="Override KEY (a dotted path into the scenario's tables, with list indices: docking.max_attempts, "
+        help="Override KEY (a dotted path into the scenario's tables, with list indices: brain_params.docking.max_attempts, "
              "disturbance[0].value) with each of VALUES: TOML literals separated by commas (1,2,3 · true,false · "
              "\"ipopt\",\"sqp\"), A..B for the integers A to B, or A..B/N for N evenly spaced numbers or arrays "
              "from A to B. Repeatable: every combination runs.")] = None,

@@ -5,9 +5,10 @@ studies all read it. A new figure of a run belongs here.
 
 Per docking attempt: the largest |x|, |y|, |ψ| tracking errors (true pose minus the reference the
 agent tracked) over the steady part of the line — from 5 s after the attempt starts until the line's
-end enters the prediction horizon (duration − Np·T) — the distance from the port when the attempt
-ends (or at the latch), whether it was captured, and the median and p99 solve times. For formations:
-time to formation, the closest pair, near misses and collisions. For missions: a timeline of phases.
+end enters the prediction horizon (the brain's ``docking.duration`` − Np·T) — the distance from the
+port when the attempt ends (or at the latch), whether it was captured, and the median and p99 solve
+times. For formations: time to formation, the closest pair, near misses and collisions. For
+missions: a timeline of phases.
 Per vessel (:class:`VesselOutcome`): attempts started and failed, the first latch, abandoned, lost,
 collisions and near misses, from the events.
 
@@ -35,6 +36,7 @@ from fleet.brains import EXTERNAL
 from fleet.geometry import Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
 from fleet.scenario import Scenario
+from vessel_agent.paper_params import DockingTimings
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
 # The steady window ends this many control periods before the approach's end: the paper's horizon
@@ -278,12 +280,22 @@ def _port(sc: Scenario, vessel: str, truth, tick: int) -> Pose | None:
     return None if line is None else line.port_W
 
 
+def line_duration(sc: Scenario, vessel: str) -> float:
+    """s along the docking line of ``vessel``'s brain: its ``docking.duration`` parameter as the
+    scenario gives it (the paper brain's and its subclasses'), else the paper's."""
+    given = sc.brain_of(vessel)[1].get("docking")
+    try:
+        return DockingTimings.model_validate(given if isinstance(given, dict) else {}).duration
+    except ValueError:  # not the paper's parameters: its own, which the reader cannot know
+        return DockingTimings().duration
+
+
 def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
-    d, dt = sc.docking, sc.sim.dt_control
-    steady_end = d.duration - STEADY_MARGIN_TICKS * dt
+    dt = sc.sim.dt_control
     latches = {(e.vessel, int(e.detail["attempt"])): e for e in events if e.kind == "latched"}
     rows = []
     for v in sorted(status):
+        steady_end = line_duration(sc, v) - STEADY_MARGIN_TICKS * dt
         by_attempt: dict[int, list[Status]] = defaultdict(list)
         for tick in sorted(status[v]):
             st = status[v][tick]

@@ -3,7 +3,7 @@
 Pure: text in, run specs out (no I/O, no clock). :mod:`fleet.run.sweep_runner` runs the specs.
 
 KEY is a dotted path into the scenario's TOML tables with optional list indices
-(``docking.max_attempts``, ``disturbance[0].value``). VALUES are TOML literals separated by commas
+(``brain_params.docking.max_attempts``, ``disturbance[0].value``). VALUES are TOML literals separated by commas
 at the top level (a comma inside brackets, braces or quotes belongs to the literal), each of which
 may be a range:
 
@@ -164,7 +164,7 @@ def parse_set(spec: str) -> Override:
     key, eq, text = spec.partition("=")
     key = key.strip()
     if not eq or not key:
-        raise SweepError(f"--set {spec!r}: expected KEY=VALUES, e.g. docking.max_attempts=1,2,3")
+        raise SweepError(f"--set {spec!r}: expected KEY=VALUES, e.g. brain_params.docking.max_attempts=1,2,3")
     if not all(_SEGMENT.match(part) for part in key.split(".")):
         raise SweepError(f"--set {key}: not a key path (table.key, array[0].key)")
     try:
