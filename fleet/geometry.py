@@ -15,6 +15,7 @@ from fleet.scenario import DockingConfig, Scenario
 
 # Frame names of the logs, the live view and the ROS 2 bags (docs/design.md, "Recording").
 WORLD_FRAME = "world"  # W: x east, y north, z up (m)
+PAPER_LINE_S = 40.0  # s: the paper's docking line, from its origin to the port (§4)
 
 
 def body_frame(vessel: str) -> str:

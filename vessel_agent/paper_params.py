@@ -14,6 +14,7 @@ from typing import Annotated, Literal, get_args
 from pydantic import Field, model_validator
 
 from fleet.brain import BrainParams
+from fleet.geometry import PAPER_LINE_S
 from fleet.params import Params
 
 Solver = Literal["sqp", "ipopt"]
@@ -70,7 +71,7 @@ class DockingTimings(Params):
     """How the paper's docking machine sails its attempts (§4, Fig. 16): the docking line's timing,
     the legs to and from its origin, and how many attempts it makes."""
 
-    duration: Pos = 40.0  # s from the line's origin to the port
+    duration: Pos = PAPER_LINE_S  # s from the line's origin to the port
     settle: NonNeg = 5.0  # s the reference holds at the port before the attempt ends
     return_duration: Pos = 15.0  # s to go back to the origin after a failed attempt
     approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin

@@ -60,15 +60,13 @@ from pydantic import Field
 
 from fleet.brain import (Brain, BrainContext, BrainError, BrainEvent, BrainParams, Decision, dock_of, inbox,
                          neighbours_B, neighbours_W)
-from fleet.geometry import DockingGeometry, Pose, relative
+from fleet.geometry import PAPER_LINE_S, DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
 from fleet.protocol import Obs, Phase
 from fleet.scenario import Scenario
 from fleet.task import Task
 from vessel_agent.docking import Segment
-from vessel_agent.paper_params import DockingTimings
 
-PAPER_LINE_S = DockingTimings().duration  # s: the paper's docking line, the logged reference of a docking policy
 ActionKind = Literal["thrust", "wrench"]
 ACTIONS: tuple[str, ...] = get_args(ActionKind)
 PHASES: tuple[str, ...] = get_args(Phase)

@@ -33,10 +33,9 @@ from typing import Iterable
 import numpy as np
 
 from fleet.brains import EXTERNAL
-from fleet.geometry import Pose, docking_geometry, tracking_error
+from fleet.geometry import PAPER_LINE_S, Pose, docking_geometry, tracking_error
 from fleet.protocol import Event, ProtocolError, Status, Truth, decode, parse_key, trusted_event
 from fleet.scenario import Scenario
-from vessel_agent.paper_params import DockingTimings
 
 SETTLE_START = 5.0  # s after the attempt starts, as in the paper's figures
 # The steady window ends this many control periods before the approach's end: the paper's horizon
@@ -284,10 +283,8 @@ def line_duration(sc: Scenario, vessel: str) -> float:
     """s along the docking line of ``vessel``'s brain: its ``docking.duration`` parameter as the
     scenario gives it (the paper brain's and its subclasses'), else the paper's."""
     given = sc.brain_of(vessel)[1].get("docking")
-    try:
-        return DockingTimings.model_validate(given if isinstance(given, dict) else {}).duration
-    except ValueError:  # not the paper's parameters: its own, which the reader cannot know
-        return DockingTimings().duration
+    duration = given.get("duration") if isinstance(given, dict) else None
+    return float(duration) if isinstance(duration, (int, float)) and duration > 0 else PAPER_LINE_S
 
 
 def _attempt_rows(sc: Scenario, truth, status, events: list[Event]) -> list[AttemptRow]:
