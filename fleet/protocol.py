@@ -90,6 +90,7 @@ EventKind = Literal[
     "run_finished",
     "brain_error",
     "task_error",
+    "disturbance_error",
     "task_result",
     "goal_reached",
     "waypoint_reached",

@@ -193,28 +193,38 @@ class RadioConfig(_Table):
     delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0
 
 
-class Disturbance(_Table):
-    """A disturbance; optional ``vessels``, time window and ``attempt`` limit where it acts.
+DISTURBANCE_KEYS = ("kind", "name", "vessels", "start", "stop", "attempt")  # the world's; the rest the kind's
+
+
+class DisturbanceTable(_Table):
+    """One component of the sea (a ``[[disturbance]]`` table): its ``kind`` (a registered
+    disturbance, see ``fleet disturbances``, or ``module:Class``), its ``name`` (its random stream;
+    by default its kind, then ``<kind>-2``, ``<kind>-3`` … for the later ones of that kind), where and
+    when the world applies it (``vessels``, ``start``, ``stop``, ``attempt``) and its parameters:
+    every other key, checked by the kind's own model (:mod:`fleet.disturbances`).
 
     With ``attempt`` set, it acts in that attempt and the later ones, and ``start``/``stop`` are
     measured from the start of each such attempt; otherwise from t = 0.
     """
 
-    kind: Literal["force", "current", "displacement", "sensor_noise", "sensor_bias"]
-    frame: Literal["body", "world"] = "body"
-    value: tuple[Coordinate, ...]
+    kind: Annotated[str, Field(pattern=PLUGIN_NAME, max_length=PLUGIN_NAME_MAX)]
+    name: Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)] | None = None
     vessels: tuple[str, ...] | None = None
     start: NonNeg = 0.0
     stop: NonNeg | None = None
     attempt: Annotated[int, Field(ge=1)] | None = None
+    params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
+
+    @model_validator(mode="before")
+    @classmethod
+    def _params_apart(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "params" not in data:
+            return {**{k: v for k, v in data.items() if k in DISTURBANCE_KEYS},
+                    "params": {k: v for k, v in data.items() if k not in DISTURBANCE_KEYS}}
+        return data
 
     @model_validator(mode="after")
-    def _value_shape(self) -> "Disturbance":
-        n = {"force": 3, "current": 2, "displacement": 3, "sensor_noise": 3, "sensor_bias": 3}[self.kind]
-        if len(self.value) != n:
-            raise ValueError(f"disturbance.value of kind {self.kind!r} needs {n} numbers")
-        if self.kind == "sensor_noise" and min(self.value) < 0:
-            raise ValueError("disturbance.value of sensor_noise is a standard deviation (≥ 0)")
+    def _window(self) -> "DisturbanceTable":
         if self.stop is not None and self.stop <= self.start:
             raise ValueError("disturbance.stop must be after disturbance.start")
         return self
@@ -262,7 +272,7 @@ class Scenario(_Table):
     sensing: SensingConfig = SensingConfig()
     radio: RadioConfig = RadioConfig()
     vessel: tuple[VesselConfig, ...] = Field(min_length=1)
-    disturbance: tuple[Disturbance, ...] = ()
+    disturbance: tuple[DisturbanceTable, ...] = ()
     # What the run is for: ``kind`` (a registered task or module:Class) and the task's parameters,
     # checked by its own model (fleet.tasks). None: the kind [docking] implies, without parameters.
     task: dict[str, Any] | None = None
@@ -293,6 +303,7 @@ class Scenario(_Table):
             for v in d.vessels or ():
                 if v not in ids:
                     raise ValueError(f"disturbance.vessels names unknown vessel {v!r}")
+        self._name_the_components()
         if self.docking is not None:
             if self.docking.port is not None and len(ids) != 1:
                 raise ValueError("docking.port (a fixed dock) needs exactly one vessel")
@@ -306,6 +317,23 @@ class Scenario(_Table):
                 raise ValueError(f"docking.order: {order[0]!r} has no line neighbour outside the order to dock onto")
         self._check_integrable()
         return self
+
+    def _name_the_components(self) -> None:
+        """Every component's name: its own, else its kind's (a module:Class kind's, made a key chunk),
+        with ``-2``, ``-3`` … for the later ones of that kind; names are unique."""
+        seen: dict[str, int] = {}
+        named = []
+        for d in self.disturbance:
+            if d.name is None:
+                base = re.sub(r"[^A-Za-z0-9_\-]", "_", d.kind)[:MAX_ID_LENGTH - 4]
+                seen[base] = seen.get(base, 0) + 1
+                d = d.model_copy(update={"name": base if seen[base] == 1 else f"{base}-{seen[base]}"})
+            named.append(d)
+        names = [d.name for d in named]
+        twice = next((n for n in names if names.count(n) > 1), None)
+        if twice is not None:
+            raise ValueError(f"disturbance.name {twice!r} is given to two components (name each one apart)")
+        object.__setattr__(self, "disturbance", tuple(named))
 
     def _check_integrable(self) -> None:
         """RK4 must be stable for the stiffest mode (damping / mass) of every model at its step (a

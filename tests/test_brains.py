@@ -120,7 +120,7 @@ def _reachable(root):
 @pytest.mark.parametrize("name", ["paper-mission", "paper-docking-combined"])
 def test_a_brain_is_told_only_what_its_vessel_may_know(name):
     from fleet.run.loading import load
-    from fleet.scenario import Disturbance, ModelConfig, Scenario, SimConfig, VesselConfig
+    from fleet.scenario import DisturbanceTable, ModelConfig, Scenario, SimConfig, VesselConfig
 
     sc = load(name, sets=("vessel[0].prediction_model={Xu=0.1}",)).scenario
     true_model = sc.model.params()
@@ -128,12 +128,12 @@ def test_a_brain_is_told_only_what_its_vessel_may_know(name):
         ctx = brain.context(sc, vessel)
         found = list(_reachable(ctx))
         assert ctx.model.Xu == (0.1 if vessel == sc.ids[0] else true_model.Xu)
-        assert not [o for o in found if isinstance(o, (Scenario, ModelConfig, SimConfig, VesselConfig, Disturbance))]
+        assert not [o for o in found if isinstance(o, (Scenario, ModelConfig, SimConfig, VesselConfig, DisturbanceTable))]
         if vessel == sc.ids[0]:
             assert not [o for o in found if isinstance(o, VesselParams) and o == true_model]
         others = {tuple(v.pose) for v in sc.vessel if v.id != vessel} | {tuple(v.pose[:2]) for v in sc.vessel if v.id != vessel}
         assert not [o for o in found if isinstance(o, tuple) and tuple(o) in others]
-        values = {tuple(d.value) for d in sc.disturbance}
+        values = {tuple(d.params["value"]) for d in sc.disturbance}
         assert not [o for o in found if isinstance(o, tuple) and tuple(o) in values]
         assert ctx.fleet == tuple(sc.ids) and ctx.briefing == task_of(sc).build(sc).briefing(vessel)
 

@@ -140,7 +140,8 @@ def test_apply_refuses_paths_the_data_lacks(key, message):
                                    "(set them in [brain_params], or [vessel.brain_params]): docking.max_attempts → "
                                    "brain_params.docking.max_attempts"),
     (["controller.Np=5,10"], "--set controller.Np=5: the paper's tuning is the paper brain's parameters now"),
-    (["disturbance[0].kind=\"current\""], "--set disturbance[0].kind: disturbance.0: disturbance.value of kind"),
+    (["disturbance[0].kind=\"current\""], "--set disturbance[0].kind: disturbance 'current': disturbance[0].value: "
+                                            "Tuple should have at most 2 items"),
 ])
 def test_every_combination_is_validated_by_the_scenario_rules(sets, message):
     with pytest.raises(SweepError) as exc:

@@ -16,13 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fleet.disturbance import Disturbance, stream
+from fleet.disturbances import Sea, sea_of
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
 from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, Truth, decode, encode_obs
-from fleet.scenario import Scenario
+from fleet.scenario import DisturbanceTable as SeaTable, Scenario
 from fleet.task import Moment, Task, Verdict
 from fleet.tasks import task_of
-from world import disturbances as dist
+from world import windows
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
 
 CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
@@ -63,14 +65,21 @@ class World:
     """The truth of a run and its referee; ``task`` judges it (default: the scenario's own, built-in
     or registered; a ``module:Class`` task beside the scenario is found by the caller)."""
 
-    def __init__(self, scenario: Scenario, task: Task | None = None) -> None:
+    def __init__(self, scenario: Scenario, task: Task | None = None, sea: Sea | None = None) -> None:
         self.sc = sc = scenario
         self.task = task if task is not None else task_of(sc).build(sc)
         self.verdict = Verdict(over=False, ok=False)  # the task's, after the last step
         self.task_error: str | None = None  # what the task raised, ending the run
+        self.disturbance_error: str | None = None  # what a disturbance raised, ending the run
         self.p = sc.model.params()
         self.dt = sc.sim.dt_control
-        self.rng = np.random.default_rng(sc.seed)
+        # each component of the sea with its own stream; the relative sensing and the radio their own
+        self.sea = (sea if sea is not None else sea_of(sc)).build(sc)
+        self._forcing = [(d, x) for d, x in self.sea if _overrides(x, "force") or _overrides(x, "displace")]
+        self._sensing = [(d, x) for d, x in self.sea if _overrides(x, "sense")]
+        self._failed: list[Event] = []  # a disturbance's failure while sensing, for the next step's events
+        self.rng_sensing = stream(sc.seed, "sensing")
+        self.rng_radio = stream(sc.seed, "radio")
         self.v: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
         # radio entries are InboxEntry dumps of the commands the shell decoded strictly, encoded as they are
@@ -111,6 +120,8 @@ class World:
         events += self._latching() + self._contacts()
         events += self._judge(events)
         self._obs = self._sense()
+        events += self._failed
+        self._failed = []
         return StepResult(truths, events)
 
     # -- sensing -------------------------------------------------------------------------------
@@ -137,15 +148,9 @@ class World:
                 seen_rows = seen.tolist()
                 rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
         out = {}
+        navs = self._sensed_navigation()
         for a, (i, vt) in enumerate(self.v.items()):
-            nav = list(vt.state)
-            for d in self.sc.disturbance:
-                if d.kind in ("sensor_bias", "sensor_noise") and d.applies_to(i) and self._active(d, vt):
-                    if d.kind == "sensor_bias":
-                        nav[:3] = [a_ + b for a_, b in zip(nav[:3], d.value)]
-                    else:
-                        nav[:3] = [a_ + float(self.rng.normal(0.0, sd_)) if sd_ > 0 else a_
-                                   for a_, sd_ in zip(nav[:3], d.value)]
+            nav = navs[a]
             nav[2] = wrap_angle(nav[2])
             if as_lists:
                 cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
@@ -154,13 +159,33 @@ class World:
                 cols = np.flatnonzero(seen[a])
                 noise = np.zeros((len(cols), 3))
                 if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
-                    noise[:, noisy_axes] = self.rng.normal(0.0, sd[noisy_axes], size=(len(cols), len(noisy_axes)))
+                    noise[:, noisy_axes] = self.rng_sensing.normal(0.0, sd[noisy_axes],
+                                                                   size=(len(cols), len(noisy_axes)))
                 dx = (rel_x[a, cols] + noise[:, 0]).tolist()
                 dy = (rel_y[a, cols] + noise[:, 1]).tolist()
                 dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
             out[i] = encode_obs(self.tick, self.t, nav, zip([ids[b] for b in cols], dx, dy, dpsi),
                                 list(self.inbox[i].values()), vt.latched_to)
         return out
+
+    def _sensed_navigation(self) -> list[list[float]]:
+        """Every vessel's navigation [x, y, ψ, u, v, r] as its sensors give it: the truth, plus what
+        each sensing disturbance adds where and when it acts (in the scenario's order)."""
+        navs = [list(vt.state) for vt in self.v.values()]
+        acting = [(d, x, self._acting(d)) for d, x in self._sensing] if self.disturbance_error is None else []
+        if not any(any(m) for _, _, m in acting):
+            return navs
+        out = np.array(navs)
+        for d, x, mask in acting:
+            if not any(mask):
+                continue
+            try:
+                add = _rows(x.sense(self.t, out.copy()), len(navs), "sense")
+            except Exception as exc:  # the disturbance's fault: the run ends, and says why
+                self._failed.append(self.fail_disturbance(d, exc))
+                return navs
+            out[mask, :3] += add[mask]
+        return out.tolist()
 
     def lose(self, vessel: str) -> Event:
         """The vessel's agent is gone: thrusters off from now on."""
@@ -223,7 +248,7 @@ class World:
                 continue
             if math.hypot(vt.state[0] - ps[0], vt.state[1] - ps[1]) > r.range:
                 continue
-            if r.loss > 0 and self.rng.random() < r.loss:
+            if r.loss > 0 and self.rng_radio.random() < r.loss:
                 continue
             self.outbox.append((self.tick + r.delay_ticks, sender, j, entry))
 
@@ -237,34 +262,55 @@ class World:
         self.outbox = keep
 
     # -- truth and integration -----------------------------------------------------------------
-    def _active(self, d, vt: VesselTruth) -> bool:
-        return dist.active(d, dist.local_time(d, self.t, vt.attempts, vt.attempt_start))
+    def _active(self, d: SeaTable, vt: VesselTruth) -> bool:
+        return windows.active(d, windows.local_time(d, self.t, vt.attempts, vt.attempt_start))
+
+    def _acting(self, d: SeaTable) -> list[bool]:
+        """Whether component ``d`` acts on each vessel now: its vessels, its window."""
+        return [d.applies_to(i) and self._active(d, vt) for i, vt in self.v.items()]
 
     def _update_disturbances(self) -> list[Event]:
+        """τ_d of every vessel over [nT, (n+1)T]: the sum, in the scenario's order, of what each
+        component exerts where and when it acts; and the displacements whose window opens now."""
         events = []
-        for i, vt in self.v.items():
-            tau = [0.0, 0.0, 0.0]
-            for k, d in enumerate(self.sc.disturbance):
-                if not d.applies_to(i) or not self._active(d, vt):
-                    continue
-                if d.kind in ("force", "current"):
-                    tau = [a + b for a, b in zip(tau, dist.body_disturbance(d, vt.state[2], self.p))]
-                elif d.kind == "displacement" and (k, i, self._occurrence(d, vt)) not in self.fired:
-                    self.fired.add((k, i, self._occurrence(d, vt)))
-                    dx, dy, dpsi = d.value
-                    if d.frame == "body":
-                        c, s = math.cos(vt.state[2]), math.sin(vt.state[2])
-                        dx, dy = c * dx - s * dy, s * dx + c * dy
-                    # A latched unit moves as one: shift its root, then place the members again.
-                    root = self._root(i)
-                    st = self.v[root].state
-                    st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
-                    for m in self._members(root)[1:]:
-                        self.v[m.vessel].state = member_state(st, m)
-                    events.append(self._event("disturbance", i, {"kind": "displacement",
-                                                                  "value": [dx, dy, dpsi]}))
-            vt.tau_d = tau
+        ids = list(self.v)
+        tau = np.zeros((len(ids), 3))
+        for k, (d, x) in enumerate(self._forcing if self.disturbance_error is None else ()):
+            mask = self._acting(d)
+            if not any(mask):
+                continue
+            states = np.array([vt.state for vt in self.v.values()])  # now: an earlier displacement moved it
+            due = [i for i, m in zip(ids, mask) if m and (k, i, self._occurrence(d, self.v[i])) not in self.fired]
+            try:
+                force = x.force(self.t, states.copy())
+                jump = x.displace(self.t, states.copy()) if due else None
+                force = None if force is None else _rows(force, len(ids), "force")
+                jump = None if jump is None else _rows(jump, len(ids), "displace")
+            except Exception as exc:  # the disturbance's fault: the run ends, and says why
+                events.append(self.fail_disturbance(d, exc))
+                break
+            if force is not None:
+                tau[mask] += force[mask]
+            for i in due if jump is not None else ():
+                self.fired.add((k, i, self._occurrence(d, self.v[i])))
+                dx, dy, dpsi = jump[ids.index(i)].tolist()
+                # A latched unit moves as one: shift its root, then place the members again.
+                root = self._root(i)
+                st = self.v[root].state
+                st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
+                for m in self._members(root)[1:]:
+                    self.v[m.vessel].state = member_state(st, m)
+                events.append(self._event("disturbance", i, {"kind": d.kind, "name": d.name, "value": [dx, dy, dpsi]}))
+        for vt, row in zip(self.v.values(), tau.tolist()):
+            vt.tau_d = row
         return events
+
+    def fail_disturbance(self, d: SeaTable, exc: Exception) -> Event:
+        """A disturbance failed: the sea stops, and the run ends, not met, with a ``disturbance_error``."""
+        self.disturbance_error = f"{d.name}: {type(exc).__name__}: {exc}"
+        self.verdict = Verdict(over=True, ok=False)
+        return self._event("disturbance_error", None, {"disturbance": d.name, "kind": d.kind,
+                                                        "error": type(exc).__name__, "message": str(exc)[:500]})
 
     @staticmethod
     def _occurrence(d, vt: VesselTruth) -> int:
@@ -399,7 +445,7 @@ class World:
     def _judge(self, events: list[Event]) -> list[Event]:
         """The task's verdict on the truth after this step, and the events it reports; a task that
         raises (or reports what no event may hold) ends the run with a ``task_error``."""
-        if self.task_error is not None:
+        if self.task_error is not None or self.disturbance_error is not None:
             return []
         try:
             self.verdict = self.task.judge(Moment(self.tick, self.t, self.v, events))
@@ -425,3 +471,18 @@ class World:
 
     def _event(self, kind: str, vessel: str | None, detail: dict) -> Event:
         return Event(tick=self.tick, t=self.t, kind=kind, vessel=vessel, detail=detail)
+
+
+def _overrides(x: Disturbance, hook: str) -> bool:
+    """Whether a disturbance defines ``hook`` (the world asks it only for what it defines)."""
+    return getattr(type(x), hook) is not getattr(Disturbance, hook)
+
+
+def _rows(a: object, n: int, hook: str) -> np.ndarray:
+    """A disturbance's answer as (n, 3) finite floats; ValueError (one line) otherwise."""
+    arr = np.asarray(a, dtype=float)
+    if arr.shape != (n, 3):
+        raise ValueError(f"{hook} returned shape {arr.shape}, expected ({n}, 3)")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{hook} returned a value that is not finite")
+    return arr

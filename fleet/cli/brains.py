@@ -1,4 +1,4 @@
-"""``fleet brains`` and ``fleet tasks`` (the plug-ins found, with their parameters) and ``fleet schema`` (the messages'
+"""``fleet brains``, ``fleet tasks`` and ``fleet disturbances`` (the plug-ins found, with their parameters) and ``fleet schema`` (the messages'
 JSON Schemas). Mounted by :mod:`fleet.cli`."""
 
 from __future__ import annotations
@@ -39,6 +39,22 @@ def tasks(
     from fleet.tasks import TASKS
 
     _list(TASKS, "tasks", as_json)
+
+
+def disturbances(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the disturbances as JSON on stdout.")] = False,
+) -> None:
+    """List every disturbance found: the built-ins and those installed packages register (entry-point
+    group usv_fleet.disturbances), with a one-line summary and their parameters with defaults.
+
+    A scenario adds one to its sea with a [[disturbance]] table: `kind = "NAME"` (or `kind =
+    "module:Class"`, the module possibly beside the scenario file), `name` (its random stream; by
+    default its kind), `vessels`, `start`, `stop`, `attempt` (where and when it acts), its other keys
+    the disturbance's parameters.
+    """
+    from fleet.disturbances import SEA
+
+    _list(SEA, "disturbances", as_json)
 
 
 def _list(kind, plural: str, as_json: bool) -> None:

@@ -132,7 +132,7 @@ class FleetParallelEnv(ParallelEnv):
         run = f"{sc.name}-episode-{self.episodes}"
         self._recorder = self._record(run, text, sc)
         self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder,
-                               self._loaded.task.build(sc))
+                               self._loaded.task.build(sc), self._loaded.sea)
         self.episodes += 1
         self.agents = list(self.possible_agents)
         for e in self.encodings.values():
@@ -209,7 +209,7 @@ class FleetParallelEnv(ParallelEnv):
         if seed == loaded.scenario.seed:
             return loaded.scenario, loaded.text
         try:
-            text = overridden(loaded.text, [parse_set(f"seed={seed}")])
+            text = overridden(loaded.text, [parse_set(f"seed={seed}")], loaded.beside)
             return parse_scenario(text, loaded.source), text
         except ValueError as exc:  # SweepError, ScenarioError: one line naming the seed
             raise ValueError(f"reset(seed={seed}): {exc}") from None

@@ -14,6 +14,7 @@ from fleet.bus import MemoryBus
 from fleet.protocol import LOCAL_RUN, Message
 from fleet.scenario import Scenario
 from fleet.brains import fleet_brains
+from fleet.disturbances import sea_of
 from fleet.tasks import task_of
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
@@ -42,14 +43,15 @@ class Running:
 def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = None,
                   progress: Callable[[float, float], None] | None = None,
                   beside: Path | None = None) -> RunResult:
-    """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain or task
-    named module:Class may sit)."""
+    """Run ``scenario`` in this process (``beside``: the scenario file's folder, where a brain, task or
+    disturbance named module:Class may sit)."""
     bus = MemoryBus()
     agents: list[AgentNode] = []
     task = task_of(scenario, beside)
     brains = fleet_brains(scenario, beside, task=task)
     session = bus.session()
-    world = WorldNode(session, scenario, run, Running(agents), sink, task=task.build(scenario))
+    world = WorldNode(session, scenario, run, Running(agents), sink, task=task.build(scenario),
+                      sea=sea_of(scenario, beside))
     agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True,
                          world=session.zid) for v in scenario.ids]
     result = world.run(progress)

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from fleet.brain import BrainError
 from fleet.brains import EXTERNAL, VesselBrain, fleet_brains
+from fleet.disturbance import DisturbanceError
+from fleet.disturbances import Sea, sea_of
 from fleet.run.sweep import SweepError, overridden, parse_set
 from fleet.scenario import Scenario, ScenarioError, builtin_names, parse_scenario, scenario_source
 from fleet.task import TaskError
@@ -34,6 +36,7 @@ class Loaded:
     brains: dict[str, VesselBrain]  # vessel → its brain (not the external ones)
     task: ScenarioTask  # the referee: the scenario's task, found and checked against the fleet
     sets: tuple[str, ...] = ()  # the overrides applied, as given (``--set KEY=VALUE``)
+    sea: Sea = Sea()  # its disturbances, found and their parameters checked
 
     @property
     def external(self) -> tuple[str, ...]:
@@ -53,20 +56,21 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
     if solver is not None and solver not in SOLVERS:
         raise LoadError(f"--solver {solver!r}: expected one of {', '.join(repr(s) for s in SOLVERS)}")
     given = tuple(sets) + ((f'brain_params.controller.solver="{solver}"',) if solver is not None else ())
+    beside = None if ref in builtin_names() else Path(ref).resolve().parent
     try:
         text, source = scenario_source(ref)
         if given:
-            text = overridden(text, [parse_set(s) for s in given])
+            text = overridden(text, [parse_set(s) for s in given], beside)
         sc = parse_scenario(text, source)
     except (ScenarioError, SweepError) as exc:
         raise LoadError(str(exc)) from None
     unknown = sorted(external - set(sc.ids))
     if unknown:
         raise LoadError(f"--external {unknown[0]}: no such vessel in {sc.name} (vessels: {', '.join(sc.ids)})")
-    beside = None if ref in builtin_names() else Path(ref).resolve().parent
     try:
         task = task_of(sc, beside)
         brains = fleet_brains(sc, beside, external, task)
-    except (BrainError, TaskError) as exc:
+        sea = sea_of(sc, beside)
+    except (BrainError, TaskError, DisturbanceError) as exc:
         raise LoadError(str(exc)) from None
-    return Loaded(sc, text, source, beside, brains, task, given)
+    return Loaded(sc, text, source, beside, brains, task, given, sea)

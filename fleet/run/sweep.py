@@ -26,6 +26,7 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import tomli_w
@@ -214,13 +215,18 @@ def format_value(value: Any) -> str:
     return repr(value)
 
 
-def _problem(data: dict[str, Any]) -> tuple[str, str | None]:
-    """(the TOML text of ``data``, the scenario's own one-line objection to it or None)."""
+def _problem(data: dict[str, Any], beside: str | None = None) -> tuple[str, str | None]:
+    """(the TOML text of ``data``, the scenario's own one-line objection to it, or its sea's, or None)."""
+    from fleet.disturbance import DisturbanceError
+    from fleet.disturbances import sea_of
+
     text = tomli_w.dumps(data)
     try:
-        parse_scenario(text, "")
+        sea_of(parse_scenario(text, ""), Path(beside) if beside else None)
     except ScenarioError as exc:
         return text, str(exc).removeprefix(": ")
+    except DisturbanceError as exc:
+        return text, str(exc)
     return text, None
 
 
@@ -230,10 +236,11 @@ def _applied(data: dict[str, Any], chosen: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def _blame(data: dict[str, Any], chosen: dict[str, Any], message: str, several: set[str]) -> SweepError:
+def _blame(data: dict[str, Any], chosen: dict[str, Any], message: str, several: set[str],
+           beside: str | None = None) -> SweepError:
     """The error of an invalid combination, naming the overrides without which it would be valid."""
     culprits = [k for k in chosen
-                if _problem(_applied(data, {j: v for j, v in chosen.items() if j != k}))[1] is None]
+                if _problem(_applied(data, {j: v for j, v in chosen.items() if j != k}), beside)[1] is None]
     named = [f"{k}={format_value(chosen[k])}" if k in several else k for k in culprits or chosen]
     return SweepError(f"--set {', '.join(named)}: {message}")
 
@@ -267,9 +274,9 @@ def plan(base_toml: str, overrides: list[Override], code_version: str, beside: s
     specs = []
     for index, combo in enumerate(itertools.product(*(o.values for o in overrides))):
         chosen = dict(zip(keys, combo))
-        toml, message = _problem(_applied(data, chosen))
+        toml, message = _problem(_applied(data, chosen), beside)
         if message is not None:
-            raise _blame(data, chosen, message, several)
+            raise _blame(data, chosen, message, several, beside)
         key = cache_key(toml, chosen, code_version)
         specs.append(RunSpec(index, mint_run_id(str(name), key[:12]), chosen, toml, key, beside))
     return specs
@@ -282,9 +289,10 @@ def swept_keys(overrides: list[Override]) -> list[str]:
     return [k for k in keys if k != SEED] or keys
 
 
-def overridden(base_toml: str, overrides: list[Override]) -> str:
-    """The scenario's TOML text with one value per override applied and validated (``fleet run --set``)."""
+def overridden(base_toml: str, overrides: list[Override], beside: Path | None = None) -> str:
+    """The scenario's TOML text with one value per override applied and validated (``fleet run --set``;
+    ``beside``: the scenario file's folder, for a disturbance named module:Class)."""
     several = next((o.key for o in overrides if len(o.values) != 1), None)
     if several is not None:
         raise SweepError(f"--set {several}: one value per key (`fleet sweep` runs several)")
-    return plan(base_toml, overrides, "")[0].toml
+    return plan(base_toml, overrides, "", str(beside) if beside else None)[0].toml
