@@ -75,7 +75,8 @@ class World:
         self.dt = sc.sim.dt_control
         # each component of the sea with its own stream; the relative sensing and the radio their own
         self.sea = (sea if sea is not None else sea_of(sc)).build(sc)
-        self._forcing = [(d, x) for d, x in self.sea if _overrides(x, "force") or _overrides(x, "displace")]
+        self._forcing = [(d, x, _overrides(x, "force"), _overrides(x, "displace")) for d, x in self.sea
+                         if _overrides(x, "force") or _overrides(x, "displace")]
         self._sensing = [(d, x) for d, x in self.sea if _overrides(x, "sense")]
         self._failed: list[Event] = []  # a disturbance's failure while sensing, for the next step's events
         self.rng_sensing = stream(sc.seed, "sensing")
@@ -89,6 +90,7 @@ class World:
         self.close_pairs: set[tuple[str, str]] = set()
         self.touching_pairs: set[tuple[str, str]] = set()
         self.tick = 0
+        self._everyone = [True] * len(self.v)
         s = sc.sensing  # the std of the relative sensing's noise [x, y, ψ], and the axes that have any
         self._sensing_sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
         self._noisy_axes = np.flatnonzero(self._sensing_sd > 0)
@@ -180,11 +182,12 @@ class World:
             if not any(mask):
                 continue
             try:
-                add = _rows(x.sense(self.t, out.copy()), len(navs), "sense")
+                add = np.array(_rows(x.sense(self.t, out.copy()), len(navs), "sense"))
             except Exception as exc:  # the disturbance's fault: the run ends, and says why
                 self._failed.append(self.fail_disturbance(d, exc))
                 return navs
-            out[mask, :3] += add[mask]
+            acting = np.array(mask)
+            out[acting, :3] += add[acting]
         return out.tolist()
 
     def lose(self, vessel: str) -> Event:
@@ -266,7 +269,9 @@ class World:
         return windows.active(d, windows.local_time(d, self.t, vt.attempts, vt.attempt_start))
 
     def _acting(self, d: SeaTable) -> list[bool]:
-        """Whether component ``d`` acts on each vessel now: its vessels, its window."""
+        """Whether component ``d`` acts on each vessel now: its vessels, its window (read it only)."""
+        if d.vessels is None and d.attempt is None and d.start <= self.t and (d.stop is None or self.t < d.stop):
+            return self._everyone  # on the world's clock, on every vessel: the common case, at once
         return [d.applies_to(i) and self._active(d, vt) for i, vt in self.v.items()]
 
     def _update_disturbances(self) -> list[Event]:
@@ -274,26 +279,35 @@ class World:
         component exerts where and when it acts; and the displacements whose window opens now."""
         events = []
         ids = list(self.v)
-        tau = np.zeros((len(ids), 3))
-        for k, (d, x) in enumerate(self._forcing if self.disturbance_error is None else ()):
+        tau = states = None  # built once the first component acts; the states again after a displacement
+        for k, (d, x, pushes, moves) in enumerate(self._forcing if self.disturbance_error is None else ()):
             mask = self._acting(d)
             if not any(mask):
                 continue
-            states = np.array([vt.state for vt in self.v.values()])  # now: an earlier displacement moved it
-            due = [i for i, m in zip(ids, mask) if m and (k, i, self._occurrence(d, self.v[i])) not in self.fired]
+            if states is None:
+                states = np.array([vt.state for vt in self.v.values()])
+                states.flags.writeable = False  # what a disturbance reads: the truth, not to change
+            due = [i for i, m in zip(ids, mask)
+                   if m and (k, i, self._occurrence(d, self.v[i])) not in self.fired] if moves else []
             try:
-                force = x.force(self.t, states.copy())
-                jump = x.displace(self.t, states.copy()) if due else None
+                force = x.force(self.t, states) if pushes else None
+                jump = x.displace(self.t, states) if due else None
                 force = None if force is None else _rows(force, len(ids), "force")
                 jump = None if jump is None else _rows(jump, len(ids), "displace")
             except Exception as exc:  # the disturbance's fault: the run ends, and says why
                 events.append(self.fail_disturbance(d, exc))
                 break
-            if force is not None:
-                tau[mask] += force[mask]
+            if force is not None:  # summed as Python floats, in the scenario's order
+                tau = [[0.0, 0.0, 0.0] for _ in ids] if tau is None else tau
+                for a, (m, f) in enumerate(zip(mask, force)):
+                    if m:
+                        t = tau[a]
+                        tau[a] = [t[0] + f[0], t[1] + f[1], t[2] + f[2]]
+            if jump is not None and due:
+                states = None
             for i in due if jump is not None else ():
                 self.fired.add((k, i, self._occurrence(d, self.v[i])))
-                dx, dy, dpsi = jump[ids.index(i)].tolist()
+                dx, dy, dpsi = jump[ids.index(i)]
                 # A latched unit moves as one: shift its root, then place the members again.
                 root = self._root(i)
                 st = self.v[root].state
@@ -301,8 +315,8 @@ class World:
                 for m in self._members(root)[1:]:
                     self.v[m.vessel].state = member_state(st, m)
                 events.append(self._event("disturbance", i, {"kind": d.kind, "name": d.name, "value": [dx, dy, dpsi]}))
-        for vt, row in zip(self.v.values(), tau.tolist()):
-            vt.tau_d = row
+        for a, vt in enumerate(self.v.values()):
+            vt.tau_d = tau[a] if tau is not None else [0.0, 0.0, 0.0]
         return events
 
     def fail_disturbance(self, d: SeaTable, exc: Exception) -> Event:
@@ -478,11 +492,17 @@ def _overrides(x: Disturbance, hook: str) -> bool:
     return getattr(type(x), hook) is not getattr(Disturbance, hook)
 
 
-def _rows(a: object, n: int, hook: str) -> np.ndarray:
-    """A disturbance's answer as (n, 3) finite floats; ValueError (one line) otherwise."""
-    arr = np.asarray(a, dtype=float)
-    if arr.shape != (n, 3):
-        raise ValueError(f"{hook} returned shape {arr.shape}, expected ({n}, 3)")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"{hook} returned a value that is not finite")
-    return arr
+def _rows(a: object, n: int, hook: str) -> list[list[float]]:
+    """A disturbance's answer as n rows of 3 finite floats; ValueError (one line) otherwise."""
+    plain = type(a) is list and len(a) == n and all(type(r) is list and len(r) == 3 for r in a)
+    if not plain:  # an array, or anything numpy reads as one
+        rows = np.asarray(a, dtype=float)
+        if rows.shape != (n, 3):
+            raise ValueError(f"{hook} returned shape {rows.shape}, expected ({n}, 3)")
+        a = rows.tolist()
+    try:
+        if all(math.isfinite(v) for row in a for v in row):
+            return a
+    except TypeError:  # not numbers
+        pass
+    raise ValueError(f"{hook} returned a value that is not a finite number")
