@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from fleet.disturbance import DisturbanceError, stream
+from fleet.disturbance import stream
 from fleet.disturbances import sea_of
 from fleet.logs.outcome import summarise
 from fleet.protocol import Event, Truth, decode
