@@ -13,6 +13,9 @@ period and for every vessel at once (rows in the scenario's order), for up to th
 - :meth:`Disturbance.sense` — what it adds to each vessel's sensed navigation [x, y, ψ] (a
   bias, a noise).
 
+Its share of every vessel's force is logged each period (the ``sea`` channel), with what
+:meth:`Disturbance.logged` reports (the waves' elevation at each vessel).
+
 Each returns an array or None (nothing of that sort). The world applies a component only to the
 vessels and within the window its table gives (``vessels``, ``start``, ``stop``, ``attempt``: see
 :class:`fleet.scenario.Disturbance`): rows outside it are not used. A disturbance draws only from
@@ -43,7 +46,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Mapping, Sequence
 
 import numpy as np
 
@@ -94,6 +97,11 @@ class Disturbance:
     def sense(self, t: float, nav: np.ndarray) -> np.ndarray | None:
         """(N, 3): what it adds to the sensed [x, y, ψ] (N, 6 as sensed so far); None: nothing."""
         return None
+
+    def logged(self) -> Mapping[str, Sequence[float]]:
+        """What it reports of the period it last acted in, vessel by vessel, for the log (a quantity's
+        name, snake_case, to N numbers: the waves' ``elevation`` at each vessel, say); nothing by default."""
+        return {}
 
 
 def stream(seed: int, name: str) -> np.random.Generator:

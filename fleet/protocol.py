@@ -300,6 +300,22 @@ class Truth(Message):
     latched_to: VesselId | None
 
 
+ComponentName = Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
+Quantity = Annotated[str, Field(max_length=2 * MAX_ID_LENGTH + 1, pattern=r"^[A-Za-z0-9_\-]+\.[a-z][a-z0-9_]*$")]
+
+
+class SeaState(Message):
+    """The sea over [nT, (n+1)T], one message a period: each component's share of every vessel's τ_d
+    (the truth's ``tau_d`` is their sum) and what components report of it, vessel by vessel."""
+
+    msg_name: ClassVar[str] = "sea"
+    tick: Tick
+    t: Time
+    vessels: list[VesselId]  # the order of every list below: the scenario's
+    force: dict[ComponentName, list[Vec3]]  # [X, Y, N] in each body frame; zeros where it does not act
+    values: dict[Quantity, list[float]] = {}  # "<component>.<quantity>", e.g. "waves.elevation" (m)
+
+
 class Event(Message):
     msg_name: ClassVar[str] = "event"
     tick: Tick
@@ -374,7 +390,7 @@ class ScenarioInfo(Message):
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
-    m.msg_name: m for m in (Clock, Obs, Cmd, Status, Truth, Event, ProcessInfo, ScenarioInfo)
+    m.msg_name: m for m in (Clock, Obs, Cmd, Status, Truth, SeaState, Event, ProcessInfo, ScenarioInfo)
 }
 
 
@@ -564,14 +580,15 @@ CMD = Channel("usv/<id>/cmd", "message", Cmd, "agent", ("world",))
 STATUS = Channel("usv/<id>/status", "message", Status, "agent", ("world", "view", "tools"), delivery="batched")
 VESSEL_EVENTS = Channel("usv/<id>/events", "message", Event, "agent", ("world", "view", "tools"))
 TRUTH = Channel("usv/<id>/truth", "message", Truth, "world", ("view", "tools"))
+SEA = Channel("sea", "message", SeaState, "world", ("view", "tools"))
 EVENTS = Channel("events", "message", Event, "world", ("agent", "view", "launcher", "tools"))
 ALIVE_WORLD = Channel("alive/world", "token", None, "world", ("agent", "tools"))
 ALIVE_USV = Channel("alive/usv/<id>", "token", None, "agent", ("world", "tools"))
 PS_WORLD = Channel("ps/world", "queryable", ProcessInfo, "world", ("tools",))
 PS_USV = Channel("ps/usv/<id>", "queryable", ProcessInfo, "agent", ("tools",))
 SCENARIO = Channel("scenario", "queryable", ScenarioInfo, "world", ("view",))
-KEY_TABLE: tuple[Channel, ...] = (CLOCK, OBS, CMD, STATUS, VESSEL_EVENTS, TRUTH, EVENTS, ALIVE_WORLD, ALIVE_USV,
-                                  PS_WORLD, PS_USV, SCENARIO)
+KEY_TABLE: tuple[Channel, ...] = (CLOCK, OBS, CMD, STATUS, VESSEL_EVENTS, TRUTH, SEA, EVENTS, ALIVE_WORLD,
+                                  ALIVE_USV, PS_WORLD, PS_USV, SCENARIO)
 # The kinds of event each speaker may report: an agent only of its own docking and of what it
 # received; every other kind is decided by the world. See :func:`trusted_event`.
 EVENT_KINDS: dict[Speaker, frozenset[str]] = {"agent": AGENT_EVENTS, "world": WORLD_EVENTS}
@@ -631,6 +648,11 @@ class Keys:
 
     def truth(self, vessel: str) -> str:
         return self.of(TRUTH, vessel)
+
+    @property
+    def sea(self) -> str:
+        """The world's sea state: each disturbance's share of every vessel's τ_d."""
+        return self.of(SEA)
 
     @property
     def alive_world(self) -> str:

@@ -7,7 +7,7 @@ import msgpack
 from hypothesis import strategies as st
 
 from fleet.protocol import (Clock, Cmd, Event, InboxEntry, Message, Neighbour, Obs, ProcessInfo, ScenarioInfo,
-                            Status, Truth, encode)
+                            SeaState, Status, Truth, encode)
 
 # one valid instance of every message type, with every optional part filled in
 SAMPLES: dict[str, Message] = {
@@ -26,6 +26,9 @@ SAMPLES: dict[str, Message] = {
                      ref=[0.1, 0.9, 0.0], pred=[[0.1, 0.9], [0.2, 0.85], [0.3, 0.8]], formation_error=0.0),
     "truth": Truth(tick=9, t=1.8, state=[0.0, 1.0, 0.2, 0.5, 0.0, -0.1], thrust=[1.0, 2.0, 3.0, 4.0],
                    tau_d=[0.0, -4.1, -0.0375], latched_to="D"),
+    "sea": SeaState(tick=9, t=1.8, vessels=["A", "B"], force={"waves": [[0.5, -0.25, 0.01], [0.0, 0.0, 0.0]],
+                                                              "force-2": [[0.0, -4.1, -0.0375]] * 2},
+                    values={"waves.elevation": [0.01, -0.02]}),
     "event": Event(tick=20, t=4.0, kind="latched", vessel="A",
                    detail={"to": "dock", "attempt": 2, "position_error": 0.01, "ok": True,
                            "value": [0.0, 0.1, 0.0], "ids": ["A", "B"], "none": None}),
@@ -92,6 +95,9 @@ REJECTIONS = [
     ("negative-attempt", packed({**raw("cmd"), "attempt": -1}), Cmd, r"^cmd\.attempt: .*greater than or equal"),
     ("unknown-phase", packed({**raw("cmd"), "phase": "sleeping"}), Cmd, r"^cmd\.phase: Input should be 'forming'"),
     ("unknown-phase-in-inbox", packed(obs_with_first_inbox(phase="parked")), Obs, r"^obs\.inbox\.0\.phase: "),
+    ("sea-bad-component", packed({**raw("sea"), "force": {"a/b": [[0.0, 0.0, 0.0]]}}), SeaState, r"^sea\.force\.a/b\.\[key\]: "),
+    ("sea-short-force", packed({**raw("sea"), "force": {"waves": [[0.0, 0.0]]}}), SeaState, r"^sea\.force\.waves\.0: "),
+    ("sea-bad-quantity", packed({**raw("sea"), "values": {"elevation": [0.0]}}), SeaState, r"^sea\.values\.elevation\.\[key\]: "),
     ("announcement-too-long", packed({**raw("cmd"), "announce": {f"k{i}": i for i in range(9)}}), Cmd,
      r"^cmd\.announce: Value error, 9 entries, at most 8$"),
     ("announcement-key", packed({**raw("cmd"), "announce": {"Mode": 1}}), Cmd, r"^cmd\.announce: .*key 'Mode' is not snake"),

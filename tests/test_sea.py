@@ -12,7 +12,7 @@ import pytest
 from fleet.disturbance import stream
 from fleet.disturbances import sea_of
 from fleet.logs.outcome import summarise
-from fleet.protocol import Event, Truth, decode
+from fleet.protocol import Event, SeaState, Truth, decode
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import ScenarioError, parse_scenario
 from tests.brains import write_module
@@ -199,3 +199,25 @@ def test_a_displacement_in_the_body_frame_is_turned_into_the_world_frame():
     assert [(e.vessel, e.detail["kind"], e.detail["name"]) for e in moved] == [("B", "displacement", "displacement")]
     assert moved[0].detail["value"] == pytest.approx([np.cos(1.0), np.sin(1.0), 0.0])
     assert all(e.kind != "disturbance" for e in w.step({"A": None, "B": None}).events)  # once
+
+
+def test_the_log_holds_each_components_share_and_the_waves_elevation(tmp_path):
+    write_module(tmp_path, "pusher", PUSHER)
+    text = (TWO + '[[disturbance]]\nkind = "pusher:Push"\nvessels = ["B"]\nstart = 0.4\n' + PUSH
+            + '[[disturbance]]\nkind = "waves"\nhs = 0.03\ntp = 1.0\n')
+    sink = MemorySink()
+    run_inprocess(parse_scenario(text), sink=sink, beside=tmp_path)
+    seas = [decode(p, SeaState) for k, p, _ in sink.messages if k.endswith("/sea")]
+    truths = {(t.tick, k.split("/")[-2]): t for k, p, _ in sink.messages if k.endswith("/truth")
+              for t in [decode(p, Truth)]}
+    assert len(seas) == 10 and seas[0].vessels == ["A", "B"]
+    for s in seas:
+        assert set(s.force) == ({"force", "waves"} if s.t < 0.4 - 1e-9 else {"pusher_Push", "force", "waves"})
+        for row, v in enumerate(s.vessels):
+            total = [0.0, 0.0, 0.0]
+            for name in ("pusher_Push", "force", "waves"):  # in the scenario's order, as the world sums them
+                if name in s.force:
+                    total = [a + b for a, b in zip(total, s.force[name][row])]
+            assert total == truths[(s.tick, v)].tau_d  # the truth's τ_d is the sum of the shares, bit for bit
+        assert s.force.get("pusher_Push", [[0.0] * 3])[0] == [0.0, 0.0, 0.0]  # A: not its vessel
+        assert len(s.values["waves.elevation"]) == 2 and max(map(abs, s.values["waves.elevation"])) < 0.1

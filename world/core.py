@@ -12,6 +12,8 @@ Getters change nothing; the other inputs are :meth:`World.lose` (an agent that i
 from __future__ import annotations
 
 import math
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,7 +22,7 @@ from fleet.disturbance import Disturbance, stream
 from fleet.disturbances import Sea, sea_of
 from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
-from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, Truth, decode, encode_obs
+from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, SeaState, Truth, decode, encode_obs
 from fleet.scenario import DisturbanceTable as SeaTable, Scenario
 from fleet.task import Moment, Task, Verdict
 from fleet.tasks import task_of
@@ -43,6 +45,7 @@ class StepResult:
 
     truths: dict[str, Truth]  # the truth at nT, with the thrust and disturbance over [nT, (n+1)T]
     events: list[Event]  # in the order they happened: commands, disturbances, contact at (n+1)T
+    sea: SeaState | None = None  # each component's share of those disturbances (None: a calm sea)
 
 
 @dataclass
@@ -79,6 +82,8 @@ class World:
                          if _overrides(x, "force") or _overrides(x, "displace")]
         self._sensing = [(d, x) for d, x in self.sea if _overrides(x, "sense")]
         self._failed: list[Event] = []  # a disturbance's failure while sensing, for the next step's events
+        self._shares: dict[str, list[list[float]]] = {}  # the last period's: each acting component's force
+        self._reported: dict[str, list[float]] = {}  # and what the components reported of it
         self.rng_sensing = stream(sc.seed, "sensing")
         self.rng_radio = stream(sc.seed, "radio")
         self.v: dict[str, VesselTruth] = {
@@ -117,6 +122,10 @@ class World:
         events += self._update_disturbances()
         truths = {i: Truth(tick=self.tick, t=self.t, state=list(vt.state), thrust=list(vt.thrust),
                            tau_d=list(vt.tau_d), latched_to=vt.latched_to) for i, vt in self.v.items()}
+        sea = None
+        if self.sea:
+            sea = SeaState.model_construct(tick=self.tick, t=self.t, vessels=list(self.v), force=self._shares,
+                                           values=self._reported)
         self._integrate()
         self.tick += 1
         events += self._latching() + self._contacts()
@@ -124,7 +133,7 @@ class World:
         self._obs = self._sense()
         events += self._failed
         self._failed = []
-        return StepResult(truths, events)
+        return StepResult(truths, events, sea)
 
     # -- sensing -------------------------------------------------------------------------------
     def _sense(self) -> dict[str, bytes]:
@@ -279,6 +288,7 @@ class World:
         component exerts where and when it acts; and the displacements whose window opens now."""
         events = []
         ids = list(self.v)
+        self._shares, self._reported = {}, {}  # the log's: each acting component's force, what it reports
         tau = states = None  # built once the first component acts; the states again after a displacement
         for k, (d, x, pushes, moves) in enumerate(self._forcing if self.disturbance_error is None else ()):
             mask = self._acting(d)
@@ -299,10 +309,18 @@ class World:
                 break
             if force is not None:  # summed as Python floats, in the scenario's order
                 tau = [[0.0, 0.0, 0.0] for _ in ids] if tau is None else tau
+                share = []
                 for a, (m, f) in enumerate(zip(mask, force)):
                     if m:
                         t = tau[a]
                         tau[a] = [t[0] + f[0], t[1] + f[1], t[2] + f[2]]
+                    share.append(f if m else [0.0, 0.0, 0.0])
+                self._shares[d.name] = share
+                try:
+                    self._reported |= {f"{d.name}.{q}": values for q, values in _reported(x.logged(), len(ids))}
+                except Exception as exc:  # the disturbance's fault: the run ends, and says why
+                    events.append(self.fail_disturbance(d, exc))
+                    break
             if jump is not None and due:
                 states = None
             for i in due if jump is not None else ():
@@ -485,6 +503,21 @@ class World:
 
     def _event(self, kind: str, vessel: str | None, detail: dict) -> Event:
         return Event(tick=self.tick, t=self.t, kind=kind, vessel=vessel, detail=detail)
+
+
+def _reported(logged: object, n: int) -> list[tuple[str, list[float]]]:
+    """What a disturbance reports for the log, checked: snake_case names, each to n finite numbers."""
+    if not isinstance(logged, Mapping):
+        raise ValueError(f"logged returned {type(logged).__name__}, not a mapping")
+    out = []
+    for q, values in logged.items():
+        row = np.asarray(values, dtype=float).tolist()
+        if not (isinstance(q, str) and re.fullmatch(r"[a-z][a-z0-9_]*", q)):
+            raise ValueError(f"logged a quantity named {q!r}, not snake_case")
+        if not isinstance(row, list) or len(row) != n or not all(math.isfinite(v) for v in row):
+            raise ValueError(f"logged {q} as other than {n} finite numbers")
+        out.append((q, row))
+    return out
 
 
 def _overrides(x: Disturbance, hook: str) -> bool:

@@ -167,6 +167,10 @@ class Waves(Disturbance):
     def force(self, t: float, states: np.ndarray) -> np.ndarray:
         return self.loads.forces(t, states, self.ctx.params.drift)
 
+    def logged(self) -> dict[str, list[float]]:
+        """The elevation ζ (m) at each vessel when the period began."""
+        return {} if self.loads.elevation is None else {"elevation": self.loads.elevation.tolist()}
+
 
 class WindParams(DisturbanceParams):
     speed: Annotated[float, Field(ge=0.0, le=100.0)] = Field(description="m/s: the mean wind at 10 m")

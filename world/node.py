@@ -411,6 +411,8 @@ class WorldNode:
             result = w.step(cmds)
             for v, tr in result.truths.items():
                 self._publish(k.truth(v), tr, tick)
+            if result.sea is not None:
+                self._publish(k.sea, result.sea, tick)
             for ev in result.events:
                 self.publish(ev)
             if progress is not None:

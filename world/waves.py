@@ -139,6 +139,7 @@ class WaveLoads:
         reflected = 0.5 * RHO * G * (1 - np.exp(-2 * sea.k * draft))  # T_j per metre of projected width
         self.root_b = (sea.a * np.sqrt(reflected * beam)).astype(f32)  # a √T over the beam's share …
         self.root_l = (sea.a * np.sqrt(reflected * length)).astype(f32)  # … and the length's
+        self.elevation: np.ndarray | None = None  # ζ (N,) at the hulls at the last forces' time
 
     def forces(self, t: float, states: np.ndarray, drift: bool = True) -> np.ndarray:
         """τ (N, 3) [X, Y, N] in each body frame at the true ``states`` (N, 6)."""
@@ -151,6 +152,7 @@ class WaveLoads:
         cos_chi, sin_chi = self.cb * cp + self.sb * sp, self.sb * cp - self.cb * sp  # of χ = β − ψ
         u, v = self.k * f32(L / 2) * cos_chi, self.k * f32(B / 2) * sin_chi  # κL/2, λB/2
         su, cu, sv, cv = np.sin(u), np.cos(u), np.sin(v), np.cos(v)
+        self.elevation = (c * self.sea.a.astype(f32)).sum(axis=1, dtype=float)  # ζ at each hull, m
         sa = self.amp * s
         X = (f32(-2 * B) * sa * _ratio(sv, v) * su).sum(axis=1, dtype=float)
         Y = (f32(-2 * L) * sa * _ratio(su, u) * sv).sum(axis=1, dtype=float)
