@@ -38,20 +38,26 @@ adding, removing or reordering another component never changes its draws::
             return np.column_stack([self.ctx.params.newtons + 0.1 * self.ctx.rng.standard_normal(n),
                                     np.zeros(n), np.zeros(n)])
 
-A disturbance is pure but for its stream: no I/O, no clock, no global state, so that the same seed
-gives the same sea, in process and over processes.
+A disturbance is pure but for its stream: no I/O once built (a field it reads when it is built, from
+a file beside the scenario: ``ctx.folder``), no clock, no global state, so that the same seed gives
+the same sea, in process and over processes. :meth:`Disturbance.check` may reject, before anything
+starts, parameters that do not fit the scenario (a field that does not cover the fleet's starts).
 """
 
 from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass
-from typing import ClassVar, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, ClassVar, Mapping, Sequence
 
 import numpy as np
 
 from fleet.model import VesselParams
 from fleet.params import Params
+
+if TYPE_CHECKING:
+    from fleet.scenario import Scenario
 
 
 class DisturbanceError(RuntimeError):
@@ -72,6 +78,7 @@ class DisturbanceContext:
     model: VesselParams  # the true hull every vessel has
     ids: tuple[str, ...]  # the vessels, in the scenario's order: the rows of every array
     dt: float  # s, the control period: a force is held over it
+    folder: Path | None = None  # the scenario file's folder (None: built-in or unsaved), where a relative path starts
 
 
 class Disturbance:
@@ -84,6 +91,10 @@ class Disturbance:
 
     def __init__(self, ctx: DisturbanceContext) -> None:
         self.ctx = ctx
+
+    def check(self, scenario: Scenario, vessels: Sequence[str]) -> None:
+        """Raise ValueError (one line, naming the parameter) if its parameters do not fit ``scenario``
+        with it acting on ``vessels`` (its table's): called as it is built, so before anything starts."""
 
     def force(self, t: float, states: np.ndarray) -> np.ndarray | None:
         """τ_d (N, 3): [X, Y, N] (N, N, N·m) in each body frame over [t, t + T], from the true states

@@ -4,8 +4,9 @@ A scenario's ``[[disturbance]]`` tables name their kinds: a registered name — 
 group ``usv_fleet.disturbances``, which is how the built-ins (:mod:`world.disturbances`) and any
 installed package offer theirs — or ``module:Class``, the module possibly beside the scenario file.
 Every failure (unknown kind, import error, not a disturbance, bad parameters, one that cannot be
-built) is a :class:`fleet.disturbance.DisturbanceError` with one line naming the component and,
-for a parameter, the field.
+built or does not fit the scenario: :meth:`fleet.disturbance.Disturbance.check`) is a
+:class:`fleet.disturbance.DisturbanceError` with one line naming the component and, for a parameter,
+the field.
 """
 
 from __future__ import annotations
@@ -32,12 +33,14 @@ class Component:
     table: Table  # its kind, name, vessels and window
     found: Found
     params: DisturbanceParams
+    beside: Path | None = None  # the scenario file's folder: its context's ``folder``
 
     def build(self, scenario: Scenario) -> Disturbance:
-        """The component of a run, with its own stream (one that cannot be built: DisturbanceError)."""
+        """The component of a run, with its own stream, checked against the scenario (one that cannot
+        be built or does not fit it: DisturbanceError)."""
         name = self.table.name
         ctx = DisturbanceContext(name, self.params, stream(scenario.seed, f"disturbance/{name}"),
-                                 scenario.model.params(), tuple(scenario.ids), scenario.sim.dt_control)
+                                 scenario.model.params(), tuple(scenario.ids), scenario.sim.dt_control, self.beside)
         try:
             built = self.found.cls(ctx)
         except ValueError as exc:
@@ -45,6 +48,10 @@ class Component:
         if getattr(built, "ctx", None) is not ctx:
             raise DisturbanceError(f"disturbance {name!r}: {self.found.cls.__name__}.__init__ must call "
                                    "super().__init__(ctx)")
+        try:
+            built.check(scenario, [v for v in scenario.ids if self.table.applies_to(v)])
+        except ValueError as exc:
+            raise DisturbanceError(f"disturbance {name!r}: {exc}") from None
         return built
 
     def record(self) -> dict[str, Any]:
@@ -67,14 +74,14 @@ class Sea:
 
 def sea_of(scenario: Scenario, beside: Path | None = None) -> Sea:
     """The scenario's disturbances, found, their parameters checked and built once (``beside``: the
-    scenario's folder, for a ``module:Class`` kind)."""
+    scenario's folder, for a ``module:Class`` kind and a file a parameter names)."""
     components = []
     for k, d in enumerate(scenario.disturbance):
         found = SEA.find(d.kind, beside)
         if not any(getattr(found.cls, h) is not getattr(Disturbance, h) for h in HOOKS):
             raise DisturbanceError(f"disturbance {d.kind!r}: {found.cls.__name__} defines none of "
                                    f"{', '.join(HOOKS)}")
-        components.append(Component(d, found, SEA.params(found, d.params, f"disturbance[{k}]")))
+        components.append(Component(d, found, SEA.params(found, d.params, f"disturbance[{k}]"), beside))
     sea = Sea(tuple(components))
     sea.build(scenario)  # one that cannot be built fails here, before anything starts
     return sea
