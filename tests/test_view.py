@@ -23,7 +23,7 @@ import pytest
 
 from fleet.logs import Player, read_log, replayable
 from fleet.net.transport import free_port
-from fleet.protocol import Clock, Event, Keys, Status, Truth, parse_key
+from fleet.protocol import Clock, Event, Keys, SeaState, Status, Truth, parse_key
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from fleet.view import layout_path
@@ -32,6 +32,7 @@ from fleet.view.feed import Admission
 from fleet.view.server import FleetView, view_topics
 from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
 from tests.conftest import short_scenario
+from world import foxglove as viz
 from world.recorder import Recorder
 
 TIMEOUT_S = 60.0  # generous bound on waits for events; nothing waits for it in a passing test
@@ -52,7 +53,7 @@ def _validate_all(client: FoxgloveClient) -> Counter:
     return Counter(r.channel["topic"] for r in client.messages)
 
 
-@pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation"])
+@pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation", "docking-waves"])
 def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
     toml = short_scenario(name, 3.0)
     sc = parse_scenario(toml, "test")
@@ -84,6 +85,22 @@ def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
     assert client.times_ns == sorted(set(client.times_ns))  # time only moves forward, once per step
     assert client.times_ns[-1] == round(sc.sim.t_max * 1e9)
     assert len(client.times_ns) >= 10
+
+
+def test_the_sea_is_drawn_at_each_vessel_its_force_and_the_waves_elevation():
+    sea = SeaState(tick=3, t=0.6, vessels=["A", "B"], force={"waves": [[1.0, 0.0, 0.0], [0.0, 0.0, 0.1]],
+                                                            "wind": [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]},
+                   values={"waves.elevation": [0.02, -0.01]})
+    (drawn,) = viz.derive(viz.SceneSpec.of(parse_scenario(short_scenario("docking-waves", 1.0), "t")), None, sea)
+    assert drawn.topic == viz.SEA_TOPIC and viz.derived_topics(SeaState, None) == (viz.SEA_TOPIC,)
+    jsonschema.validate(drawn.message, viz.SCHEMAS[drawn.schema])
+    a, b = drawn.message["entities"]
+    assert (a["frame_id"], a["frame_locked"], b["frame_id"]) == ("usv_A", True, "usv_B")  # they move with the hulls
+    assert a["cylinders"][0]["pose"]["position"]["z"] == 0.02 and b["cylinders"][0]["pose"]["position"]["z"] == -0.01
+    (arrow,) = a["arrows"]  # the whole force [X, Y] = [1, 1] N: at 45° in the body frame, 0.1 m per N
+    assert arrow["shaft_length"] == pytest.approx(0.1 * math.sqrt(2)) and arrow["pose"]["orientation"] == \
+        pytest.approx(viz.yaw_quaternion(math.pi / 4))
+    assert b["arrows"] == [] and a["texts"][0]["text"] == "sea 1.41 N, ζ +2.0 cm"  # a yaw moment alone: no arrow
 
 
 def test_tracking_error_is_the_true_pose_minus_the_reference_of_the_same_tick():

@@ -17,12 +17,13 @@ from typing import Any
 
 from fleet import drawing
 from fleet.geometry import WORLD_FRAME, body_frame, docking_geometry
-from fleet.protocol import Event, Message, Status, Truth
+from fleet.protocol import Event, Message, SeaState, Status, Truth
 from fleet.scenario import Scenario
 
 FRAMES_TOPIC = "/viz/frames"
 EVENTS_TOPIC = "/viz/events"
 DOCK_TOPIC = "/viz/dock"
+SEA_TOPIC = "/viz/sea"
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
@@ -45,6 +46,8 @@ _LATCHED_COLOUR = dict(zip("rgba", drawing.LATCHED_COLOUR))
 _REF_COLOUR = dict(zip("rgba", drawing.REFERENCE_COLOUR))
 _PRED_COLOUR = dict(zip("rgba", drawing.PREDICTION_COLOUR))
 _DOCK_COLOUR = dict(zip("rgba", drawing.DOCK_COLOUR))
+_SEA_COLOUR = dict(zip("rgba", drawing.SEA_COLOUR))
+_SEA_FORCE_COLOUR = dict(zip("rgba", drawing.SEA_FORCE_COLOUR))
 _WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 
 
@@ -156,11 +159,13 @@ def _pose(x: float, y: float, z: float, psi: float) -> dict[str, Any]:
     return {"position": {"x": x, "y": y, "z": z}, "orientation": yaw_quaternion(psi)}
 
 
-def _entity(t_ns: int, entity_id: str, metadata: dict[str, str], **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+def _entity(t_ns: int, entity_id: str, metadata: dict[str, str], frame: str = WORLD_FRAME,
+            **primitives: list[dict[str, Any]]) -> dict[str, Any]:
+    """A SceneEntity in W, or locked to ``frame`` (it moves with it)."""
     entity: dict[str, Any] = {
-        "timestamp": stamp(t_ns), "frame_id": WORLD_FRAME, "id": entity_id,
+        "timestamp": stamp(t_ns), "frame_id": frame, "id": entity_id,
         "lifetime": {"sec": 0, "nsec": 0},  # until replaced by the next update of the same id
-        "frame_locked": False, "metadata": [{"key": k, "value": v} for k, v in metadata.items()],
+        "frame_locked": frame != WORLD_FRAME, "metadata": [{"key": k, "value": v} for k, v in metadata.items()],
     }
     for name in PRIMITIVES:
         entity[name] = primitives.get(name, [])
@@ -227,6 +232,32 @@ def dock_scene(port_W: tuple[float, float, float], origin_W: tuple[float, float]
     return {"deletions": [], "entities": [entity]}
 
 
+def sea_scene(sea: SeaState, t_ns: int) -> dict[str, Any]:
+    """SceneUpdate: the sea at each vessel, in its body frame — the water at the waves' elevation there
+    (a flat disc, where a component reports ``elevation``), the arrow of the sea's whole force [X, Y]
+    on the hull, and a label with the force and the elevation."""
+    elevations = [values for name, values in sea.values.items() if name.endswith(".elevation")]
+    entities = []
+    for k, vessel in enumerate(sea.vessels):
+        X = sum(f[k][0] for f in sea.force.values())
+        Y = sum(f[k][1] for f in sea.force.values())
+        zeta = sum(e[k] for e in elevations) if elevations else None
+        newtons = math.hypot(X, Y)
+        arrows = [{"pose": _pose(0.0, 0.0, drawing.SEA_FORCE_Z_M, math.atan2(Y, X)),
+                   "shaft_length": min(drawing.SEA_FORCE_M_PER_N * newtons, drawing.SEA_FORCE_MAX_M),
+                   "shaft_diameter": 0.02, "head_length": 0.06, "head_diameter": 0.05,
+                   "color": _SEA_FORCE_COLOUR}] if newtons > 0 else []
+        discs = [] if zeta is None else [{
+            "pose": _pose(0.0, 0.0, zeta, 0.0), "bottom_scale": 1.0, "top_scale": 1.0, "color": _SEA_COLOUR,
+            "size": {"x": drawing.SEA_DISC_DIAMETER_M, "y": drawing.SEA_DISC_DIAMETER_M,
+                     "z": drawing.SEA_DISC_HEIGHT_M}}]
+        text = f"sea {newtons:.2f} N" + ("" if zeta is None else f", ζ {100 * zeta:+.1f} cm")
+        entities.append(_entity(t_ns, f"sea_{vessel}", {"force_n": f"{newtons:.3f}"}, body_frame(vessel),
+                                arrows=arrows, cylinders=discs,
+                                texts=[_label(0.0, 0.0, drawing.SEA_FORCE_Z_M + 0.1, text)]))
+    return {"deletions": [], "entities": entities}
+
+
 def event_log(event: Event, t_ns: int) -> dict[str, Any]:
     """foxglove.Log of an event; the level follows :data:`EVENT_LEVEL` (INFO otherwise)."""
     who = f" {event.vessel}" if event.vessel is not None else ""
@@ -276,8 +307,8 @@ class SceneSpec:
 def derive(spec: SceneSpec, vessel: str | None, msg: Message) -> list[VizMessage]:
     """The Foxglove messages drawn from one run message (``vessel``: the key's vessel, if any).
 
-    ``truth`` → the hull and the body frame; ``status`` → the plan; an event → a log line; anything
-    else → nothing.
+    ``truth`` → the hull and the body frame; ``status`` → the plan; an event → a log line; the sea →
+    its force and elevation at every vessel; anything else → nothing.
     """
     if isinstance(msg, Truth) and vessel is not None:
         t_ns = seconds_to_ns(msg.t)
@@ -289,6 +320,8 @@ def derive(spec: SceneSpec, vessel: str | None, msg: Message) -> list[VizMessage
         return [VizMessage(plan_topic(vessel), SCENE_UPDATE, plan_scene(vessel, msg, t_ns))]
     if isinstance(msg, Event):
         return [VizMessage(EVENTS_TOPIC, LOG, event_log(msg, seconds_to_ns(msg.t)))]
+    if isinstance(msg, SeaState):
+        return [VizMessage(SEA_TOPIC, SCENE_UPDATE, sea_scene(msg, seconds_to_ns(msg.t)))]
     return []
 
 
@@ -301,4 +334,6 @@ def derived_topics(msg_type: type[Message], vessel: str | None) -> tuple[str, ..
         return (plan_topic(vessel),)
     if msg_type is Event:
         return (EVENTS_TOPIC,)
+    if msg_type is SeaState:
+        return (SEA_TOPIC,)
     return ()

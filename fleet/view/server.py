@@ -22,12 +22,12 @@ from foxglove.websocket import (Capability, PlaybackCommand, PlaybackControlRequ
 
 from fleet.logs.reader import RecordedMessage
 from fleet.logs.replay import Player
-from fleet.protocol import Clock, Event, KeyInfo, Message, ProtocolError, Status, Truth, decode, parse_key
+from fleet.protocol import Clock, Event, KeyInfo, Message, ProtocolError, SeaState, Status, Truth, decode, parse_key
 from fleet.scenario import Scenario
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT, plots
 from world import foxglove as viz
 
-DRAWN = (Clock, Truth, Status, Event)  # what the view reads; the clock only moves its time
+DRAWN = (Clock, Truth, Status, Event, SeaState)  # what the view reads; the clock only moves its time
 DOCK_REDRAW_NS = 1_000_000_000  # the fixed dock is drawn again every simulated second, for late viewers
 
 
@@ -36,6 +36,8 @@ def view_topics(scenario: Scenario) -> dict[str, str]:
     topics = {viz.FRAMES_TOPIC: viz.FRAME_TRANSFORMS, viz.EVENTS_TOPIC: viz.LOG}
     if viz.SceneSpec.of(scenario).dock is not None:
         topics[viz.DOCK_TOPIC] = viz.SCENE_UPDATE
+    if scenario.disturbance:
+        topics[viz.SEA_TOPIC] = viz.SCENE_UPDATE
     for v in scenario.ids:
         topics.update({viz.hull_topic(v): viz.SCENE_UPDATE, viz.plan_topic(v): viz.SCENE_UPDATE,
                        plots.tracking_topic(v): plots.TRACKING_ERROR, plots.thrust_topic(v): plots.THRUST})
