@@ -180,6 +180,74 @@ def test_reset_without_a_seed_draws_the_next_episodes_seed_from_the_last_one():
     assert info_a["A"]["seed"] == info_b["A"]["seed"] != 5
 
 
+# -- the sea and domain randomization ---------------------------------------------------------------
+def _zero_episode(env: gymnasium.Env, seed: int) -> tuple[list[bytes], dict]:
+    """Every observation (bytes) of an episode of zero wrench from ``seed``, and the reset's info."""
+    obs, info = env.reset(seed=seed)
+    out, done = [obs.tobytes()], False
+    while not done:
+        obs, _, terminated, truncated, _ = env.step(np.zeros(3, np.float32))
+        out.append(obs.tobytes())
+        done = terminated or truncated
+    return out, info
+
+
+def test_docking_plays_one_episode_for_every_seed_and_docking_waves_a_new_one(tmp_path):
+    fixed = gymnasium.make("usv_fleet/Docking-v0", action="wrench", overrides=("sim.t_max=4.0",))
+    assert _zero_episode(fixed, 5)[0] == _zero_episode(fixed, 6)[0]  # nothing in it is random
+    env = gymnasium.make("usv_fleet/Docking-Waves-v0", action="wrench", overrides=("sim.t_max=4.0",))
+    (a, info), (b, _), (again, info_again) = (_zero_episode(env, s) for s in (5, 6, 5))
+    assert a == again and info == info_again and a[0] != b[0] and a[1:] != b[1:]
+    drawn = info["randomized"]
+    ranges = REGISTERED["usv_fleet/Docking-Waves-v0"]["randomize"]
+    assert list(drawn) == list(ranges)
+    for key, (lo, hi) in ranges.items():
+        assert np.all(np.array(lo) <= np.array(drawn[key])) and np.all(np.array(drawn[key]) <= np.array(hi)), key
+    x, y, psi = drawn["vessel[0].pose"]  # the start drawn is where the vessel starts
+    assert a[0] != b[0] and np.frombuffer(a[0], np.float32)[:3].tolist() == pytest.approx([x, y, psi], abs=1e-6)
+
+
+def test_a_randomized_episode_replays_from_its_log(tmp_path):
+    env = gymnasium.make("usv_fleet/Docking-Waves-v0", action="wrench", overrides=("sim.t_max=4.0",),
+                         record=str(tmp_path / "ep-{episode}.mcap"))
+    played, info = _zero_episode(env, 9)
+    env.close()
+    toml = read_log(tmp_path / "ep-0.mcap").scenario_metadata["toml"]  # the scenario as drawn
+    (tmp_path / "drawn.toml").write_text(toml)
+    replay = gymnasium.make("usv_fleet/Docking-v0", scenario=str(tmp_path / "drawn.toml"), action="wrench",
+                            overrides=())
+    assert _zero_episode(replay, 9)[0] == played
+    hs = info["randomized"]["disturbance[0].hs"]
+    assert [d.params["hs"] for d in load(str(tmp_path / "drawn.toml")).scenario.disturbance if d.kind == "waves"] == [hs]
+
+
+def test_the_sea_is_an_option_added_to_the_scenarios_own():
+    calm = fleet.envs.parallel_env("paper-docking-current", overrides=("sim.t_max=2.0",))
+    rough = fleet.envs.parallel_env("paper-docking-current", overrides=("sim.t_max=2.0",),
+                                    sea=[{"kind": "waves", "hs": 0.05, "tp": 1.0}])
+    assert [d.kind for d in rough.scenario.disturbance] == ["force", "waves"]
+    for env in (calm, rough):
+        env.reset(seed=1)
+        for _ in range(5):
+            obs, *_ = env.step({"A": np.zeros(4)})
+    assert obs["A"].tolist() != calm.step({"A": np.zeros(4)})[0]["A"].tolist()
+    assert rough.episode.world.v["A"].tau_d != calm.episode.world.v["A"].tau_d
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"sea": [{"kind": "waves", "hs": -1.0, "tp": 1.0}]}, r"^option sea: disturbance 'waves': disturbance\[1\]\.hs: Input should be greater"),
+    ({"sea": [{"kind": "tsunami"}]}, r"^option sea: .*tsunami"),
+    ({"randomize": {"disturbance[5].hs": [0.0, 1.0]}}, r"^option randomize: .*disturbance.* has 1 entries"),
+    ({"randomize": {"disturbance[0].value": [[0.0, 0.0], [1.0]]}}, r"^option randomize.disturbance\[0\]\.value: "),
+    ({"randomize": {"disturbance[0].frame": [0.0, 1.0]}}, r"^option randomize: .*disturbance\[0\]\.frame"),
+    ({"randomize": {"seed": [2.0, 1.0]}}, r"^option randomize.seed: low 2.0 is above high 1.0$"),
+])
+def test_a_wrong_sea_or_range_is_one_line_naming_it_at_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message) as caught:
+        fleet.envs.parallel_env("paper-docking-current", **kwargs)
+    assert "\n" not in str(caught.value)
+
+
 # -- the episode as the fleet plays it -----------------------------------------------------------------
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
     ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0", 'task={kind="fixed_dock"}')),  # one attempt

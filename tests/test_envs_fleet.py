@@ -59,3 +59,17 @@ def test_the_training_example_writes_a_policy_that_runs_in_the_fleet(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "the episode's truth bit for bit: yes" in proc.stdout
     assert {"docking_policy.py", "learning.csv", "learning.png", "episode.mcap"} <= {p.name for p in tmp_path.iterdir()}
+
+
+def test_the_training_example_counts_captures_on_held_out_seeds_against_another_policy(tmp_path):
+    (tmp_path / "idle.py").write_text("import numpy as np\n\ndef act(observation):\n    return np.zeros(3)\n")
+    proc = subprocess.run([sys.executable, "examples/train_docking.py", "--env", "usv_fleet/Docking-Waves-v0",
+                           "--out", str(tmp_path / "out"), "--iterations", "1", "--population", "3", "--elite", "2",
+                           "--episodes", "2", "--held-out", "2", "--against", str(tmp_path / "idle.py")],
+                          capture_output=True, text=True, timeout=300, cwd=Path(__file__).resolve().parents[1])
+    assert proc.returncode == 0, proc.stderr
+    seeds = "on usv_fleet/Docking-Waves-v0 seeds 1000000..1000001"
+    assert "held out: trained: captures" in proc.stdout and f"held out: {tmp_path / 'idle.py'}: captures 0/2 {seeds}" \
+        in proc.stdout  # a vessel that never thrusts never docks
+    assert "(docks 0/2)" in proc.stdout and "the episode's truth bit for bit: yes" in proc.stdout
+    assert 'kind = "current"' in (tmp_path / "out" / "episode.toml").read_text()  # the scenario as its seed drew it

@@ -4,7 +4,7 @@
 PettingZoo ``ParallelEnv`` whose agents are the vessels a learner drives, in the fleet's own
 lockstep in this process (the world of ``fleet run``, the same observation bytes, the same truth),
 the other vessels on their scenario's brains; importing this package registers the Gymnasium
-environments ``usv_fleet/Docking-v0`` and ``usv_fleet/Formation-v0``. The observation and action
+environments ``usv_fleet/Docking-v0``, ``usv_fleet/Docking-Waves-v0`` and ``usv_fleet/Formation-v0``. The observation and action
 arrays are :class:`vessel_agent.policy.Encoding`'s, so that a trained policy runs as the brain
 ``policy`` in a real fleet::
 
@@ -36,7 +36,11 @@ def parallel_env(scenario: str = "paper-formation", controlled: str | Sequence[s
     Y, N] in B through the thrust allocation), ``neighbours`` (slots in the observation; default every
     other vessel), ``rewards`` (:class:`RewardWeights`, a mapping of weights), ``overrides`` (scenario
     overrides as ``fleet run --set`` takes them, e.g. ``("sim.t_max=30",)``), ``record`` (an MCAP log
-    of each episode, a normal run log; ``{episode}`` in the path numbers them).
+    of each episode, a normal run log; ``{episode}`` in the path numbers them), ``sea`` (disturbances
+    added to the scenario's, as its ``[[disturbance]]`` tables, e.g. ``({"kind": "waves", "hs": 0.04,
+    "tp": 1.0},)``) and ``randomize`` (domain randomization: scenario keys as ``--set`` names them, each
+    with ``[low, high]``, drawn at every reset from the seed's own stream, :mod:`fleet.envs.randomize`;
+    the draw is ``info["randomized"]``, and the episode's log holds the scenario as drawn).
     """
     return FleetParallelEnv(scenario, controlled, **options)
 

@@ -12,6 +12,7 @@ docked, or given up), and is truncated at ``sim.t_max``.
 from __future__ import annotations
 
 import os
+import tomllib
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -20,10 +21,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from fleet.disturbance import DisturbanceError
+from fleet.disturbances import Sea, sea_of
+from fleet.envs import randomize as rz
 from fleet.envs import rewards as rw
 from fleet.envs.episode import Episode
-from fleet.run.loading import LoadError, load
-from fleet.run.sweep import overridden, parse_set
+from fleet.run.loading import LoadError, Loaded, load
+from fleet.run.sweep import Override, format_value, overridden
 from fleet.scenario import Scenario, parse_scenario
 from vessel_agent.policy import ActionKind, Encoding
 from world.recorder import Recorder
@@ -42,12 +46,14 @@ class EnvOptions(BaseModel):
     rewards: rw.RewardWeights = rw.RewardWeights()
     overrides: tuple[str, ...] = ()  # scenario overrides, KEY=VALUE as `fleet run --set` takes them
     record: str | Path | None = None  # an MCAP log per episode; "{episode}" in it: the episode's number
+    sea: tuple[dict[str, Any], ...] = ()  # disturbances added to the scenario's, as [[disturbance]] tables
+    randomize: dict[str, Any] | None = None  # key → [low, high], drawn at every reset (fleet.envs.randomize)
 
     @model_validator(mode="before")
     @classmethod
     def _lists_as_tuples(cls, data: Any) -> Any:
-        if isinstance(data, dict) and isinstance(data.get("overrides"), list):
-            return {**data, "overrides": tuple(data["overrides"])}
+        if isinstance(data, dict):
+            return {**data, **{k: tuple(data[k]) for k in ("overrides", "sea") if isinstance(data.get(k), list)}}
         return data
 
 
@@ -81,10 +87,7 @@ class FleetParallelEnv(ParallelEnv):
     def __init__(self, scenario: str = "paper-formation", controlled: str | Sequence[str] | None = None,
                  **options: Any) -> None:
         self.options = options_of(options)
-        try:
-            self._loaded = loaded = load(scenario, sets=self.options.overrides)
-        except LoadError as exc:
-            raise ValueError(str(exc)) from None
+        self._loaded = loaded = _loaded(scenario, self.options.overrides, self.options.sea)
         sc = loaded.scenario
         if sc.sim.mode != "lockstep":
             raise ValueError(f"{loaded.source}: sim.mode {sc.sim.mode!r}: an environment steps in lockstep")
@@ -95,10 +98,13 @@ class FleetParallelEnv(ParallelEnv):
                              f"(vessels: {', '.join(sc.ids)})")
         self.possible_agents = [v for v in sc.ids if v in chosen]
         self.agents: list[str] = []
-        task = loaded.task.build(sc)  # the briefings; each episode judges by a task of its own
-        self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action, task)
-                          for v in self.possible_agents}
-        self.rewards = {v: rw.VesselReward(sc, v, task.briefing(v)) for v in self.possible_agents}
+        self._ranges = rz.ranges_of(self.options.randomize) if self.options.randomize is not None else {}
+        for corner in rz.corners(self._ranges) if self._ranges else ():  # a range the scenario refuses fails now
+            try:
+                self._seeded(sc.seed, corner)
+            except ValueError as exc:
+                raise ValueError(f"option randomize: {str(exc).partition(': ')[2]}") from None
+        self._brief(sc)
         self._observation_spaces = {v: spaces.Box(e.low, e.high, dtype=np.float32) for v, e in self.encodings.items()}
         self._action_spaces = {v: spaces.Box(e.action_low, e.action_high, dtype=np.float32)
                                for v, e in self.encodings.items()}
@@ -124,15 +130,19 @@ class FleetParallelEnv(ParallelEnv):
 
     # -- episodes ----------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        """Start an episode: the scenario with its ``seed`` set to ``seed`` (see :func:`episode_seed`);
-        ``options`` are not used."""
+        """Start an episode: the scenario with its ``seed`` set to ``seed`` (see :func:`episode_seed`)
+        and, with ``randomize``, its keys drawn for that seed (``info["randomized"]``); ``options``
+        are not used."""
         self.close()
         s, self.np_random = episode_seed(seed, self.np_random, self.scenario.seed)
-        sc, text = self._seeded(s)
+        drawn = rz.draw(self._ranges, s) if self._ranges else {}
+        sc, text, sea = self._seeded(s, drawn)
+        if drawn:  # a drawn start, port or goal: the encodings and rewards of this episode's briefings
+            self._brief(sc)
         run = f"{sc.name}-episode-{self.episodes}"
         self._recorder = self._record(run, text, sc)
         self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder,
-                               self._loaded.task.build(sc), self._loaded.sea)
+                               self._loaded.task.build(sc), sea)
         self.episodes += 1
         self.agents = list(self.possible_agents)
         for e in self.encodings.values():
@@ -141,9 +151,9 @@ class FleetParallelEnv(ParallelEnv):
         states = self._states()
         for v in self.agents:
             self.rewards[v].start(states)
-        t = self.episode.world.t
+        info = {"t": self.episode.world.t, "seed": s} | ({"randomized": drawn} if self._ranges else {})
         return ({v: self.encodings[v].observe(self._obs[v]) for v in self.agents},
-                {v: {"t": t, "seed": s} for v in self.agents})
+                {v: dict(info) for v in self.agents})
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         ep = self.episode
@@ -203,15 +213,25 @@ class FleetParallelEnv(ParallelEnv):
     def _states(self) -> dict[str, list[float]]:
         return {v: vt.state for v, vt in self.episode.world.v.items()}
 
-    def _seeded(self, seed: int) -> tuple[Scenario, str]:
-        """The scenario with its seed set to ``seed``, and its TOML as run."""
+    def _brief(self, sc: Scenario) -> None:
+        """The encodings and rewards of the controlled vessels, from their briefings in ``sc``."""
+        task = self._loaded.task.build(sc)  # the briefings; each episode judges by a task of its own
+        self.encodings = {v: Encoding.of(sc, v, self.options.neighbours, self.options.action, task)
+                          for v in self.possible_agents}
+        self.rewards = {v: rw.VesselReward(sc, v, task.briefing(v)) for v in self.possible_agents}
+
+    def _seeded(self, seed: int, drawn: Mapping[str, Any] | None = None) -> tuple[Scenario, str, Sea]:
+        """The scenario with its seed set to ``seed`` and the keys ``drawn`` set, its TOML as run and
+        its sea."""
         loaded = self._loaded
-        if seed == loaded.scenario.seed:
-            return loaded.scenario, loaded.text
+        if seed == loaded.scenario.seed and not drawn:
+            return loaded.scenario, loaded.text, loaded.sea
+        sets = [Override("seed", (seed,))] + [Override(k, (v,)) for k, v in (drawn or {}).items()]
         try:
-            text = overridden(loaded.text, [parse_set(f"seed={seed}")], loaded.beside)
-            return parse_scenario(text, loaded.source), text
-        except ValueError as exc:  # SweepError, ScenarioError: one line naming the seed
+            text = overridden(loaded.text, sets, loaded.beside)
+            sc = parse_scenario(text, loaded.source)
+            return sc, text, sea_of(sc, loaded.beside) if drawn else loaded.sea
+        except (ValueError, DisturbanceError) as exc:  # SweepError, ScenarioError: one line naming the key
             raise ValueError(f"reset(seed={seed}): {exc}") from None
 
     def _record(self, run: str, text: str, sc: Scenario) -> Recorder | None:
@@ -233,3 +253,18 @@ class FleetParallelEnv(ParallelEnv):
         if self._recorder is not None:
             self._recorder.close()
             self._recorder = None
+
+
+def _loaded(scenario: str, overrides: tuple[str, ...], sea: tuple[dict[str, Any], ...]) -> Loaded:
+    """The scenario as loaded with the overrides, and the ``sea`` option's disturbances after its own."""
+    try:
+        loaded = load(scenario, sets=overrides)
+    except LoadError as exc:
+        raise ValueError(str(exc)) from None
+    if not sea:
+        return loaded
+    tables = tomllib.loads(loaded.text).get("disturbance", []) + [dict(t) for t in sea]
+    try:
+        return load(scenario, sets=overrides + (f"disturbance={format_value(tables)}",))
+    except LoadError as exc:
+        raise ValueError(f"option sea: {str(exc).removeprefix('--set disturbance: ')}") from None

@@ -2,8 +2,10 @@
 "Environments").
 
 :class:`VesselEnv` is :class:`fleet.envs.parallel.FleetParallelEnv` with one controlled vessel: the
-same observation, action, reward, ending and recording. The registered environments are two of them:
-``usv_fleet/Docking-v0`` (the paper's docking under its current and wind, one attempt) and
+same observation, action, reward, ending and recording. The registered environments are three of
+them: ``usv_fleet/Docking-v0`` (the paper's docking under its current and wind, one attempt, the same
+episode for every seed), ``usv_fleet/Docking-Waves-v0`` (the same docking line, one attempt, in a
+sea, a wind and a current drawn at every reset, from a start drawn in a box) and
 ``usv_fleet/Formation-v0`` (follower B of the paper's line, A, C and D on the paper's brain).
 """
 
@@ -22,6 +24,17 @@ REGISTERED = {
     # line's 40 s and its 5 s settle. (The mismatch of the other cases is the prediction model of a
     # model-based brain, which a policy has not; the combined case's step comes at attempt 3.)
     "usv_fleet/Docking-v0": {"scenario": "paper-docking-current", "vessel": "A", "overrides": ("sim.t_max=45.0",)},
+    # docking-waves' line, one attempt, every episode different: the start within a box about the
+    # scenario's (±0.5 m, ±0.3 rad), the waves' Hs (up to 8 cm for the 1.2 m hull), Tp and direction,
+    # the wind's mean speed and direction, and a uniform current of up to 0.2 m/s on each axis.
+    "usv_fleet/Docking-Waves-v0": {
+        "scenario": "docking-waves", "vessel": "A", "overrides": ("sim.t_max=45.0",),
+        "sea": ({"kind": "current", "value": [0.0, 0.0]},),
+        "randomize": {"vessel[0].pose": [[-0.5, 0.5, -0.3], [0.5, 1.5, 0.3]],
+                      "disturbance[0].hs": [0.0, 0.08], "disturbance[0].tp": [0.8, 1.4],
+                      "disturbance[0].direction": [-180.0, 180.0],
+                      "disturbance[1].speed": [0.0, 5.0], "disturbance[1].direction": [-180.0, 180.0],
+                      "disturbance[2].value": [[-0.2, -0.2], [0.2, 0.2]]}},
     # B, a follower, starts on the wrong side of C and must cross it to its slot (paper-formation).
     "usv_fleet/Formation-v0": {"scenario": "paper-formation", "vessel": "B"},
 }
@@ -38,7 +51,7 @@ class VesselEnv(gymnasium.Env):
         The vessel the learner drives.
     **options
         Those of :func:`fleet.envs.parallel_env` (``action``, ``neighbours``, ``rewards``, ``overrides``,
-        ``record``).
+        ``record``, ``sea``, ``randomize``).
     """
 
     metadata = {"render_modes": []}
