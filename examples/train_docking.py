@@ -10,6 +10,8 @@ paper's docking under its current and wind, one 45 s attempt) every episode is t
 ``Docking-Waves-v0`` each iteration draws its training seeds (the start, the sea, the wind and the
 current differ with the seed), the same for every policy of the iteration. It writes
 
+With ``--init`` the search starts from an earlier policy's gains, its spread a quarter of each.
+
 - ``OUT/docking_policy.py``: the trained policy, ``docking_policy:act`` (observation array → action);
 - ``OUT/learning.csv`` and ``OUT/learning.png``: the return of the mean policy and of the best draw
   per iteration;
@@ -76,13 +78,14 @@ def played(env: gymnasium.Env, policy: Policy, seeds: list[int]) -> tuple[float,
     return float(np.mean([r for r, _ in results])), sum(d for _, d in results)
 
 
-def train(env_id: str, iterations: int, population: int, elite: int, episodes: int,
-          seed: int) -> tuple[np.ndarray, list[dict]]:
-    """The cross-entropy method: the mean gains after ``iterations``, and the learning curve."""
+def train(env_id: str, iterations: int, population: int, elite: int, episodes: int, seed: int,
+          start: np.ndarray | None = None) -> tuple[np.ndarray, list[dict]]:
+    """The cross-entropy method from ``start`` (default: zero gains, searched widely): the mean gains
+    after ``iterations``, and the learning curve."""
     env = gymnasium.make(env_id, action="wrench")
     rng = np.random.default_rng(seed)
     randomized = "randomize" in env.spec.kwargs
-    mean, std = np.zeros(SHAPE), np.full(SHAPE, 3.0)
+    mean, std = (np.zeros(SHAPE), np.full(SHAPE, 3.0)) if start is None else (start, np.abs(start) / 4 + 0.1)
     curve = []
     for it in range(iterations + 1):
         # the iteration's training seeds, the same for every policy of it (Docking-v0: the scenario's own)
@@ -103,14 +106,14 @@ def train(env_id: str, iterations: int, population: int, elite: int, episodes: i
     return mean, curve
 
 
-def module_policy(path: Path) -> Policy:
-    """The ``act`` of a policy module an earlier run wrote."""
-    spec = importlib.util.spec_from_file_location(f"against_{path.stem}", path)
-    if spec is None or spec.loader is None:
-        sys.exit(f"--against {path}: not a Python file")
+def policy_module(path: Path, option: str):
+    """A policy module an earlier run wrote (its ``act``, its gains ``G``)."""
+    spec = importlib.util.spec_from_file_location(f"policy_{path.stem}", path)
+    if not path.is_file() or spec is None or spec.loader is None:
+        sys.exit(f"{option} {path}: not a Python file")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.act
+    return module
 
 
 def write_policy(path: Path, gains: np.ndarray, iterations: int, env_id: str) -> None:
@@ -164,7 +167,8 @@ def truths(path: Path) -> list[tuple[str, bytes]]:
 def main(args: argparse.Namespace) -> None:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    gains, curve = train(args.env, args.iterations, args.population, args.elite, args.episodes, args.seed)
+    start = np.array(policy_module(args.init, "--init").G, dtype=float) if args.init else None
+    gains, curve = train(args.env, args.iterations, args.population, args.elite, args.episodes, args.seed, start)
     write_policy(out / "docking_policy.py", gains, args.iterations, args.env)
     with open(out / "learning.csv", "w", newline="") as f:
         writer = csv.DictWriter(f, ["iteration", "mean_policy", "docked", "best_draw"])
@@ -180,7 +184,9 @@ def main(args: argparse.Namespace) -> None:
     env.close()
     if args.held_out:
         env = gymnasium.make(args.env, action="wrench")
-        rivals = {"trained": linear(gains)} | ({str(args.against): module_policy(args.against)} if args.against else {})
+        rivals = {"trained": linear(gains)}
+        if args.against:
+            rivals[str(args.against)] = policy_module(args.against, "--against").act
         for name, policy in rivals.items():
             mean_return, captured = played(env, policy, held_out)
             print(f"held out: {name}: captures {captured}/{len(held_out)} on {args.env} seeds "
@@ -212,5 +218,6 @@ if __name__ == "__main__":
     ap.add_argument("--episodes", type=int, default=1, help="training episodes per policy and iteration")
     ap.add_argument("--held-out", type=int, default=0, help="seeds never trained on to count captures on")
     ap.add_argument("--against", type=Path, help="a docking_policy.py to count captures of on the same seeds")
+    ap.add_argument("--init", type=Path, help="a docking_policy.py whose gains the search starts from")
     ap.add_argument("--seed", type=int, default=0)
     main(ap.parse_args())

@@ -31,7 +31,7 @@ from fleet.run.sweep import RunSpec
 KeepLogs = Literal["none", "failed", "all"]
 # The worker's row, in column order; ``key`` (the cache key) is added by :func:`run_sweep`.
 ROW_COLUMNS = ("ok", "error", "brains", "task", "figures", "attempts", "captured_attempt", "err_x_mm", "err_y_mm", "err_psi_deg",
-               "err_y_mm_by_attempt", "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
+               "err_y_mm_by_attempt", "captured_by_attempt", "min_distance_m", "collisions", "near_misses", "time_to_formation_s", "solve_ms_median",
                "solve_ms_p99", "duration_s")
 TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "duration_s")  # vary from machine to machine
 LOG_FIELD = "mcap"  # the row's field carrying a kept log's bytes from the worker; never cached
@@ -66,7 +66,8 @@ def outcome_row(summary) -> dict[str, Any]:
     """A :class:`fleet.logs.outcome.Summary` as a row of :data:`ROW_COLUMNS` (without ``duration_s``).
 
     Docking figures are of attempt 1, the worst over the docking vessels (errors in mm and deg), and
-    ``err_y_mm_by_attempt`` the worst |y| error of each attempt in turn;
+    ``err_y_mm_by_attempt`` the worst |y| error of each attempt in turn, ``captured_by_attempt``
+    whether every docking vessel captured in each attempt in turn;
     ``captured_attempt`` is the attempt of each docking vessel's first capture, the latest over the
     vessels (None if one never captured); solve times (ms) are the median of the attempts' medians
     and the largest attempt p99. Non-finite figures and figures a kind of run lacks are None.
@@ -83,8 +84,9 @@ def outcome_row(summary) -> dict[str, Any]:
 
     medians = sorted(a.solve_ms_median for a in summary.attempts)
     names = set(summary.brains.values())
-    by_attempt = [_mm(max((a.max_err_y for a in summary.attempts if a.attempt == k), default=None))
-                  for k in sorted({a.attempt for a in summary.attempts})]
+    numbers = sorted({a.attempt for a in summary.attempts})
+    by_attempt = [_mm(max((a.max_err_y for a in summary.attempts if a.attempt == k), default=None)) for k in numbers]
+    captured_by = [all(a.captured for a in summary.attempts if a.attempt == k) for k in numbers]
     return {
         "ok": summary.ok, "error": "",
         "brains": names.pop() if len(names) == 1 else " ".join(f"{v}:{b}" for v, b in summary.brains.items()),
@@ -93,6 +95,7 @@ def outcome_row(summary) -> dict[str, Any]:
         "captured_attempt": max(captures) if captures and None not in captures else None,
         "err_x_mm": _mm(worst("max_err_x")), "err_y_mm": _mm(worst("max_err_y")),
         "err_psi_deg": worst("max_err_psi_deg"), "err_y_mm_by_attempt": by_attempt,
+        "captured_by_attempt": captured_by,
         "min_distance_m": _finite(summary.min_distance),
         "collisions": summary.collisions, "near_misses": summary.near_misses,
         "time_to_formation_s": summary.time_to_formation,
