@@ -66,6 +66,9 @@ class BrainContext:
     safe_distance : m, the centre distance below which the world counts a near miss.
     briefing : its part of the task (its slot, host, dock, goal or waypoints): the only way it
         learns its goal.
+    sensors : its sensors but ``neighbours``, by name, each its kind, ``Reading`` and parameters
+        (:class:`fleet.sensor.SensorSpec`; their readings are ``obs.sensors``' parts); none for the
+        paper's scenarios.
 
     It holds no true model, no disturbance and no other vessel's start pose.
     """
@@ -79,6 +82,7 @@ class BrainContext:
     output_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     t_max: float = math.inf
     safe_distance: float = 1.0
+    sensors: Mapping[str, Any] = field(default_factory=dict)  # name → fleet.sensor.SensorSpec
 
 
 @dataclass(frozen=True)
@@ -176,6 +180,44 @@ def neighbours_W(obs: Obs) -> dict[str, Pose]:
 def inbox(obs: Obs) -> dict[str, InboxEntry]:
     """The latest announcement heard over the radio from each vessel, by id."""
     return {e.id: e for e in obs.inbox}
+
+
+def reading_of(obs: Obs, name: str, reading: type) -> Any:
+    """What the vessel's sensor ``name`` gives it now, as its ``Reading`` struct (in a fleet
+    ``obs.sensors`` holds them so already; an observation decoded as :class:`Obs`, as a map); None: nothing."""
+    import msgspec
+
+    from fleet.protocol import reading_attribute
+
+    got = obs.sensors.get(name) if isinstance(obs.sensors, dict) else getattr(obs.sensors, reading_attribute(name), None)
+    return got if got is None or isinstance(got, reading) else msgspec.convert(got, reading)
+
+
+def readings(obs: Obs, ctx: BrainContext, reading: type) -> list[Any]:
+    """What every sensor of the vessel whose ``Reading`` is ``reading`` gives it now, as that struct."""
+    got = (reading_of(obs, name, reading) for name, spec in ctx.sensors.items() if spec.reading is reading)
+    return [r for r in got if r is not None]
+
+
+def obstacle_points_W(obs: Obs, ctx: BrainContext) -> np.ndarray:
+    """(K, 2): the nearest point of every obstacle the vessel's ``obstacles`` sensors see, in W (from
+    its sensed pose): a circle's boundary towards it, an edge's nearest point."""
+    from fleet.sensor import ObstaclesReading
+
+    seen = [o for r in readings(obs, ctx, ObstaclesReading) for o in r.seen]
+    if not seen:
+        return np.zeros((0, 2))
+    x, y, psi = obs.nav[0], obs.nav[1], obs.nav[2]
+    c, s = math.cos(psi), math.sin(psi)
+    points = []
+    for o in seen:
+        dx, dy = o.dx, o.dy
+        if o.radius > 0:  # the centre: the boundary towards the vessel
+            d = math.hypot(dx, dy)
+            if d > 0:
+                dx, dy = dx - o.radius * dx / d, dy - o.radius * dy / d
+        points.append((x + c * dx - s * dy, y + s * dx + c * dy))
+    return np.array(points)
 
 
 # -- the shell's side: a decision checked and turned into messages -------------------------------------

@@ -12,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from fleet.brain import Brain, BrainContext, BrainError, BrainParams
 from fleet.plugins import Found, Kind, describe
 from fleet.scenario import Scenario
+from fleet.sensor import SensorSpec
 from fleet.task import Briefing
 from fleet.tasks import ScenarioTask, task_of
 
@@ -34,13 +35,14 @@ class VesselBrain:
     found: Found
     params: BrainParams
     briefing: Briefing = Briefing()
+    sensors: Mapping[str, SensorSpec] | None = None  # its vessel's sensors (None: the scenario's, found here)
 
     @property
     def name(self) -> str:
         return self.found.name
 
     def context(self, scenario: Scenario, vessel: str) -> BrainContext:
-        return brain_context(scenario, vessel, self.params, self.briefing)
+        return brain_context(scenario, vessel, self.params, self.briefing, self.sensors)
 
     def build(self, scenario: Scenario, vessel: str) -> Brain:
         """The brain of ``vessel``, constructed (what its constructor raises goes to the caller)."""
@@ -56,13 +58,18 @@ class VesselBrain:
         return self.found.record(self.params)
 
 
-def brain_context(scenario: Scenario, vessel: str, params: BrainParams, briefing: Briefing = Briefing()) -> BrainContext:
+def brain_context(scenario: Scenario, vessel: str, params: BrainParams, briefing: Briefing = Briefing(),
+                  sensors: Mapping[str, SensorSpec] | None = None) -> BrainContext:
     """What ``vessel``'s brain may know of ``scenario`` (docs/design.md, "Brains"): its own prediction
-    model, the control period and time limit, the fleet's order, the near-miss distance, its briefing."""
+    model, the control period and time limit, the fleet's order, the near-miss distance, its briefing,
+    its sensors (by default the scenario's, found here)."""
+    from fleet.sensors import sensors_of
+
     sc, own = scenario, scenario.vessel_config(vessel).prediction_model
     return BrainContext(vessel=vessel, params=params, model=own.params(sc.model.params()), dt=sc.sim.dt_control,
                         fleet=tuple(sc.formation_order()), briefing=briefing, output_offset=own.output_offset,
-                        t_max=sc.sim.t_max, safe_distance=sc.formation.safe_distance)
+                        t_max=sc.sim.t_max, safe_distance=sc.formation.safe_distance,
+                        sensors=sensors if sensors is not None else sensors_of(sc).specs())
 
 
 def registered() -> dict[str, metadata.EntryPoint]:
@@ -85,7 +92,10 @@ def fleet_brains(scenario: Scenario, beside: Path | None = None, external: froze
     """Every vessel's brain (but the ``external`` ones'), found once per name and validated, with the
     vessel's briefing from the scenario's task (``task``, if the caller has found it; TaskError if
     the task cannot be found or built)."""
+    from fleet.sensors import sensors_of
+
     briefed = (task or task_of(scenario, beside)).build(scenario)
+    specs = sensors_of(scenario, beside).specs()
     found: dict[str, Found] = {}
     out = {}
     for v in scenario.ids:
@@ -95,7 +105,7 @@ def fleet_brains(scenario: Scenario, beside: Path | None = None, external: froze
         if name not in found:
             found[name] = find(name, beside)
         try:
-            out[v] = VesselBrain(found[name], params_of(found[name], given), briefed.briefing(v))
+            out[v] = VesselBrain(found[name], params_of(found[name], given), briefed.briefing(v), specs)
         except BrainError as exc:
             raise BrainError(f"vessel {v}: {exc}") from None
     return out

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-from fleet.model import body_to_world, wrap_angle
-from fleet.scenario import DockingConfig, Scenario
+from fleet.model import VesselParams, body_to_world, wrap_angle
+
+if TYPE_CHECKING:  # the scenario validates with this module's geometry (fleet/obstacles.py)
+    from fleet.scenario import DockingConfig, Scenario
 
 # Frame names of the logs, the live view and the ROS 2 bags (docs/design.md, "Recording").
 WORLD_FRAME = "world"  # W: x east, y north, z up (m)
@@ -110,6 +112,15 @@ def cross_track(q: Sequence[float], a: Sequence[float], b: Sequence[float]) -> f
     if length == 0.0:
         return math.hypot(q[0] - b[0], q[1] - b[1])
     return abs((q[0] - a[0]) * (b[1] - a[1]) - (q[1] - a[1]) * (b[0] - a[0])) / length
+
+
+CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much on every side for contact (a latched pair touches)
+
+
+def contact_hull(p: VesselParams) -> tuple[float, float]:
+    """(length, width) in m of the hull the world tests contact with (collisions, near misses of
+    obstacles, the scenario's start): the model's b × a, shrunk by :data:`CONTACT_MARGIN` on every side."""
+    return p.b - 2 * CONTACT_MARGIN, p.a - 2 * CONTACT_MARGIN
 
 
 def hull_corners(pose_W: Pose, length: float, width: float) -> list[tuple[float, float]]:

@@ -8,7 +8,7 @@ holds the names the recording contract shares between the recorder and the log r
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from enum import StrEnum
@@ -91,6 +91,7 @@ EventKind = Literal[
     "brain_error",
     "task_error",
     "disturbance_error",
+    "sensor_error",
     "task_result",
     "goal_reached",
     "waypoint_reached",
@@ -245,14 +246,22 @@ class InboxEntry(BaseModel):
     announce: Announcement = _NO_ANNOUNCEMENT  # the brain's own (left out when empty, as the world builds it)
 
 
+SensorName = Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)]
+MAX_READINGS_BYTES = 65_536  # the wire's cap on the sensors' readings of one observation, encoded
+_NO_READINGS = Field(default_factory=dict, exclude_if=lambda r: not r)
+
+
 class Obs(Message):
     msg_name: ClassVar[str] = "obs"
     tick: Tick
     t: Time
     nav: Vec6  # [x, y, ψ] in W (m, rad), [u, v, r] in B (m/s, rad/s), as sensed
-    neighbours: list[Neighbour]
+    neighbours: list[Neighbour]  # what the sensor ``neighbours`` sees (fleet.sensors)
     inbox: list[InboxEntry]
     latched_to: VesselId | None  # the latch's contact sensor: what this vessel is latched to
+    # every other sensor's reading, by its name: a map of its Reading's fields (fleet.sensor); left
+    # out when the scenario has none, as the paper's have none
+    sensors: dict[SensorName, dict[str, Any]] = _NO_READINGS
 
 
 class Cmd(Message):
@@ -400,17 +409,22 @@ def encode(msg: Message) -> bytes:
 
 
 def encode_obs(tick: int, t: float, nav: list[float], neighbours: Iterable[tuple[str, float, float, float]],
-               inbox: list[dict[str, Any]], latched_to: str | None) -> bytes:
+               inbox: list[dict[str, Any]], latched_to: str | None,
+               sensors: dict[str, dict[str, Any]] | None = None) -> bytes:
     """The bytes of ``encode(Obs(...))`` from plain values, for the world's hot path.
 
-    ``neighbours`` are ``(id, dx, dy, dpsi)``, ``inbox`` entries as ``InboxEntry.model_dump()``. The
-    world builds tens of thousands of neighbour records per second at large fleets; building them
-    as pydantic objects cost more than everything else it does. ``tests/test_protocol.py`` holds the
-    two encodings byte for byte equal.
+    ``neighbours`` are ``(id, dx, dy, dpsi)``, ``inbox`` entries as ``InboxEntry.model_dump()``,
+    ``sensors`` the other sensors' readings by name (none: left out). The world builds tens of
+    thousands of neighbour records per second at large fleets; building them as pydantic objects
+    cost more than everything else it does. ``tests/test_protocol.py`` holds the two encodings byte
+    for byte equal.
     """
-    return msgpack.packb({"v": SCHEMA_VERSION, "tick": tick, "t": t, "nav": nav,
-                          "neighbours": [{"id": i, "dx": dx, "dy": dy, "dpsi": dpsi} for i, dx, dy, dpsi in neighbours],
-                          "inbox": inbox, "latched_to": latched_to}, use_bin_type=True)
+    obs = {"v": SCHEMA_VERSION, "tick": tick, "t": t, "nav": nav,
+           "neighbours": [{"id": i, "dx": dx, "dy": dy, "dpsi": dpsi} for i, dx, dy, dpsi in neighbours],
+           "inbox": inbox, "latched_to": latched_to}
+    if sensors:
+        obs["sensors"] = sensors
+    return msgpack.packb(obs, use_bin_type=True)
 
 
 def decode(payload: bytes, msg_type: type[Message]) -> Message:
@@ -471,6 +485,7 @@ class ObsRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     neighbours: list[NeighbourRecord]
     inbox: list[InboxRecord]
     latched_to: str | None
+    sensors: dict[str, Any] = {}  # a scenario with sensors decodes them into their Readings (obs_decoder)
     msg_name: ClassVar[str] = "obs"
 
 
@@ -506,14 +521,56 @@ def _obs_rules_hold(o: ObsRecord) -> bool:
 def decode_obs(payload: bytes) -> ObsRecord:
     """An observation, strictly decoded as :func:`decode` would (:class:`ProtocolError` otherwise),
     without pydantic objects: the agent's hot path."""
+    return _decoded(payload, _OBS_DECODER, ObsRecord)
+
+
+def _decoded(payload: bytes, decoder: msgspec.msgpack.Decoder, record: type[ObsRecord]) -> ObsRecord:
     try:
-        obs = _OBS_DECODER.decode(payload)
-        if _obs_rules_hold(obs):
+        obs = decoder.decode(payload)
+        if _obs_rules_hold(obs) and (not obs.sensors or _finite(obs.sensors)):
             return obs
     except Exception:  # msgspec raises several types (a bad UTF-8 string: UnicodeDecodeError)
         pass
     valid = decode(payload, Obs)  # the error, or the message the fast path refused as only stricter
-    return msgspec.convert(valid.model_dump(), ObsRecord)
+    try:
+        obs = msgspec.convert(valid.model_dump(), record)
+    except msgspec.ValidationError as exc:  # a reading that is not its sensor's
+        raise ProtocolError(f"obs.sensors: {exc}") from None
+    if not _finite(obs.sensors):
+        raise ProtocolError("obs.sensors: a reading holds a number that is not finite")
+    return obs
+
+
+def _finite(x: Any) -> bool:
+    """Whether every number in a reading (structs, lists, maps of them) is finite."""
+    if isinstance(x, float):
+        return math.isfinite(x)
+    if isinstance(x, msgspec.Struct):
+        return all(_finite(getattr(x, f)) for f in x.__struct_fields__)
+    if isinstance(x, (list, tuple)):
+        return all(map(math.isfinite, x)) if x and isinstance(x[0], float) else all(map(_finite, x))
+    if isinstance(x, dict):
+        return all(map(_finite, x.values()))
+    return True
+
+
+def reading_attribute(name: str) -> str:
+    """The attribute of ``obs.sensors`` that holds sensor ``name``'s reading: a ``-`` in it a ``_``."""
+    return re.sub(r"\W", "_", name)
+
+
+def obs_decoder(readings: Mapping[str, type[msgspec.Struct]]) -> Callable[[bytes], ObsRecord]:
+    """:func:`decode_obs` for a scenario whose sensors give ``readings`` (name → its ``Reading``): the
+    record's ``sensors`` holds each as its struct (``obs.sensors.<name>``, a ``-`` in it a ``_``);
+    none: :func:`decode_obs`."""
+    if not readings:
+        return decode_obs
+    opts = {"frozen": True, "forbid_unknown_fields": True}
+    fields = {reading_attribute(name): reading for name, reading in readings.items()}
+    sensors = msgspec.defstruct("Sensors", list(fields.items()), rename=dict(zip(fields, readings)), **opts)
+    record = msgspec.defstruct("ObsRecord", [("sensors", sensors)], bases=(ObsRecord,), **opts)
+    decoder = msgspec.msgpack.Decoder(record)
+    return lambda payload: _decoded(payload, decoder, record)
 
 
 def unpack_any(payload: bytes) -> Any:

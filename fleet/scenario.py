@@ -14,8 +14,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+import numpy as np
+from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
 
+from fleet import obstacles
+from fleet.geometry import contact_hull
 from fleet.model import VesselParams
 from fleet.protocol import FIXED_DOCK, ID_PATTERN, MAX_ID_LENGTH
 from fleet.params import Params
@@ -233,6 +236,89 @@ class DisturbanceTable(_Table):
         return self.vessels is None or vessel in self.vessels
 
 
+SENSOR_KEYS = ("kind", "name")  # the world's; the rest the sensor's
+
+
+class SensorTable(_Table):
+    """One sensor of every vessel (a ``[[sensor]]`` table): its ``kind`` (a registered sensor, see
+    ``fleet sensors``, or ``module:Class``), its ``name`` (its random stream and its part of the
+    observation, ``obs.sensors.<name>``; by default its kind, then ``<kind>-2`` …) and its
+    parameters: every other key, checked by the kind's own model (:mod:`fleet.sensors`)."""
+
+    kind: Annotated[str, Field(pattern=PLUGIN_NAME, max_length=PLUGIN_NAME_MAX)]
+    name: Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)] | None = None
+    params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
+
+    @model_validator(mode="before")
+    @classmethod
+    def _params_apart(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "params" not in data:
+            return {**{k: v for k, v in data.items() if k in SENSOR_KEYS},
+                    "params": {k: v for k, v in data.items() if k not in SENSOR_KEYS}}
+        return data
+
+
+ObstacleKind = Literal["circle", "polygon", "polyline"]
+SHAPE_KEYS: dict[str, tuple[str, ...]] = {"circle": ("centre", "radius"), "polygon": ("points",),
+                                          "polyline": ("points", "side")}  # each kind's; the rest are every kind's
+MAX_OBSTACLE_POINTS = 1000  # a polygon's or polyline's: its simplicity is checked over every pair of edges
+Point = tuple[Coordinate, Coordinate]  # [x, y] in W, m
+Extent = Annotated[float, Field(gt=0.0, le=1e6)]  # m
+
+
+class ObstacleTable(_Table):
+    """An obstacle on the water (an ``[[obstacle]]`` table), whose contact the world decides
+    (docs/design.md, "Obstacles"): a buoy (``kind = "circle"``: ``centre``, ``radius``), a pier or a
+    breakwater (``"polygon"``: ``points``, simple, either orientation) or a shoreline (``"polyline"``:
+    ``points`` and ``side``, the land's walking from the first point, its end edges extended to
+    infinity); moved along ``path`` = [[t, x, y], …] if given; a hull within ``safe_distance`` of
+    it, not touching, is a near miss."""
+
+    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
+    kind: ObstacleKind
+    centre: Point | None = Field(None, validate_default=True)
+    radius: Extent | None = Field(None, validate_default=True)
+    points: Annotated[tuple[Point, ...], Field(max_length=MAX_OBSTACLE_POINTS)] | None = Field(
+        None, validate_default=True)
+    side: Literal["left", "right"] | None = Field(None, validate_default=True)
+    path: Annotated[tuple[tuple[Annotated[float, Field(ge=0.0, le=1e7)], Coordinate, Coordinate], ...],
+                    Field(min_length=2)] | None = None  # [[t (s), x, y], …]: the shape moved by (x, y) − the first
+    safe_distance: Annotated[float, Field(ge=0.0, le=1e6)] = 0.5  # m of clearance below which a hull is a near miss
+
+    @field_validator("centre", "radius", "points", "side")
+    @classmethod
+    def _of_its_kind(cls, value: Any, info: ValidationInfo) -> Any:
+        if "kind" not in info.data:  # no kind: that is the error
+            return value
+        kind, key = info.data["kind"], info.field_name
+        keys = " and ".join(SHAPE_KEYS[kind])
+        if key in SHAPE_KEYS[kind] and value is None:
+            raise ValueError(f"missing: a {kind} has {keys}")
+        if key not in SHAPE_KEYS[kind] and value is not None:
+            raise ValueError(f"a {kind} has no {key}, only {keys}")
+        if key == "points" and value is not None:  # its count, its edges' lengths, its simplicity
+            obstacles.Polygon(value) if kind == "polygon" else obstacles.Polyline(value, "left")
+        return value
+
+    @field_validator("path")
+    @classmethod
+    def _times_increase(cls, value: Any) -> Any:
+        if value is not None:
+            obstacles.Path(value)
+        return value
+
+    def obstacle(self) -> obstacles.Obstacle:
+        """Its geometry (:class:`fleet.obstacles.Obstacle`)."""
+        if self.kind == "circle":
+            shape: obstacles.Shape = obstacles.Circle(self.centre, self.radius)
+        elif self.kind == "polygon":
+            shape = obstacles.Polygon(self.points)
+        else:
+            shape = obstacles.Polyline(self.points, self.side)
+        return obstacles.Obstacle(self.id, shape, self.safe_distance,
+                                  None if self.path is None else obstacles.Path(self.path))
+
+
 # What a scenario held before the paper's tuning became the paper brain's parameters: [controller],
 # the formation law's gains and the docking timings (vessel_agent/paper_params.py). An old-style file
 # names where each went.
@@ -273,6 +359,8 @@ class Scenario(_Table):
     radio: RadioConfig = RadioConfig()
     vessel: tuple[VesselConfig, ...] = Field(min_length=1)
     disturbance: tuple[DisturbanceTable, ...] = ()
+    sensor: tuple[SensorTable, ...] = ()  # none: the ``neighbours`` of [sensing]
+    obstacle: tuple[ObstacleTable, ...] = ()  # what the world's hulls may hit: buoys, piers, shorelines
     # What the run is for: ``kind`` (a registered task or module:Class) and the task's parameters,
     # checked by its own model (fleet.tasks). None: the kind [docking] implies, without parameters.
     task: dict[str, Any] | None = None
@@ -315,25 +403,50 @@ class Scenario(_Table):
                 raise ValueError("docking.order names a vessel twice")
             if order and self.host_of(order[0]) is None:
                 raise ValueError(f"docking.order: {order[0]!r} has no line neighbour outside the order to dock onto")
+        self._check_obstacles()
         self._check_integrable()
         return self
 
+    def _check_obstacles(self) -> None:
+        """Obstacle ids are unique and no vessel's; at t = 0 no vessel's hull touches an obstacle, nor
+        would a vessel's moored at the fixed dock (the hull the world tests contact with)."""
+        seen = set(self.ids)
+        for k, o in enumerate(self.obstacle):
+            if o.id in seen:
+                whose = "a vessel" if o.id in self.ids else "another obstacle"
+                raise ValueError(f"obstacle.{k}.id {o.id!r} is {whose}'s id")
+            seen.add(o.id)
+        if not self.obstacle:
+            return
+        length, width = contact_hull(self.model.params())
+        starts = np.array([v.pose for v in self.vessel])
+        port = self.docking.port if self.docking is not None else None
+        for k, o in enumerate(self.obstacle):
+            shape = o.obstacle().at(0.0)
+            touching = shape.touches(starts, length, width)
+            if touching.any():
+                raise ValueError(f"obstacle.{k}: vessel {self.ids[int(np.argmax(touching))]!r} starts inside or "
+                                 f"touching {o.id!r}")
+            if port is not None and shape.touches([port], length, width)[0]:
+                raise ValueError(f"obstacle.{k}: a vessel moored at docking.port would touch {o.id!r}")
+
     def _name_the_components(self) -> None:
-        """Every component's name: its own, else its kind's (a module:Class kind's, made a key chunk),
-        with ``-2``, ``-3`` … for the later ones of that kind; names are unique."""
-        seen: dict[str, int] = {}
-        named = []
-        for d in self.disturbance:
-            if d.name is None:
-                base = re.sub(r"[^A-Za-z0-9_\-]", "_", d.kind)[:MAX_ID_LENGTH - 4]
-                seen[base] = seen.get(base, 0) + 1
-                d = d.model_copy(update={"name": base if seen[base] == 1 else f"{base}-{seen[base]}"})
-            named.append(d)
-        names = [d.name for d in named]
-        twice = next((n for n in names if names.count(n) > 1), None)
-        if twice is not None:
-            raise ValueError(f"disturbance.name {twice!r} is given to two components (name each one apart)")
-        object.__setattr__(self, "disturbance", tuple(named))
+        """Every disturbance's and sensor's name: its own, else its kind's (a module:Class kind's, made
+        a key chunk), with ``-2``, ``-3`` … for the later ones of that kind; names are unique."""
+        for field, what in (("disturbance", "components"), ("sensor", "sensors")):
+            seen: dict[str, int] = {}
+            named = []
+            for d in getattr(self, field):
+                if d.name is None:
+                    base = re.sub(r"[^A-Za-z0-9_\-]", "_", d.kind)[:MAX_ID_LENGTH - 4]
+                    seen[base] = seen.get(base, 0) + 1
+                    d = d.model_copy(update={"name": base if seen[base] == 1 else f"{base}-{seen[base]}"})
+                named.append(d)
+            names = [d.name for d in named]
+            twice = next((n for n in names if names.count(n) > 1), None)
+            if twice is not None:
+                raise ValueError(f"{field}.name {twice!r} is given to two {what} (name each one apart)")
+            object.__setattr__(self, field, tuple(named))
 
     def _check_integrable(self) -> None:
         """RK4 must be stable for the stiffest mode (damping / mass) of every model at its step (a

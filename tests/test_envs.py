@@ -248,6 +248,24 @@ def test_a_wrong_sea_or_range_is_one_line_naming_it_at_construction(kwargs, mess
     assert "\n" not in str(caught.value)
 
 
+def test_the_observation_ends_with_the_vessels_sensors_in_their_order():
+    env = gymnasium.make("usv_fleet/Transit-v0")
+    names = env.unwrapped.fleet.encodings["B"].names
+    first = names.index("obstacles[0].present")
+    assert names[first:first + 6] == tuple(f"obstacles[0].{f}" for f in ("present", "dx", "dy", "distance", "radius",
+                                                                          "edge"))
+    assert names[-91] == "obstacles[15].edge" and names[-90:] == tuple(f"range_scan.range[{k}]" for k in range(90))
+    obs, _ = env.reset(seed=1)
+    seen = env.unwrapped.fleet.episode.world.observations()["B"].sensors
+    nearest = seen["obstacles"]["seen"][0]
+    assert obs[first:first + 6].tolist() == pytest.approx([1.0, nearest["dx"], nearest["dy"], nearest["distance"],
+                                                           nearest["radius"], nearest["edge"]], abs=1e-5)
+    assert obs[-90:].tolist() == pytest.approx(seen["range_scan"]["ranges"], abs=1e-5)
+    space = env.observation_space
+    assert space.low[-1] == 0.0 and space.high[-1] == 15.0  # a range is within [0, range_max]
+    env.close()
+
+
 # -- the episode as the fleet plays it -----------------------------------------------------------------
 @pytest.mark.parametrize("scenario, controlled, policy, sets", [
     ("paper-docking-mismatch", ["A"], "to_port", ("sim.t_max=60.0", 'task={kind="fixed_dock"}')),  # one attempt

@@ -37,8 +37,8 @@ def _same(payload: bytes) -> None:
         return
     record, model = fast[1], slow[1]
     assert isinstance(record, ObsRecord)
-    assert msgspec.structs.asdict(record) | {"neighbours": None, "inbox": None} == \
-        model.model_dump() | {"neighbours": None, "inbox": None}
+    lists = {"neighbours": None, "inbox": None, "sensors": None}  # compared apart (the dump leaves out no readings)
+    assert msgspec.structs.asdict(record) | lists == model.model_dump() | lists and record.sensors == model.sensors
     assert [msgspec.structs.asdict(n) for n in record.neighbours] == [n.model_dump() for n in model.neighbours]
     assert [msgspec.structs.asdict(e) for e in record.inbox] == [dict(e) for e in model.inbox]  # announce: {} if none
 

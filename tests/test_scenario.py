@@ -46,6 +46,7 @@ def line_of(ids: str, extra: str = "", poses: bool = True) -> str:
 # --- built-ins --------------------------------------------------------------------------------------
 
 EXPECTED_KINDS = {
+    "buoy-transit": "formation",
     "docking-waves": "fixed_dock",
     "paper-docking-combined": "fixed_dock",
     "paper-docking-current": "fixed_dock",

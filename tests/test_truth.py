@@ -16,6 +16,7 @@ from tools.truth_hashes import truth_digest
 pytestmark = pytest.mark.slow  # every built-in scenario in process (the mission is 900 s simulated)
 
 TRUTH = {  # name → (digest, truths)
+    "buoy-transit": ("18a71803f4db301e", 1800),
     "docking-waves": ("ed6077b4607727ee", 976),
     "paper-docking-combined": ("814cfd442d7944c8", 976),
     "paper-docking-current": ("8073c3239a9a0c75", 976),

@@ -39,7 +39,6 @@ class ConsensusBrain(PaperBrain):
         me, k_c = seen.me_W, self.ctx.params.k_c
         slot = self._slot(self.id)
         mates = [v for v in seen.others_W if v in self._ids]  # sensed vessels of the fleet
-        rel_others = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - me
         disagreement = np.zeros(2)
         for v in mates:
             p = seen.others_W[v]
@@ -53,4 +52,4 @@ class ConsensusBrain(PaperBrain):
             v_W = v_W + self.law.gain * pull  # eq. 16–17: the ends hold their slots
             error = float(np.linalg.norm(pull))
         bounded = guidance.bounded(v_W, self.law.max_speed)
-        return Guidance(guidance.with_avoidance(self.law, bounded, rel_others), error)
+        return Guidance(guidance.with_avoidance(self.law, bounded, self._around(seen)), error)

@@ -27,7 +27,7 @@ from typing import Callable
 from fleet.brain import Brain, messages
 from fleet.brains import fleet_brains
 from fleet.bus import Bus
-from fleet.protocol import Event, Keys, ObsRecord, ProcessInfo, ProtocolError, Status, decode, decode_obs, encode
+from fleet.protocol import Event, Keys, ObsRecord, ProcessInfo, ProtocolError, Status, decode, encode, obs_decoder
 from fleet.scenario import Scenario
 
 STOP = object()
@@ -48,6 +48,8 @@ class AgentNode:
         self.bus, self.keys, self.vessel, self.world = bus, Keys(run), vessel, world
         self.brain, self.brain_name = brain, brain_name
         self._thrust_max = brain.ctx.model.thrust_max
+        # its sensors' readings typed as they are defined
+        self._decode_obs = obs_decoder({name: s.reading for name, s in brain.ctx.sensors.items()})
         self._timer = timer
         self.failure: str | None = None  # the brain's error, once it failed (it is then stopped)
         self.bad_messages = 0
@@ -99,7 +101,7 @@ class AgentNode:
         if self.failure is not None or not self._from_world(key, source):
             return
         try:
-            obs = decode_obs(payload)  # as strict as decode(payload, Obs), without pydantic objects
+            obs = self._decode_obs(payload)  # as strict as decode(payload, Obs), without pydantic objects
         except ProtocolError as exc:
             self._bad(key, str(exc))
             return

@@ -22,12 +22,13 @@ top to bottom as the pipeline of one control period:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
 
-from fleet.brain import Brain, BrainContext, BrainEvent, Decision, dock_of, inbox, neighbours_W
+from fleet.brain import Brain, BrainContext, BrainEvent, Decision, dock_of, inbox, neighbours_W, obstacle_points_W
+from fleet.sensor import ObstaclesReading
 from fleet.geometry import DockingGeometry, Pose
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import InboxEntry, Obs
@@ -76,6 +77,7 @@ class Perception:
     announced: dict[str, InboxEntry]  # the latest announcement of each vessel heard over the radio
     latched_to: str | None  # the latch's contact sensor
     geometry: DockingGeometry | None  # port and line origin, if this vessel docks and sees its host
+    obstacles_W: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (K, 2) nearest points sensed
 
     @property
     def me_W(self) -> np.ndarray:
@@ -155,6 +157,10 @@ class PaperBrain(Brain):
         self.index = ids.index(vessel)
         lined = b.line is not None and len(ids) > 1
         self.law = guidance.FormationLaw.from_config(ctx.params.formation, len(ids) - 1) if lined else None
+        # with an obstacles sensor, the avoidance field acts on a route too (an extension beyond the paper)
+        self._sees_obstacles = any(s.reading is ObstaclesReading for s in ctx.sensors.values())
+        self._avoid = (self.law or guidance.FormationLaw.from_config(ctx.params.formation, max(len(ids) - 1, 1))
+                       if self._sees_obstacles else None)
         self.role = "leader" if self.index in (0, len(ids) - 1) else "follower"
         self._tolerance = b.radius if b.line is not None else 0.0  # m from its slot that counts as formed
         self.mission = b.docking is not None and b.docking.order is not None  # form, then dock: hold once formed
@@ -199,8 +205,9 @@ class PaperBrain(Brain):
     # 1. perceive -----------------------------------------------------------------------------
     def _perceive(self, obs: Obs) -> Perception:
         others = neighbours_W(obs)
-        return Perception(obs.tick, obs.t, np.asarray(obs.nav), others, inbox(obs), obs.latched_to,
+        seen = Perception(obs.tick, obs.t, np.asarray(obs.nav), others, inbox(obs), obs.latched_to,
                           self._geometry(others))
+        return replace(seen, obstacles_W=obstacle_points_W(obs, self.ctx)) if self._sees_obstacles else seen
 
     def _geometry(self, others: dict[str, Pose]) -> DockingGeometry | None:
         role = self.docking
@@ -215,7 +222,7 @@ class PaperBrain(Brain):
             return Guidance(np.zeros(2), 0.0)
         ids, i, me = self._ids, self.index, seen.me_W
         slot = self._slot(self.id)
-        rel_others = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - me
+        rel_others = self._around(seen)
         if self.role == "leader":
             err = slot - me
             v = guidance.formation_velocity(self.law, role="leader", rel_others_W=rel_others, slot_error_W=err)
@@ -295,6 +302,11 @@ class PaperBrain(Brain):
         window = None
         if self.route is not None:
             y_ref = self.route.reference(tick, nav, steps, dt)
+            if self._avoid is not None:  # the avoidance field's push, added along the horizon
+                v_route = (y_ref[1, :2] - y_ref[0, :2]) / dt
+                push = guidance.with_avoidance(self._avoid, v_route, self._around(seen)) - v_route
+                y_ref = y_ref.copy()
+                y_ref[:, :2] += np.outer(steps * dt, push)
         elif phase == "docking" and seen.geometry is not None:
             line = self._docking_line(seen.geometry)
             n = tick - self.state.since_tick
@@ -332,12 +344,19 @@ class PaperBrain(Brain):
     def _obstacles(self, seen: Perception) -> np.ndarray | None:
         """Other vessels to keep clear of, nearest first (not while docking: the host must be reached;
         none when the problem has no separation constraint, which would ignore them)."""
-        if self.state.phase not in ("forming", "formed") or not self.mpc.obstacle_slots:
+        routed = self.route is not None and self._sees_obstacles
+        if not (routed or self.state.phase in ("forming", "formed")) or not self.mpc.obstacle_slots:
             return None
         me = seen.me_W
-        pts = sorted((np.array([p.x, p.y]) for p in seen.others_W.values()),
+        pts = sorted([np.array([p.x, p.y]) for p in seen.others_W.values()] + list(seen.obstacles_W),
                      key=lambda q: float(np.linalg.norm(q - me)))
         return np.array(pts) if pts else None
+
+    def _around(self, seen: Perception) -> np.ndarray:
+        """(K, 2) w_m − w_i of every other vessel sensed and every obstacle's nearest point: what the
+        avoidance field (eq. 19–23) pushes away from."""
+        rel = np.array([(p.x, p.y) for p in seen.others_W.values()]).reshape(-1, 2) - seen.me_W
+        return np.concatenate([rel, seen.obstacles_W - seen.me_W]) if len(seen.obstacles_W) else rel
 
     def _track_settling(self, nav: np.ndarray) -> None:
         """Count consecutive ticks at the end of the current segment, nearly still."""

@@ -34,8 +34,14 @@ it in the line's order (the scenario's ``[[vessel]]`` order: the next ones first
 a tie first), so that a slot always holds the same vessel: ``sensed`` (1/0), ``dx``, ``dy`` (m, in
 B), ``dpsi`` (rad, its heading minus ours), ``heard`` (1/0: an announcement is in the radio inbox),
 ``phase.<phase>`` (one-hot over the seven phases of :data:`fleet.protocol.Phase`), ``attempt``,
-``docked`` (1/0). A slot not sensed, or not heard, is zeros there. :attr:`Encoding.names` lists the
-whole order.
+``docked`` (1/0). A slot not sensed, or not heard, is zeros there.
+
+Then the vessel's sensors (``[[sensor]]``), in the scenario's order: of an ``obstacles`` sensor
+named N, its ``most`` nearest obstacles, nearest first, each ``N[k].present`` (1/0), ``dx``, ``dy``
+(m in B: a circle's centre, an edge's nearest point), ``distance`` (m to its boundary), ``radius``
+(m; 0 for an edge) and ``edge`` (rad in B, the edge's direction); of a ``range_scan`` named N, its
+beams' ranges ``N.range[k]`` (m, in [0, range_max]), from the first beam. A plug-in sensor's
+readings are its own brain's, not the encoding's. :attr:`Encoding.names` lists the whole order.
 
 The action (``action``): ``"thrust"``, the four thrusts [f1, f2, f3, f4] in N within ±thrust_max
 (beyond, saturated and counted, as for any brain); or ``"wrench"``, a body force [X, Y, N] (N, N,
@@ -59,11 +65,12 @@ import numpy as np
 from pydantic import Field
 
 from fleet.brain import (Brain, BrainContext, BrainError, BrainEvent, BrainParams, Decision, dock_of, inbox,
-                         neighbours_B, neighbours_W)
+                         neighbours_B, neighbours_W, reading_of)
 from fleet.geometry import PAPER_LINE_S, DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
 from fleet.protocol import Obs, Phase
 from fleet.scenario import Scenario
+from fleet.sensor import ObstaclesReading, RangeScanReading
 from fleet.task import Task
 from vessel_agent.docking import Segment
 
@@ -74,7 +81,8 @@ OWN = ("x", "y", "psi", "u", "v", "r", "slot.present", "slot.dx", "slot.dy", "do
        "dock.port_dy", "dock.port_dpsi", "dock.origin_dx", "dock.origin_dy", "target.present", "target.dx", "target.dy",
        "target.dpsi", "latched", "t")
 PER_NEIGHBOUR = ("sensed", "dx", "dy", "dpsi", "heard", *(f"phase.{p}" for p in PHASES), "attempt", "docked")
-_BOUND = {"psi": math.pi, "dpsi": math.pi, "port_dpsi": math.pi}  # target.dpsi: its leaf is dpsi  # |angle| ≤ π; masks and one-hots in [0, 1]
+PER_OBSTACLE = ("present", "dx", "dy", "distance", "radius", "edge")
+_BOUND = {"psi": math.pi, "dpsi": math.pi, "port_dpsi": math.pi, "edge": math.pi}  # target.dpsi: its leaf is dpsi  # |angle| ≤ π; masks and one-hots in [0, 1]
 _MASKS = ("present", "latched", "sensed", "heard", "docked")
 _ONE_HOT = {p: [float(p == q) for q in PHASES] for p in PHASES}
 
@@ -133,6 +141,11 @@ class Encoding:
         self.targets = (b.goal,) if b.goal is not None else b.waypoints  # the places it is told to go
         self.leg = 0  # the one it sails for
         self.names: tuple[str, ...] = OWN + tuple(f"neighbour[{k}].{f}" for k in range(self.slots) for f in PER_NEIGHBOUR)
+        self.sensors = [(name, s.reading, s.params) for name, s in ctx.sensors.items()
+                        if s.reading in (ObstaclesReading, RangeScanReading)]  # the built-ins it encodes
+        for name, reading, p in self.sensors:
+            self.names += (tuple(f"{name}[{k}].{f}" for k in range(p["most"]) for f in PER_OBSTACLE)
+                           if reading is ObstaclesReading else tuple(f"{name}.range[{k}]" for k in range(p["beams"])))
         self.low, self.high = self._bounds()
         f = self.model.thrust_max
         reach = f * (self.model.a + self.model.b)  # N·m: the largest yaw moment, all four at ±f
@@ -159,6 +172,10 @@ class Encoding:
             elif leaf in ("attempt", "t"):
                 low[k] = 0.0
         high[self.names.index("t")] = self.ctx.t_max
+        for name, reading, p in self.sensors:
+            if reading is RangeScanReading:
+                k = self.names.index(f"{name}.range[0]")
+                low[k:k + p["beams"]], high[k:k + p["beams"]] = 0.0, p["range_max"]
         return low, high
 
     def geometry(self, obs: Obs) -> DockingGeometry | None:
@@ -192,6 +209,15 @@ class Encoding:
                 out += [0.0] * (len(PER_NEIGHBOUR) - 4)
             else:
                 out += [1.0, *_ONE_HOT[e.phase], float(e.attempt), float(e.docked_to is not None)]
+        for name, reading, p in self.sensors:
+            got = reading_of(obs, name, reading)
+            if reading is RangeScanReading:
+                out += got.ranges if got is not None else [p["range_max"]] * p["beams"]
+                continue
+            seen = got.seen[:p["most"]] if got is not None else []
+            for o in seen:
+                out += [1.0, o.dx, o.dy, o.distance, o.radius, o.edge]
+            out += [0.0] * (len(PER_OBSTACLE) * (p["most"] - len(seen)))
         return np.array(out, dtype=np.float32)
 
     def _target(self, x: float, y: float) -> Pose | None:

@@ -13,30 +13,26 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from fleet.disturbance import Disturbance, stream
 from fleet.disturbances import Sea, sea_of
-from fleet.geometry import Pose, compose, docking_geometry, hulls_overlap, relative
+from fleet.geometry import Pose, compose, contact_hull, docking_geometry, hulls_overlap, relative
 from fleet.model import wrap_angle
+from fleet.obstacles import Obstacle, within_reach
 from fleet.protocol import FIXED_DOCK, Clock, Cmd, Event, FixedDock, Obs, SeaState, Truth, decode, encode_obs
-from fleet.scenario import DisturbanceTable as SeaTable, Scenario
+from fleet.scenario import DisturbanceTable as SeaTable, Scenario, SensorTable
+from fleet.sensors import Suite, sensors_of
 from fleet.task import Moment, Task, Verdict
 from fleet.tasks import task_of
 from world import windows
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
 
-CONTACT_MARGIN = 0.03  # m: hulls are shrunk by this much for the collision test (latch contact)
 THRUST_TOLERANCE = 1e-6  # relative: a command this far beyond the bound is saturated, not rejected
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """:func:`fleet.model.wrap_angle` elementwise: to [−π, π), the same floats."""
-    wrapped = np.remainder(angle + math.pi, 2 * math.pi) - math.pi
-    return np.where(wrapped < math.pi, wrapped, -math.pi)
 
 
 @dataclass(frozen=True)
@@ -66,9 +62,11 @@ class VesselTruth:
 
 class World:
     """The truth of a run and its referee; ``task`` judges it (default: the scenario's own, built-in
-    or registered; a ``module:Class`` task beside the scenario is found by the caller)."""
+    or registered; a ``module:Class`` task beside the scenario is found by the caller), ``sea`` and
+    ``sensors`` likewise."""
 
-    def __init__(self, scenario: Scenario, task: Task | None = None, sea: Sea | None = None) -> None:
+    def __init__(self, scenario: Scenario, task: Task | None = None, sea: Sea | None = None,
+                 sensors: Suite | None = None) -> None:
         self.sc = sc = scenario
         self.task = task if task is not None else task_of(sc).build(sc)
         self.verdict = Verdict(over=False, ok=False)  # the task's, after the last step
@@ -84,7 +82,13 @@ class World:
         self._failed: list[Event] = []  # a disturbance's failure while sensing, for the next step's events
         self._shares: dict[str, list[list[float]]] = {}  # the last period's: each acting component's force
         self._reported: dict[str, list[float]] = {}  # and what the components reported of it
-        self.rng_sensing = stream(sc.seed, "sensing")
+        self.sensor_error: str | None = None  # what a sensor raised, ending the run
+        self._neighbours, self._sensors = None, []  # the relative sensing (obs.neighbours), the others
+        for fitted, sensor in (sensors if sensors is not None else sensors_of(sc)).build(sc):
+            if fitted.fills_neighbours:
+                self._neighbours = sensor
+            else:
+                self._sensors.append((fitted.table, sensor))
         self.rng_radio = stream(sc.seed, "radio")
         self.v: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
@@ -94,11 +98,12 @@ class World:
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
         self.close_pairs: set[tuple[str, str]] = set()
         self.touching_pairs: set[tuple[str, str]] = set()
+        self.obstacles = [o.obstacle() for o in sc.obstacle]
+        self.close_obstacles: set[tuple[str, str]] = set()  # (vessel, obstacle) within its safe distance
+        self.touching_obstacles: set[tuple[str, str]] = set()
+        self.obstacle_hit: tuple[str, str] | None = None  # the first (vessel, obstacle) contact, ending the run
         self.tick = 0
         self._everyone = [True] * len(self.v)
-        s = sc.sensing  # the std of the relative sensing's noise [x, y, ψ], and the axes that have any
-        self._sensing_sd = np.array([s.noise_position, s.noise_position, s.noise_heading])
-        self._noisy_axes = np.flatnonzero(self._sensing_sd > 0)
         self._obs = self._sense()
 
     @property
@@ -137,47 +142,42 @@ class World:
 
     # -- sensing -------------------------------------------------------------------------------
     def _sense(self) -> dict[str, bytes]:
-        """Sense every vessel's observation now (draws the sensor noise, vessel by vessel) and encode
-        it (``protocol.encode_obs``: the same bytes as ``encode(Obs)``, without building objects)."""
+        """Sense every vessel's observation now — the navigation, what ``neighbours`` and every other
+        sensor give it (each drawing from its own stream) — and encode it (``protocol.encode_obs``:
+        the same bytes as ``encode(Obs)``, without building objects)."""
         ids = list(self.v)
-        sd, noisy_axes = self._sensing_sd, self._noisy_axes
-        # without noise to draw (or alone), every vessel's sums (+ 0.0) at once, as lists
-        as_lists = not len(noisy_axes) or len(ids) == 1
-        if len(ids) == 1:  # alone: nobody to see
-            seen_rows, rel = [[False]], ([[0.0]], [[0.0]], [[0.0]])
-        else:
-            state = np.array([vt.state for vt in self.v.values()])  # (N, 6)
-            x, y, psi = state[:, 0], state[:, 1], state[:, 2]
-            # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
-            c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
-            dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
-            rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-            rel_psi = _wrap(psi[None, :] - psi[:, None])
-            seen = np.hypot(rel_x, rel_y) <= self.sc.sensing.range
-            np.fill_diagonal(seen, False)
-            if as_lists:
-                seen_rows = seen.tolist()
-                rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
+        states = np.array([vt.state for vt in self.v.values()])
+        seen = self._neighbours.sense(self.t, states, ()) if self._neighbours is not None else None
+        readings = self._readings(states)
         out = {}
         navs = self._sensed_navigation()
         for a, (i, vt) in enumerate(self.v.items()):
             nav = navs[a]
             nav[2] = wrap_angle(nav[2])
-            if as_lists:
-                cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
-                dx, dy, dpsi = ([m[a][b] for b in cols] for m in rel)
+            if seen is not None:
+                cols, dx, dy, dpsi = seen[a]
+                neighbours = zip([ids[b] for b in cols], dx, dy, dpsi)
             else:
-                cols = np.flatnonzero(seen[a])
-                noise = np.zeros((len(cols), 3))
-                if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
-                    noise[:, noisy_axes] = self.rng_sensing.normal(0.0, sd[noisy_axes],
-                                                                   size=(len(cols), len(noisy_axes)))
-                dx = (rel_x[a, cols] + noise[:, 0]).tolist()
-                dy = (rel_y[a, cols] + noise[:, 1]).tolist()
-                dpsi = _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()
-            out[i] = encode_obs(self.tick, self.t, nav, zip([ids[b] for b in cols], dx, dy, dpsi),
-                                list(self.inbox[i].values()), vt.latched_to)
+                neighbours = ()
+            out[i] = encode_obs(self.tick, self.t, nav, neighbours, list(self.inbox[i].values()), vt.latched_to,
+                                {name: r[a] for name, r in readings.items()})
         return out
+
+    def _readings(self, states: np.ndarray) -> dict[str, Sequence[Any]]:
+        """Every sensor's readings but the neighbours', by its name (a failing sensor ends the run, and
+        its vessels read nothing from it: every one of its fields at zero would be a lie)."""
+        readings = {}
+        for table, sensor in self._sensors:
+            if self.sensor_error is not None:
+                break
+            try:
+                got = sensor.sense(self.t, states.copy(), self.obstacles_at(self.t))
+                if len(got) != len(states):
+                    raise ValueError(f"sense returned {len(got)} readings for {len(states)} vessels")
+                readings[table.name] = got
+            except Exception as exc:  # the sensor's fault: the run ends, and says why
+                self._failed.append(self.fail_sensor(table, exc))
+        return readings if self.sensor_error is None else {}
 
     def _sensed_navigation(self) -> list[list[float]]:
         """Every vessel's navigation [x, y, ψ, u, v, r] as its sensors give it: the truth, plus what
@@ -198,6 +198,10 @@ class World:
             acting = np.array(mask)
             out[acting, :3] += add[acting]
         return out.tolist()
+
+    def obstacles_at(self, t: float) -> list[Obstacle]:
+        """The obstacles where they are at ``t`` (a moving one at rest there): what sensors see."""
+        return [o if o.path is None else Obstacle(o.id, o.at(t), o.safe_distance) for o in self.obstacles]
 
     def lose(self, vessel: str) -> Event:
         """The vessel's agent is gone: thrusters off from now on."""
@@ -337,6 +341,13 @@ class World:
             vt.tau_d = tau[a] if tau is not None else [0.0, 0.0, 0.0]
         return events
 
+    def fail_sensor(self, table: SensorTable, exc: Exception) -> Event:
+        """A sensor failed: the run ends, not met, with a ``sensor_error``."""
+        self.sensor_error = f"{table.name}: {type(exc).__name__}: {exc}"
+        self.verdict = Verdict(over=True, ok=False)
+        return self._event("sensor_error", None, {"sensor": table.name, "kind": table.kind,
+                                                   "error": type(exc).__name__, "message": str(exc)[:500]})
+
     def fail_disturbance(self, d: SeaTable, exc: Exception) -> Event:
         """A disturbance failed: the sea stops, and the run ends, not met, with a ``disturbance_error``."""
         self.disturbance_error = f"{d.name}: {type(exc).__name__}: {exc}"
@@ -444,7 +455,7 @@ class World:
     def _contacts(self) -> list[Event]:
         events = []
         safe = self.sc.formation.safe_distance
-        length, width = self.p.b - 2 * CONTACT_MARGIN, self.p.a - 2 * CONTACT_MARGIN
+        length, width = contact_hull(self.p)
         for a, b in self._close_candidates(max(safe, math.hypot(length, width))):
             sa, sb = self.v[a].state, self.v[b].state
             dist_ab = math.hypot(sa[0] - sb[0], sa[1] - sb[1])
@@ -466,6 +477,41 @@ class World:
                 self.close_pairs.add(pair)
             else:
                 self.close_pairs.discard(pair)
+        return events + self._obstacle_contacts(length, width) if self.obstacles else events
+
+    def _obstacle_contacts(self, length: float, width: float) -> list[Event]:
+        """Every hull against every obstacle where it is now (fleet/obstacles.py): a ``collision`` when
+        contact begins, a ``near_miss`` when the clearance drops below the obstacle's safe distance
+        without touching. Pairs a cheap bound proves out of reach (``within_reach``) are tested no
+        further. The first contact ends the run, not met: the world has no contact forces to go on with."""
+        ids = list(self.v)
+        poses = np.array([vt.state[:3] for vt in self.v.values()])
+        shapes = [o.at(self.t) for o in self.obstacles]
+        hull_radius = math.hypot(length, width) / 2  # every point of a hull is this close to its centre
+        near = within_reach(poses[:, :2], [hull_radius + o.safe_distance for o in self.obstacles], shapes)
+        events, tested = [], set()
+        for j in np.flatnonzero(near.any(axis=0)).tolist():
+            o, rows = self.obstacles[j], np.flatnonzero(near[:, j])
+            for a, gap in zip(rows.tolist(), shapes[j].clearance(poses[rows], length, width).tolist()):
+                pair = (ids[a], o.id)
+                tested.add(pair)
+                if gap == 0.0:
+                    if pair not in self.touching_obstacles:
+                        events.append(self._event("collision", ids[a], {"obstacle": o.id, "distance": 0.0}))
+                    self.touching_obstacles.add(pair)
+                    if self.obstacle_hit is None:
+                        self.obstacle_hit = pair
+                        self.verdict = Verdict(over=True, ok=False)
+                else:
+                    self.touching_obstacles.discard(pair)
+                if gap < o.safe_distance:
+                    if pair not in self.close_obstacles and gap > 0.0:
+                        events.append(self._event("near_miss", ids[a], {"obstacle": o.id, "distance": gap}))
+                    self.close_obstacles.add(pair)
+                else:
+                    self.close_obstacles.discard(pair)
+        self.touching_obstacles &= tested  # those out of reach are apart
+        self.close_obstacles &= tested
         return events
 
     # -- the run's end -------------------------------------------------------------------------
@@ -477,7 +523,8 @@ class World:
     def _judge(self, events: list[Event]) -> list[Event]:
         """The task's verdict on the truth after this step, and the events it reports; a task that
         raises (or reports what no event may hold) ends the run with a ``task_error``."""
-        if self.task_error is not None or self.disturbance_error is not None:
+        if (self.task_error is not None or self.disturbance_error is not None or self.sensor_error is not None
+                or self.obstacle_hit is not None):
             return []
         try:
             self.verdict = self.task.judge(Moment(self.tick, self.t, self.v, events))

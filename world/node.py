@@ -37,6 +37,7 @@ from fleet.protocol import (Cmd, Event, FirstOfTick, Keys, Message, ProcessInfo,
                             ScenarioInfo, Status, decode, encode, parse_key, rejected_topic, trusted_event)
 from fleet.scenario import Scenario
 from fleet.disturbances import Sea
+from fleet.sensors import Suite
 from fleet.task import Task
 from world.core import World
 
@@ -46,7 +47,8 @@ BAD_MESSAGE_EVENT_S = 1.0  # s of wall time: after a key's bad_message event, th
 REJECTED_BYTES_PER_TICK = 1 << 20  # rejected payloads held for the log per tick; beyond: counted, not kept
 LATE_IN_A_ROW = 10  # ticks without a command taken before stderr says so (once per streak)
 
-EndReason = Literal["goal met", "goal not met", "time limit", "interrupted", "task error", "disturbance error"]
+EndReason = Literal["goal met", "goal not met", "time limit", "interrupted", "task error", "disturbance error",
+                    "sensor error"]
 
 
 class Presence(Protocol):
@@ -115,9 +117,10 @@ class WorldNode:
                  sleep: Callable[[float], None] = time.sleep,
                  wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
                  *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None, sea: Sea | None = None,
+                 sensors: Suite | None = None,
                  speaks_for: Callable[[str, str | None], bool] = lambda vessel, source: True) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
-        self.world = World(scenario, task, sea)
+        self.world = World(scenario, task, sea, sensors)
         self._clock, self._sleep, self._wait = clock, sleep, wait
         self._started, self._log = clock(), log
         self.loop_state = LoopState("waiting", 0, 0.0)
@@ -422,9 +425,10 @@ class WorldNode:
                 break
         interrupted = self.stop_requested.is_set() and not done
         self.publish(w.task_result())
-        mission_ok = mission_ok and w.task_error is None and w.disturbance_error is None
+        mission_ok = mission_ok and w.task_error is None and w.disturbance_error is None and w.sensor_error is None
         reason: EndReason = ("interrupted" if interrupted else "task error" if w.task_error is not None
                              else "disturbance error" if w.disturbance_error is not None
+                             else "sensor error" if w.sensor_error is not None
                              else "goal met" if mission_ok
                              else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:

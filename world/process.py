@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from fleet.disturbances import Sea
+from fleet.sensors import Suite
 from fleet.net import discovery
 from fleet.net.presence import ZenohPresence
 from fleet.net.shell import stop_on_signals
@@ -37,12 +38,13 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
          move_if_taken: bool = False,
          listening: Callable[[tuple[str, ...]], None] | None = None,
          brains: Mapping[str, dict] | None = None, task: ScenarioTask | None = None,
-         sea: Sea | None = None) -> RunResult:
+         sea: Sea | None = None, sensors: Suite | None = None) -> RunResult:
     """Run the world over Zenoh: wait for every agent's liveliness, run, record to ``out``
     (with the recorder's ``exclude`` patterns, chunk ``compression`` and drawing rate ``viz_hz``;
     ``brains``: what the log records of each vessel's brain; ``task``: the scenario's task, found,
-    which it judges by and records; by default the scenario's own, built-in or registered; ``sea``:
-    its disturbances, found; by default the scenario's, built-in or registered).
+    which it judges by and records; by default the scenario's own, built-in or registered; ``sea``
+    and ``sensors``: its disturbances and sensors, found; by default the scenario's, built-in or
+    registered).
 
     With ``move_if_taken`` the router moves to a free port when the first listening endpoint's is
     taken (:func:`fleet.net.transport.open_listening`); ``listening(endpoints)`` is told where it
@@ -59,7 +61,7 @@ def main(scenario: Scenario, scenario_text: str, run: str, out: Path, settings: 
     with session, ZenohPresence(session, keys) as presence, ZenohBus(session) as bus:
         task = task or task_of(scenario)
         node = WorldNode(bus, scenario, run, presence, scenario_text=scenario_text, log=str(out),
-                         task=task.build(scenario), sea=sea, speaks_for=presence.speaks_for)
+                         task=task.build(scenario), sea=sea, sensors=sensors, speaks_for=presence.speaks_for)
         presence.report_foreign(node.foreign_token)
         node.stop_requested = stop
         token = session.liveliness().declare_token(keys.alive_world)

@@ -260,7 +260,8 @@ def world_cmd(
     err = _console(stderr=True)
     options = dict(exclude=exclude or (), compression=compression, viz_hz=viz_hz or None, move_if_taken=or_free_port,
                    listening=lambda endpoints: print(" ".join(endpoints), flush=True),  # what a launcher waits for
-                   brains=loaded.brain_records(), task=loaded.task, sea=loaded.sea)
+                   brains=loaded.brain_records(), task=loaded.task, sea=loaded.sea,
+                   sensors=loaded.sensors)
     try:
         if quiet:
             result = world_main(sc, text, run_name, path, settings, **options)
@@ -317,7 +318,7 @@ def agent_cmd(
 
 def _mount() -> None:
     from fleet.cli.bag import bag_app
-    from fleet.cli.brains import brains, disturbances, schema, tasks
+    from fleet.cli.brains import brains, disturbances, schema, sensors, tasks
     from fleet.cli.secure import secure
     from fleet.cli.sweep import sweep
     from fleet.cli.topic import ps, topic_app
@@ -332,6 +333,7 @@ def _mount() -> None:
     app.command("sweep")(sweep)
     app.command("tasks")(tasks)
     app.command("disturbances")(disturbances)
+    app.command("sensors")(sensors)
     app.command("view")(view)
 
 

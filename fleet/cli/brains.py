@@ -1,5 +1,5 @@
-"""``fleet brains``, ``fleet tasks`` and ``fleet disturbances`` (the plug-ins found, with their parameters) and ``fleet schema`` (the messages'
-JSON Schemas). Mounted by :mod:`fleet.cli`."""
+"""``fleet brains``, ``fleet tasks``, ``fleet disturbances`` and ``fleet sensors`` (the plug-ins found, with
+their parameters) and ``fleet schema`` (the messages' JSON Schemas). Mounted by :mod:`fleet.cli`."""
 
 from __future__ import annotations
 
@@ -10,6 +10,18 @@ from typing import Annotated, Optional
 import typer
 
 from fleet.cli.common import FAILED, fail, json_text
+
+
+def reading_fields(reading: type) -> list[str]:
+    """A sensor's reading as ``fleet sensors`` shows it: each field with its type."""
+    import re
+
+    import msgspec
+
+    def named(t: object) -> str:
+        return t.__name__ if isinstance(t, type) else re.sub(r"\b[\w.]+\.(\w+)", r"\1", str(t))
+
+    return [f"{f.name}: {named(f.type)}" for f in msgspec.structs.fields(reading)]
 
 
 def brains(
@@ -57,14 +69,32 @@ def disturbances(
     _list(SEA, "disturbances", as_json)
 
 
-def _list(kind, plural: str, as_json: bool) -> None:
+def sensors(
+    as_json: Annotated[bool, typer.Option("--json", help="Print the sensors as JSON on stdout.")] = False,
+) -> None:
+    """List every sensor found: the built-ins and those installed packages register (entry-point group
+    usv_fleet.sensors), with a one-line summary, their parameters with defaults and the reading each
+    gives a vessel (its part of the observation, obs.sensors.NAME).
+
+    A scenario gives its vessels sensors with [[sensor]] tables: `kind = "NAME"` (or `kind =
+    "module:Class"`, the module possibly beside the scenario file), `name` (its random stream and its
+    part of the observation; by default its kind), its other keys the sensor's parameters. Without any,
+    a vessel senses its neighbours as [sensing] says.
+    """
+    from fleet.sensors import SENSORS
+
+    _list(SENSORS, "sensors", as_json, reading=True)
+
+
+def _list(kind, plural: str, as_json: bool, reading: bool = False) -> None:
     """Every plug-in of ``kind`` registered, described; one that does not load is an error line, exit 1."""
     from fleet.plugins import describe
 
     found, broken = [], []
     for name in sorted(kind.registered()):
         try:
-            found.append(describe(kind.find(name)))
+            plugin = kind.find(name)
+            found.append(describe(plugin) | ({"reading": reading_fields(plugin.cls.Reading)} if reading else {}))
         except kind.error as exc:  # an installed package whose plug-in does not load: say so, list the rest
             broken.append(str(exc))
     if as_json:
@@ -74,11 +104,12 @@ def _list(kind, plural: str, as_json: bool) -> None:
         from rich.markup import escape
         from rich.table import Table
 
-        table = Table(kind.word, "summary", "parameters (default)", "from")
+        table = Table(kind.word, "summary", "parameters (default)", *(("reading",) if reading else ()), "from")
         for b in found:
             params = "\n".join(_param_line(p) for p in b["params"]) or "—"
             origin = f"{b['package']} {b['version']}" if b["package"] else b["source"]
-            table.add_row(b["name"], escape(b["summary"]), escape(params), escape(origin))
+            fields = (escape(", ".join(b["reading"]) or "(obs.neighbours)"),) if reading else ()
+            table.add_row(b["name"], escape(b["summary"]), escape(params), *fields, escape(origin))
         Console().print(table)
         for line in broken:
             Console(stderr=True).print(f"error: {escape(line)}", highlight=False)

@@ -35,6 +35,8 @@ def print_summary(console: Console, sc: Scenario, s: Summary, log: Path, ended_b
                   f"{'[green]goal met[/green]' if s.ok else '[red]goal not met[/red]'}", highlight=False)
     if ended_by != "world finished" or log_state != "complete":
         console.print(f"[yellow]ended: {ended_by}; log {log_state}[/yellow]", highlight=False)
+    if s.world_error is not None:
+        console.print(f"[red]ended by a {escape(s.reason or 'failure')}: {escape(s.world_error)}[/red]", highlight=False)
     by_brain: dict[str, list[str]] = {}
     for v, b in s.brains.items():
         by_brain.setdefault(b, []).append(v)

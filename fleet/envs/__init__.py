@@ -4,7 +4,8 @@
 PettingZoo ``ParallelEnv`` whose agents are the vessels a learner drives, in the fleet's own
 lockstep in this process (the world of ``fleet run``, the same observation bytes, the same truth),
 the other vessels on their scenario's brains; importing this package registers the Gymnasium
-environments ``usv_fleet/Docking-v0``, ``usv_fleet/Docking-Waves-v0`` and ``usv_fleet/Formation-v0``. The observation and action
+environments ``usv_fleet/Docking-v0``, ``usv_fleet/Docking-Waves-v0``, ``usv_fleet/Formation-v0`` and
+``usv_fleet/Transit-v0``. The observation and action
 arrays are :class:`vessel_agent.policy.Encoding`'s, so that a trained policy runs as the brain
 ``policy`` in a real fleet::
 

@@ -18,6 +18,7 @@ from fleet.bus import MemoryBus
 from fleet.protocol import Event, Keys, Obs, decode, encode
 from fleet.scenario import Scenario
 from fleet.disturbances import Sea
+from fleet.sensors import Suite
 from fleet.task import Task
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
@@ -37,17 +38,19 @@ class Episode:
     """The run of ``scenario`` (its TOML ``text`` recorded as run) as run ``run``, at tick 0 once built.
 
     ``brains`` holds the brain of every vessel not ``controlled``; ``sink`` records the run; ``task``
-    judges it (by default the scenario's own, built-in or registered); ``sea`` is its disturbances
-    (by default the scenario's, built-in or registered).
+    judges it (by default the scenario's own, built-in or registered); ``sea`` and ``sensors`` are
+    its disturbances and sensors (by default the scenario's, built-in or registered).
     """
 
     def __init__(self, scenario: Scenario, brains: Mapping[str, VesselBrain], controlled: Sequence[str],
-                 run: str, sink: Sink | None = None, task: Task | None = None, sea: Sea | None = None) -> None:
+                 run: str, sink: Sink | None = None, task: Task | None = None, sea: Sea | None = None,
+                 sensors: Suite | None = None) -> None:
         bus = MemoryBus()
         self.sc, self.keys, self.controlled = scenario, Keys(run), tuple(controlled)
         self.agents: list[AgentNode] = []
         session = bus.session()
-        self.node = WorldNode(session, scenario, run, _Alive(set(controlled), self.agents), sink, task=task, sea=sea)
+        self.node = WorldNode(session, scenario, run, _Alive(set(controlled), self.agents), sink, task=task, sea=sea,
+                               sensors=sensors)
         self.agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name,
                                   synchronous=True, world=session.zid)
                         for v in scenario.ids if v not in self.controlled]

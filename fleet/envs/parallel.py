@@ -23,6 +23,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from fleet.disturbance import DisturbanceError
 from fleet.disturbances import Sea, sea_of
+from fleet.sensor import SensorError
+from fleet.sensors import Suite, sensors_of
 from fleet.envs import randomize as rz
 from fleet.envs import rewards as rw
 from fleet.envs.episode import Episode
@@ -136,13 +138,13 @@ class FleetParallelEnv(ParallelEnv):
         self.close()
         s, self.np_random = episode_seed(seed, self.np_random, self.scenario.seed)
         drawn = rz.draw(self._ranges, s) if self._ranges else {}
-        sc, text, sea = self._seeded(s, drawn)
+        sc, text, sea, sensors = self._seeded(s, drawn)
         if drawn:  # a drawn start, port or goal: the encodings and rewards of this episode's briefings
             self._brief(sc)
         run = f"{sc.name}-episode-{self.episodes}"
         self._recorder = self._record(run, text, sc)
         self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder,
-                               self._loaded.task.build(sc), sea)
+                               self._loaded.task.build(sc), sea, sensors)
         self.episodes += 1
         self.agents = list(self.possible_agents)
         for e in self.encodings.values():
@@ -220,18 +222,20 @@ class FleetParallelEnv(ParallelEnv):
                           for v in self.possible_agents}
         self.rewards = {v: rw.VesselReward(sc, v, task.briefing(v)) for v in self.possible_agents}
 
-    def _seeded(self, seed: int, drawn: Mapping[str, Any] | None = None) -> tuple[Scenario, str, Sea]:
-        """The scenario with its seed set to ``seed`` and the keys ``drawn`` set, its TOML as run and
-        its sea."""
+    def _seeded(self, seed: int, drawn: Mapping[str, Any] | None = None) -> tuple[Scenario, str, Sea, Suite]:
+        """The scenario with its seed set to ``seed`` and the keys ``drawn`` set, its TOML as run, its
+        sea and its sensors."""
         loaded = self._loaded
         if seed == loaded.scenario.seed and not drawn:
-            return loaded.scenario, loaded.text, loaded.sea
+            return loaded.scenario, loaded.text, loaded.sea, loaded.sensors
         sets = [Override("seed", (seed,))] + [Override(k, (v,)) for k, v in (drawn or {}).items()]
         try:
             text = overridden(loaded.text, sets, loaded.beside)
             sc = parse_scenario(text, loaded.source)
-            return sc, text, sea_of(sc, loaded.beside) if drawn else loaded.sea
-        except (ValueError, DisturbanceError) as exc:  # SweepError, ScenarioError: one line naming the key
+            if not drawn:
+                return sc, text, loaded.sea, loaded.sensors
+            return sc, text, sea_of(sc, loaded.beside), sensors_of(sc, loaded.beside)
+        except (ValueError, DisturbanceError, SensorError) as exc:  # SweepError, ScenarioError: one line naming the key
             raise ValueError(f"reset(seed={seed}): {exc}") from None
 
     def _record(self, run: str, text: str, sc: Scenario) -> Recorder | None:

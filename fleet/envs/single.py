@@ -5,8 +5,9 @@
 same observation, action, reward, ending and recording. The registered environments are three of
 them: ``usv_fleet/Docking-v0`` (the paper's docking under its current and wind, one attempt, the same
 episode for every seed), ``usv_fleet/Docking-Waves-v0`` (the same docking line, one attempt, in a
-sea, a wind and a current drawn at every reset, from a start drawn in a box) and
-``usv_fleet/Formation-v0`` (follower B of the paper's line, A, C and D on the paper's brain).
+sea, a wind and a current drawn at every reset, from a start drawn in a box),
+``usv_fleet/Formation-v0`` (follower B of the paper's line, A, C and D on the paper's brain) and
+``usv_fleet/Transit-v0`` (follower B of ``buoy-transit``, through the buoys, its sensors encoded).
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ REGISTERED = {
                       "disturbance[2].value": [[-0.2, -0.2], [0.2, 0.2]]}},
     # B, a follower, starts on the wrong side of C and must cross it to its slot (paper-formation).
     "usv_fleet/Formation-v0": {"scenario": "paper-formation", "vessel": "B"},
+    # B comes through the buoys to its slot beside the pier, sensing them as the scenario's sensors do
+    # (its observation ends with the obstacles sensor's 16 slots and the 90-beam scan); A, C, D: paper.
+    "usv_fleet/Transit-v0": {"scenario": "buoy-transit", "vessel": "B"},
 }
 
 

@@ -18,8 +18,8 @@ so never counts here. Events count only from the process entitled to them
 (:func:`fleet.protocol.trusted_event`): one vessel's event on another's key is ignored.
 Event ``detail`` read here: ``latched`` — ``to`` the host, ``attempt`` the attempt number;
 ``position_error`` its distance from the port; ``collision`` / ``near_miss`` — ``other`` the second
-vessel; ``run_finished`` — ``ok``; ``bad_message`` — ``count``, the bad messages it stands for (1 when
-absent). A log written by another tool may lack them: they are then unknown.
+vessel, or ``obstacle`` the obstacle's id; ``run_finished`` — ``ok``; ``bad_message`` — ``count``, the
+bad messages it stands for (1 when absent). A log written by another tool may lack them: they are then unknown.
 """
 
 from __future__ import annotations
@@ -85,8 +85,9 @@ class VesselOutcome:
     latched_t: float | None = None  # s
     latches: int = 0  # more than one when a fixed dock releases the vessel after each capture
     docking_abandoned: bool = False
-    collisions: int = 0
+    collisions: int = 0  # with vessels and obstacles
     near_misses: int = 0
+    obstacle_collisions: dict[str, int] = field(default_factory=dict)  # obstacle id → its collisions with it
     lost: bool = False  # at the end of the run
     losses: int = 0  # times its agent was lost (a restarted agent rejoins)
 
@@ -125,6 +126,8 @@ class Summary:
     brain_errors: list[BrainFailure] = field(default_factory=list)
     figures: dict = field(default_factory=dict)  # the task's, from its task_result event (empty: none recorded)
     task_error: str | None = None  # what the task raised, if it failed
+    reason: str | None = None  # why the world ended the run (its run_finished: "goal met", "sensor error", …)
+    world_error: str | None = None  # what a task, disturbance or sensor raised, ending the run
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -169,7 +172,8 @@ def summarise(scenario: Scenario, messages: Iterable[tuple[str, bytes]], run: st
                 vessels=vessel_outcomes(scenario.ids, events),
                 mission_complete=counts["mission_complete"] > 0, brain_errors=failures,
                 brains={v: EXTERNAL if v in external else scenario.brain_of(v)[0] for v in scenario.ids},
-                figures=task_figures(events), task_error=_task_error(events))
+                figures=task_figures(events), task_error=_task_error(events), reason=_reason(events),
+                world_error=_world_error(events))
     if scenario.docking is None or scenario.docking.order is not None:
         _formation_figures(scenario, truth, status, events, s)
     if scenario.docking is not None:
@@ -228,12 +232,15 @@ def vessel_outcomes(ids: Iterable[str], events: Iterable[Event]) -> list[VesselO
         elif ev.kind == "vessel_rejoined":
             o.lost = False
         elif ev.kind in ("collision", "near_miss"):
-            other = of(_detail_str(ev, "other"))
+            other = of(_detail_str(ev, "other"))  # another vessel; an obstacle's event has none
             for who in (o,) if other is None or other is o else (o, other):
                 if ev.kind == "collision":
                     who.collisions += 1
                 else:
                     who.near_misses += 1
+            obstacle = _detail_str(ev, "obstacle")
+            if ev.kind == "collision" and obstacle is not None:
+                o.obstacle_collisions[obstacle] = o.obstacle_collisions.get(obstacle, 0) + 1
     return list(outcome.values())
 
 
@@ -246,6 +253,24 @@ def task_figures(events: list[Event]) -> dict:
     """The task's figures, as the world published them at the end (but the task's name)."""
     results = [e for e in events if e.kind == "task_result"]
     return {k: v for k, v in results[-1].detail.items() if k != "task"} if results else {}
+
+
+def _reason(events: list[Event]) -> str | None:
+    finished = [e for e in events if e.kind == "run_finished"]
+    return str(finished[-1].detail.get("reason")) if finished and "reason" in finished[-1].detail else None
+
+
+PLUGIN_ERRORS = {"task_error": "task", "disturbance_error": "disturbance", "sensor_error": "sensor"}
+
+
+def _world_error(events: list[Event]) -> str | None:
+    """The first plug-in failure of the run, one line: ``sensor 'compass': ZeroDivisionError: …``."""
+    e = next((e for e in events if e.kind in PLUGIN_ERRORS), None)
+    if e is None:
+        return None
+    word = PLUGIN_ERRORS[e.kind]
+    name = f" {e.detail[word]!r}" if word in e.detail else ""
+    return f"{word}{name}: {e.detail.get('error')}: {e.detail.get('message')}"
 
 
 def _task_error(events: list[Event]) -> str | None:

@@ -15,6 +15,7 @@ from fleet.protocol import LOCAL_RUN, Message
 from fleet.scenario import Scenario
 from fleet.brains import fleet_brains
 from fleet.disturbances import sea_of
+from fleet.sensors import sensors_of
 from fleet.tasks import task_of
 from vessel_agent.node import AgentNode
 from world.node import RunResult, Sink, WorldNode
@@ -51,7 +52,7 @@ def run_inprocess(scenario: Scenario, run: str = LOCAL_RUN, sink: Sink | None = 
     brains = fleet_brains(scenario, beside, task=task)
     session = bus.session()
     world = WorldNode(session, scenario, run, Running(agents), sink, task=task.build(scenario),
-                      sea=sea_of(scenario, beside))
+                      sea=sea_of(scenario, beside), sensors=sensors_of(scenario, beside))
     agents += [AgentNode(bus.session(), run, v, brains[v].build(scenario, v), brains[v].name, synchronous=True,
                          world=session.zid) for v in scenario.ids]
     result = world.run(progress)

@@ -15,6 +15,8 @@ from fleet.brain import BrainError
 from fleet.brains import EXTERNAL, VesselBrain, fleet_brains
 from fleet.disturbance import DisturbanceError
 from fleet.disturbances import Sea, sea_of
+from fleet.sensor import SensorError
+from fleet.sensors import Suite, sensors_of
 from fleet.run.sweep import SweepError, overridden, parse_set
 from fleet.scenario import Scenario, ScenarioError, builtin_names, parse_scenario, scenario_source
 from fleet.task import TaskError
@@ -37,6 +39,7 @@ class Loaded:
     task: ScenarioTask  # the referee: the scenario's task, found and checked against the fleet
     sets: tuple[str, ...] = ()  # the overrides applied, as given (``--set KEY=VALUE``)
     sea: Sea = Sea()  # its disturbances, found and their parameters checked
+    sensors: Suite = Suite()  # its sensors, likewise
 
     @property
     def external(self) -> tuple[str, ...]:
@@ -71,6 +74,7 @@ def load(ref: str, solver: str | None = None, sets: tuple[str, ...] = (),
         task = task_of(sc, beside)
         brains = fleet_brains(sc, beside, external, task)
         sea = sea_of(sc, beside)
-    except (BrainError, TaskError, DisturbanceError) as exc:
+        sensors = sensors_of(sc, beside)
+    except (BrainError, TaskError, DisturbanceError, SensorError) as exc:
         raise LoadError(str(exc)) from None
-    return Loaded(sc, text, source, beside, brains, task, given, sea)
+    return Loaded(sc, text, source, beside, brains, task, given, sea, sensors)

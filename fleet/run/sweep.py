@@ -216,16 +216,22 @@ def format_value(value: Any) -> str:
 
 
 def _problem(data: dict[str, Any], beside: str | None = None) -> tuple[str, str | None]:
-    """(the TOML text of ``data``, the scenario's own one-line objection to it, or its sea's, or None)."""
+    """(the TOML text of ``data``, the scenario's own one-line objection to it, or its sea's or its
+    sensors', or None)."""
     from fleet.disturbance import DisturbanceError
     from fleet.disturbances import sea_of
+    from fleet.sensor import SensorError
+    from fleet.sensors import sensors_of
 
     text = tomli_w.dumps(data)
+    folder = Path(beside) if beside else None
     try:
-        sea_of(parse_scenario(text, ""), Path(beside) if beside else None)
+        sc = parse_scenario(text, "")
+        sea_of(sc, folder)
+        sensors_of(sc, folder)
     except ScenarioError as exc:
         return text, str(exc).removeprefix(": ")
-    except DisturbanceError as exc:
+    except (DisturbanceError, SensorError) as exc:
         return text, str(exc)
     return text, None
 

@@ -1,0 +1,112 @@
+"""Finding sensors by name (docs/design.md, "Sensors"): the registry, ``module:Class``, parameters.
+
+A scenario's ``[[sensor]]`` tables name their kinds: a registered name — an entry point of the group
+``usv_fleet.sensors``, which is how the built-ins (:mod:`world.sensors`) and any installed package
+offer theirs — or ``module:Class``, the module possibly beside the scenario file. A scenario with
+no ``[[sensor]]`` table senses with ``neighbours`` alone, of its ``[sensing]`` table's range and
+noise (which are also the defaults of a ``neighbours`` table's). Every failure is a
+:class:`fleet.sensor.SensorError` with one line naming the sensor and, for a parameter, the field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import msgspec
+
+from fleet.disturbance import stream
+from fleet.plugins import Found, Kind
+from fleet.protocol import MAX_READINGS_BYTES
+from fleet.scenario import Scenario, SensorTable
+from fleet.sensor import Sensor, SensorContext, SensorError, SensorParams, SensorSpec
+
+__all__ = ["NEIGHBOURS", "SENSORS", "Fitted", "Suite", "sensors_of"]
+
+NEIGHBOURS = "neighbours"  # the built-in that fills obs.neighbours; the others fill obs.sensors[<name>]
+SENSORS = Kind("sensor", "usv_fleet.sensors", Sensor, SensorError, "sense", SensorParams)
+READING_KEY_BYTES = 72  # a reading's key in obs.sensors (a name at its longest) and its map's header
+
+
+@dataclass(frozen=True)
+class Fitted:
+    """One ``[[sensor]]`` of a scenario, found and with its parameters validated."""
+
+    table: SensorTable
+    found: Found
+    params: SensorParams
+
+    @property
+    def fills_neighbours(self) -> bool:
+        return self.table.kind == NEIGHBOURS
+
+    def build(self, scenario: Scenario) -> Sensor:
+        """The sensor of a run, with its own stream (one that cannot be built: SensorError)."""
+        name = self.table.name
+        ctx = SensorContext(name, self.params, stream(scenario.seed, f"sensor/{name}"), scenario.model.params(),
+                            tuple(scenario.ids), scenario.sim.dt_control)
+        try:
+            built = self.found.cls(ctx)
+        except ValueError as exc:
+            raise SensorError(f"sensor {name!r}: {exc}") from None
+        if getattr(built, "ctx", None) is not ctx:
+            raise SensorError(f"sensor {name!r}: {self.found.cls.__name__}.__init__ must call super().__init__(ctx)")
+        return built
+
+    def record(self) -> dict[str, Any]:
+        """What the log keeps of it: its kind's name, source, package and version, its parameters."""
+        return {**self.found.record(self.params), "sensor": self.table.name}
+
+
+@dataclass(frozen=True)
+class Suite:
+    """Every sensor of a scenario, in its order: ready to build, once per run."""
+
+    sensors: tuple[Fitted, ...] = ()
+
+    def build(self, scenario: Scenario) -> list[tuple[Fitted, Sensor]]:
+        return [(f, f.build(scenario)) for f in self.sensors]
+
+    def specs(self) -> dict[str, SensorSpec]:
+        """Every sensor that fills ``obs.sensors`` by its name, as its vessel knows it: the observation's parts."""
+        return {f.table.name: SensorSpec(f.table.kind, f.found.cls.Reading, f.params.model_dump(mode="json"))
+                for f in self.sensors if not f.fills_neighbours}
+
+    def readings(self) -> dict[str, type[msgspec.Struct]]:
+        """The ``Reading`` of every sensor that fills ``obs.sensors``, by its name."""
+        return {name: spec.reading for name, spec in self.specs().items()}
+
+    def record(self) -> list[dict[str, Any]]:
+        return [f.record() for f in self.sensors]
+
+
+def tables_of(scenario: Scenario) -> tuple[SensorTable, ...]:
+    """The scenario's ``[[sensor]]`` tables, or the one ``neighbours`` of its ``[sensing]``."""
+    return scenario.sensor or (SensorTable(kind=NEIGHBOURS, name=NEIGHBOURS),)
+
+
+def sensors_of(scenario: Scenario, beside: Path | None = None) -> Suite:
+    """The scenario's sensors, found, their parameters checked, built once, and the observation they
+    add to the observation bounded by the wire's cap (``beside``: the scenario's folder, for a ``module:Class`` kind)."""
+    s = scenario.sensing
+    fitted = []
+    for k, table in enumerate(tables_of(scenario)):
+        found = SENSORS.find(table.kind, beside)
+        if found.cls.sense is Sensor.sense:
+            raise SensorError(f"sensor {table.kind!r}: {found.cls.__name__} does not define sense")
+        if not (isinstance(found.cls.Reading, type) and issubclass(found.cls.Reading, msgspec.Struct)):
+            raise SensorError(f"sensor {table.kind!r}: {found.cls.__name__}.Reading is not a msgspec.Struct")
+        given = table.params
+        if table.kind == NEIGHBOURS:  # [sensing]'s range and noise, unless the table gives its own
+            given = {"range": s.range, "noise_position": s.noise_position, "noise_heading": s.noise_heading} | given
+        fitted.append(Fitted(table, found, SENSORS.params(found, given, f"sensor[{k}]")))
+    suite = Suite(tuple(fitted))
+    built = suite.build(scenario)  # one that cannot be built fails here, before anything starts
+    parts = [(f, sensor.max_bytes() + READING_KEY_BYTES) for f, sensor in built if not f.fills_neighbours]
+    bound = sum(b for _, b in parts)
+    if bound > MAX_READINGS_BYTES:
+        biggest = max(parts, key=lambda fb: fb[1])[0]
+        raise SensorError(f"sensor {biggest.table.name!r}: its readings could reach {bound} bytes an observation, over "
+                          f"the wire's cap of {MAX_READINGS_BYTES} (fewer beams, or a sensor less)")
+    return suite
