@@ -19,8 +19,9 @@ With ``--init`` the search starts from an earlier policy's gains, its spread a q
   ``OUT/episode.toml``: its scenario as that seed drew it;
 
 then, with ``--held-out N``, plays the policy on N seeds never trained on and counts its captures,
-and those of the policy ``--against`` (a ``docking_policy.py`` an earlier run wrote) on the same
-seeds; and runs the policy in a real fleet, ``fleet run OUT/episode.toml`` with brain ``policy``,
+and those of the policy ``--against`` (a ``docking_policy.py`` an earlier run wrote) and of the
+brain ``--brain`` (a fleet's brain, e.g. ``paper``, sailing each seed's scenario in process) on the
+same seeds; and runs the policy in a real fleet, ``fleet run OUT/episode.toml`` with brain ``policy``,
 saying whether its truth is the episode's. No deep-learning library: numpy only.
 
     python examples/train_docking.py --out runs/cem
@@ -106,6 +107,19 @@ def train(env_id: str, iterations: int, population: int, elite: int, episodes: i
     return mean, curve
 
 
+def brain_captures(toml: str, brain: str) -> bool:
+    """Whether ``brain`` captures in the scenario ``toml`` (an episode's, as its seed drew it), run in process."""
+    from fleet.logs.outcome import summarise
+    from fleet.run.inprocess import MemorySink, run_inprocess
+    from fleet.run.sweep import overridden, parse_set
+    from fleet.scenario import parse_scenario
+
+    sc = parse_scenario(overridden(toml, [parse_set(f'brain="{brain}"')]), "episode")
+    sink = MemorySink()
+    run_inprocess(sc, sink=sink)
+    return any(a.captured for a in summarise(sc, ((k, p) for k, p, _ in sink.messages)).attempts)
+
+
 def policy_module(path: Path, option: str):
     """A policy module an earlier run wrote (its ``act``, its gains ``G``)."""
     spec = importlib.util.spec_from_file_location(f"policy_{path.stem}", path)
@@ -187,10 +201,14 @@ def main(args: argparse.Namespace) -> None:
         rivals = {"trained": linear(gains)}
         if args.against:
             rivals[str(args.against)] = policy_module(args.against, "--against").act
+        seeds = f"on {args.env} seeds {held_out[0]}..{held_out[-1]}"
         for name, policy in rivals.items():
             mean_return, captured = played(env, policy, held_out)
-            print(f"held out: {name}: captures {captured}/{len(held_out)} on {args.env} seeds "
-                  f"{held_out[0]}..{held_out[-1]}, mean return {mean_return:.2f}", flush=True)
+            print(f"held out: {name}: captures {captured}/{len(held_out)} {seeds}, mean return {mean_return:.2f}",
+                  flush=True)
+        if args.brain:
+            captured = sum(brain_captures(env.unwrapped.fleet.episode_scenario(s), args.brain) for s in held_out)
+            print(f"held out: brain {args.brain}: captures {captured}/{len(held_out)} {seeds}", flush=True)
         env.close()
     scenario = out / "episode.toml"  # the episode's scenario as its seed drew it: what `fleet run` plays
     scenario.write_text(read_log(log).scenario_metadata["toml"])
@@ -218,6 +236,7 @@ if __name__ == "__main__":
     ap.add_argument("--episodes", type=int, default=1, help="training episodes per policy and iteration")
     ap.add_argument("--held-out", type=int, default=0, help="seeds never trained on to count captures on")
     ap.add_argument("--against", type=Path, help="a docking_policy.py to count captures of on the same seeds")
+    ap.add_argument("--brain", help="a fleet's brain (e.g. paper) to count captures of on the same seeds")
     ap.add_argument("--init", type=Path, help="a docking_policy.py whose gains the search starts from")
     ap.add_argument("--seed", type=int, default=0)
     main(ap.parse_args())

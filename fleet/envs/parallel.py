@@ -124,6 +124,11 @@ class FleetParallelEnv(ParallelEnv):
         """The scenario as loaded (overrides applied), before any episode's seed."""
         return self._loaded.scenario
 
+    def episode_scenario(self, seed: int) -> str:
+        """The TOML of the scenario the episode of ``seed`` plays (its seed set, its keys drawn): what its
+        log records and ``fleet run`` plays again."""
+        return self._seeded(seed, rz.draw(self._ranges, seed) if self._ranges else None)[1]
+
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
 
