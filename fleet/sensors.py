@@ -22,7 +22,7 @@ from fleet.protocol import MAX_READINGS_BYTES
 from fleet.scenario import Scenario, SensorTable
 from fleet.sensor import Sensor, SensorContext, SensorError, SensorParams, SensorSpec
 
-__all__ = ["NEIGHBOURS", "SENSORS", "Fitted", "Suite", "sensors_of"]
+__all__ = ["NEIGHBOURS", "SENSORS", "Fitted", "Suite", "observation_schema", "sensors_of"]
 
 NEIGHBOURS = "neighbours"  # the built-in that fills obs.neighbours; the others fill obs.sensors[<name>]
 SENSORS = Kind("sensor", "usv_fleet.sensors", Sensor, SensorError, "sense", SensorParams)
@@ -79,6 +79,24 @@ class Suite:
 
     def record(self) -> list[dict[str, Any]]:
         return [f.record() for f in self.sensors]
+
+
+def observation_schema(suite: Suite) -> dict[str, Any]:
+    """The JSON Schema of an observation of a scenario with these sensors: ``Obs``'s, its ``sensors``
+    holding exactly each sensor's reading by its name (none: left out of the observation)."""
+    from fleet.protocol import Obs, json_schema
+
+    schema = json_schema(Obs)
+    readings = suite.readings()
+    if not readings:
+        schema["properties"].pop("sensors", None)
+        return schema
+    refs, defs = msgspec.json.schema_components(list(readings.values()), ref_template="#/$defs/{name}")
+    schema["$defs"] = {**schema.get("$defs", {}), **defs}
+    schema["properties"]["sensors"] = {"title": "Sensors", "type": "object", "properties": dict(zip(readings, refs)),
+                                       "required": list(readings), "additionalProperties": False}
+    schema["required"] = [*schema.get("required", []), "sensors"]
+    return schema
 
 
 def tables_of(scenario: Scenario) -> tuple[SensorTable, ...]:

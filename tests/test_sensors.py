@@ -15,7 +15,7 @@ from fleet.geometry import Pose, hull_corners
 from fleet.logs.outcome import summarise
 from fleet.protocol import Event, Obs, ProtocolError, decode, encode_obs, obs_decoder
 from fleet.run.inprocess import MemorySink, run_inprocess
-from fleet.scenario import parse_scenario
+from fleet.scenario import builtin_text, parse_scenario
 from fleet.sensor import ObstaclesReading, RangeScanReading
 from fleet.sensors import sensors_of
 from tests.brains import write_module
@@ -258,3 +258,19 @@ def test_every_brain_comes_through_the_buoys_untouched_and_which_forms_the_line(
     assert (s.time_to_formation is not None) == formed == result.mission_ok
     near = [e for e in (decode(p, Event) for k, p, _ in sink.messages if k.endswith("/events")) if e.kind == "near_miss"]
     assert all("obstacle" in e.detail for e in near)  # the buoys come within 0.5 m; the vessels never that close
+
+
+def test_the_observations_schema_is_the_scenarios_its_readings_typed(_fleet):
+    import jsonschema
+    import msgpack
+
+    schema = json.loads(_fleet("schema", "--scenario", "buoy-transit").stdout)["fleet.Obs"]
+    assert sorted(schema["properties"]["sensors"]["properties"]) == ["obstacles", "range_scan"]
+    sc = parse_scenario(builtin_text("buoy-transit"))
+    obs = msgpack.unpackb(World(sc).observation_payloads()["B"])
+    jsonschema.validate(obs, schema)  # what the world sends is what the schema says
+    obs["sensors"]["range_scan"]["ranges"] = "far"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(obs, schema)
+    plain = json.loads(_fleet("schema", "--scenario", "paper-formation").stdout)["fleet.Obs"]
+    assert "sensors" not in plain["properties"]  # the paper's observation has no part of a sensor's

@@ -131,12 +131,22 @@ def _param_line(p: dict) -> str:
 
 def schema(
     out: Annotated[Optional[Path], typer.Option("--out", metavar="DIR", help="Write one <schema name>.json per message into DIR instead of printing them all.")] = None,
+    scenario: Annotated[Optional[str], typer.Option("--scenario", metavar="SCENARIO", help="Give the observation's schema as this scenario's sensors make it (a built-in name or a TOML file): its sensors' readings typed.")] = None,
 ) -> None:
     """The JSON Schema of every wire message, from the typed models (what the log's schemas hold):
-    for an agent written in another language."""
-    from fleet.protocol import MESSAGE_TYPES, json_schema, schema_name
+    for an agent written in another language. With --scenario, the observation's is that scenario's:
+    each of its sensors' readings under obs.sensors."""
+    from fleet.protocol import MESSAGE_TYPES, Obs, json_schema, schema_name
 
     schemas = {schema_name(m): json_schema(m) for m in MESSAGE_TYPES.values()}
+    if scenario is not None:
+        from fleet.run.loading import LoadError, load
+        from fleet.sensors import observation_schema
+
+        try:
+            schemas[schema_name(Obs)] = observation_schema(load(scenario).sensors)
+        except LoadError as exc:
+            fail(str(exc))
     if out is None:
         print(json.dumps(schemas, indent=2, ensure_ascii=False))
         return
