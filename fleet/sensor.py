@@ -132,5 +132,5 @@ class Sensor:
 
     def max_bytes(self) -> int:
         """An upper bound of one vessel's reading, encoded (the scenario is refused if the observation
-        could outgrow the wire's cap, :data:`fleet.protocol.MAX_OBSERVATION_BYTES`)."""
+        could outgrow the wire's cap, :data:`fleet.protocol.MAX_READINGS_BYTES`)."""
         return 256

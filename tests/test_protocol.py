@@ -8,6 +8,7 @@ import msgpack
 import pytest
 
 import fleet.protocol as P
+import fleet.protocol.keys as key_space
 
 from fleet.protocol import (
     MESSAGE_TYPES,
@@ -161,12 +162,12 @@ def test_a_key_classified_again_is_classified_the_same_and_made_up_keys_do_not_g
     flood = [f"fleet/run-1/usv/V{i}/cmd" for i in range(P.PARSED_KEYS_MAX + 50)]
     for key in flood:
         assert parse_key(key) == KeyInfo("run-1", P.CMD, key.split("/")[3])
-        assert len(P._PARSED) <= P.PARSED_KEYS_MAX
+        assert len(key_space._PARSED) <= P.PARSED_KEYS_MAX
     assert parse_key(flood[-1]) == parse_key(flood[-1]) == KeyInfo("run-1", P.CMD, f"V{P.PARSED_KEYS_MAX + 49}")
     assert parse_key("fleet/run-1/usv/A/cmd/extra") is None and parse_key("fleet/run-1/usv/A/cmd/extra") is None
     long_key = f"fleet/{'r' * P.PARSED_KEY_CHARS_MAX}/clock"
     assert parse_key(long_key) == KeyInfo("r" * P.PARSED_KEY_CHARS_MAX, P.CLOCK, None)
-    assert long_key not in P._PARSED
+    assert long_key not in key_space._PARSED
 
 
 @pytest.mark.parametrize(
