@@ -32,10 +32,11 @@ from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Mapping, Sequence
 
 import numpy as np
+from pydantic import ValidationError
 
 from fleet.geometry import DockingGeometry, Pose, compose_all, port_geometry
 from fleet.model import VesselParams
-from fleet.params import Params
+from fleet.params import Params, error_of
 from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, Phase, Status
 from fleet.task import Briefing
 
@@ -259,10 +260,11 @@ def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
                         formation_error=decision.formation_error, saturated=saturated)
         events = [Event(tick=obs.tick, t=obs.t, kind=e.kind, vessel=vessel, detail=dict(e.detail))
                   for e in decision.events]
-    except ValueError as exc:  # pydantic's ValidationError: the first error, on one line
-        first = exc.errors()[0] if hasattr(exc, "errors") else {"loc": (), "msg": str(exc)}
-        where = ".".join(str(p) for p in first["loc"])
-        raise BrainError(f"decision.{where}: {first['msg']}") from None
+    except ValidationError as exc:  # the first error, on one line
+        where, msg, _ = error_of(exc)
+        raise BrainError(f"decision.{where}: {msg}") from None
+    except ValueError as exc:  # a plan of the wrong shape, say
+        raise BrainError(f"decision.: {exc}") from None
     if any(e.kind not in AGENT_EVENTS for e in events):
         raise BrainError("decision.events: a brain reports only attempt_started, attempt_failed, "
                          "docking_abandoned")

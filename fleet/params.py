@@ -20,18 +20,25 @@ class Params(BaseModel):
     @classmethod
     def _arrays_as_tuples(cls, data: Any) -> Any:
         if isinstance(data, dict):
-            return {k: _tuples(v) for k, v in data.items()}
+            return {k: tuples(v) for k, v in data.items()}
         return data
 
 
-def _tuples(v: Any) -> Any:
-    """A TOML array (nested, too) as a tuple."""
-    return tuple(_tuples(x) for x in v) if isinstance(v, list) else v
+def tuples(v: Any) -> Any:
+    """A TOML array (nested, too) as a tuple: what every strict model of the project takes."""
+    return tuple(tuples(x) for x in v) if isinstance(v, list) else v
+
+
+def error_of(exc: ValidationError) -> tuple[str, str, bool]:
+    """The first error of a validation: (where, the dotted path of the field; its message, without
+    pydantic's "Value error, "; whether it is a key the model does not know). Every one-line error of
+    a validation is made from this, each in its own words."""
+    err = exc.errors()[0]
+    return ".".join(str(p) for p in err["loc"]), err["msg"].removeprefix("Value error, "), err["type"] == "extra_forbidden"
 
 
 def first_error(exc: ValidationError) -> str:
     """The first error of a validation as ``field.path: message`` (an unknown key: "unknown parameter")."""
-    err = exc.errors()[0]
-    where = ".".join(str(p) for p in err["loc"])
-    msg = "unknown parameter" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+    where, msg, unknown = error_of(exc)
+    msg = "unknown parameter" if unknown else msg
     return f"{where}: {msg}" if where else msg

@@ -21,7 +21,7 @@ from fleet import obstacles
 from fleet.geometry import contact_hull
 from fleet.model import VesselParams
 from fleet.protocol import FIXED_DOCK, ID_PATTERN, MAX_ID_LENGTH
-from fleet.params import Params
+from fleet.params import Params, error_of
 
 Pos = Annotated[float, Field(gt=0.0)]
 # Physical ranges: wide enough for any surface vessel from a model boat to a ship, narrow enough
@@ -527,10 +527,8 @@ class Scenario(_Table):
 
 
 def _format_error(exc: ValidationError) -> str:
-    err = exc.errors()[0]
-    loc = ".".join(str(p) for p in err["loc"])
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "extra_forbidden":
+    loc, msg, unknown = error_of(exc)
+    if unknown:
         return f"unknown key {loc!r}"
     return f"{loc}: {msg}" if loc else msg
 

@@ -234,8 +234,8 @@ def test_thrusts_beyond_the_bound_are_saturated_and_counted():
     (Decision(thrust=["a"] * 4), "thrust is not four numbers"),
     (Decision(thrust=[0.0] * 4, phase="sailing"), "decision.phase: Input should be 'forming'"),
     (Decision(thrust=[0.0] * 4, cost=math.inf), "decision.cost: Input should be a finite number"),
-    (Decision(thrust=[0.0] * 4, announce={"Mode": 1}), "decision.announce: Value error, key 'Mode' is not snake_case"),
-    (Decision(thrust=[0.0] * 4, announce={"m": {"n": 1}}), "decision.announce: Value error, m is not a bool, an int64"),
+    (Decision(thrust=[0.0] * 4, announce={"Mode": 1}), "decision.announce: key 'Mode' is not snake_case"),
+    (Decision(thrust=[0.0] * 4, announce={"m": {"n": 1}}), "decision.announce: m is not a bool, an int64"),
     (Decision(thrust=[0.0] * 4, events=[BrainEvent("latched")]), "decision.events: a brain reports only"),
 ])
 def test_a_decision_that_cannot_be_sent_is_a_brain_error(decision, message):

@@ -23,7 +23,7 @@ from fleet.model import body_force
 from fleet.protocol import Event, InboxEntry, Neighbour, Obs
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
-from fleet.scenario import load_scenario
+from fleet.scenario import builtin_text, load_scenario
 from vessel_agent.policy import OWN, PER_NEIGHBOUR, Encoding, PolicyBrain, load_policy
 from tests.brains import LIAR, MISSION_OF_LIARS, POLICIES, drive, write_module
 from tests.logs import log_messages, truths
@@ -504,3 +504,15 @@ def test_a_wrong_option_is_one_line_naming_it(kwargs, message):
 def test_the_wrench_action_space_bounds_the_body_force():
     space = fleet.envs.parallel_env("paper-formation", action="wrench").action_space("A")
     assert space.low.tolist() == [-12.0, -12.0, pytest.approx(-6.0 * 1.35)] and space.shape == (3,)
+
+
+def test_a_long_scenario_name_still_makes_an_episodes_run_id(tmp_path):
+    long = "a-scenario-named-at-length-" * 3 + "and-then-some"  # 94: with "-episode-0", beyond a run id's 96
+    (tmp_path / "long.toml").write_text(builtin_text("paper-formation").replace('name = "paper-formation"',
+                                                                                 f'name = "{long}"'))
+    env = fleet.envs.parallel_env(str(tmp_path / "long.toml"), "B", overrides=("sim.t_max=0.4",),
+                                  record=str(tmp_path / "ep-{episode}.mcap"))
+    env.reset(seed=1)
+    assert env.episode.keys.run == f"{long[:60]}-episode-0"
+    env.close()
+    assert log_info(tmp_path / "ep-0.mcap").run == f"{long[:60]}-episode-0"

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 
-from fleet.geometry import Pose
+from fleet.geometry import DockingGeometry, Pose
 
 if TYPE_CHECKING:
     from fleet.scenario import ScenarioKind
@@ -36,6 +36,12 @@ class Segment:
         s = min(max(t / self.duration, 0.0), 1.0) if self.duration > 0 else 1.0
         return np.array([self.start.x + s * (self.end.x - self.start.x),
                          self.start.y + s * (self.end.y - self.start.y), self.end.psi])
+
+
+def docking_line(geometry: DockingGeometry, duration: float) -> Segment:
+    """The timed reference of the docking line: from its origin to the port in ``duration`` s (eq. 28's
+    line; the paper's 40 s), then held at the port."""
+    return Segment(geometry.origin_W, geometry.port_W, duration)
 
 
 def segment_at_speed(start: Pose, end: Pose, speed: float) -> Segment:

@@ -29,7 +29,7 @@ import numpy as np
 
 from fleet.brain import Brain, BrainContext, BrainEvent, Decision, dock_of, inbox, neighbours_W, obstacle_points_W
 from fleet.sensor import ObstaclesReading
-from fleet.geometry import DockingGeometry, Pose
+from fleet.geometry import DockingGeometry, Pose, tracking_error
 from fleet.model import body_to_world, wrap_angle
 from fleet.protocol import InboxEntry, Obs
 from vessel_agent import guidance
@@ -38,6 +38,7 @@ from vessel_agent.docking import (
     DockingState,
     Observed,
     Segment,
+    docking_line,
     mark_formed,
     readiness,
     segment_at_speed,
@@ -293,7 +294,7 @@ class PaperBrain(Brain):
 
     # 4. reference ----------------------------------------------------------------------------
     def _docking_line(self, geometry: DockingGeometry) -> Segment:
-        return Segment(geometry.origin_W, geometry.port_W, self.ctx.params.docking.duration)
+        return docking_line(geometry, self.ctx.params.docking.duration)
 
     def _reference(self, seen: Perception, guided: Guidance) -> Reference:
         Np, dt, phase, tick, nav = self.mpc.horizon, self.dt, self.state.phase, seen.tick, seen.nav
@@ -337,7 +338,7 @@ class PaperBrain(Brain):
         n = seen.tick - self.state.since_tick
         ref = self._docking_line(seen.geometry).at(n * self.dt)
         nav = seen.nav
-        err_W = np.array([nav[0] - ref[0], nav[1] - ref[1], wrap_angle(nav[2] - ref[2])])
+        err_W = np.array(tracking_error(nav, ref))
         self.docking.ilc.record(n, _rotate(err_W, -seen.geometry.port_W.psi))
 
     # 6. solve: the obstacles the NMPC keeps clear of ----------------------------------------------

@@ -72,7 +72,7 @@ from fleet.protocol import Obs, Phase
 from fleet.scenario import Scenario
 from fleet.sensor import ObstaclesReading, RangeScanReading
 from fleet.task import Task
-from vessel_agent.docking import Segment
+from vessel_agent.docking import docking_line
 
 ActionKind = Literal["thrust", "wrench"]
 ACTIONS: tuple[str, ...] = get_args(ActionKind)
@@ -240,7 +240,7 @@ class Encoding:
             return Decision(thrust=thrust, latch=True, phase="docked", attempt=1, docked_to=obs.latched_to)
         if self.docks:
             geo = self.geometry(obs)
-            ref = None if geo is None else Segment(geo.origin_W, geo.port_W, PAPER_LINE_S).at(obs.t)
+            ref = None if geo is None else docking_line(geo, PAPER_LINE_S).at(obs.t)
             events = [BrainEvent("attempt_started", {"attempt": 1, "phase": "docking"})] if obs.tick == 0 else []
             return Decision(thrust=thrust, latch=True, phase="docking", attempt=1, ref=ref, events=events)
         if self.slot is None:  # no line to form: nothing to announce but that

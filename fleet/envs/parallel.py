@@ -28,6 +28,8 @@ from fleet.sensors import Suite, sensors_of
 from fleet.envs import randomize as rz
 from fleet.envs import rewards as rw
 from fleet.envs.episode import Episode
+from fleet.params import error_of, tuples
+from fleet.protocol import mint_run_id
 from fleet.run.loading import LoadError, Loaded, load
 from fleet.run.sweep import Override, format_value, overridden
 from fleet.scenario import Scenario, parse_scenario
@@ -55,7 +57,7 @@ class EnvOptions(BaseModel):
     @classmethod
     def _lists_as_tuples(cls, data: Any) -> Any:
         if isinstance(data, dict):
-            return {**data, **{k: tuple(data[k]) for k in ("overrides", "sea") if isinstance(data.get(k), list)}}
+            return {**data, **{k: tuples(data[k]) for k in ("overrides", "sea") if k in data}}
         return data
 
 
@@ -63,10 +65,8 @@ def options_of(given: dict[str, Any]) -> EnvOptions:
     try:
         return EnvOptions.model_validate(given)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"])
-        msg = "unknown option" if err["type"] == "extra_forbidden" else err["msg"]
-        raise ValueError(f"option {where}: {msg}") from None
+        where, msg, unknown = error_of(exc)
+        raise ValueError(f"option {where}: {'unknown option' if unknown else msg}") from None
 
 
 def episode_seed(seed: int | None, rng: np.random.Generator | None,
@@ -146,7 +146,7 @@ class FleetParallelEnv(ParallelEnv):
         sc, text, sea, sensors = self._seeded(s, drawn)
         if drawn:  # a drawn start, port or goal: the encodings and rewards of this episode's briefings
             self._brief(sc)
-        run = f"{sc.name}-episode-{self.episodes}"
+        run = mint_run_id(sc.name, f"episode-{self.episodes}")
         self._recorder = self._record(run, text, sc)
         self.episode = Episode(sc, self._loaded.brains, self.possible_agents, run, self._recorder,
                                self._loaded.task.build(sc), sea, sensors)

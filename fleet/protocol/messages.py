@@ -10,6 +10,7 @@ from typing import Annotated, Any, ClassVar, Final, Literal
 import msgpack
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, WithJsonSchema, model_validator
 
+from fleet.params import error_of
 from fleet.protocol.base import ID_PATTERN, MAX_ID_LENGTH, ProtocolError, RUN_ID, SCHEMA_VERSION
 
 class FixedDock(StrEnum):
@@ -349,9 +350,8 @@ def decode(payload: bytes, msg_type: type[Message]) -> Message:
     try:
         return msg_type.model_validate(data)
     except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "payload"
-        raise ProtocolError(f"{msg_type.msg_name}.{where}: {first['msg']}") from None
+        where, msg, _ = error_of(exc)
+        raise ProtocolError(f"{msg_type.msg_name}.{where or 'payload'}: {msg}") from None
 
 
 def json_schema(msg_type: type[Message]) -> dict[str, Any]:
