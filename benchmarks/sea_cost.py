@@ -55,7 +55,7 @@ def step_ms(text: str, ticks: int) -> tuple[float, float]:
         t0 = time.perf_counter()
         w._update_disturbances()  # the sea's part, as the step computes it (it computes it again below)
         t1 = time.perf_counter()
-        w.step({v: None for v in w.v})
+        w.step({v: None for v in w.vessels})
         steps.append(time.perf_counter() - t1)
         sea.append(t1 - t0)
     return statistics.median(steps) * 1e3, statistics.median(sea) * 1e3
@@ -67,7 +67,7 @@ def memory_mb(text: str, ticks: int) -> float:
     tracemalloc.start()
     w = World(sc)
     for _ in range(ticks):
-        w.step({v: None for v in w.v})
+        w.step({v: None for v in w.vessels})
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak / 1e6

@@ -49,11 +49,11 @@ def step_ms(text: str, ticks: int) -> tuple[float, float]:
     w = World(parse_scenario(text))
     steps, sensing = [], []
     for _ in range(ticks):
-        states = np.array([vt.state for vt in w.v.values()])
+        states = np.array([vt.state for vt in w.vessels.values()])
         t0 = time.perf_counter()
         w._readings(states)  # the sensors' part, as the step computes it (it computes it again below)
         t1 = time.perf_counter()
-        w.step({v: None for v in w.v})
+        w.step({v: None for v in w.vessels})
         steps.append(time.perf_counter() - t1)
         sensing.append(t1 - t0)
     return statistics.median(steps) * 1e3, statistics.median(sensing) * 1e3

@@ -37,8 +37,13 @@ from pydantic import ValidationError
 from fleet.geometry import DockingGeometry, Pose, compose_all, port_geometry
 from fleet.model import VesselParams
 from fleet.params import Params, error_of
-from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, Phase, Status
+from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, ObsRecord, Phase, Status
 from fleet.task import Briefing
+
+# What a brain is stepped with: in a fleet, the agent's fast decoding (fleet.protocol.ObsRecord: the
+# same attributes, frozen, its sensors' readings as their structs); in a test or an environment's
+# encoding, possibly the message itself (fleet.protocol.Obs, its readings as maps).
+Observation = Obs | ObsRecord
 
 # The events a brain may report about itself (the shell adds bad_message and brain_error).
 BrainEventKind = Literal["attempt_started", "attempt_failed", "docking_abandoned"]
@@ -146,7 +151,7 @@ class Brain(abc.ABC):
         run`` for every vessel of this brain before any agent starts. Nothing by default."""
 
     @abc.abstractmethod
-    def step(self, obs: Obs) -> Decision:
+    def step(self, obs: Observation) -> Decision:
         """The decision of one control period, from this period's observation."""
 
 
@@ -162,28 +167,28 @@ def dock_of(ctx: BrainContext, host_W: Pose | None = None) -> DockingGeometry | 
 
 
 # -- what every brain needs from an observation -------------------------------------------------------
-def own_pose_W(obs: Obs) -> Pose:
+def own_pose_W(obs: Observation) -> Pose:
     """The vessel's sensed pose in W."""
     return Pose(obs.nav[0], obs.nav[1], obs.nav[2])
 
 
-def neighbours_B(obs: Obs) -> dict[str, Pose]:
+def neighbours_B(obs: Observation) -> dict[str, Pose]:
     """Each sensed vessel's pose in this vessel's body frame B, by id (dx forward, dy to port)."""
     return {n.id: Pose(n.dx, n.dy, n.dpsi) for n in obs.neighbours}
 
 
-def neighbours_W(obs: Obs) -> dict[str, Pose]:
+def neighbours_W(obs: Observation) -> dict[str, Pose]:
     """Each sensed vessel's pose in W, by id (composed with the sensed own pose)."""
     return dict(zip((n.id for n in obs.neighbours),
                     compose_all(own_pose_W(obs), ((n.dx, n.dy, n.dpsi) for n in obs.neighbours))))
 
 
-def inbox(obs: Obs) -> dict[str, InboxEntry]:
+def inbox(obs: Observation) -> dict[str, InboxEntry]:
     """The latest announcement heard over the radio from each vessel, by id."""
     return {e.id: e for e in obs.inbox}
 
 
-def reading_of(obs: Obs, name: str, reading: type) -> Any:
+def reading_of(obs: Observation, name: str, reading: type) -> Any:
     """What the vessel's sensor ``name`` gives it now, as its ``Reading`` struct (in a fleet
     ``obs.sensors`` holds them so already; an observation decoded as :class:`Obs`, as a map); None: nothing."""
     import msgspec
@@ -194,13 +199,13 @@ def reading_of(obs: Obs, name: str, reading: type) -> Any:
     return got if got is None or isinstance(got, reading) else msgspec.convert(got, reading)
 
 
-def readings(obs: Obs, ctx: BrainContext, reading: type) -> list[Any]:
+def readings(obs: Observation, ctx: BrainContext, reading: type) -> list[Any]:
     """What every sensor of the vessel whose ``Reading`` is ``reading`` gives it now, as that struct."""
     got = (reading_of(obs, name, reading) for name, spec in ctx.sensors.items() if spec.reading is reading)
     return [r for r in got if r is not None]
 
 
-def obstacle_points_W(obs: Obs, ctx: BrainContext) -> np.ndarray:
+def obstacle_points_W(obs: Observation, ctx: BrainContext) -> np.ndarray:
     """(K, 2): the nearest point of every obstacle the vessel's ``obstacles`` sensors see, in W (from
     its sensed pose): a circle's boundary towards it, an edge's nearest point."""
     from fleet.sensor import ObstaclesReading
@@ -229,7 +234,7 @@ def _plan_xy(pred: Any) -> list[list[float]]:
     return [[float(p[0]), float(p[1])] for p in pred]
 
 
-def messages(decision: Decision, obs: Obs, vessel: str, thrust_max: float,
+def checked_messages(decision: Decision, obs: Observation, vessel: str, thrust_max: float,
              measured_ms: float) -> tuple[Cmd, Status, list[Event]]:
     """The command, status and events of a decision; BrainError (one line) if it cannot be sent.
 

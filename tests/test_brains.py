@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.brain import BrainError, BrainEvent, Decision, messages, neighbours_B, neighbours_W
+from fleet.brain import BrainError, BrainEvent, Decision, checked_messages, neighbours_B, neighbours_W
 from fleet.brains import describe, find, fleet_brains, registered
 from fleet.logs.outcome import summarise
 from fleet.model import VesselParams, allocate, body_force
@@ -204,7 +204,7 @@ def test_neighbours_in_either_frame():
 
 # -- the shell's checks of a decision --------------------------------------------------------------------
 def test_a_decision_becomes_the_command_status_and_events_it_says():
-    cmd, status, events = messages(
+    cmd, status, events = checked_messages(
         Decision(thrust=np.array([1.0, 2.0, 3.0, -4.0]), phase="docking", attempt=2, ref=(1.0, 2.0, 0.5),
                  pred=np.zeros((3, 6)), cost=4.5, solve_ms=0.25, formation_error=0.1,
                  events=[BrainEvent("attempt_started", {"attempt": 2})]),
@@ -216,14 +216,14 @@ def test_a_decision_becomes_the_command_status_and_events_it_says():
 
 
 def test_a_minimal_decision_logs_where_the_vessel_is_and_the_measured_time():
-    _, status, events = messages(Decision(thrust=[0.0] * 4), obs(), "A", 6.0, measured_ms=1.5)
+    _, status, events = checked_messages(Decision(thrust=[0.0] * 4), obs(), "A", 6.0, measured_ms=1.5)
     assert (status.ref, status.pred, status.solve_ms, status.phase, status.formation_error) == (
         [1.0, 2.0, math.pi / 2], [], 1.5, "forming", None)
     assert events == []
 
 
 def test_thrusts_beyond_the_bound_are_saturated_and_counted():
-    cmd, status, _ = messages(Decision(thrust=[7.0, -9.0, 1.0, 6.0]), obs(), "A", 6.0, 0.0)
+    cmd, status, _ = checked_messages(Decision(thrust=[7.0, -9.0, 1.0, 6.0]), obs(), "A", 6.0, 0.0)
     assert cmd.thrust == [6.0, -6.0, 1.0, 6.0] and status.saturated == 2
 
 
@@ -240,7 +240,7 @@ def test_thrusts_beyond_the_bound_are_saturated_and_counted():
 ])
 def test_a_decision_that_cannot_be_sent_is_a_brain_error(decision, message):
     with pytest.raises(BrainError, match=f"^{message}"):
-        messages(decision, obs(), "A", 6.0, 0.0)
+        checked_messages(decision, obs(), "A", 6.0, 0.0)
 
 
 # -- a failing brain in a run ------------------------------------------------------------------------------

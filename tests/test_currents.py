@@ -141,7 +141,7 @@ def test_a_vessel_drifts_with_a_gridded_current_beside_its_scenario(tmp_path):
     w = World(loaded.scenario, sea=loaded.sea)
     for _ in range(10):
         truth = w.step({"A": None}).truths["A"]
-    x, y, _ = w.v["A"].state[:3]
+    x, y, _ = w.vessels["A"].state[:3]
     p, (xa, ya, psi) = loaded.scenario.model.params(), truth.state[:3]
     u, v = A + 0.1 * truth.t / 100 + B * xa, C + D * ya  # the current where A was, when
     assert truth.tau_d == pytest.approx([p.Xu * (math.cos(psi) * u + math.sin(psi) * v),
@@ -157,7 +157,7 @@ def test_a_vessel_drifts_north_with_a_shear_or_a_vortex_turning_it_north(kind, t
     w = World(parse_scenario(HEAD + "[[disturbance]]\n" + table))  # both: northward at A's start, [2, 0]
     for _ in range(10):
         w.step({"A": None})
-    x, y = w.v["A"].state[:2]
+    x, y = w.vessels["A"].state[:2]
     assert y > 0.02 and abs(x - 2.0) < 0.1 * y
 
 

@@ -231,7 +231,7 @@ def test_the_sea_is_an_option_added_to_the_scenarios_own():
         for _ in range(5):
             obs, *_ = env.step({"A": np.zeros(4)})
     assert obs["A"].tolist() != calm.step({"A": np.zeros(4)})[0]["A"].tolist()
-    assert rough.episode.world.v["A"].tau_d != calm.episode.world.v["A"].tau_d
+    assert rough.episode.world.vessels["A"].tau_d != calm.episode.world.vessels["A"].tau_d
 
 
 @pytest.mark.parametrize("kwargs, message", [

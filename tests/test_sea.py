@@ -31,7 +31,7 @@ def sensed(text: str, ticks: int = 5) -> list[list[float]]:
     out = []
     for _ in range(ticks):
         out.append(w.observations()["A"].nav)
-        w.step({v: None for v in w.v})
+        w.step({v: None for v in w.vessels})
     return out
 
 
@@ -108,7 +108,7 @@ def test_the_relative_sensing_noise_and_the_radios_losses_have_streams_of_their_
         assert [(n.dx, n.dy) for n in o1.neighbours] == [(n.dx, n.dy) for n in o2.neighbours]
         assert [e.id for e in o1.inbox] == [e.id for e in o2.inbox]
         for w in (w1, w2):
-            w.step({v: None for v in w.v})
+            w.step({v: None for v in w.vessels})
 
 
 # -- a disturbance of one's own --------------------------------------------------------------------

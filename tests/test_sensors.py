@@ -35,7 +35,7 @@ def payloads(text: str, ticks: int = 4) -> list[dict[str, bytes]]:
     w, out = World(parse_scenario(text)), []
     for _ in range(ticks):
         out.append(dict(w.observation_payloads()))
-        w.step({v: None for v in w.v})
+        w.step({v: None for v in w.vessels})
     return out
 
 

@@ -52,7 +52,7 @@ def test_getters_change_nothing():
                        '[[disturbance]]\nkind = "displacement"\nvalue = [1.0, 0.0, 0.0]\n'))
     first = (w.observations(), w.clock(), w.finished())
     assert (w.observations(), w.clock(), w.finished()) == first  # the noise is drawn once per tick
-    assert w.tick == 0 and w.v["A"].state[0] == 0.0  # the displacement fires in step, not in a getter
+    assert w.tick == 0 and w.vessels["A"].state[0] == 0.0  # the displacement fires in step, not in a getter
     _, truth, events = step(w, {})
     assert truth["A"].state[0] == 1.0 and "disturbance" in kinds(events) and w.tick == 1
 
@@ -167,7 +167,7 @@ def test_current_along_the_hull_carries_the_vessel_at_the_current_speed():
                        disturbances='[[disturbance]]\nkind = "current"\nvalue = [0.3, 0.0]\n'))
     for _ in range(150):  # 30 s ≈ 14 surge time constants
         _, truth, _ = step(w, {})
-    np.testing.assert_allclose(w.v["A"].state[3:], [0.3, 0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(w.vessels["A"].state[3:], [0.3, 0.0, 0.0], atol=1e-6)
 
 
 def test_disturbance_time_window():
@@ -252,7 +252,7 @@ def test_latching_onto_a_fixed_port(pose, latches):
 def test_the_fixed_dock_is_a_value_of_its_own_and_dock_on_the_wire():
     w = World(dock_scenario((2.0, 0.0, 0.0)))
     step(w, {"A": cmd(0, "docking", 1)})
-    assert isinstance(w.v["A"].latched_to, FixedDock)  # what the world holds: not a vessel id
+    assert isinstance(w.vessels["A"].latched_to, FixedDock)  # what the world holds: not a vessel id
     _, truth, _ = step(w, {})
     payload = encode(truth["A"])
     assert msgpack.unpackb(payload)["latched_to"] == "dock"  # the wire stays readable
@@ -263,7 +263,7 @@ def test_the_fixed_dock_is_a_value_of_its_own_and_dock_on_the_wire():
 def test_latching_needs_a_low_speed(u, latches):
     # a wide position envelope, so that only the speed decides
     w = World(dock_scenario((2.0, 0.0, 0.0), "[docking.capture]\nposition = 0.5"))
-    w.v["A"].state[3] = u
+    w.vessels["A"].state[3] = u
     _, _, events = step(w, {"A": cmd(0, "docking", 1)})
     assert ("latched" in kinds(events)) is latches
 
@@ -273,16 +273,16 @@ def test_no_latching_outside_the_docking_phase(phase):
     w = World(dock_scenario((2.0, 0.0, 0.0)))
     _, _, events = step(w, {"A": cmd(0, phase, 1)})
     assert "latched" not in kinds(events)
-    assert w.v["A"].latched_to is None
+    assert w.vessels["A"].latched_to is None
 
 
 def test_fixed_dock_releases_the_vessel_when_it_returns():
     w = World(dock_scenario((2.0, 0.0, 0.0)))
     step(w, {"A": cmd(0, "docking", 1)})
-    assert w.v["A"].latched_to == FIXED_DOCK
+    assert w.vessels["A"].latched_to == FIXED_DOCK
     step(w, {"A": cmd(1, "returning", 1, thrust=(-2.0, -2.0, 0.0, 0.0))})
-    assert w.v["A"].latched_to is None
-    assert w.v["A"].state[0] < 2.0  # free to move again
+    assert w.vessels["A"].latched_to is None
+    assert w.vessels["A"].state[0] < 2.0  # free to move again
 
 
 def mission_pair(host_psi: float = 0.3, disturbances: str = ""):
@@ -298,20 +298,20 @@ def test_mission_latch_makes_a_rigid_unit():
         '[[disturbance]]\nkind = "force"\nframe = "world"\nvalue = [0.0, 1.5, 0.0]\nvessels = ["B"]\nstart = 0.2\n')))
     _, _, events = step(w, {"B": cmd(0, "docking", 1)})
     assert kinds(events) == ["latched"] and events[0].detail["to"] == "A"
-    offset = relative(Pose(*w.v["A"].state[:3]), Pose(*w.v["B"].state[:3]))
-    start = list(w.v["A"].state)
+    offset = relative(Pose(*w.vessels["A"].state[:3]), Pose(*w.vessels["B"].state[:3]))
+    start = list(w.vessels["A"].state)
     for tick in range(1, 40):
         _, truth, events = step(w, {"A": cmd(tick, "formed", thrust=(3.0, -1.0, 2.0, 0.0)),
                                     "B": cmd(tick, "docking", 1, thrust=(1.0, 2.0, -1.0, 1.0))})
         assert "collision" not in kinds(events) and "near_miss" not in kinds(events)
         assert truth["B"].latched_to == "A"
-        rel = relative(Pose(*w.v["A"].state[:3]), Pose(*w.v["B"].state[:3]))
+        rel = relative(Pose(*w.vessels["A"].state[:3]), Pose(*w.vessels["B"].state[:3]))
         np.testing.assert_allclose(rel, offset, atol=1e-9)
     # it did move and turn, as one
-    assert math.hypot(w.v["A"].state[0] - start[0], w.v["A"].state[1] - start[1]) > 0.5
-    assert abs(w.v["A"].state[2] - start[2]) > 0.02
+    assert math.hypot(w.vessels["A"].state[0] - start[0], w.vessels["A"].state[1] - start[1]) > 0.5
+    assert abs(w.vessels["A"].state[2] - start[2]) > 0.02
     # B's velocity is the unit's: ν_A + r × offset, rotated into B
-    np.testing.assert_allclose(w.v["B"].state, member_state(w.v["A"].state, Member("B", Pose(*offset))), atol=1e-12)
+    np.testing.assert_allclose(w.vessels["B"].state, member_state(w.vessels["A"].state, Member("B", Pose(*offset))), atol=1e-12)
 
 
 def test_rotating_displacement_keeps_a_latched_unit_rigid():
@@ -326,11 +326,11 @@ def test_rotating_displacement_keeps_a_latched_unit_rigid():
 
 def test_mission_latch_needs_a_slow_relative_speed():
     w = World(mission_pair(0.0))
-    w.v["A"].state[3] = w.v["B"].state[3] = 0.3  # both moving together: relative speed 0
+    w.vessels["A"].state[3] = w.vessels["B"].state[3] = 0.3  # both moving together: relative speed 0
     _, _, events = step(w, {"B": cmd(0, "docking", 1)})
     assert kinds(events) == ["latched"]
     w = World(mission_pair(0.0))
-    w.v["B"].state[4] = 0.1  # B drifting sideways at 0.1 m/s relative to A
+    w.vessels["B"].state[4] = 0.1  # B drifting sideways at 0.1 m/s relative to A
     _, _, events = step(w, {"B": cmd(0, "docking", 1)})
     assert "latched" not in kinds(events)
 

@@ -2,7 +2,7 @@
 
 Transport-agnostic :class:`AgentNode` over a :class:`fleet.bus.Bus`; :mod:`vessel_agent.process`
 wires it to Zenoh. The shell is the same for every brain (:mod:`fleet.brain`): it steps the brain
-once per observation and checks its decision (:func:`fleet.brain.messages`). It acts only on what
+once per observation and checks its decision (:func:`fleet.brain.checked_messages`). It acts only on what
 the world's session sends (given its Zenoh id): an observation from any other session is a bad
 message, and a ``run_finished`` from one is ignored. A bad message is counted, reported as a
 ``bad_message`` event on the vessel's own events key (stamped with the last tick it knew) and
@@ -22,16 +22,26 @@ import threading
 import time
 import traceback
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
-from fleet.brain import Brain, messages
+from fleet.brain import Brain, checked_messages
 from fleet.brains import fleet_brains
 from fleet.bus import Bus
-from fleet.protocol import Event, Keys, ObsRecord, ProcessInfo, ProtocolError, Status, decode, encode, obs_decoder
+from fleet.protocol import Cmd, Event, Keys, ObsRecord, ProcessInfo, ProtocolError, Status, decode, encode, obs_decoder
 from fleet.scenario import Scenario
 
 STOP = object()
 POLL_S = 0.2  # s of wall time between checks of the stop request while no observation comes
+
+
+def send(bus: Bus, status_key: str, events_key: str, cmd_key: str, cmd: Cmd, status: Status,
+         events: Sequence[Event]) -> None:
+    """Put a vessel's decision on the bus in an agent's order: its status, its events, then its command
+    (the command last: the world steps once it has every command, and the status rides with it)."""
+    bus.put(status_key, encode(status))
+    for ev in events:
+        bus.put(events_key, encode(ev))
+    bus.put(cmd_key, encode(cmd))
 
 
 class AgentNode:
@@ -139,16 +149,13 @@ class AgentNode:
         t0 = self._timer()
         try:
             decision = self.brain.step(obs)
-            cmd, status, events = messages(decision, obs, self.vessel, self._thrust_max,
+            cmd, status, events = checked_messages(decision, obs, self.vessel, self._thrust_max,
                                            (self._timer() - t0) * 1e3)
         except Exception as exc:  # whatever the brain does wrong stops this agent, nothing else
             self._brain_failed(obs, exc)
             return
         self._status = status
-        self.bus.put(self._status_key, encode(status))
-        for ev in events:
-            self._put_event(ev)
-        self.bus.put(self._cmd_key, encode(cmd))
+        send(self.bus, self._status_key, self._events_key, self._cmd_key, cmd, status, events)
 
     def _brain_failed(self, obs: ObsRecord, exc: Exception) -> None:
         """Report the brain's error (``brain_error``), its traceback on stderr, and stop."""

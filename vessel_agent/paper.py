@@ -27,11 +27,12 @@ from typing import Protocol
 
 import numpy as np
 
-from fleet.brain import Brain, BrainContext, BrainEvent, Decision, dock_of, inbox, neighbours_W, obstacle_points_W
+from fleet.brain import (Brain, BrainContext, BrainEvent, Decision, Observation, dock_of, inbox, neighbours_W,
+                         obstacle_points_W)
 from fleet.sensor import ObstaclesReading
 from fleet.geometry import DockingGeometry, Pose, tracking_error
 from fleet.model import body_to_world, wrap_angle
-from fleet.protocol import InboxEntry, Obs
+from fleet.protocol import InboxEntry
 from vessel_agent import guidance
 from vessel_agent.docking import (
     DockingRules,
@@ -188,7 +189,7 @@ class PaperBrain(Brain):
                            rules=rules, ilc=IlcMemory(rules.attempt_ticks + 1))
 
     # -- one control period --------------------------------------------------------------------
-    def step(self, obs: Obs) -> Decision:
+    def step(self, obs: Observation) -> Decision:
         seen = self._perceive(obs)
         if self.route is None and self.law is None and self.docking is None:  # alone, asked nothing: stay
             self.route = Route((Pose(*obs.nav[:3]),), 0.25, self.speed)
@@ -204,7 +205,7 @@ class PaperBrain(Brain):
         return self._report(seen, guided, ref, sol, events)
 
     # 1. perceive -----------------------------------------------------------------------------
-    def _perceive(self, obs: Obs) -> Perception:
+    def _perceive(self, obs: Observation) -> Perception:
         others = neighbours_W(obs)
         seen = Perception(obs.tick, obs.t, np.asarray(obs.nav), others, inbox(obs), obs.latched_to,
                           self._geometry(others))

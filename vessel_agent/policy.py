@@ -65,10 +65,10 @@ import numpy as np
 from pydantic import Field
 
 from fleet.brain import (Brain, BrainContext, BrainError, BrainEvent, BrainParams, Decision, dock_of, inbox,
-                         neighbours_B, neighbours_W, reading_of)
+                         Observation, neighbours_B, neighbours_W, reading_of)
 from fleet.geometry import PAPER_LINE_S, DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
-from fleet.protocol import Obs, Phase
+from fleet.protocol import Phase
 from fleet.scenario import Scenario
 from fleet.sensor import ObstaclesReading, RangeScanReading
 from fleet.task import Task
@@ -178,14 +178,14 @@ class Encoding:
                 low[k:k + p["beams"]], high[k:k + p["beams"]] = 0.0, p["range_max"]
         return low, high
 
-    def geometry(self, obs: Obs) -> DockingGeometry | None:
+    def geometry(self, obs: Observation) -> DockingGeometry | None:
         """Where it docks, in W: the fixed dock, or from its host's sensed pose (None: it does not
         dock, or does not sense its host)."""
         if self._fixed is not None or self.host is None:
             return self._fixed
         return dock_of(self.ctx, neighbours_W(obs).get(self.host))
 
-    def observe(self, obs: Obs) -> np.ndarray:
+    def observe(self, obs: Observation) -> np.ndarray:
         """The observation array (float32, :attr:`names` in order) of one observation."""
         x, y, psi, u, v, r = obs.nav
         me = Pose(x, y, psi)
@@ -230,7 +230,7 @@ class Encoding:
             self.leg += 1
         return self.targets[self.leg]
 
-    def decide(self, action: Any, obs: Obs) -> Decision:
+    def decide(self, action: Any, obs: Observation) -> Decision:
         """The decision of an action array: its thrusts, and what the vessel announces (the rule above)."""
         a = np.asarray(action, dtype=float)
         if a.shape != self.action_high.shape:
@@ -292,5 +292,5 @@ class PolicyBrain(Brain):
         self.encoding = Encoding(ctx, p.neighbours, p.action)
         self.act = load_policy(p.policy)
 
-    def step(self, obs: Obs) -> Decision:
+    def step(self, obs: Observation) -> Decision:
         return self.encoding.decide(self.act(self.encoding.observe(obs)), obs)

@@ -90,11 +90,11 @@ class World:
             else:
                 self._sensors.append((fitted.table, sensor))
         self.rng_radio = stream(sc.seed, "radio")
-        self.v: dict[str, VesselTruth] = {
+        self.vessels: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
         # radio entries are InboxEntry dumps of the commands the shell decoded strictly, encoded as they are
         self.outbox: list[tuple[int, str, str, dict]] = []  # (deliver tick, from, to, entry)
-        self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.v}
+        self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.vessels}
         self.fired: set[tuple[int, str, int]] = set()  # displacements applied: (index, vessel, attempt)
         self.close_pairs: set[tuple[str, str]] = set()
         self.touching_pairs: set[tuple[str, str]] = set()
@@ -103,7 +103,7 @@ class World:
         self.touching_obstacles: set[tuple[str, str]] = set()
         self.obstacle_hit: tuple[str, str] | None = None  # the first (vessel, obstacle) contact, ending the run
         self.tick = 0
-        self._everyone = [True] * len(self.v)
+        self._everyone = [True] * len(self.vessels)
         self._obs = self._sense()
 
     @property
@@ -126,10 +126,10 @@ class World:
         events = self._command(cmds)
         events += self._update_disturbances()
         truths = {i: Truth(tick=self.tick, t=self.t, state=list(vt.state), thrust=list(vt.thrust),
-                           tau_d=list(vt.tau_d), latched_to=vt.latched_to) for i, vt in self.v.items()}
+                           tau_d=list(vt.tau_d), latched_to=vt.latched_to) for i, vt in self.vessels.items()}
         sea = None
         if self.sea:
-            sea = SeaState.model_construct(tick=self.tick, t=self.t, vessels=list(self.v), force=self._shares,
+            sea = SeaState.model_construct(tick=self.tick, t=self.t, vessels=list(self.vessels), force=self._shares,
                                            values=self._reported)
         self._integrate()
         self.tick += 1
@@ -145,13 +145,13 @@ class World:
         """Sense every vessel's observation now — the navigation, what ``neighbours`` and every other
         sensor give it (each drawing from its own stream) — and encode it (``protocol.encode_obs``:
         the same bytes as ``encode(Obs)``, without building objects)."""
-        ids = list(self.v)
-        states = np.array([vt.state for vt in self.v.values()])
+        ids = list(self.vessels)
+        states = np.array([vt.state for vt in self.vessels.values()])
         seen = self._neighbours.sense(self.t, states, ()) if self._neighbours is not None else None
         readings = self._readings(states)
         out = {}
         navs = self._sensed_navigation()
-        for a, (i, vt) in enumerate(self.v.items()):
+        for a, (i, vt) in enumerate(self.vessels.items()):
             nav = navs[a]
             nav[2] = wrap_angle(nav[2])
             if seen is not None:
@@ -182,7 +182,7 @@ class World:
     def _sensed_navigation(self) -> list[list[float]]:
         """Every vessel's navigation [x, y, ψ, u, v, r] as its sensors give it: the truth, plus what
         each sensing disturbance adds where and when it acts (in the scenario's order)."""
-        navs = [list(vt.state) for vt in self.v.values()]
+        navs = [list(vt.state) for vt in self.vessels.values()]
         acting = [(d, x, self._acting(d)) for d, x in self._sensing] if self.disturbance_error is None else []
         if not any(any(m) for _, _, m in acting):
             return navs
@@ -205,13 +205,13 @@ class World:
 
     def lose(self, vessel: str) -> Event:
         """The vessel's agent is gone: thrusters off from now on."""
-        vt = self.v[vessel]
+        vt = self.vessels[vessel]
         vt.lost, vt.thrust = True, [0.0] * 4
         return self._event("vessel_lost", vessel, {"reason": "liveliness token gone"})
 
     def rejoin(self, vessel: str) -> Event:
         """A lost vessel's agent is back (restarted): its commands count again from this tick."""
-        self.v[vessel].lost = False
+        self.vessels[vessel].lost = False
         return self._event("vessel_rejoined", vessel, {})
 
     # -- commands and the radio ----------------------------------------------------------------
@@ -224,7 +224,7 @@ class World:
         events = []
         fmax = self.p.thrust_max
         for i, cmd in cmds.items():
-            vt = self.v[i]
+            vt = self.vessels[i]
             if cmd is None or vt.lost:
                 continue
             reason = self.command_error(i, cmd)
@@ -258,8 +258,8 @@ class World:
         """Send ``entry`` (an ``InboxEntry`` as a dict) to every vessel within radio range, each copy
         lost with the radio's probability (one draw per receiver in range, in vessel order)."""
         r = self.sc.radio
-        ps = self.v[sender].state
-        for j, vt in self.v.items():
+        ps = self.vessels[sender].state
+        for j, vt in self.vessels.items():
             if j == sender:
                 continue
             if math.hypot(vt.state[0] - ps[0], vt.state[1] - ps[1]) > r.range:
@@ -285,13 +285,13 @@ class World:
         """Whether component ``d`` acts on each vessel now: its vessels, its window (read it only)."""
         if d.vessels is None and d.attempt is None and d.start <= self.t and (d.stop is None or self.t < d.stop):
             return self._everyone  # on the world's clock, on every vessel: the common case, at once
-        return [d.applies_to(i) and self._active(d, vt) for i, vt in self.v.items()]
+        return [d.applies_to(i) and self._active(d, vt) for i, vt in self.vessels.items()]
 
     def _update_disturbances(self) -> list[Event]:
         """τ_d of every vessel over [nT, (n+1)T]: the sum, in the scenario's order, of what each
         component exerts where and when it acts; and the displacements whose window opens now."""
         events = []
-        ids = list(self.v)
+        ids = list(self.vessels)
         self._shares, self._reported = {}, {}  # the log's: each acting component's force, what it reports
         tau = states = None  # built once the first component acts; the states again after a displacement
         for k, (d, x, pushes, moves) in enumerate(self._forcing if self.disturbance_error is None else ()):
@@ -299,10 +299,10 @@ class World:
             if not any(mask):
                 continue
             if states is None:
-                states = np.array([vt.state for vt in self.v.values()])
+                states = np.array([vt.state for vt in self.vessels.values()])
                 states.flags.writeable = False  # what a disturbance reads: the truth, not to change
             due = [i for i, m in zip(ids, mask)
-                   if m and (k, i, self._occurrence(d, self.v[i])) not in self.fired] if moves else []
+                   if m and (k, i, self._occurrence(d, self.vessels[i])) not in self.fired] if moves else []
             try:
                 force = x.force(self.t, states) if pushes else None
                 jump = x.displace(self.t, states) if due else None
@@ -328,16 +328,16 @@ class World:
             if jump is not None and due:
                 states = None
             for i in due if jump is not None else ():
-                self.fired.add((k, i, self._occurrence(d, self.v[i])))
+                self.fired.add((k, i, self._occurrence(d, self.vessels[i])))
                 dx, dy, dpsi = jump[ids.index(i)]
                 # A latched unit moves as one: shift its root, then place the members again.
                 root = self._root(i)
-                st = self.v[root].state
+                st = self.vessels[root].state
                 st[0], st[1], st[2] = st[0] + dx, st[1] + dy, wrap_angle(st[2] + dpsi)
                 for m in self._members(root)[1:]:
-                    self.v[m.vessel].state = member_state(st, m)
+                    self.vessels[m.vessel].state = member_state(st, m)
                 events.append(self._event("disturbance", i, {"kind": d.kind, "name": d.name, "value": [dx, dy, dpsi]}))
-        for a, vt in enumerate(self.v.values()):
+        for a, vt in enumerate(self.vessels.values()):
             vt.tau_d = tau[a] if tau is not None else [0.0, 0.0, 0.0]
         return events
 
@@ -361,8 +361,8 @@ class World:
         return vt.attempts if d.attempt is not None else 0
 
     def _root(self, i: str) -> str:
-        while self.v[i].latched_to not in (None, FIXED_DOCK):
-            i = self.v[i].latched_to
+        while self.vessels[i].latched_to not in (None, FIXED_DOCK):
+            i = self.vessels[i].latched_to
         return i
 
     def _members(self, root: str) -> list[Member]:
@@ -371,7 +371,7 @@ class World:
         frontier = [(root, Pose(0.0, 0.0, 0.0))]
         while frontier:
             host, host_R = frontier.pop()
-            for j, vt in self.v.items():
+            for j, vt in self.vessels.items():
                 if vt.latched_to == host:
                     o = compose(host_R, vt.offset_H)
                     out.append(Member(j, o))
@@ -381,35 +381,35 @@ class World:
     def _integrate(self) -> None:
         """Integrate [nT, (n+1)T]: lone vessels all at once (one call), latched units one by one."""
         sub = self.sc.sim.substeps
-        hosts = {vt.latched_to for vt in self.v.values()}
-        lone = [i for i, vt in self.v.items() if vt.latched_to is None and i not in hosts]
+        hosts = {vt.latched_to for vt in self.vessels.values()}
+        lone = [i for i, vt in self.vessels.items() if vt.latched_to is None and i not in hosts]
         if lone:
-            X = integrate(self.p, np.array([self.v[i].state for i in lone]), np.array([self.v[i].thrust for i in lone]),
-                          np.array([self.v[i].tau_d for i in lone]), self.dt, sub)
+            X = integrate(self.p, np.array([self.vessels[i].state for i in lone]), np.array([self.vessels[i].thrust for i in lone]),
+                          np.array([self.vessels[i].tau_d for i in lone]), self.dt, sub)
             for i, x in zip(lone, X.tolist()):
-                self.v[i].state = x
-        thrusts = {i: vt.thrust for i, vt in self.v.items()}
-        taus = {i: vt.tau_d for i, vt in self.v.items()}
+                self.vessels[i].state = x
+        thrusts = {i: vt.thrust for i, vt in self.vessels.items()}
+        taus = {i: vt.tau_d for i, vt in self.vessels.items()}
         for i in hosts - {None, FIXED_DOCK}:
-            if self.v[i].latched_to is not None:
+            if self.vessels[i].latched_to is not None:
                 continue  # not the root of its unit (or moored: held at the port)
             members = self._members(i)
-            root_state = integrate_unit(self.p, self.v[i].state, members, thrusts, taus, self.dt, sub)
-            self.v[i].state = root_state
+            root_state = integrate_unit(self.p, self.vessels[i].state, members, thrusts, taus, self.dt, sub)
+            self.vessels[i].state = root_state
             for m in members[1:]:
-                self.v[m.vessel].state = member_state(root_state, m)
+                self.vessels[m.vessel].state = member_state(root_state, m)
 
     # -- contact -------------------------------------------------------------------------------
     def port_of(self, i: str) -> Pose | None:
         """True pose of the port that vessel i docks onto, or None."""
         host = self.sc.host_of(i)
-        line = docking_geometry(self.sc, i, None if host is None else Pose(*self.v[host].state[:3]))
+        line = docking_geometry(self.sc, i, None if host is None else Pose(*self.vessels[host].state[:3]))
         return None if line is None else line.port_W
 
     def _latching(self) -> list[Event]:
         events = []
         env = self.sc.docking.capture if self.sc.docking else None
-        for i, vt in self.v.items():
+        for i, vt in self.vessels.items():
             if not vt.latch or vt.latched_to is not None:
                 continue
             port = self.port_of(i)
@@ -420,7 +420,7 @@ class World:
             dpsi = heading_error(vt.state[2], port.psi)
             vx, vy = speed_W(vt.state)
             if host != FIXED_DOCK:
-                hx, hy = speed_W(self.v[host].state)
+                hx, hy = speed_W(self.vessels[host].state)
                 vx, vy = vx - hx, vy - hy
             speed = math.hypot(vx, vy)
             if dpos <= env.position and math.degrees(dpsi) <= env.heading_deg and speed <= env.speed:
@@ -428,10 +428,10 @@ class World:
                 if host == FIXED_DOCK:
                     vt.state = [port.x, port.y, port.psi, 0.0, 0.0, 0.0]
                 else:
-                    vt.offset_H = relative(Pose(*self.v[host].state[:3]), port)
+                    vt.offset_H = relative(Pose(*self.vessels[host].state[:3]), port)
                     root = self._root(host)
                     for m in self._members(root)[1:]:
-                        self.v[m.vessel].state = member_state(self.v[root].state, m)
+                        self.vessels[m.vessel].state = member_state(self.vessels[root].state, m)
                 events.append(self._event("latched", i, {
                     "to": host, "attempt": vt.attempts, "position_error": dpos,
                     "heading_error_deg": math.degrees(dpsi), "speed": speed}))
@@ -443,10 +443,10 @@ class World:
     def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
         """Pairs (in sorted order) whose centres are within ``reach`` (two hulls farther apart cannot
         touch, nor be a near miss), and the pairs that were close or touching (to see them part)."""
-        if len(self.v) < 2:
+        if len(self.vessels) < 2:
             return sorted(self.close_pairs | self.touching_pairs)
-        ids = sorted(self.v)
-        xy = np.array([self.v[i].state[:2] for i in ids])
+        ids = sorted(self.vessels)
+        xy = np.array([self.vessels[i].state[:2] for i in ids])
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
         rows, cols = np.nonzero(d < reach)
         near = {(ids[a], ids[b]) for a, b in zip(rows.tolist(), cols.tolist()) if a < b}
@@ -457,7 +457,7 @@ class World:
         safe = self.sc.formation.safe_distance
         length, width = contact_hull(self.p)
         for a, b in self._close_candidates(max(safe, math.hypot(length, width))):
-            sa, sb = self.v[a].state, self.v[b].state
+            sa, sb = self.vessels[a].state, self.vessels[b].state
             dist_ab = math.hypot(sa[0] - sb[0], sa[1] - sb[1])
             pair = (a, b)
             docking_pair = self.sc.host_of(a) == b or self.sc.host_of(b) == a
@@ -484,8 +484,8 @@ class World:
         contact begins, a ``near_miss`` when the clearance drops below the obstacle's safe distance
         without touching. Pairs a cheap bound proves out of reach (``within_reach``) are tested no
         further. The first contact ends the run, not met: the world has no contact forces to go on with."""
-        ids = list(self.v)
-        poses = np.array([vt.state[:3] for vt in self.v.values()])
+        ids = list(self.vessels)
+        poses = np.array([vt.state[:3] for vt in self.vessels.values()])
         shapes = [o.at(self.t) for o in self.obstacles]
         hull_radius = math.hypot(length, width) / 2  # every point of a hull is this close to its centre
         near = within_reach(poses[:, :2], [hull_radius + o.safe_distance for o in self.obstacles], shapes)
@@ -527,7 +527,7 @@ class World:
                 or self.obstacle_hit is not None):
             return []
         try:
-            self.verdict = self.task.judge(Moment(self.tick, self.t, self.v, events))
+            self.verdict = self.task.judge(Moment(self.tick, self.t, self.vessels, events))
             return [self._event(e.kind, e.vessel, dict(e.detail)) for e in self.verdict.events]
         except Exception as exc:  # the task's fault: the run ends, and says why
             return [self.fail_task(exc)]

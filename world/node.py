@@ -303,13 +303,13 @@ class WorldNode:
 
     @property
     def lost(self) -> list[str]:
-        return [v for v, vt in self.world.v.items() if vt.lost]
+        return [v for v, vt in self.world.vessels.items() if vt.lost]
 
     def _check_presence(self) -> None:
         """An agent whose liveliness token is gone (or whose session's link closed) is lost."""
         alive = self.presence.alive()
         for v in self._order:
-            if v not in alive and not self.world.v[v].lost:
+            if v not in alive and not self.world.vessels[v].lost:
                 self.publish(self.world.lose(v))
 
     def _check_rejoin(self) -> None:
@@ -331,7 +331,7 @@ class WorldNode:
         with self._cond:
             while True:
                 self._check_presence()
-                waiting = [v for v in self._order if not self.world.v[v].lost and self._answer(v, tick) is None]
+                waiting = [v for v in self._order if not self.world.vessels[v].lost and self._answer(v, tick) is None]
                 self._set_loop_state("running", waiting)
                 remaining = deadline - self._clock()
                 if not waiting or remaining <= 0 or self.stop_requested.is_set():
@@ -339,7 +339,7 @@ class WorldNode:
                 self._wait(self._cond, min(remaining, PRESENCE_POLL_S))
             cmds = {v: self._answer(v, tick) for v in self._order}
         for v in waiting:
-            if not self.world.v[v].lost and not self.stop_requested.is_set():
+            if not self.world.vessels[v].lost and not self.stop_requested.is_set():
                 self._late(v, tick, {"timeout_s": self.sc.sim.cmd_timeout})
         return cmds
 
@@ -368,7 +368,7 @@ class WorldNode:
         with self._cond:
             cmds = {v: self._answer(v, tick) for v in self._order}
         for v, c in cmds.items():
-            if c is None and not self.world.v[v].lost:
+            if c is None and not self.world.vessels[v].lost:
                 self._late(v, tick, {"realtime": True})
         return cmds
 
@@ -399,7 +399,7 @@ class WorldNode:
             self._check_rejoin()
             self._publish_tallies()
             with self._cond:
-                self._answered, self._expected = 0, sum(not vt.lost for vt in w.v.values())
+                self._answered, self._expected = 0, sum(not vt.lost for vt in w.vessels.values())
             self._publish(k.clock, w.clock(), tick)
             for v, payload in w.observation_payloads().items():
                 self._put(k.obs(v), payload, tick)

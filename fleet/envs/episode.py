@@ -4,7 +4,7 @@ The world's own lockstep (:meth:`world.node.WorldNode.ticks` over a :class:`flee
 with the brains of the vessels not controlled inside it as in-process agents
 (:class:`vessel_agent.node.AgentNode`, the shell of every agent), so that its truth is the truth of
 ``fleet run`` bit for bit. At each tick a controlled vessel observes the bytes the world publishes
-for it, and its decision goes through the shell's check (:func:`fleet.brain.messages`) onto the bus
+for it, and its decision goes through the shell's check (:func:`fleet.brain.checked_messages`) onto the bus
 as its status, events and command, as an agent's would.
 """
 
@@ -12,15 +12,15 @@ from __future__ import annotations
 
 from typing import Mapping, Sequence
 
-from fleet.brain import Decision, messages
+from fleet.brain import Decision, checked_messages
 from fleet.brains import VesselBrain
 from fleet.bus import MemoryBus
-from fleet.protocol import Event, Keys, Obs, decode, encode
+from fleet.protocol import Event, Keys, Obs, decode
 from fleet.scenario import Scenario
 from fleet.disturbances import Sea
 from fleet.sensors import Suite
 from fleet.task import Task
-from vessel_agent.node import AgentNode
+from vessel_agent.node import AgentNode, send
 from world.node import RunResult, Sink, WorldNode
 
 
@@ -80,15 +80,12 @@ class Episode:
         sent = {}
         for v in self.controlled:
             try:
-                sent[v] = messages(decisions[v], observations[v], v, thrust_max, 0.0)
+                sent[v] = checked_messages(decisions[v], observations[v], v, thrust_max, 0.0)
             except RuntimeError as exc:  # fleet.brain.BrainError: one line
                 raise ValueError(f"vessel {v}: {exc}") from None
         k = self.keys
-        for v, (cmd, status, events) in sent.items():  # in an agent's order: status, events, command
-            self._bus.put(k.status(v), encode(status))
-            for ev in events:
-                self._bus.put(k.vessel_events(v), encode(ev))
-            self._bus.put(k.cmd(v), encode(cmd))
+        for v, (cmd, status, events) in sent.items():
+            send(self._bus, k.status(v), k.vessel_events(v), k.cmd(v), cmd, status, events)
         self.events = []
         self._advance(None)
 

@@ -218,7 +218,7 @@ class FleetParallelEnv(ParallelEnv):
 
     # -- helpers -----------------------------------------------------------------------------------
     def _states(self) -> dict[str, list[float]]:
-        return {v: vt.state for v, vt in self.episode.world.v.items()}
+        return {v: vt.state for v, vt in self.episode.world.vessels.items()}
 
     def _brief(self, sc: Scenario) -> None:
         """The encodings and rewards of the controlled vessels, from their briefings in ``sc``."""

@@ -58,7 +58,9 @@ class AttemptRow:
 
 
 @dataclass
-class Phase:
+class PhaseSpan:
+    """A span of a vessel's timeline in one phase (of :data:`fleet.protocol.Phase`) and attempt, s."""
+
     phase: str
     attempt: int
     start: float
@@ -68,7 +70,7 @@ class Phase:
 @dataclass
 class VesselTimeline:
     vessel: str
-    phases: list[Phase]
+    phases: list[PhaseSpan]
     attempts: int
     outcome: str  # "docked to X", "abandoned", "holding", ...
 
@@ -359,14 +361,14 @@ def _timeline(sc: Scenario, truth, status, events: list[Event], t_end: float) ->
     truth_at_end = {v: ts[max(ts)] for v, ts in truth.items() if ts}
     out = []
     for v in sc.ids:
-        phases: list[Phase] = []
+        phases: list[PhaseSpan] = []
         for tick in sorted(status.get(v, {})):
             st = status[v][tick]
             t = tick * dt
             if not phases or (phases[-1].phase, phases[-1].attempt) != (st.phase, st.attempt):
                 if phases:
                     phases[-1].end = t
-                phases.append(Phase(st.phase, st.attempt, t, t_end))
+                phases.append(PhaseSpan(st.phase, st.attempt, t, t_end))
         last = phases[-1].phase if phases else "silent"
         latched = [e for e in events if e.kind == "latched" and e.vessel == v]
         final = truth_at_end.get(v)
