@@ -15,15 +15,29 @@ import pytest
 from fleet.scenario import builtin_names
 
 
-def test_help_lists_every_verb(_fleet):
-    out = _fleet("--help").stdout
-    for verb in ("run", "scenarios", "world", "agent", "topic", "ps", "bag"):
-        assert verb in out
+VERBS = ["scenarios", "run", "world", "agent", "ps", "brains", "schema", "secure", "sweep", "tasks", "disturbances",
+         "sensors", "view", "bag", "topic"]
+
+
+def rows(text: str) -> list[str]:
+    """The first word of every row of a table or a help panel (``│ name  …``), in order."""
+    return [m.group(1) for m in re.finditer(r"^[│┃] (\S+)", text, re.M)]
+
+
+def commands(help_text: str) -> list[str]:
+    """The commands a ``--help`` lists, from its Commands panel."""
+    return rows(help_text.partition("─ Commands ─")[2])
+
+
+def test_help_lists_every_verb_each_once_in_its_order(_fleet):
+    assert commands(_fleet("--help").stdout) == VERBS
+    assert commands(_fleet("bag", "--help").stdout) == ["info", "play", "plot", "export"]
+    assert commands(_fleet("topic", "--help").stdout) == ["list", "echo", "hz"]
 
 
 def test_scenarios_lists_the_built_ins(_fleet):
-    out = _fleet("scenarios").stdout
-    assert all(name in out for name in builtin_names())
+    names = builtin_names()
+    assert len(names) >= 10 and rows(_fleet("scenarios").stdout) == ["name", *names]
 
 
 @pytest.mark.parametrize("toml, message", [

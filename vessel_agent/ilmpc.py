@@ -80,8 +80,7 @@ class Layout:
     model: slice  # MODEL_FIELDS: NLP parameters, so one library serves every vessel
     offset: slice  # output offset, NY
     separation: slice  # the squared separation distance (when there are obstacles)
-    n_gap: int  # equality constraints: the shooting gaps
-    n_sep: int  # inequality constraints: the separations
+    n_gap: int  # equality constraints: the shooting gaps (the separations' inequalities follow them)
 
     @classmethod
     def of(cls, pb: TrackingProblem) -> "Layout":
@@ -96,7 +95,7 @@ class Layout:
 
         w = parts(NX * (pb.Np + 1), NU * pb.Nc, n_obs * pb.Np)
         p = parts(NX, NY * pb.Np, NY * pb.Np, 2 * n_obs, len(MODEL_FIELDS), NY, 1 if n_obs else 0)
-        return cls(*w, *p, n_gap=NX * (pb.Np + 1), n_sep=n_obs * pb.Np)
+        return cls(*w, *p, n_gap=NX * (pb.Np + 1))
 
     @property
     def n_w(self) -> int:
