@@ -138,7 +138,8 @@ def test_a_disturbance_from_a_module_beside_the_scenario_pushes_where_and_when_i
     truths = [decode(p, Truth) for k, p, _ in sink.messages if k.endswith("/usv/B/truth")]
     expected = [[2.0 * t.t, 0.0, 0.0] if 0.4 - 1e-9 <= t.t < 1.0 - 1e-9 else [0.0, 0.0, 0.0] for t in truths]
     assert np.allclose([t.tau_d for t in truths], expected, rtol=0, atol=1e-12) and len(truths) >= 10
-    assert all(decode(p, Truth).tau_d == [0.0, 0.0, 0.0] for k, p, _ in sink.messages if k.endswith("/usv/A/truth"))
+    unpushed = [decode(p, Truth).tau_d for k, p, _ in sink.messages if k.endswith("/usv/A/truth")]
+    assert len(unpushed) == len(truths) and all(tau == [0.0, 0.0, 0.0] for tau in unpushed)
     assert sea_of(parse_scenario(text), tmp_path).record()[0]["name"] == "pusher:Push"
 
 

@@ -257,7 +257,7 @@ def test_every_brain_comes_through_the_buoys_untouched_and_which_forms_the_line(
     assert s.collisions == 0 and s.events.get("collision", 0) == 0
     assert (s.time_to_formation is not None) == formed == result.mission_ok
     near = [e for e in (decode(p, Event) for k, p, _ in sink.messages if k.endswith("/events")) if e.kind == "near_miss"]
-    assert all("obstacle" in e.detail for e in near)  # the buoys come within 0.5 m; the vessels never that close
+    assert near and all("obstacle" in e.detail for e in near)  # buoys come within 0.5 m; the vessels never that close
 
 
 def test_the_observations_schema_is_the_scenarios_its_readings_typed(_fleet):
