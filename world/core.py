@@ -160,7 +160,7 @@ class World:
             else:
                 neighbours = ()
             out[i] = encode_obs(self.tick, self.t, nav, neighbours, list(self.inbox[i].values()), vt.latched_to,
-                                {name: r[a] for name, r in readings.items()})
+                                {name: r[a] for name, r in readings.items()} if readings else None)
         return out
 
     def _readings(self, states: np.ndarray) -> dict[str, Sequence[Any]]:
