@@ -1,7 +1,7 @@
 """Brains and tasks the tests write: a module beside a scenario, a brain that fails at a chosen tick, a
 brain that claims success without moving (and the scenarios it lies in), a task that fails,
 policies in the environments' encoding, an episode of an environment driven by one, and the
-README's examples as written."""
+examples of the README and of the site's tutorials as written."""
 
 from __future__ import annotations
 
@@ -125,10 +125,17 @@ BROKEN_TASK = """
 BROKEN_TASK_SCENARIO = 'name = "broken"\nbrain = "pid"\n[task]\nkind = "broken:Broken"\n[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n'
 
 
-def readme_blocks(heading: str) -> tuple[str, str]:
-    """The ```python and ```toml blocks of the README's section ``heading`` (as "## Write your own brain")."""
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+def page_blocks(page: str, heading: str) -> tuple[str, str]:
+    """The first ```python and ```toml blocks of the section ``heading`` of ``page`` (a path from the
+    repository's root, as "docs/tutorials/task.md"; the section runs to the next ``## `` heading)."""
+    text = (Path(__file__).resolve().parents[1] / page).read_text()
     section = text[text.index(heading):]
-    section = section[:section.index("\n## ", 1)]
+    end = section.find("\n## ", 1)
+    section = section if end < 0 else section[:end]
     return (re.search(r"```python\n(.*?)```", section, re.S).group(1),
             re.search(r"```toml\n(.*?)```", section, re.S).group(1))
+
+
+def readme_blocks(heading: str) -> tuple[str, str]:
+    """The ```python and ```toml blocks of the README's section ``heading`` (as "## Write your own brain")."""
+    return page_blocks("README.md", heading)

@@ -242,9 +242,9 @@ def test_a_bad_obstacle_is_one_line_exit_2_and_launches_nothing(_fleet, tmp_path
     assert not (tmp_path / "runs").exists()
 
 
-def test_the_readme_buoy_field_is_a_valid_scenario_as_written():
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    (block,) = [b for b in re.findall(r"```toml\n(.*?)```", readme, re.S) if b.startswith("[[obstacle]]")]
+def test_the_sensor_tutorials_buoy_field_is_a_valid_scenario_as_written():
+    page = (Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "sensor.md").read_text()
+    (block,) = [b for b in re.findall(r"```toml\n(.*?)```", page, re.S) if b.startswith("[[obstacle]]")]
     sc = parse_scenario(f'name = "x"\n{VESSEL}{TASK}{block}')
     assert [(o.id, o.kind) for o in sc.obstacle] == [("buoy-1", "circle"), ("buoy-2", "circle"), ("pier", "polygon"),
                                                      ("shore", "polyline")]

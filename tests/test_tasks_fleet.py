@@ -1,6 +1,6 @@
 """The referee where a user meets it: real `fleet run`s whose judgement every reader gives alike — the
 summary, --json, the exit status, `fleet bag info` and the sweep rows — for a brain that claims
-success without achieving it, a task that fails, the README's task as written, and the two built-in
+success without achieving it, a task that fails, the task tutorial's task as written, and the two built-in
 tasks VRX's first two are, completed by `paper` and `pid`."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.run.loading import load
 from fleet.logs.outcome import summarise
 from tests.brains import (BROKEN_TASK, BROKEN_TASK_SCENARIO, DOCK_AT_PORT as DOCK, LIAR, MISSION_OF_LIARS as MISSION,
-                          readme_blocks, write_module)
+                          page_blocks, write_module)
 from tests.wire import FLEET
 
 pytestmark = pytest.mark.slow  # real fleets of processes
@@ -70,8 +70,8 @@ def test_a_task_that_raises_ends_the_run_with_exit_1_and_a_complete_log(tmp_path
     assert not info["truncated"] and info["events"]["task_error"] == 1 and info["goal_met"] is False
 
 
-def test_the_readme_task_runs_as_written_in_an_empty_folder(tmp_path):
-    task, scenario = readme_blocks("## Write your own task")
+def test_the_tutorials_task_runs_as_written_in_an_empty_folder(tmp_path):
+    task, scenario = page_blocks("docs/tutorials/task.md", "## A task and its scenario")
     (tmp_path / "reach.py").write_text(task)
     (tmp_path / "reach.toml").write_text(scenario)
     proc = fleet("run", "reach.toml", "--json", "--port", str(free_port()), cwd=tmp_path)

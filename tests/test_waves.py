@@ -172,11 +172,11 @@ def test_a_bad_sea_state_is_one_line_naming_the_field(table, message):
     assert message in str(err.value) and "\n" not in str(err.value)
 
 
-def test_the_readmes_sea_state_is_a_valid_sea():
+def test_the_disturbance_tutorials_sea_state_is_a_valid_sea():
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    block = readme.split("A sea state is a few")[1].split("```toml\n")[1].split("```")[0]
+    page = (Path(__file__).resolve().parents[1] / "docs" / "tutorials" / "disturbance.md").read_text()
+    block = page.split("A sea state is a few")[1].split("```toml\n")[1].split("```")[0]
     sc = parse_scenario(SEA.split("[[disturbance]]")[0].format(seed=1) + block)
     assert [(d.kind, type(x).__name__) for d, x in sea_of(sc).build(sc)] == [
         ("waves", "Waves"), ("wind", "Wind"), ("current", "Current")]
