@@ -62,6 +62,7 @@ class SimConfig(_Table):
     dt_control: Annotated[float, Field(ge=1e-3, le=10.0)] = 0.2  # s, control period T of the paper
     dt_physics: Annotated[float, Field(ge=1e-4, le=10.0)] = 0.02  # s, RK4 sub-step of the world; divides dt_control
     t_max: Seconds = 600.0  # s, the run stops here at the latest
+    # lockstep: a tick once every command is in; realtime: on the clock
     mode: Literal["lockstep", "realtime"] = "lockstep"
     cmd_timeout: Annotated[float, Field(gt=0.0, le=3600.0)] = 5.0  # s of wall time the world waits for a command
     realtime_scale: Annotated[float, Field(gt=0.0, le=1000.0)] = 1.0  # realtime: simulated s per wall s
@@ -147,8 +148,9 @@ class PredictionModel(_Table):
 
 
 class VesselConfig(_Table):
-    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
-    pose: tuple[Coordinate, Coordinate, Coordinate] | None = None  # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
+    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]  # its name: a key chunk
+    # [x, y, ψ] in W at t = 0, m and rad; None: drawn from [start]
+    pose: tuple[Coordinate, Coordinate, Coordinate] | None = None
     prediction_model: PredictionModel = PredictionModel()
     brain: BrainName | None = None  # None: the fleet's (the top-level ``brain``)
     brain_params: dict[str, Any] | None = None  # merged over the fleet's when the brain is the fleet's
@@ -193,7 +195,7 @@ class SensingConfig(_Table):
 class RadioConfig(_Table):
     range: Pos = 1000.0  # m
     loss: Annotated[float, Field(ge=0.0, lt=1.0)] = 0.0  # probability a message is dropped
-    delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0
+    delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0  # periods a message takes to arrive
 
 
 DISTURBANCE_KEYS = ("kind", "name", "vessels", "start", "stop", "attempt")  # the world's; the rest the kind's
@@ -210,11 +212,14 @@ class DisturbanceTable(_Table):
     measured from the start of each such attempt; otherwise from t = 0.
     """
 
+    # a registered disturbance or module:Class
     kind: Annotated[str, Field(pattern=PLUGIN_NAME, max_length=PLUGIN_NAME_MAX)]
+    # its stream; default: its kind
     name: Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)] | None = None
-    vessels: tuple[str, ...] | None = None
-    start: NonNeg = 0.0
-    stop: NonNeg | None = None
+    vessels: tuple[str, ...] | None = None  # the vessels it acts on; default: all
+    start: NonNeg = 0.0  # s: when it starts acting
+    stop: NonNeg | None = None  # s: when it stops; default: never
+    # from this docking attempt on, its times from each attempt's start
     attempt: Annotated[int, Field(ge=1)] | None = None
     params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
 
@@ -245,7 +250,8 @@ class SensorTable(_Table):
     observation, ``obs.sensors.<name>``; by default its kind, then ``<kind>-2`` …) and its
     parameters: every other key, checked by the kind's own model (:mod:`fleet.sensors`)."""
 
-    kind: Annotated[str, Field(pattern=PLUGIN_NAME, max_length=PLUGIN_NAME_MAX)]
+    kind: Annotated[str, Field(pattern=PLUGIN_NAME, max_length=PLUGIN_NAME_MAX)]  # a registered sensor or module:Class
+    # its stream and part; default: its kind
     name: Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)] | None = None
     params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
 
@@ -274,13 +280,13 @@ class ObstacleTable(_Table):
     infinity); moved along ``path`` = [[t, x, y], …] if given; a hull within ``safe_distance`` of
     it, not touching, is a near miss."""
 
-    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]
-    kind: ObstacleKind
-    centre: Point | None = Field(None, validate_default=True)
-    radius: Extent | None = Field(None, validate_default=True)
+    id: Annotated[str, Field(min_length=1, max_length=MAX_ID_LENGTH, pattern=ID_PATTERN)]  # its name in events
+    kind: ObstacleKind  # circle | polygon | polyline
+    centre: Point | None = Field(None, validate_default=True)  # a circle's [x, y] in W, m
+    radius: Extent | None = Field(None, validate_default=True)  # a circle's, m
     points: Annotated[tuple[Point, ...], Field(max_length=MAX_OBSTACLE_POINTS)] | None = Field(
-        None, validate_default=True)
-    side: Literal["left", "right"] | None = Field(None, validate_default=True)
+        None, validate_default=True)  # a polygon's or polyline's [[x, y], …] in W, m
+    side: Literal["left", "right"] | None = Field(None, validate_default=True)  # a polyline's land, walking it
     path: Annotated[tuple[tuple[Annotated[float, Field(ge=0.0, le=1e7)], Coordinate, Coordinate], ...],
                     Field(min_length=2)] | None = None  # [[t (s), x, y], …]: the shape moved by (x, y) − the first
     safe_distance: Annotated[float, Field(ge=0.0, le=1e6)] = 0.5  # m of clearance below which a hull is a near miss
@@ -345,9 +351,10 @@ def moved_keys(data: dict[str, Any]) -> list[str]:
 
 
 class Scenario(_Table):
+    # names runs and logs
     name: Annotated[str, Field(min_length=1, max_length=MAX_NAME_LENGTH, pattern=r"^[A-Za-z0-9_\-.]+$")]
-    description: str = ""
-    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 1
+    description: str = ""  # what it is, for fleet scenarios
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1)] = 1  # every random stream's root
     brain: BrainName = DEFAULT_BRAIN  # every vessel's, unless its [[vessel]] names its own
     brain_params: dict[str, Any] = Field(default_factory=dict)  # the fleet brain's parameters
     sim: SimConfig = SimConfig()

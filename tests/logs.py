@@ -54,6 +54,43 @@ DOCK_TOML = textwrap.dedent("""\
     pose = [0.0, 1.0, 0.0]
     """)
 
+# One obstacle of each kind at rest and a moving one; two range scans (their topics suffixed by name).
+OBSTACLES_TOML = textwrap.dedent("""\
+    name = "synthetic-obstacles"
+    [sim]
+    dt_control = 0.2
+    [[vessel]]
+    id = "A"
+    pose = [0.0, 0.0, 0.0]
+    [[obstacle]]
+    id = "buoy"
+    kind = "circle"
+    centre = [5.0, 0.0]
+    radius = 0.5
+    [[obstacle]]
+    id = "pier"
+    kind = "polygon"
+    points = [[0.0, 4.0], [3.0, 4.0], [3.0, 5.0], [0.0, 5.0]]
+    [[obstacle]]
+    id = "shore"
+    kind = "polyline"
+    points = [[-10.0, -5.0], [0.0, -6.0], [10.0, -5.0]]
+    side = "right"
+    [[obstacle]]
+    id = "ferry"
+    kind = "circle"
+    centre = [-5.0, 3.0]
+    radius = 1.0
+    path = [[0.0, -5.0, 3.0], [10.0, 5.0, 3.0]]
+    [[sensor]]
+    kind = "range_scan"
+    beams = 8
+    [[sensor]]
+    kind = "range_scan"
+    beams = 4
+    fov = 1.0
+    """)
+
 Record = tuple[str, bytes, int]  # key, payload, log time (ns)
 
 # C docks on D: attempt 1 over ticks 10–29 (fails), attempt 2 over ticks 40–59 (latches at tick 60).

@@ -17,11 +17,15 @@ from typer.testing import CliRunner
 
 from fleet.cli.bag import bag_app
 from fleet.logs import LogError, export_csv, log_info, play, read_log, topic_filter
+from fleet.logs import plot
 from fleet.logs.plot import plot_log, tracking_errors
 from fleet.protocol import SCENARIO_METADATA, Clock, Keys, encode
-from fleet.scenario import builtin_text
+from fleet.run.inprocess import run_inprocess
+from fleet.scenario import builtin_text, parse_scenario
+from tests.conftest import short_scenario
 from fleet.net.transport import ZenohSettings, free_port, loopback_endpoint, open_session
-from tests.logs import DOCK_TOML, LATERAL_ERROR_M, MISSION_TOML, NS, RUN, mission_records, write_log
+from tests.logs import DOCK_TOML, LATERAL_ERROR_M, MISSION_TOML, NS, OBSTACLES_TOML, RUN, mission_records, write_log
+from world.recorder import Recorder
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 RECEIVE_TIMEOUT_S = 20.0
@@ -123,6 +127,44 @@ def test_plot_of_a_fixed_dock_run_has_no_distance_figure(tmp_path):
     records = [r for r in mission_records(ticks=30, vessels=("A",)) if "/usv/A/" in r[0]]
     written = plot_log(write_log(tmp_path / "dock.mcap", records, DOCK_TOML), tmp_path / "plots")
     assert {p.name for p in written} == {"trajectories.png", "velocities.png"}
+
+
+def test_cli_plot_of_a_buoy_transit_draws_its_obstacles_on_the_trajectories(tmp_path, monkeypatch):
+    toml = short_scenario("buoy-transit", 1.0)
+    sc = parse_scenario(toml, "test")
+    path = tmp_path / "buoys.mcap"
+    with Recorder(path, "local", toml, sc.sim.dt_control) as recorder:
+        run_inprocess(sc, "local", sink=recorder)
+    drawn: list[tuple[list, list]] = []
+    draw = plot.draw_obstacles
+
+    def spied(ax, given):
+        artists = draw(ax, given)
+        drawn.append((given, artists))
+        return artists
+
+    monkeypatch.setattr(plot, "draw_obstacles", spied)
+    result = runner.invoke(bag_app, ["plot", str(path), "--out", str(tmp_path / "plots")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "plots" / "trajectories.png").read_bytes().startswith(PNG_MAGIC)
+    ((given, artists),) = drawn
+    assert [o.id for o in given] == [f"buoy-{k}" for k in range(1, 8)] + ["pier"]
+    assert len(artists) == 8 and {type(a).__name__ for a in artists} == {"Circle", "Polygon"}  # filled, one each
+    assert all(a.axes is artists[0].axes and a.get_fill() for a in artists)
+
+
+def test_obstacles_are_drawn_filled_shorelines_hatched_and_a_moving_ones_path_dashed():
+    from matplotlib.figure import Figure
+
+    obstacles = [t.obstacle() for t in parse_scenario(OBSTACLES_TOML, "t").obstacle]
+    ax = Figure().subplots()
+    artists = plot.draw_obstacles(ax, obstacles)
+    circle, pier, line, *band, ferry, path = artists
+    assert (circle.center, circle.radius, pier.get_fill()) == ((5.0, 0.0), 0.5, True)
+    assert line.get_xydata()[1].tolist() == [0.0, -6.0] and len(band) == 2
+    assert all(q.get_hatch() and not q.get_fill() for q in band)  # the land side of each edge, hatched
+    assert ferry.center == (-5.0, 3.0) and path.get_linestyle() == "--"
+    assert path.get_xydata().tolist() == [[-5.0, 3.0], [5.0, 3.0]]  # from where it starts, along its path
 
 
 # -- replay ----------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from fleet.protocol import (
 from fleet.protocol import schema_name
 from fleet.scenario import parse_scenario
 from world.recorder import Recorder
-from tests.logs import DOCK_TOML, MISSION_TOML, NS, RUN, T, Record, mission_records, write_log
+from tests.logs import DOCK_TOML, MISSION_TOML, NS, OBSTACLES_TOML, RUN, T, Record, mission_records, write_log
 
 
 def wire(records_or_contents: object) -> list[tuple[str, bytes, int]]:
@@ -105,13 +105,16 @@ def test_record_after_close_raises(tmp_path):
 
 
 def test_foxglove_schemas_are_valid_json_schemas_with_the_well_known_names():
-    assert set(foxglove.SCHEMAS) == {"foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log"}
+    assert set(foxglove.SCHEMAS) == {"foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log",
+                                     "foxglove.LaserScan"}
     for name, schema in foxglove.SCHEMAS.items():
         jsonschema.Draft7Validator.check_schema(schema)
         assert schema["title"] == name
     entity = foxglove.SCHEMAS["foxglove.SceneUpdate"]["properties"]["entities"]["items"]
     assert entity["required"] == ["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata", "arrows",
                                   "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models"]
+    assert foxglove.SCHEMAS["foxglove.LaserScan"]["required"] == [  # as published (schemas/jsonschema/LaserScan.json)
+        "timestamp", "frame_id", "pose", "start_angle", "end_angle", "ranges", "intensities"]
 
 
 def _viz(contents, topic):
@@ -175,6 +178,32 @@ def test_fixed_dock_is_drawn_once_with_its_docking_line(tmp_path):
     line = dock["entities"][0]["lines"][0]["points"]
     # the paper's docking line: from the origin (0, 1) to the port (2, 0)
     assert [(p["x"], p["y"]) for p in line] == [pytest.approx((0.0, 1.0)), pytest.approx((2.0, 0.0))]
+
+
+def test_obstacles_at_rest_are_drawn_once_and_the_moving_ones_and_the_scans_at_the_drawing_rate(tmp_path):
+    keys, scan = Keys(RUN), {"angle_min": 0.0, "angle_step": 0.1, "range_max": 30.0, "ranges": [1.0, 2.0, 3.0, 30.0]}
+    records = []
+    for tick in range(11):  # 2 s of clocks and of vessel A's observations with its two scans
+        t_ns, t = round(tick * T * NS), tick * T
+        obs = Obs(tick=tick, t=t, nav=[0.0] * 6, neighbours=[], inbox=[], latched_to=None,
+                  sensors={"range_scan": scan, "range_scan-2": scan | {"ranges": [float(tick)]}})
+        records += [(keys.clock, encode(Clock(tick=tick, t=t, mode="lockstep")), t_ns),
+                    (keys.obs("A"), encode(obs), t_ns)]
+    contents = read_log(write_log(tmp_path / "obstacles.mcap", records, OBSTACLES_TOML, viz_hz=1.0))
+    assert wire(contents) == records  # every observation recorded, as it came
+    drawn = [(m.log_time_ns, json.loads(m.data)) for m in contents.messages if m.topic == foxglove.OBSTACLES_TOPIC]
+    for _, update in drawn:
+        jsonschema.validate(update, foxglove.SCHEMAS[foxglove.SCENE_UPDATE])
+    (at_rest_ns, at_rest), *moving = drawn
+    assert at_rest_ns == 0
+    assert {e["id"] for e in at_rest["entities"]} == {"obstacle_buoy", "obstacle_pier", "obstacle_shore"}
+    assert [t_ns for t_ns, _ in moving] == [0, NS, 2 * NS]  # the ferry, once a second of log time
+    assert [u["entities"][0]["cylinders"][0]["pose"]["position"]["x"] for _, u in moving] == [-5.0, -4.0, -3.0]
+    assert json.loads(contents.schemas[foxglove.LASER_SCAN][1]) == foxglove.SCHEMAS[foxglove.LASER_SCAN]
+    first, second = (_viz(contents, foxglove.scan_topic("A", f"/{name}")) for name in ("range_scan", "range_scan-2"))
+    assert [s["ranges"] for s in first] == [scan["ranges"]] * 3
+    assert [s["ranges"] for s in second] == [[0.0], [5.0], [10.0]]  # ticks 0, 5 and 10
+    assert first[1]["end_angle"] == pytest.approx(0.3) and first[1]["timestamp"] == {"sec": 1, "nsec": 0}
 
 
 # -- flushing and kills ----------------------------------------------------------------------
@@ -392,7 +421,7 @@ def test_derive_draws_only_onto_the_topics_the_recorder_checks_before_drawing():
         except ProtocolError:
             continue
         drawn_topics = {viz.topic for viz in foxglove.derive(scene, info.vessel, msg)}
-        assert drawn_topics <= set(foxglove.derived_topics(info.msg_type, info.vessel)), key
+        assert drawn_topics <= set(foxglove.derived_topics(scene, info.msg_type, info.vessel)), key
         checked += bool(drawn_topics)
     assert checked > 0
 

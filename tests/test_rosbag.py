@@ -13,6 +13,7 @@ from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
@@ -22,10 +23,11 @@ from fleet.cli.bag import bag_app
 from fleet.logs import LogError, read_log, rosbag
 from fleet.logs.rosbag import export_rosbag2
 from fleet.model import body_force, wrap_angle
-from fleet.protocol import Status, Truth
+from fleet.protocol import Keys, Obs, Status, Truth, encode
 from fleet.run.inprocess import run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from tests.conftest import short_scenario
+from tests.logs import OBSTACLES_TOML
 from world.recorder import Recorder
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
@@ -56,6 +58,12 @@ def formation_log(tmp_path_factory) -> Path:
 def dock_log(tmp_path_factory) -> Path:
     """One vessel on its first attempt at the fixed dock, for 3 s."""
     return _record(tmp_path_factory.mktemp("dock") / "dock.mcap", short_scenario("paper-docking-current", 3.0))
+
+
+@pytest.fixture(scope="module")
+def buoy_log(tmp_path_factory) -> Path:
+    """Four vessels scanning the buoys and the pier for 3 s."""
+    return _record(tmp_path_factory.mktemp("buoys") / "buoys.mcap", short_scenario("buoy-transit", 3.0))
 
 
 @pytest.fixture(scope="module")
@@ -262,6 +270,59 @@ def test_the_missions_docking_lines_are_drawn_while_docking_and_removed_after(mi
     for vessel in "ABC":  # two attempts each: drawn while docking, removed when each attempt ends
         assert actions[(f"usv_{vessel}/docking_line", 0)] > 0 and actions[(f"usv_{vessel}/docking_line", 2)] == 2
     assert not any(ns.startswith("usv_D/") for ns, _ in actions)  # the anchor does not dock
+
+
+def test_each_scan_is_a_laser_scan_with_the_observations_ranges(buoy_log, tmp_path):
+    exported = export_rosbag2(buoy_log, tmp_path / "bag")
+    bag = _read_bag(exported.path)
+    observed: dict[str, list[tuple[int, dict]]] = defaultdict(list)
+    for rec, info, obs in read_log(buoy_log).decoded(Obs):
+        observed[info.vessel].append((rec.log_time_ns, obs.sensors["range_scan"]))
+    assert sorted(observed) == ["A", "B", "C", "D"] and len(observed["A"]) == 15
+    for vessel, readings in observed.items():
+        scans = bag[rosbag.scan_topic(vessel)]
+        assert exported.counts[rosbag.scan_topic(vessel)] == len(scans) == len(readings)
+        for (t_ns, reading), (bag_t_ns, scan) in zip(readings, scans, strict=True):
+            n = len(reading["ranges"])
+            assert n == 90 and bag_t_ns == t_ns == _stamp_ns(scan.header) and scan.header.frame_id == f"usv_{vessel}"
+            assert np.array_equal(scan.ranges, np.asarray(reading["ranges"], dtype=np.float32))
+            assert scan.ranges.dtype == np.float32 and len(scan.intensities) == 0
+            assert scan.angle_min == np.float32(reading["angle_min"]) and scan.angle_increment == np.float32(
+                reading["angle_step"])
+            assert scan.angle_max == np.float32(reading["angle_min"] + (n - 1) * reading["angle_step"])
+            assert (scan.range_min, scan.range_max, scan.time_increment) == (0.0, 15.0, 0.0)
+            assert scan.scan_time == np.float32(0.2)  # the control period
+        assert any(min(r["ranges"]) < 15.0 for _, r in readings)  # the buoys return
+
+
+def test_the_obstacles_are_markers_drawn_once_with_their_ids(buoy_log, tmp_path):
+    arrays = _read_bag(export_rosbag2(buoy_log, tmp_path / "bag").path)[rosbag.MARKERS_TOPIC]
+    first = _by_namespace(arrays[0][1].markers)
+    buoy, pier = first["obstacle/buoy-1"], first["obstacle/pier"]
+    assert (buoy.type, buoy.pose.position.x, buoy.pose.position.y) == (3, 2.5, 9.5)  # a cylinder at its centre
+    assert (buoy.scale.x, buoy.scale.y) == (0.6, 0.6)
+    assert pier.type == 4 and [(p.x, p.y) for p in pier.points] == [
+        (-1, -0.8), (11, -0.8), (11, 0.2), (-1, 0.2), (-1, -0.8)]  # closed
+    labels = {ns: m.text for ns, m in first.items() if ns.endswith("/label")}
+    assert labels == {f"obstacle/{i}/label": i for i in [f"buoy-{k}" for k in range(1, 8)] + ["pier"]}
+    assert all(not m.ns.startswith("obstacle/") for _, a in arrays[1:] for m in a.markers)  # at rest: drawn once
+
+
+def test_a_shoreline_has_its_land_band_and_a_moving_obstacle_is_where_it_is_at_each_log_time(tmp_path):
+    truths = [(Keys("local").truth("A"), encode(Truth(tick=n, t=n * 1.0, state=[0.0] * 6, thrust=[0.0] * 4,
+                                                       tau_d=[0.0] * 3, latched_to=None)), n * NS_PER_S)
+              for n in range(3)]
+    log = _record(tmp_path / "obstacles.mcap", OBSTACLES_TOML, truths)
+    arrays = _read_bag(export_rosbag2(log, tmp_path / "bag").path)[rosbag.MARKERS_TOPIC]
+    first = _by_namespace(arrays[0][1].markers)
+    line, land = first["obstacle/shore"], first["obstacle/shore/land"]
+    assert line.type == 4 and (line.points[1].x, line.points[1].y) == (0.0, -6.0)
+    shore = parse_scenario(OBSTACLES_TOML, "t").obstacle[2].obstacle().shape
+    band = np.array([(p.x, p.y) for p in land.points])
+    assert land.type == 11 and len(band) == 12 and (shore.signed_distance(band) <= 1e-9).all()  # on the land side
+    assert first["obstacle/shore/label"].text == "shore: land ▸ right"
+    ferry = [(t_ns, _by_namespace(a.markers)["obstacle/ferry"].pose.position.x) for t_ns, a in arrays]
+    assert ferry == [(0, -5.0), (NS_PER_S, -4.0), (2 * NS_PER_S, -3.0)]  # along its path, 1 m/s east
 
 
 # -- bad input -----------------------------------------------------------------------------------

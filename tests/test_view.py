@@ -19,19 +19,23 @@ from collections import Counter
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 
 from fleet.logs import Player, read_log, replayable
 from fleet.net.transport import free_port
-from fleet.protocol import Clock, Event, Keys, SeaState, Status, Truth, parse_key
+from fleet import drawing
+from fleet.protocol import Clock, Event, Keys, Obs, SeaState, Status, Truth, encode, parse_key
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from fleet.view import layout_path
 from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
-from fleet.view.feed import Admission
+from fleet.sensor import RangeScanReading
+from fleet.view.feed import Admission, drawn_keys
 from fleet.view.server import FleetView, view_topics
 from tests.foxglove_client import PAUSE, PLAY, FoxgloveClient
 from tests.conftest import short_scenario
+from tests.logs import OBSTACLES_TOML
 from world import foxglove as viz
 from world.recorder import Recorder
 
@@ -53,7 +57,7 @@ def _validate_all(client: FoxgloveClient) -> Counter:
     return Counter(r.channel["topic"] for r in client.messages)
 
 
-@pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation", "docking-waves"])
+@pytest.mark.parametrize("name", ["paper-docking-current", "paper-formation", "docking-waves", "buoy-transit"])
 def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
     toml = short_scenario(name, 3.0)
     sc = parse_scenario(toml, "test")
@@ -85,14 +89,99 @@ def test_every_channel_is_advertised_and_every_message_matches_its_schema(name):
     assert client.times_ns == sorted(set(client.times_ns))  # time only moves forward, once per step
     assert client.times_ns[-1] == round(sc.sim.t_max * 1e9)
     assert len(client.times_ns) >= 10
+    if sc.obstacle:  # buoy-transit: the obstacles (at rest: once a simulated second) and every vessel's scans, valid
+        assert counts[viz.OBSTACLES_TOPIC] == int(sc.sim.t_max) + 1  # at 0, 1, 2 and 3 s
+        assert {expected[viz.scan_topic(v)] for v in sc.ids} == {viz.LASER_SCAN}
+        assert all(counts[viz.scan_topic(v)] == counts[viz.hull_topic(v)] for v in sc.ids)  # one a tick
+
+
+def _entities(update: dict) -> dict[str, dict]:
+    jsonschema.validate(update, viz.SCHEMAS[viz.SCENE_UPDATE])
+    return {e["id"]: e for e in update["entities"]}
+
+
+def _xy(points: list[dict]) -> list[tuple[float, float]]:
+    return [(p["x"], p["y"]) for p in points]
+
+
+def test_the_obstacles_are_drawn_at_rest_once_and_the_moving_ones_at_each_clock():
+    sc = parse_scenario(OBSTACLES_TOML, "t")
+    spec = viz.SceneSpec.of(sc)
+    assert spec.fixed == (spec.obstacles,) and spec.obstacles.topic == viz.OBSTACLES_TOPIC
+    resting = _entities(spec.obstacles.message)
+    assert set(resting) == {"obstacle_buoy", "obstacle_pier", "obstacle_shore"}  # the ferry moves
+    (buoy,) = resting["obstacle_buoy"]["cylinders"]  # a cylinder of the circle's diameter
+    assert (buoy["size"]["x"], buoy["size"]["y"], buoy["size"]["z"]) == (1.0, 1.0, drawing.BUOY_HEIGHT_M)
+    assert (buoy["pose"]["position"]["x"], buoy["pose"]["position"]["y"]) == (5.0, 0.0)
+    (pier,) = resting["obstacle_pier"]["lines"]  # a closed loop through the polygon's points
+    assert pier["type"] == 1 and _xy(pier["points"]) == [(0, 4), (3, 4), (3, 5), (0, 5)]
+    assert resting["obstacle_pier"]["texts"][0]["text"] == "pier"
+    shore = resting["obstacle_shore"]
+    (line,) = shore["lines"]  # a strip, drawn beyond its ends along its end edges
+    ends = _xy(line["points"])
+    assert line["type"] == 0 and len(ends) == 3 and ends[1] == (0.0, -6.0)
+    assert ends[0][0] < -10.0 and ends[-1][0] > 10.0
+    assert math.dist(ends[-1], (10.0, -5.0)) == pytest.approx(drawing.SHORE_EXTENSION_M)
+    (band,) = shore["triangles"]  # two triangles an edge, on the land side: south of the line, walking east
+    shape = sc.obstacle[2].obstacle().shape
+    band_points = np.array(_xy(band["points"]))
+    assert len(band_points) == 2 * 3 * 2 and (shape.signed_distance(band_points) <= 1e-9).all()
+    assert shape.signed_distance(band_points).min() == pytest.approx(-drawing.LAND_BAND_M)
+    assert shore["texts"][0]["text"] == "shore: land ▸ right"
+
+    assert viz.derived_topics(spec, Clock, None) == (viz.OBSTACLES_TOPIC,)
+    (moved,) = viz.derive(spec, None, Clock(tick=25, t=5.0, mode="lockstep"))
+    ferry = _entities(moved.message)
+    assert list(ferry) == ["obstacle_ferry"] and ferry["obstacle_ferry"]["timestamp"] == {"sec": 5, "nsec": 0}
+    position = ferry["obstacle_ferry"]["cylinders"][0]["pose"]["position"]
+    assert (position["x"], position["y"]) == (0.0, 3.0)  # half way along its path at 5 s of 10
+    still = viz.SceneSpec.of(parse_scenario(short_scenario("buoy-transit", 1.0), "t"))
+    assert viz.derive(still, None, Clock(tick=1, t=0.2, mode="lockstep")) == []  # nothing moves: no clock drawn
+    assert len(still.obstacles.message["entities"]) == 8
+
+
+def _obs(sensors: dict) -> Obs:
+    return Obs(tick=3, t=0.6, nav=[0.0] * 6, neighbours=[], inbox=[], latched_to=None, sensors=sensors)
+
+
+def test_a_scan_is_a_laser_scan_in_the_body_frame_with_the_readings_ranges():
+    reading = RangeScanReading(angle_min=-math.pi / 2, angle_step=0.25, range_max=15.0,
+                               ranges=[1.0, 2.5, 15.0, 3.0, 4.0])
+    scan = viz.laser_scan("B", reading, 600_000_000)
+    jsonschema.validate(scan, viz.SCHEMAS[viz.LASER_SCAN])
+    assert (scan["frame_id"], scan["timestamp"]) == ("usv_B", {"sec": 0, "nsec": 600_000_000})
+    assert scan["start_angle"] == -math.pi / 2 and scan["end_angle"] == pytest.approx(-math.pi / 2 + 4 * 0.25)
+    assert scan["ranges"] == [1.0, 2.5, 15.0, 3.0, 4.0] and scan["intensities"] == []
+    assert scan["pose"]["orientation"] == viz.yaw_quaternion(0.0)  # the beams' bearings are the body frame's
+
+    spec = viz.SceneSpec.of(parse_scenario(short_scenario("buoy-transit", 1.0), "t"))
+    fields = {"angle_min": reading.angle_min, "angle_step": 0.25, "range_max": 15.0, "ranges": reading.ranges}
+    (drawn,) = viz.derive(spec, "B", _obs({"range_scan": fields, "obstacles": {"seen": []}}))
+    assert (drawn.topic, drawn.schema, drawn.message) == (viz.scan_topic("B"), viz.LASER_SCAN, scan)
+    assert viz.derived_topics(spec, Obs, "B") == ("/viz/usv/B/scan",)
+    assert viz.derive(spec, "B", _obs({"range_scan": {"ranges": [1.0]}})) == []  # not a reading: not drawn
+    several = viz.SceneSpec.of(parse_scenario(OBSTACLES_TOML, "t"))  # two scans: each topic named by its sensor
+    assert viz.derived_topics(several, Obs, "A") == ("/viz/usv/A/scan/range_scan", "/viz/usv/A/scan/range_scan-2")
+    (only,) = viz.derive(several, "A", _obs({"range_scan-2": fields}))  # the other's reading is missing
+    assert only.topic == "/viz/usv/A/scan/range_scan-2"
+
+
+def test_the_view_reads_the_observations_only_to_draw_scans():
+    keys = Keys("seen")
+    assert keys.obs("*") not in drawn_keys(keys) and keys.obs("*") in drawn_keys(keys, scans=True)
+    for name, scans in (("paper-formation", False), ("buoy-transit", True)):
+        with FleetView(parse_scenario(short_scenario(name, 1.0), name), "local", port=0) as view:
+            assert view.draws_scans is scans
+            assert (view.decode(keys.obs("A"), encode(_obs({}))) is not None) is scans
 
 
 def test_the_sea_is_drawn_at_each_vessel_its_force_and_the_waves_elevation():
     sea = SeaState(tick=3, t=0.6, vessels=["A", "B"], force={"waves": [[1.0, 0.0, 0.0], [0.0, 0.0, 0.1]],
                                                             "wind": [[0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]},
                    values={"waves.elevation": [0.02, -0.01]})
-    (drawn,) = viz.derive(viz.SceneSpec.of(parse_scenario(short_scenario("docking-waves", 1.0), "t")), None, sea)
-    assert drawn.topic == viz.SEA_TOPIC and viz.derived_topics(SeaState, None) == (viz.SEA_TOPIC,)
+    spec = viz.SceneSpec.of(parse_scenario(short_scenario("docking-waves", 1.0), "t"))
+    (drawn,) = viz.derive(spec, None, sea)
+    assert drawn.topic == viz.SEA_TOPIC and viz.derived_topics(spec, SeaState, None) == (viz.SEA_TOPIC,)
     jsonschema.validate(drawn.message, viz.SCHEMAS[drawn.schema])
     a, b = drawn.message["entities"]
     assert (a["frame_id"], a["frame_locked"], b["frame_id"]) == ("usv_A", True, "usv_B")  # they move with the hulls
@@ -208,15 +297,16 @@ def test_the_player_pauses_seeks_changes_speed_and_holds_at_the_end(tmp_path):
 
 def test_the_shipped_layout_names_the_views_channels():
     layout = json.loads(layout_path().read_text())
-    sc = parse_scenario(builtin_text("paper-mission"), "mission")
-    topics = set(view_topics(sc))
+    topics = set()  # the mission's, a fixed dock's, and the obstacles and scans of buoy-transit
+    for name in ("paper-mission", "paper-docking-current", "buoy-transit"):
+        topics |= set(view_topics(parse_scenario(builtin_text(name), name)))
     named = set()
     for panel in layout["configById"].values():
         named |= {p["value"].split(".")[0] for p in panel.get("paths", [])}
         named |= set(panel.get("topics", {}))
         if "topicToRender" in panel:
             named.add(panel["topicToRender"])
-    assert named and named - {"/viz/dock"} <= topics, named - topics
+    assert named and named <= topics, named - topics
     assert set(layout["configById"]) >= {k for k in json.dumps(layout["layout"]).split('"') if "!" in k}
 
 
@@ -423,7 +513,7 @@ def test_fleet_view_of_a_run_that_is_not_there_says_what_it_waits_for():
                                                 (["foxglove.websocket.v1", "foxglove.sdk.v1"], True),
                                                 (["foxglove.websocket.v1"], False)])
 def test_the_view_speaks_foxglove_sdk_v1_and_refuses_a_viewer_that_offers_only_the_older_name(offered, accepted):
-    """What the README says of viewer versions: a client offering only ``foxglove.websocket.v1``
+    """What docs/view.md says of viewer versions: a client offering only ``foxglove.websocket.v1``
     (Lichtblick 1.21 and older, the ws-protocol client by default) is refused at the handshake."""
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect

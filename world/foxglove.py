@@ -7,27 +7,36 @@ field names, types and required fields (the recent optional ``message_id``/``lin
 
 Frames: ``world`` is the world frame W (x east, y north, z up, m); ``usv_<id>`` is vessel ``<id>``'s
 body frame B. Timestamps are ``{sec, nsec}`` of simulation time.
+
+The scenario's obstacles are drawn on ``/viz/obstacles``: the ones at rest once (at t = 0), the
+moving ones where they are at each ``clock``. Each vessel's ``range_scan`` reading, in its
+observation, is a ``foxglove.LaserScan`` in its body frame.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from fleet import drawing
 from fleet.geometry import WORLD_FRAME, body_frame, docking_geometry
-from fleet.protocol import Event, Message, SeaState, Status, Truth
+from fleet.obstacles import Circle, Obstacle, Polygon
+from fleet.protocol import Clock, Event, Message, Obs, SeaState, Status, Truth
 from fleet.scenario import Scenario
+from fleet.sensor import RangeScanReading
 
 FRAMES_TOPIC = "/viz/frames"
 EVENTS_TOPIC = "/viz/events"
 DOCK_TOPIC = "/viz/dock"
 SEA_TOPIC = "/viz/sea"
+OBSTACLES_TOPIC = "/viz/obstacles"
 
 SCENE_UPDATE = "foxglove.SceneUpdate"
 FRAME_TRANSFORMS = "foxglove.FrameTransforms"
 LOG = "foxglove.Log"
+LASER_SCAN = "foxglove.LaserScan"
 
 # foxglove.LogLevel
 UNKNOWN, DEBUG, INFO, WARNING, ERROR, FATAL = range(6)
@@ -48,6 +57,9 @@ _PRED_COLOUR = dict(zip("rgba", drawing.PREDICTION_COLOUR))
 _DOCK_COLOUR = dict(zip("rgba", drawing.DOCK_COLOUR))
 _SEA_COLOUR = dict(zip("rgba", drawing.SEA_COLOUR))
 _SEA_FORCE_COLOUR = dict(zip("rgba", drawing.SEA_FORCE_COLOUR))
+_BUOY_COLOUR = dict(zip("rgba", drawing.BUOY_COLOUR))
+_LAND_COLOUR = dict(zip("rgba", drawing.LAND_COLOUR))
+_LAND_BAND_COLOUR = dict(zip("rgba", drawing.LAND_BAND_COLOUR))
 _WHITE = {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}
 
 
@@ -58,6 +70,10 @@ def hull_topic(vessel: str) -> str:
 def plan_topic(vessel: str) -> str:
     return f"/viz/usv/{vessel}/plan"
 
+
+def scan_topic(vessel: str, suffix: str = "") -> str:
+    """``/viz/usv/<id>/scan``, and ``…/scan/<sensor>`` of each of several scans (:func:`fleet.drawing.scans`)."""
+    return f"/viz/usv/{vessel}/scan{suffix}"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -133,6 +149,9 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "timestamp": TIME,
         "level": _enum("foxglove.LogLevel", ["UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL"]),
         "message": _STR, "name": _STR, "file": _STR, "line": _UINT}),
+    LASER_SCAN: _obj(LASER_SCAN, {
+        "timestamp": TIME, "frame_id": _STR, "pose": POSE, "start_angle": _NUM, "end_angle": _NUM,
+        "ranges": _array(_NUM), "intensities": _array(_NUM)}),
 }
 
 
@@ -172,10 +191,12 @@ def _entity(t_ns: int, entity_id: str, metadata: dict[str, str], frame: str = WO
     return entity
 
 
-def _line_strip(points_W: list[tuple[float, float]], z: float, thickness_m: float,
-                colour: dict[str, float]) -> dict[str, Any]:
+def _line_strip(points_W: Sequence[Sequence[float]], z: float, thickness_m: float,
+                colour: dict[str, float], closed: bool = False) -> dict[str, Any]:
+    """A LINE_STRIP through the points (x, y) at height z; ``closed``: a LINE_LOOP."""
     return {
-        "type": 0, "pose": _pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness_m, "scale_invariant": False,
+        "type": 1 if closed else 0, "pose": _pose(0.0, 0.0, 0.0, 0.0), "thickness": thickness_m,
+        "scale_invariant": False,
         "points": [{"x": x, "y": y, "z": z} for x, y in points_W], "color": colour, "colors": [],
         "indices": [],
     }
@@ -258,6 +279,44 @@ def sea_scene(sea: SeaState, t_ns: int) -> dict[str, Any]:
     return {"deletions": [], "entities": entities}
 
 
+def _obstacle(obstacle: Obstacle, t_s: float, t_ns: int) -> dict[str, Any]:
+    """The SceneEntity ``obstacle_<id>`` of one obstacle where it is at ``t_s``: a circle as a cylinder,
+    a polygon as its outline, a shoreline as its line with a band on its land side; its id as a label."""
+    shape, z, width = obstacle.at(t_s), drawing.OBSTACLE_Z_M, drawing.OBSTACLE_LINE_WIDTH_M
+    text, primitives = obstacle.id, {}
+    if isinstance(shape, Circle):
+        (x, y), d, h = shape.centre.tolist(), 2 * shape.radius, drawing.BUOY_HEIGHT_M
+        primitives["cylinders"] = [{"pose": _pose(x, y, h / 2, 0.0), "size": {"x": d, "y": d, "z": h},
+                                    "bottom_scale": 1.0, "top_scale": 1.0, "color": _BUOY_COLOUR}]
+    elif isinstance(shape, Polygon):
+        primitives["lines"] = [_line_strip(shape.points.tolist(), z, width, _LAND_COLOUR, closed=True)]
+    else:
+        line, band = drawing.shoreline(shape)
+        primitives["lines"] = [_line_strip(line.tolist(), z, width, _LAND_COLOUR)]
+        primitives["triangles"] = [{"pose": _pose(0.0, 0.0, 0.0, 0.0), "color": _LAND_BAND_COLOUR, "colors": [],
+                                    "indices": [], "points": [
+                                        {"x": x, "y": y, "z": z} for x, y in drawing.triangles(band).tolist()]}]
+        text = f"{obstacle.id}: land ▸ {shape.side}"
+    x, y = drawing.anchor(shape)
+    meta = {"kind": type(shape).__name__.lower(), "safe_distance_m": f"{obstacle.safe_distance:g}",
+            "moving": str(obstacle.path is not None).lower()}
+    return _entity(t_ns, f"obstacle_{obstacle.id}", meta, texts=[_label(x, y, drawing.OBSTACLE_LABEL_Z_M, text)],
+                   **primitives)
+
+
+def obstacles_scene(obstacles: Sequence[Obstacle], t_s: float, t_ns: int) -> dict[str, Any]:
+    """SceneUpdate: the obstacles where they are at ``t_s`` (s), one entity each."""
+    return {"deletions": [], "entities": [_obstacle(o, t_s, t_ns) for o in obstacles]}
+
+
+def laser_scan(vessel: str, reading: RangeScanReading, t_ns: int) -> dict[str, Any]:
+    """foxglove.LaserScan: a vessel's ``range_scan`` reading in its body frame, beam k at bearing
+    angle_min + k · angle_step (0 ahead, positive to port)."""
+    end = reading.angle_min + (len(reading.ranges) - 1) * reading.angle_step
+    return {"timestamp": stamp(t_ns), "frame_id": body_frame(vessel), "pose": _pose(0.0, 0.0, drawing.SCAN_Z_M, 0.0),
+            "start_angle": reading.angle_min, "end_angle": end, "ranges": reading.ranges, "intensities": []}
+
+
 def event_log(event: Event, t_ns: int) -> dict[str, Any]:
     """foxglove.Log of an event; the level follows :data:`EVENT_LEVEL` (INFO otherwise)."""
     who = f" {event.vessel}" if event.vessel is not None else ""
@@ -285,7 +344,8 @@ class VizMessage:
 
 @dataclass(frozen=True, slots=True)
 class SceneSpec:
-    """What drawing a run needs from its scenario: the hull size and the control period.
+    """What drawing a run needs from its scenario: the hull size, the control period, the fixed dock,
+    the obstacles and the vessels' scans.
 
     The drawn hull is the thruster rectangle: length b (longitudinal spacing) × width a (transverse).
     """
@@ -294,6 +354,9 @@ class SceneSpec:
     hull_width_m: float
     dt_control_s: float
     dock: VizMessage | None  # the fixed dock, drawn once at t = 0
+    obstacles: VizMessage | None = None  # the obstacles at rest, drawn once at t = 0
+    moving: tuple[Obstacle, ...] = ()  # the obstacles on a path: drawn where they are at each clock
+    scans: Mapping[str, str] = field(default_factory=dict)  # each range_scan's name → its topics' suffix
 
     @classmethod
     def of(cls, scenario: Scenario) -> "SceneSpec":
@@ -301,14 +364,26 @@ class SceneSpec:
         if line is not None:
             dock = VizMessage(DOCK_TOPIC, SCENE_UPDATE, dock_scene(
                 line.port_W, line.origin_W[:2], scenario.model.b, scenario.model.a, 0))
-        return cls(scenario.model.b, scenario.model.a, scenario.sim.dt_control, dock)
+        every = [table.obstacle() for table in scenario.obstacle]
+        resting = [o for o in every if o.path is None]
+        obstacles = VizMessage(OBSTACLES_TOPIC, SCENE_UPDATE, obstacles_scene(resting, 0.0, 0)) if resting else None
+        return cls(scenario.model.b, scenario.model.a, scenario.sim.dt_control, dock, obstacles,
+                   tuple(o for o in every if o.path is not None), drawing.scans(scenario))
+
+    @property
+    def fixed(self) -> tuple[VizMessage, ...]:
+        """What does not move — the dock, the obstacles at rest: drawn once at t = 0 (the live view
+        draws them again every simulated second, for late viewers)."""
+        return tuple(m for m in (self.dock, self.obstacles) if m is not None)
 
 
 def derive(spec: SceneSpec, vessel: str | None, msg: Message) -> list[VizMessage]:
     """The Foxglove messages drawn from one run message (``vessel``: the key's vessel, if any).
 
     ``truth`` → the hull and the body frame; ``status`` → the plan; an event → a log line; the sea →
-    its force and elevation at every vessel; anything else → nothing.
+    its force and elevation at every vessel; an observation → the vessel's scans; the clock → the
+    moving obstacles where they are; anything else → nothing. A scan's reading that is not a
+    :class:`fleet.sensor.RangeScanReading` is not drawn.
     """
     if isinstance(msg, Truth) and vessel is not None:
         t_ns = seconds_to_ns(msg.t)
@@ -322,10 +397,16 @@ def derive(spec: SceneSpec, vessel: str | None, msg: Message) -> list[VizMessage
         return [VizMessage(EVENTS_TOPIC, LOG, event_log(msg, seconds_to_ns(msg.t)))]
     if isinstance(msg, SeaState):
         return [VizMessage(SEA_TOPIC, SCENE_UPDATE, sea_scene(msg, seconds_to_ns(msg.t)))]
+    if isinstance(msg, Obs) and vessel is not None and spec.scans:
+        readings = {suffix: drawing.scan_reading(msg.sensors, name) for name, suffix in spec.scans.items()}
+        return [VizMessage(scan_topic(vessel, suffix), LASER_SCAN, laser_scan(vessel, reading, seconds_to_ns(msg.t)))
+                for suffix, reading in readings.items() if reading is not None]
+    if isinstance(msg, Clock) and spec.moving:
+        return [VizMessage(OBSTACLES_TOPIC, SCENE_UPDATE, obstacles_scene(spec.moving, msg.t, seconds_to_ns(msg.t)))]
     return []
 
 
-def derived_topics(msg_type: type[Message], vessel: str | None) -> tuple[str, ...]:
+def derived_topics(spec: SceneSpec, msg_type: type[Message], vessel: str | None) -> tuple[str, ...]:
     """The channels :func:`derive` draws messages of ``msg_type`` on ``vessel``'s key onto, known
     before drawing any: a recorder that records none of them does not draw them."""
     if msg_type is Truth and vessel is not None:
@@ -336,4 +417,8 @@ def derived_topics(msg_type: type[Message], vessel: str | None) -> tuple[str, ..
         return (EVENTS_TOPIC,)
     if msg_type is SeaState:
         return (SEA_TOPIC,)
+    if msg_type is Obs and vessel is not None:
+        return tuple(scan_topic(vessel, suffix) for suffix in spec.scans.values())
+    if msg_type is Clock and spec.moving:
+        return (OBSTACLES_TOPIC,)
     return ()

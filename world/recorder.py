@@ -4,11 +4,13 @@ Every message of the run goes to one MCAP file: one channel per key, message enc
 ``jsonschema`` schema per message type (``fleet.Truth``, …), log time = publish time = simulation time
 in integer ns. Keys outside the key space still get a (schema-less) channel, so nothing is lost.
 Alongside, Foxglove visualisation channels in ``json`` (:mod:`world.foxglove`) are derived from what
-is recorded: hulls and body frames from ``truth``, reference and prediction from ``status``, a log
-line per event, and the fixed dock once at t = 0. The hulls, frames and plans are drawn at a rate of
-their own (``viz_hz``, :data:`VIZ_HZ` by default: a vessel's truth or status is drawn when
-``1 / viz_hz`` of log time has passed since the last one drawn), while every message itself is
-recorded; the events are all drawn. A log is never overwritten: the file is created
+is recorded: hulls and body frames from ``truth``, reference and prediction from ``status``, each
+vessel's scans from its observation (``obs``, recorded like every message unless excluded), the
+moving obstacles from the ``clock``, a log line per event, and the fixed dock and the obstacles at
+rest once at t = 0. The hulls, frames, plans, scans and moving obstacles are drawn at a rate of their
+own (``viz_hz``, :data:`VIZ_HZ` by default: a vessel's truth, status or observation, or the clock, is
+drawn when ``1 / viz_hz`` of log time has passed since the last one drawn), while every message
+itself is recorded; the events are all drawn. A log is never overwritten: the file is created
 exclusively. A write that fails (a full disk) ends recording with :class:`RecorderError`; what was
 flushed before stays a readable, truncated log.
 
@@ -40,7 +42,6 @@ import logging
 import threading
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import Any, BinaryIO, Callable, Mapping, Sequence
 
 import foxglove as foxglove_sdk
@@ -50,7 +51,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from fleet.bus import topic_matcher
 from fleet.protocol import (BRAINS_METADATA, COMPRESSIONS, RECORDING_METADATA, SCENARIO_METADATA, TASK_METADATA, VIZ_HZ,
-                            Message,
+                            Clock, Message, Obs,
                             ProtocolError, Status, Truth, decode, json_schema, parse_key, schema_name)
 from fleet.scenario import Scenario, parse_scenario
 from world import foxglove
@@ -119,7 +120,8 @@ class Recorder:
         Run id (``fleet/<run>/...``).
     scenario_toml
         The scenario's TOML text, stored verbatim in the ``scenario`` metadata record; its ``[model]``
-        gives the drawn hull size and its ``[docking].port`` the drawn dock.
+        gives the drawn hull size, its ``[docking].port`` the drawn dock, its ``[[obstacle]]`` tables
+        the drawn obstacles and its ``range_scan`` sensors the drawn scans.
     dt_control
         Control period T (s): a ``status`` of tick n is drawn at t = n T.
     flush_every_s
@@ -134,7 +136,8 @@ class Recorder:
     task
         What to record of the run's task (:data:`fleet.protocol.TASK_METADATA`), if known.
     viz_hz
-        Hz of log time at which a vessel's hull, frame and plan are drawn; None: every message.
+        Hz of log time at which a vessel's hull, frame, plan and scans, and the moving obstacles, are
+        drawn; None: every message.
 
     Thread-safe: calls from several threads (e.g. Zenoh callbacks) are serialised by a lock.
     """
@@ -183,9 +186,9 @@ class Recorder:
                 self._writer.write_metadata(BRAINS_METADATA, {v: json.dumps(b) for v, b in brains.items()})
             if task is not None:
                 self._writer.write_metadata(TASK_METADATA, {"record": json.dumps(task)})
-            if self._scene.dock is not None:
-                self._write_viz(self._scene.dock, 0)
-            self._flush(0)  # header, metadata and dock are on disk from the start
+            for fixed in self._scene.fixed:
+                self._write_viz(fixed, 0)
+            self._flush(0)  # header, metadata, dock and obstacles are on disk from the start
         except BaseException:
             self._file.close()
             raise
@@ -240,8 +243,7 @@ class Recorder:
     def __enter__(self) -> "Recorder":
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     # -- internals -------------------------------------------------------------------------
@@ -283,8 +285,8 @@ class Recorder:
             schema = None if msg_type is None else self._schema(schema_name(msg_type), lambda: json_schema(msg_type))
             out = self._channel(key, MessageEncoding.MessagePack, schema)
         drawn = msg_type is not None and any(
-            not self._excluded(topic) for topic in foxglove.derived_topics(msg_type, vessel))
-        every_ns = self._viz_period_ns if msg_type in (Truth, Status) else 0  # the events: each one
+            not self._excluded(topic) for topic in foxglove.derived_topics(self._scene, msg_type, vessel))
+        every_ns = self._viz_period_ns if msg_type in (Truth, Status, Obs, Clock) else 0  # the events: each one
         channel = self._channels[key] = _Channel(out, msg_type, vessel, drawn, draw_every_ns=every_ns)
         return channel
 

@@ -250,7 +250,7 @@ def plot(
     out: Annotated[Optional[Path], typer.Option(
         "--out", "-o", help="Directory for the PNG figures [default: <log>-plots next to the log].")] = None,
 ) -> None:
-    """Plot a log as the paper's figures: trajectories, distances, velocities, docking errors."""
+    """Plot a log as the paper's figures: trajectories (with the obstacles), distances, velocities, docking errors."""
     from fleet.logs.plot import plot_log
 
     _write_files(lambda: plot_log(path, out or _default_out(path, "plots")),
@@ -275,9 +275,11 @@ def export(
 
     rosbag2: a new ROS 2 bag directory (MCAP storage) of the true motion, stamped with the simulation time.
 
-    Per vessel: /usv/<id>/odom (nav_msgs/Odometry), /usv/<id>/thrust and /usv/<id>/disturbance (WrenchStamped).
+    Per vessel: /usv/<id>/odom (nav_msgs/Odometry), /usv/<id>/thrust and /usv/<id>/disturbance (WrenchStamped),
+    /usv/<id>/scan (LaserScan) of a range_scan sensor.
 
-    For the fleet: /tf (world → usv_<id>) and /markers (MarkerArray: hulls, plans, docking lines, the fixed dock).
+    For the fleet: /tf (world → usv_<id>) and /markers (MarkerArray: hulls, plans, docking lines, the fixed dock,
+    the obstacles).
     """
     from fleet import logs
     if export_format not in EXPORT_FORMATS:

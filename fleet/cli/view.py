@@ -46,8 +46,8 @@ def view(
 ) -> None:
     """Serve a live Foxglove view of a run on ws://HOST:PORT until Ctrl-C.
 
-    Draws the hulls, the body frames, each vessel's reference and predicted path, the events and
-    the fixed dock — the channels the log carries — plus plots of each vessel's tracking error
+    Draws the hulls, the body frames, each vessel's reference and predicted path, the events, the
+    fixed dock, the obstacles and each vessel's range scans — the channels the log carries — plus plots of each vessel's tracking error
     (/viz/usv/<id>/tracking) and thrust (/viz/usv/<id>/thrust). The viewer's clock is the
     simulation's. With no options it draws the run going on on this host. Waits for the run's
     router and world if they are still starting (saying so on stderr), and draws only what the world

@@ -3,7 +3,9 @@
 Figures, each made only when the log holds its data:
 
 - ``trajectories.png`` — true paths in W with hull rectangles every few seconds (≥ 5 s), the formation line
-  (or, for a fixed dock, the docking line), start ○ and end □ markers (paper Fig. 7, 16);
+  (or, for a fixed dock, the docking line), start ○ and end □ markers (paper Fig. 7, 16), and the
+  scenario's obstacles: circles and polygons filled, shorelines as lines with their land side
+  hatched, a moving one where it starts and its path dashed;
 - ``distances.png`` — pairwise centre distances against formation.safe_distance (Fig. 8);
 - ``velocities.png`` — u, v, r against time per vessel (Fig. 9);
 - ``tracking_<id>.png`` — per docking vessel, errors x, y, ψ (truth pose − status.ref, paired by
@@ -22,9 +24,12 @@ from typing import Any
 
 import matplotlib
 import numpy as np
+from matplotlib.artist import Artist
+from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from matplotlib.patches import Polygon
+from matplotlib.patches import Circle, Polygon
 
+from fleet import drawing, obstacles
 from fleet.geometry import Pose, docking_geometry, hull_corners, tracking_error
 from fleet.logs.export import output_folder
 from fleet.logs.reader import LogContents, read_log
@@ -79,9 +84,35 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def draw_obstacles(ax: Axes, drawn: list[obstacles.Obstacle]) -> list[Artist]:
+    """The obstacles on ``ax`` where they are at t = 0: a circle or a polygon filled, a shoreline as
+    its line with its land side hatched (:func:`fleet.drawing.shoreline`); a moving one's path dashed,
+    from its anchor (:func:`fleet.drawing.anchor`). Returns the artists added."""
+    artists: list[Artist] = []
+    for k, o in enumerate(drawn):
+        shape, label = o.at(0.0), "obstacle" if k == 0 else None
+        colour = drawing.BUOY_COLOUR if isinstance(shape, obstacles.Circle) else drawing.LAND_COLOUR
+        if isinstance(shape, obstacles.Circle):
+            artists.append(ax.add_patch(Circle(tuple(shape.centre), shape.radius, fc=colour, ec="none", label=label)))
+        elif isinstance(shape, obstacles.Polygon):
+            artists.append(ax.add_patch(Polygon(shape.points, closed=True, fc=colour, ec="none", label=label)))
+        else:
+            line, band = drawing.shoreline(shape)
+            artists += ax.plot(line[:, 0], line[:, 1], color=colour, lw=1.5, label=label)
+            artists += [ax.add_patch(Polygon(quad, closed=True, fill=False, hatch="////", lw=0, ec=colour))
+                        for quad in band]
+        if o.path is not None:
+            x, y = drawing.anchor(shape)
+            moved = o.path.rows[:, 1:] - o.path.rows[0, 1:]
+            artists += ax.plot(x + moved[:, 0], y + moved[:, 1], "--", color=colour, lw=1)
+    return artists
+
+
 def _trajectories(tracks: dict[str, _Track], scenario: Scenario | None, out: Path) -> Path:
     length_m, width_m = (scenario.model.b, scenario.model.a) if scenario else (0.9, 0.45)
     fig, ax = _figure(1, 6)
+    if scenario is not None:
+        draw_obstacles(ax, [table.obstacle() for table in scenario.obstacle])
     dock = docking_geometry(scenario) if scenario is not None else None
     if dock is not None:
         (x, y, psi), origin = dock

@@ -8,9 +8,13 @@ ROS 2 Humble definitions, written with the ``rosbags`` library:
 - ``/tf`` (``tf2_msgs/msg/TFMessage``): ``world → usv_<id>`` at the true pose, per ``truth``;
 - ``/usv/<id>/thrust`` and ``/usv/<id>/disturbance`` (``geometry_msgs/msg/WrenchStamped`` in
   ``usv_<id>``): the resultant τ = B F of the four thrusters (eq. 7–8) and τ_d, per ``truth``;
+- ``/usv/<id>/scan`` (``sensor_msgs/msg/LaserScan`` in ``usv_<id>``): each ``range_scan`` reading of
+  the vessel's observations (``…/scan/<sensor>`` of each of several), its scan time the control period;
 - ``/markers`` (``visualization_msgs/msg/MarkerArray``), one per log time: each vessel's hull, its
-  reference pose and predicted path (``status``), the docking line it tracks while docking, and the
-  fixed dock with the first array.
+  reference pose and predicted path (``status``), the docking line it tracks while docking, the
+  obstacles that move where they are, and the fixed dock and the obstacles at rest with the first
+  array: a circle as a cylinder, a polygon as its closed outline, a shoreline as its line and the
+  band on its land side (a triangle list), each with its id as a text.
 
 Every header stamp and bag timestamp is the message's log time (simulation time, integer ns). The
 frame names are those of the log's Foxglove channels. ``rosbags`` is imported only while a bag is
@@ -28,22 +32,27 @@ from typing import Any
 
 import numpy as np
 
+from fleet import drawing
 from fleet.drawing import (DOCK_COLOUR, DOCK_HEIGHT_M, DOCK_Z_M, DOCKING_LINE_WIDTH_M, HULL_COLOUR, HULL_HEIGHT_M,
                            LATCHED_COLOUR, PLAN_Z_M, PREDICTION_COLOUR, PREDICTION_WIDTH_M, REFERENCE_COLOUR)
 from fleet.geometry import WORLD_FRAME, DockingGeometry, Pose, body_frame, docking_geometry
 from fleet.logs.reader import LogContents, LogError, read_log
 from fleet.model import VesselParams, body_force
-from fleet.protocol import Status, Truth
+from fleet.obstacles import Circle, Obstacle, Polygon
+from fleet.protocol import Obs, Status, Truth
 from fleet.scenario import Scenario
+from fleet.sensor import RangeScanReading
 
 TF_TOPIC = "/tf"
 MARKERS_TOPIC = "/markers"
 DOCK_NAMESPACE = "dock"
+OBSTACLE_NAMESPACE = "obstacle"
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+LASER_SCAN = "sensor_msgs/msg/LaserScan"
 
 # Version 8: metadata.yaml keeps each topic's QoS profiles as a string, the form older rosbag2
 # releases read (version 9 makes it a list).
@@ -62,6 +71,11 @@ def thrust_topic(vessel: str) -> str:
 
 def disturbance_topic(vessel: str) -> str:
     return f"/usv/{vessel}/disturbance"
+
+
+def scan_topic(vessel: str, suffix: str = "") -> str:
+    """``/usv/<id>/scan``, and ``…/scan/<sensor>`` of each of several scans (:func:`fleet.drawing.scans`)."""
+    return f"/usv/{vessel}/scan{suffix}"
 
 
 def marker_namespace(vessel: str, what: str) -> str:
@@ -83,18 +97,20 @@ class RosbagExport:
 
 @dataclass
 class _LogTime:
-    """The truths and statuses of the fleet's vessels recorded at one log time."""
+    """The truths, statuses and scans of the fleet's vessels recorded at one log time."""
 
     truths: list[tuple[str, Truth]] = field(default_factory=list)  # in record order
     statuses: dict[str, Status] = field(default_factory=dict)
+    scans: list[tuple[str, str, RangeScanReading]] = field(default_factory=list)  # (vessel, topic suffix, reading)
 
     def truth_of(self, vessel: str | None) -> Truth | None:
         found = [t for v, t in self.truths if v == vessel]
         return found[-1] if found else None
 
 
-def _by_log_time(contents: LogContents, vessels: set[str]) -> dict[int, _LogTime]:
-    """Truths and statuses of ``vessels`` by log time (ns), in time order."""
+def _by_log_time(contents: LogContents, vessels: set[str], scans: dict[str, str]) -> dict[int, _LogTime]:
+    """Truths, statuses and the ``scans`` (sensor name → topic suffix) of ``vessels`` by log time
+    (ns), in time order; a scan whose reading is not a :class:`fleet.sensor.RangeScanReading` is left out."""
     by_time: dict[int, _LogTime] = defaultdict(_LogTime)
     for rec, info, msg in contents.decoded(Truth):
         if info.vessel in vessels:
@@ -102,6 +118,11 @@ def _by_log_time(contents: LogContents, vessels: set[str]) -> dict[int, _LogTime
     for rec, info, msg in contents.decoded(Status):
         if info.vessel in vessels:
             by_time[rec.log_time_ns].statuses[info.vessel] = msg
+    for rec, info, msg in contents.decoded(Obs) if scans else ():
+        for name, suffix in scans.items() if info.vessel in vessels else ():
+            reading = drawing.scan_reading(msg.sensors, name)
+            if reading is not None:
+                by_time[rec.log_time_ns].scans.append((info.vessel, suffix, reading))
     return dict(sorted(by_time.items()))
 
 
@@ -115,9 +136,10 @@ def _tracked_line(scenario: Scenario, vessel: str, at: _LogTime) -> DockingGeome
 class _RosMessages:
     """Builders of the ROS 2 messages of a run, with the classes of one typestore."""
 
-    def __init__(self, typestore: Any, params: VesselParams) -> None:
+    def __init__(self, typestore: Any, params: VesselParams, dt_control_s: float) -> None:
         self._types = typestore.types
         self._params = params
+        self._scan_time_s = dt_control_s  # a scan's: the control period
         self._hull_length_m = params.b  # the thruster rectangle, as the log's Foxglove channels draw it
         self._hull_width_m = params.a
 
@@ -180,7 +202,7 @@ class _RosMessages:
 
     def marker(self, t_ns: int, ns: str, kind: str, *, pose: tuple[float, float, float, float] = (0, 0, 0, 0),
                scale: tuple[float, float, float] = (0, 0, 0), rgba: tuple[float, float, float, float] = (0, 0, 0, 0),
-               points_W: Iterable[tuple[float, float, float]] = (), delete: bool = False) -> Any:
+               points_W: Iterable[tuple[float, float, float]] = (), text: str = "", delete: bool = False) -> Any:
         """One marker in W, id 0 of its namespace, shown until replaced (lifetime 0)."""
         cls = self._types["visualization_msgs/msg/Marker"]
         empty = np.zeros(0, dtype=np.uint8)
@@ -191,7 +213,7 @@ class _RosMessages:
             frame_locked=False, points=[self.point(*p) for p in points_W], colors=[], texture_resource="",
             texture=self._new("sensor_msgs/msg/CompressedImage", header=self.header(0, ""), format="",
                               data=empty),
-            uv_coordinates=[], text="", mesh_resource="",
+            uv_coordinates=[], text=text, mesh_resource="",
             mesh_file=self._new("visualization_msgs/msg/MeshFile", filename="", data=empty.copy()),
             mesh_use_embedded_materials=False)
 
@@ -232,6 +254,39 @@ class _RosMessages:
                                rgba=DOCK_COLOUR, points_W=[(origin.x, origin.y, DOCK_Z_M), (port.x, port.y, DOCK_Z_M)])
         return [box, approach]
 
+    def obstacle(self, obstacle: Obstacle, t_ns: int) -> list[Any]:
+        """An obstacle where it is at ``t_ns``, in namespaces ``obstacle/<id>[/…]``: a circle as a
+        cylinder, a polygon as its closed outline, a shoreline as its line and its land band; its id."""
+        shape, ns, z = obstacle.at(t_ns / NS_PER_S), f"{OBSTACLE_NAMESPACE}/{obstacle.id}", drawing.OBSTACLE_Z_M
+        width, text = drawing.OBSTACLE_LINE_WIDTH_M, obstacle.id
+        if isinstance(shape, Circle):
+            (x, y), d, h = shape.centre.tolist(), 2 * shape.radius, drawing.BUOY_HEIGHT_M
+            markers = [self.marker(t_ns, ns, "CYLINDER", pose=(x, y, h / 2, 0.0), scale=(d, d, h),
+                                   rgba=drawing.BUOY_COLOUR)]
+        elif isinstance(shape, Polygon):
+            outline = [(x, y, z) for x, y in shape.points.tolist() + shape.points[:1].tolist()]
+            markers = [self.marker(t_ns, ns, "LINE_STRIP", scale=(width, 0, 0), rgba=drawing.LAND_COLOUR,
+                                   points_W=outline)]
+        else:
+            line, band = drawing.shoreline(shape)
+            markers = [self.marker(t_ns, ns, "LINE_STRIP", scale=(width, 0, 0), rgba=drawing.LAND_COLOUR,
+                                   points_W=[(x, y, z) for x, y in line.tolist()]),
+                       self.marker(t_ns, f"{ns}/land", "TRIANGLE_LIST", scale=(1, 1, 1), rgba=drawing.LAND_BAND_COLOUR,
+                                   points_W=[(x, y, z) for x, y in drawing.triangles(band).tolist()])]
+            text = f"{obstacle.id}: land ▸ {shape.side}"
+        x, y = drawing.anchor(shape)
+        return markers + [self.marker(t_ns, f"{ns}/label", "TEXT_VIEW_FACING",
+                                      pose=(x, y, drawing.OBSTACLE_LABEL_Z_M, 0),
+                                      scale=(0, 0, 0.2), rgba=(1.0, 1.0, 1.0, 1.0), text=text)]
+
+    def laser_scan(self, vessel: str, reading: RangeScanReading, t_ns: int) -> Any:
+        """A ``range_scan`` reading in the vessel's body frame: beam k at angle_min + k · angle_step."""
+        n = len(reading.ranges)
+        return self._new(LASER_SCAN, header=self.header(t_ns, body_frame(vessel)), angle_min=reading.angle_min,
+                         angle_max=reading.angle_min + (n - 1) * reading.angle_step, angle_increment=reading.angle_step,
+                         time_increment=0.0, scan_time=self._scan_time_s, range_min=0.0, range_max=reading.range_max,
+                         ranges=np.asarray(reading.ranges, dtype=np.float32), intensities=np.zeros(0, dtype=np.float32))
+
     def marker_array(self, markers: list[Any]) -> Any:
         return self._new(MARKER_ARRAY, markers=markers)
 
@@ -249,7 +304,7 @@ def export_rosbag2(path: Path | str, outdir: Path | str) -> RosbagExport:
     scenario = contents.scenario()
     if scenario is None:
         raise LogError(f"{path}: no valid recorded scenario (the hull size and the thrusters' geometry come from it)")
-    by_time = _by_log_time(contents, set(scenario.ids))
+    by_time = _by_log_time(contents, set(scenario.ids), drawing.scans(scenario))
     if not any(at.truths for at in by_time.values()):
         raise LogError(f"{path}: no truth message to export")
     outdir = Path(outdir)
@@ -267,7 +322,7 @@ def export_rosbag2(path: Path | str, outdir: Path | str) -> RosbagExport:
     from rosbags.typesys import Stores, get_typestore
 
     typestore = get_typestore(Stores.ROS2_HUMBLE)
-    ros = _RosMessages(typestore, scenario.model.params())
+    ros = _RosMessages(typestore, scenario.model.params(), scenario.sim.dt_control)
     counts: Counter[str] = Counter()
     try:
         writer = Writer(outdir, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
@@ -298,9 +353,12 @@ Write = Callable[[str, str, Any, int], None]  # (topic, message type, message, b
 
 
 def _write_run(ros: _RosMessages, scenario: Scenario, by_time: dict[int, _LogTime], write: Write) -> None:
-    """Every log time in order: per truth its odometry, frame and wrenches; then the markers."""
-    dock = docking_geometry(scenario)
-    pending = ros.dock(dock, next(iter(by_time), 0)) if dock is not None else []  # with the first array
+    """Every log time in order: per truth its odometry, frame and wrenches; the scans; then the markers."""
+    dock, first_ns = docking_geometry(scenario), next(iter(by_time), 0)
+    every = [table.obstacle() for table in scenario.obstacle]
+    moving = [o for o in every if o.path is not None]
+    pending = ros.dock(dock, first_ns) if dock is not None else []  # with the first array
+    pending += [m for o in every if o.path is None for m in ros.obstacle(o, first_ns)]
     lines_drawn: set[str] = set()
     for t_ns, at in by_time.items():
         for vessel, truth in at.truths:
@@ -308,7 +366,10 @@ def _write_run(ros: _RosMessages, scenario: Scenario, by_time: dict[int, _LogTim
             write(TF_TOPIC, TF_MESSAGE, ros.transforms(vessel, truth, t_ns), t_ns)
             write(thrust_topic(vessel), WRENCH_STAMPED, ros.thrust(vessel, truth, t_ns), t_ns)
             write(disturbance_topic(vessel), WRENCH_STAMPED, ros.wrench(vessel, truth.tau_d, t_ns), t_ns)
+        for vessel, suffix, reading in at.scans:
+            write(scan_topic(vessel, suffix), LASER_SCAN, ros.laser_scan(vessel, reading, t_ns), t_ns)
         markers, pending = pending, []
+        markers += [m for o in moving for m in ros.obstacle(o, t_ns)] if at.truths else []
         for vessel in scenario.ids:
             truth = at.truth_of(vessel)
             if truth is not None:

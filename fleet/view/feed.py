@@ -1,7 +1,8 @@
 """Feed a :class:`~fleet.view.server.FleetView` from a run's Zenoh keys.
 
-The view subscribes only to what it draws: the clock, the truths, the statuses and the events —
-not the observations and commands, which are most of a run's traffic. It draws what the world would
+The view subscribes only to what it draws: the clock, the truths, the statuses, the events and the
+sea — not the commands, nor the observations, which are most of a run's traffic, unless the vessels
+have a ``range_scan`` sensor, whose scans it draws from them. It draws what the world would
 count (docs/design.md, "Live view"): on the world's own keys only what the world's session
 published, and of a vessel's statuses and events what :class:`fleet.protocol.FirstOfTick` takes
 for the tick of the world's last clock.
@@ -16,13 +17,15 @@ from contextlib import contextmanager
 import zenoh
 
 from fleet.net.topics import source_zid
-from fleet.protocol import KEY_TABLE, Clock, Event, FirstOfTick, KeyInfo, Keys, Message, trusted_event
+from fleet.protocol import KEY_TABLE, OBS, Clock, Event, FirstOfTick, KeyInfo, Keys, Message, trusted_event
 from fleet.view.server import FleetView
 
 
-def drawn_keys(keys: Keys) -> list[str]:
-    """The key expressions a view of the run subscribes to."""
-    return [keys.of(c, "*" if c.per_vessel else None) for c in KEY_TABLE if c.what == "message" and "view" in c.readers]
+def drawn_keys(keys: Keys, scans: bool = False) -> list[str]:
+    """The key expressions a view of the run subscribes to: the key table's for the view, and the
+    observations if it draws the vessels' ``scans``."""
+    return [keys.of(c, "*" if c.per_vessel else None) for c in KEY_TABLE
+            if c.what == "message" and ("view" in c.readers or scans and c is OBS)]
 
 
 class Admission:
@@ -60,7 +63,7 @@ def watching(session: zenoh.Session, keys: Keys, view: FleetView, world_zid: str
         if decoded is not None and admission.admits(*decoded, source_zid(sample)):
             view.feed(decoded[0].vessel, decoded[1], view.sim_time_ns(decoded[1]))
 
-    subs = [session.declare_subscriber(expr, on_sample) for expr in drawn_keys(keys)]
+    subs = [session.declare_subscriber(expr, on_sample) for expr in drawn_keys(keys, view.draws_scans)]
     try:
         yield
     finally:

@@ -1,7 +1,8 @@
 """The Foxglove WebSocket server that draws one run (docs/design.md, "Live view").
 
 It serves the ``json`` channels the log carries — hulls, plans (reference and predicted path),
-frames, events, the fixed dock — drawn by the same code as the recorder (:func:`world.foxglove.derive`),
+frames, events, the sea, the fixed dock, the obstacles, the vessels' scans — drawn by the same code as
+the recorder (:func:`world.foxglove.derive`),
 plus per-vessel plots of the tracking error and the thrust (:mod:`fleet.view.plots`). Every
 channel of the run is advertised from the start, so a viewer can open its panels before the first
 tick. The server's clock is the simulation's: it broadcasts the simulated time of what it draws.
@@ -14,7 +15,6 @@ from __future__ import annotations
 import json
 import threading
 from collections import Counter
-from types import TracebackType
 
 import foxglove
 from foxglove.websocket import (Capability, PlaybackCommand, PlaybackControlRequest, PlaybackState,
@@ -22,25 +22,30 @@ from foxglove.websocket import (Capability, PlaybackCommand, PlaybackControlRequ
 
 from fleet.logs.reader import RecordedMessage
 from fleet.logs.replay import Player
-from fleet.protocol import Clock, Event, KeyInfo, Message, ProtocolError, SeaState, Status, Truth, decode, parse_key
+from fleet.protocol import (Clock, Event, KeyInfo, Message, Obs, ProtocolError, SeaState, Status, Truth, decode,
+                            parse_key)
 from fleet.scenario import Scenario
 from fleet.view import DEFAULT_HOST, DEFAULT_PORT, plots
 from world import foxglove as viz
 
-DRAWN = (Clock, Truth, Status, Event, SeaState)  # what the view reads; the clock only moves its time
-DOCK_REDRAW_NS = 1_000_000_000  # the fixed dock is drawn again every simulated second, for late viewers
+DRAWN = (Clock, Truth, Status, Event, SeaState)  # what the view reads (and the observations, for scans)
+FIXED_REDRAW_NS = 1_000_000_000  # the dock and the obstacles at rest: drawn again every simulated second, for late viewers
 
 
 def view_topics(scenario: Scenario) -> dict[str, str]:
     """Every channel the view of ``scenario`` serves: topic → schema name."""
     topics = {viz.FRAMES_TOPIC: viz.FRAME_TRANSFORMS, viz.EVENTS_TOPIC: viz.LOG}
-    if viz.SceneSpec.of(scenario).dock is not None:
+    spec = viz.SceneSpec.of(scenario)
+    if spec.dock is not None:
         topics[viz.DOCK_TOPIC] = viz.SCENE_UPDATE
     if scenario.disturbance:
         topics[viz.SEA_TOPIC] = viz.SCENE_UPDATE
+    if scenario.obstacle:
+        topics[viz.OBSTACLES_TOPIC] = viz.SCENE_UPDATE
     for v in scenario.ids:
         topics.update({viz.hull_topic(v): viz.SCENE_UPDATE, viz.plan_topic(v): viz.SCENE_UPDATE,
                        plots.tracking_topic(v): plots.TRACKING_ERROR, plots.thrust_topic(v): plots.THRUST})
+        topics.update({viz.scan_topic(v, suffix): viz.LASER_SCAN for suffix in spec.scans.values()})
     return topics
 
 
@@ -62,8 +67,9 @@ class FleetView:
         self._plots = plots.TrackingPlots(self._spec.dt_control_s)
         self._vessels = frozenset(scenario.ids)
         self._lock = threading.Lock()
+        self._reads = DRAWN + ((Obs,) if self._spec.scans else ())
         self._time_ns = -1
-        self._dock_drawn_ns: int | None = None
+        self._fixed_drawn_ns: int | None = None
         self._player = player
         self._subscribed = threading.Condition(self._lock)
         self._subscriptions = 0
@@ -88,6 +94,11 @@ class FleetView:
         self._host = DEFAULT_HOST if host in ("0.0.0.0", "") else host
 
     @property
+    def draws_scans(self) -> bool:
+        """Whether it draws the vessels' scans: it reads their observations."""
+        return Obs in self._reads
+
+    @property
     def url(self) -> str:
         """Where a viewer connects: ``ws://host:port``."""
         return f"ws://{self._host}:{self._server.port}"
@@ -100,7 +111,8 @@ class FleetView:
         A payload that does not decode is counted in :attr:`bad_messages`.
         """
         info = parse_key(key)
-        if info is None or info.msg_type not in DRAWN or (info.vessel is not None and info.vessel not in self._vessels):
+        if info is None or info.msg_type not in self._reads or (
+                info.vessel is not None and info.vessel not in self._vessels):
             return None
         try:
             return info, decode(payload, info.msg_type)
@@ -121,10 +133,10 @@ class FleetView:
         with self._lock:
             if vessel is not None and isinstance(msg, (Truth, Status)):
                 out += self._plots.derive(vessel, msg)
-            if self._spec.dock is not None and (
-                    self._dock_drawn_ns is None or t_ns - self._dock_drawn_ns >= DOCK_REDRAW_NS):
-                self._dock_drawn_ns = t_ns
-                out.append(self._spec.dock)
+            if self._spec.fixed and (
+                    self._fixed_drawn_ns is None or t_ns - self._fixed_drawn_ns >= FIXED_REDRAW_NS):
+                self._fixed_drawn_ns = t_ns
+                out += self._spec.fixed
             advanced = t_ns > self._time_ns
             if advanced:
                 self._time_ns = t_ns
@@ -162,7 +174,7 @@ class FleetView:
         with self._lock:
             self._plots.reset()
             self._time_ns = -1
-            self._dock_drawn_ns = None
+            self._fixed_drawn_ns = None
 
     def playback_state(self, request_id: str = "", did_seek: bool = False) -> PlaybackState:
         player = self._player
@@ -184,8 +196,7 @@ class FleetView:
     def __enter__(self) -> FleetView:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 
