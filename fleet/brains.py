@@ -63,13 +63,13 @@ def brain_context(scenario: Scenario, vessel: str, params: BrainParams, briefing
     """What ``vessel``'s brain may know of ``scenario`` (docs/design.md, "Brains"): its own prediction
     model, the control period and time limit, the fleet's order, the near-miss distance, its briefing,
     its sensors (by default the scenario's, found here)."""
-    from fleet.sensors import sensors_of
+    from fleet.sensors import specs_of
 
     sc, own = scenario, scenario.vessel_config(vessel).prediction_model
     return BrainContext(vessel=vessel, params=params, model=own.params(sc.model.params()), dt=sc.sim.dt_control,
                         fleet=tuple(sc.formation_order()), briefing=briefing, output_offset=own.output_offset,
                         t_max=sc.sim.t_max, safe_distance=sc.formation.safe_distance,
-                        sensors=sensors if sensors is not None else sensors_of(sc).specs())
+                        sensors=sensors if sensors is not None else specs_of(sc))
 
 
 def registered() -> dict[str, metadata.EntryPoint]:
@@ -92,10 +92,10 @@ def fleet_brains(scenario: Scenario, beside: Path | None = None, external: froze
     """Every vessel's brain (but the ``external`` ones'), found once per name and validated, with the
     vessel's briefing from the scenario's task (``task``, if the caller has found it; TaskError if
     the task cannot be found or built)."""
-    from fleet.sensors import sensors_of
+    from fleet.sensors import specs_of
 
     briefed = (task or task_of(scenario, beside)).build(scenario)
-    specs = sensors_of(scenario, beside).specs()
+    specs = specs_of(scenario, beside)
     found: dict[str, Found] = {}
     out = {}
     for v in scenario.ids:

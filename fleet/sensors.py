@@ -22,7 +22,7 @@ from fleet.protocol import MAX_READINGS_BYTES
 from fleet.scenario import Scenario, SensorTable
 from fleet.sensor import Sensor, SensorContext, SensorError, SensorParams, SensorSpec
 
-__all__ = ["NEIGHBOURS", "SENSORS", "Fitted", "Suite", "observation_schema", "sensors_of"]
+__all__ = ["NEIGHBOURS", "SENSORS", "Fitted", "Suite", "observation_schema", "sensors_of", "specs_of"]
 
 NEIGHBOURS = "neighbours"  # the built-in that fills obs.neighbours; the others fill obs.sensors[<name>]
 SENSORS = Kind("sensor", "usv_fleet.sensors", Sensor, SensorError, "sense", SensorParams)
@@ -97,6 +97,12 @@ def observation_schema(suite: Suite) -> dict[str, Any]:
                                        "required": list(readings), "additionalProperties": False}
     schema["required"] = [*schema.get("required", []), "sensors"]
     return schema
+
+
+def specs_of(scenario: Scenario, beside: Path | None = None) -> dict[str, SensorSpec]:
+    """What a vessel knows of its sensors (:meth:`Suite.specs`); a scenario without ``[[sensor]]``
+    tables has only ``neighbours``, which fills no part of its own: nothing to find or build."""
+    return sensors_of(scenario, beside).specs() if scenario.sensor else {}
 
 
 def tables_of(scenario: Scenario) -> tuple[SensorTable, ...]:

@@ -141,7 +141,9 @@ def test_the_paper_missions_odometry_is_every_truth_exactly(mission_log, tmp_pat
 
 def test_odometry_frames_and_body_velocities(formation_log, tmp_path):
     bag = _read_bag(export_rosbag2(formation_log, tmp_path / "bag").path)
-    for vessel, truths in _truths(formation_log).items():
+    every = _truths(formation_log)
+    assert sorted(every) == ["A", "B", "C", "D"] and all(len(t) == 15 for t in every.values())  # what is checked
+    for vessel, truths in every.items():
         for (_, truth), (_, odom) in zip(truths, bag[rosbag.odometry_topic(vessel)], strict=True):
             assert (odom.header.frame_id, odom.child_frame_id) == ("world", f"usv_{vessel}")
             twist = odom.twist.twist
@@ -173,7 +175,7 @@ def test_tf_is_world_to_each_body_frame_at_the_true_pose(formation_log, tmp_path
         assert transform.header.frame_id == "world" and _stamp_ns(transform.header) == t_ns
         by_child[transform.child_frame_id].append((t_ns, transform.transform))
     truths = _truths(formation_log)
-    assert sorted(by_child) == [f"usv_{v}" for v in sorted(truths)]
+    assert sorted(by_child) == [f"usv_{v}" for v in "ABCD"] and all(len(t) == 15 for t in truths.values())
     for vessel, log in truths.items():
         for (t_ns, truth), (bag_t_ns, transform) in zip(log, by_child[f"usv_{vessel}"], strict=True):
             x, y, psi = truth.state[:3]
@@ -240,6 +242,7 @@ def test_the_fixed_dock_and_the_docking_line_the_vessel_tracks(dock_log, tmp_pat
     port = first["dock/port"]
     assert (port.type, port.pose.position.x, port.pose.position.y) == (1, *d.port[:2])
     assert all(not m.ns.startswith("dock/") for _, a in arrays[1:] for m in a.markers)  # drawn once
+    assert len(arrays) == len(_truths(dock_log)["A"]) > 10  # one array a log time: every one checked below
     for _, array in arrays:  # docking from t = 0: the line drawn every tick, the reference on it
         markers = _by_namespace(array.markers)
         docking_line, reference = markers["usv_A/docking_line"], markers["usv_A/reference"]
