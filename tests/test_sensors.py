@@ -204,19 +204,19 @@ COMPASS = """
 
 
 def test_a_sensor_of_ones_own_has_its_own_stream_and_part(tmp_path):
-    write_module(tmp_path, "compass", COMPASS)
-    text = TWO + '[[sensor]]\nkind = "neighbours"\n[[sensor]]\nkind = "compass:Compass"\nname = "compass"\n'
+    write_module(tmp_path, "eyecompass", COMPASS)
+    text = TWO + '[[sensor]]\nkind = "neighbours"\n[[sensor]]\nkind = "eyecompass:Compass"\nname = "compass"\n'
     sc = parse_scenario(text)
     first = World(sc, sensors=sensors_of(sc, tmp_path)).observations()
-    with_more = parse_scenario(text + '[[sensor]]\nkind = "compass:Compass"\nname = "other"\n')
+    with_more = parse_scenario(text + '[[sensor]]\nkind = "eyecompass:Compass"\nname = "other"\n')
     again = World(with_more, sensors=sensors_of(with_more, tmp_path)).observations()
     assert first["A"].sensors["compass"] == again["A"].sensors["compass"]  # another sensor changes no draw of its
     assert first["A"].sensors["compass"]["psi"] != 0.0 and "other" in again["A"].sensors
 
 
 def test_a_sensor_that_raises_ends_the_run_with_an_event_the_log_and_summary_hold(tmp_path):
-    write_module(tmp_path, "compass", COMPASS)
-    sc = parse_scenario(TWO + '[[sensor]]\nkind = "compass:Compass"\nfail_at = 1.0\n')
+    write_module(tmp_path, "eyecompass", COMPASS)
+    sc = parse_scenario(TWO + '[[sensor]]\nkind = "eyecompass:Compass"\nfail_at = 1.0\n')
     sink = MemorySink()
     result = run_inprocess(sc, sink=sink, beside=tmp_path)
     events = [decode(p, Event) for k, p, _ in sink.messages if k.endswith("/events")]
@@ -224,17 +224,17 @@ def test_a_sensor_that_raises_ends_the_run_with_an_event_the_log_and_summary_hol
     # it fails sensing the observations of t = 1.0: the run ends there
     assert result.reason == "sensor error" and not result.mission_ok and result.t == pytest.approx(1.0)
     assert [(e.t, e.detail["sensor"], e.detail["error"], e.detail["message"]) for e in failed] == [
-        (pytest.approx(1.0), "compass_Compass", "ZeroDivisionError", "the needle spun")]
+        (pytest.approx(1.0), "eyecompass_Compass", "ZeroDivisionError", "the needle spun")]
     assert not summarise(sc, ((k, p) for k, p, _ in sink.messages)).ok
 
 
 def test_a_failing_sensor_in_a_real_fleet_is_exit_1_and_the_logs_reason(_fleet, tmp_path):
-    write_module(tmp_path, "compass", COMPASS)
-    (tmp_path / "eyes.toml").write_text(TWO + '[[sensor]]\nkind = "compass:Compass"\nfail_at = 1.0\n')
+    write_module(tmp_path, "eyecompass", COMPASS)
+    (tmp_path / "eyes.toml").write_text(TWO + '[[sensor]]\nkind = "eyecompass:Compass"\nfail_at = 1.0\n')
     proc = _fleet("run", "eyes.toml", "--runs", "runs", "--json", cwd=tmp_path)
     summary = json.loads(proc.stdout)
     assert proc.returncode == 1 and summary["reason"] == "sensor error" and not summary["ok"], proc.stderr
-    assert summary["world_error"] == "sensor 'compass_Compass': ZeroDivisionError: the needle spun"
+    assert summary["world_error"] == "sensor 'eyecompass_Compass': ZeroDivisionError: the needle spun"
     assert summary["events"]["sensor_error"] == 1 and summary["log_complete"]
     log = summarise(parse_scenario((tmp_path / "eyes.toml").read_text()), log_messages(tmp_path / summary["log"]))
     assert not log.ok and log.events["sensor_error"] == 1
