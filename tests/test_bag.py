@@ -129,6 +129,7 @@ def test_plot_of_a_fixed_dock_run_has_no_distance_figure(tmp_path):
     assert {p.name for p in written} == {"trajectories.png", "velocities.png"}
 
 
+@pytest.mark.slow  # a buoy-transit run, then its figures
 def test_cli_plot_of_a_buoy_transit_draws_its_obstacles_on_the_trajectories(tmp_path, monkeypatch):
     toml = short_scenario("buoy-transit", 1.0)
     sc = parse_scenario(toml, "test")
@@ -355,6 +356,7 @@ def test_cli_play_bad_arguments_are_one_line_and_exit_2(mission):
     assert "Zenoh" in _one_line_error(runner.invoke(bag_app, ["play", str(path), "--connect", "bogus/endpoint"]))
 
 
+@pytest.mark.slow  # every figure of the mission's log, and its export
 def test_cli_export_and_plot(mission, tmp_path):
     path, _ = mission
     result = runner.invoke(bag_app, ["export", str(path), "--out", str(tmp_path / "csv")])

@@ -105,6 +105,7 @@ def _mutated(path: str, how: str, value: object) -> bytes:
     return msgpack.packb(data, use_bin_type=True)
 
 
+@pytest.mark.slow  # 1500 mutations
 @settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(PATHS), st.sampled_from(["replace", "drop", "add"]),
        st.one_of(anything, st.floats(), st.integers(-2**63, 2**64 - 1), st.text(max_size=40)))

@@ -228,6 +228,7 @@ def test_a_sensor_that_raises_ends_the_run_with_an_event_the_log_and_summary_hol
     assert not summarise(sc, ((k, p) for k, p, _ in sink.messages)).ok
 
 
+@pytest.mark.slow  # a real fleet of processes
 def test_a_failing_sensor_in_a_real_fleet_is_exit_1_and_the_logs_reason(_fleet, tmp_path):
     write_module(tmp_path, "eyecompass", COMPASS)
     (tmp_path / "eyes.toml").write_text(TWO + '[[sensor]]\nkind = "eyecompass:Compass"\nfail_at = 1.0\n')
