@@ -46,12 +46,7 @@ class VesselBrain:
 
     def build(self, scenario: Scenario, vessel: str) -> Brain:
         """The brain of ``vessel``, constructed (what its constructor raises goes to the caller)."""
-        ctx = self.context(scenario, vessel)
-        brain = self.found.cls(ctx)
-        if getattr(brain, "ctx", None) is not ctx:
-            raise BrainError(f"brain {self.name!r}: {self.found.cls.__name__}.__init__ must call "
-                             "super().__init__(ctx)")
-        return brain
+        return BRAINS.construct(self.found, self.context(scenario, vessel), self.name, wrap=())
 
     def record(self) -> dict[str, Any]:
         """What the log keeps of it: name, source, package and version, parameters."""

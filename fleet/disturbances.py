@@ -41,13 +41,7 @@ class Component:
         name = self.table.name
         ctx = DisturbanceContext(name, self.params, stream(scenario.seed, f"disturbance/{name}"),
                                  scenario.model.params(), tuple(scenario.ids), scenario.sim.dt_control, self.beside)
-        try:
-            built = self.found.cls(ctx)
-        except ValueError as exc:
-            raise DisturbanceError(f"disturbance {name!r}: {exc}") from None
-        if getattr(built, "ctx", None) is not ctx:
-            raise DisturbanceError(f"disturbance {name!r}: {self.found.cls.__name__}.__init__ must call "
-                                   "super().__init__(ctx)")
+        built = SEA.construct(self.found, ctx, name)
         try:
             built.check(scenario, [v for v in scenario.ids if self.table.applies_to(v)])
         except ValueError as exc:

@@ -30,6 +30,19 @@ def installed() -> metadata.EntryPoints:
     return metadata.entry_points()
 
 
+MISSING = object()  # what attribute() gives for a name a module lacks
+
+
+def attribute(obj: Any, path: str) -> Any:
+    """``obj``'s attribute at the dotted ``path`` (``Outer.Inner``), or :data:`MISSING`: the one walk
+    of ``module:attr`` names, plug-ins' and policies' alike."""
+    for part in path.split("."):
+        obj = getattr(obj, part, MISSING)
+        if obj is MISSING:
+            break
+    return obj
+
+
 @dataclass(frozen=True)
 class Found:
     """A plug-in class and where it came from."""
@@ -94,11 +107,9 @@ class Kind:
         if ":" in name:
             module, _, attr = name.partition(":")
             mod = self._import(name, module, beside)
-            obj = mod
-            for part in attr.split("."):
-                if not hasattr(obj, part):
-                    raise self.error(f"{self.word} {name!r}: module {module} has no {attr}")
-                obj = getattr(obj, part)
+            obj = attribute(mod, attr)
+            if obj is MISSING:
+                raise self.error(f"{self.word} {name!r}: module {module} has no {attr}")
             where = getattr(mod, "__file__", None) or module
             return Found(name, self._checked(name, obj), f"module {where}")
         eps = self.registered()
@@ -113,6 +124,17 @@ class Kind:
         dist = ep.dist
         return Found(name, self._checked(name, obj), f"entry point {self.group}: {ep.value}",
                      dist.name if dist else None, dist.version if dist else None)
+
+    def construct(self, found: Found, ctx: Any, name: str, wrap: tuple[type[Exception], ...] = (ValueError,)) -> Any:
+        """The plug-in ``found`` built with its context: one whose constructor raises what ``wrap``
+        names, or that does not keep its context, is the kind's error, one line naming ``name``."""
+        try:
+            built = found.cls(ctx)
+        except wrap as exc:
+            raise self.error(f"{self.word} {name!r}: {exc}") from None
+        if getattr(built, "ctx", None) is not ctx:
+            raise self.error(f"{self.word} {name!r}: {found.cls.__name__}.__init__ must call super().__init__(ctx)")
+        return built
 
     def params(self, found: Found, given: dict[str, Any], table: str) -> Params:
         """The plug-in's parameters validated by its own model; the error names ``table.field``."""

@@ -12,7 +12,7 @@ import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, ValidationError, ValidationInfo, field_validator, model_validator
@@ -198,10 +198,25 @@ class RadioConfig(_Table):
     delay_ticks: Annotated[int, Field(ge=0, le=1000)] = 0  # periods a message takes to arrive
 
 
+class _PluginTable(_Table):
+    """A table naming a plug-in: the keys of ``OWN`` are the world's, every other one the kind's own
+    parameters (``params``), checked by the kind's model."""
+
+    OWN: ClassVar[tuple[str, ...]] = ("kind", "name")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _params_apart(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "params" not in data:
+            return {**{k: v for k, v in data.items() if k in cls.OWN},
+                    "params": {k: v for k, v in data.items() if k not in cls.OWN}}
+        return data
+
+
 DISTURBANCE_KEYS = ("kind", "name", "vessels", "start", "stop", "attempt")  # the world's; the rest the kind's
 
 
-class DisturbanceTable(_Table):
+class DisturbanceTable(_PluginTable):
     """One component of the sea (a ``[[disturbance]]`` table): its ``kind`` (a registered
     disturbance, see ``fleet disturbances``, or ``module:Class``), its ``name`` (its random stream;
     by default its kind, then ``<kind>-2``, ``<kind>-3`` … for the later ones of that kind), where and
@@ -222,14 +237,7 @@ class DisturbanceTable(_Table):
     # from this docking attempt on, its times from each attempt's start
     attempt: Annotated[int, Field(ge=1)] | None = None
     params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
-
-    @model_validator(mode="before")
-    @classmethod
-    def _params_apart(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "params" not in data:
-            return {**{k: v for k, v in data.items() if k in DISTURBANCE_KEYS},
-                    "params": {k: v for k, v in data.items() if k not in DISTURBANCE_KEYS}}
-        return data
+    OWN: ClassVar[tuple[str, ...]] = DISTURBANCE_KEYS
 
     @model_validator(mode="after")
     def _window(self) -> "DisturbanceTable":
@@ -241,10 +249,7 @@ class DisturbanceTable(_Table):
         return self.vessels is None or vessel in self.vessels
 
 
-SENSOR_KEYS = ("kind", "name")  # the world's; the rest the sensor's
-
-
-class SensorTable(_Table):
+class SensorTable(_PluginTable):
     """One sensor of every vessel (a ``[[sensor]]`` table): its ``kind`` (a registered sensor, see
     ``fleet sensors``, or ``module:Class``), its ``name`` (its random stream and its part of the
     observation, ``obs.sensors.<name>``; by default its kind, then ``<kind>-2`` …) and its
@@ -254,14 +259,6 @@ class SensorTable(_Table):
     # its stream and part; default: its kind
     name: Annotated[str, Field(pattern=ID_PATTERN, max_length=MAX_ID_LENGTH)] | None = None
     params: dict[str, Any] = Field(default_factory=dict)  # the kind's: every other key of the table
-
-    @model_validator(mode="before")
-    @classmethod
-    def _params_apart(cls, data: Any) -> Any:
-        if isinstance(data, dict) and "params" not in data:
-            return {**{k: v for k, v in data.items() if k in SENSOR_KEYS},
-                    "params": {k: v for k, v in data.items() if k not in SENSOR_KEYS}}
-        return data
 
 
 ObstacleKind = Literal["circle", "polygon", "polyline"]

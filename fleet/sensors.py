@@ -46,13 +46,7 @@ class Fitted:
         name = self.table.name
         ctx = SensorContext(name, self.params, stream(scenario.seed, f"sensor/{name}"), scenario.model.params(),
                             tuple(scenario.ids), scenario.sim.dt_control)
-        try:
-            built = self.found.cls(ctx)
-        except ValueError as exc:
-            raise SensorError(f"sensor {name!r}: {exc}") from None
-        if getattr(built, "ctx", None) is not ctx:
-            raise SensorError(f"sensor {name!r}: {self.found.cls.__name__}.__init__ must call super().__init__(ctx)")
-        return built
+        return SENSORS.construct(self.found, ctx, name)
 
     def record(self) -> dict[str, Any]:
         """What the log keeps of it: its kind's name, source, package and version, its parameters."""

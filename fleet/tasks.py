@@ -36,14 +36,7 @@ class ScenarioTask:
 
     def build(self, scenario: Scenario) -> Task:
         """The task of a run (a task that does not fit the fleet: TaskError, one line)."""
-        ctx = TaskContext(scenario, self.params)
-        try:
-            task = self.found.cls(ctx)
-        except ValueError as exc:
-            raise TaskError(f"task {self.name!r}: {exc}") from None
-        if getattr(task, "ctx", None) is not ctx:
-            raise TaskError(f"task {self.name!r}: {self.found.cls.__name__}.__init__ must call super().__init__(ctx)")
-        return task
+        return TASKS.construct(self.found, TaskContext(scenario, self.params), self.name)
 
     def record(self) -> dict[str, Any]:
         """What the log keeps of it: name, source, package and version, parameters."""

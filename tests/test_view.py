@@ -29,7 +29,7 @@ from fleet.protocol import Clock, Event, Keys, Obs, SeaState, Status, Truth, enc
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
 from fleet.view import layout_path
-from fleet.view.plots import TrackingPlots, thrust_topic, tracking_topic
+from fleet.view.plots import TrackingPlots, thrust_plot_topic, tracking_plot_topic
 from fleet.sensor import RangeScanReading
 from fleet.view.feed import Admission, drawn_keys
 from fleet.view.server import FleetView, view_topics
@@ -201,9 +201,9 @@ def test_tracking_error_is_the_true_pose_minus_the_reference_of_the_same_tick():
     stale = status.model_copy(update={"tick": 4})
     assert [m.topic for m in plots.derive("A", stale)] == []
     (thrust,) = plots.derive("A", truth)  # the status of tick 4 does not pair with the truth of tick 5
-    assert thrust.topic == thrust_topic("A") and thrust.message["f3"] == 3.0
+    assert thrust.topic == thrust_plot_topic("A") and thrust.message["f3"] == 3.0
     (error,) = plots.derive("A", status)
-    assert error.topic == tracking_topic("A")
+    assert error.topic == tracking_plot_topic("A")
     assert error.message["x"] == pytest.approx(0.03) and error.message["y"] == pytest.approx(-0.04)
     assert error.message["distance"] == pytest.approx(0.05)
     assert error.message["psi_deg"] == pytest.approx(1.5)
@@ -353,7 +353,7 @@ def test_fleet_run_with_view_serves_the_run_live_in_simulated_time(tmp_path):
             assert client.receive_until(lambda c: len(c.channels) == len(view_topics(sc)), TIMEOUT_S)
             client.subscribe_all()
             assert client.receive_until(lambda c: len(c.times_ns) >= 20 and len(c.messages) >= 50
-                                        and thrust_topic("A") in {r.channel["topic"] for r in c.messages},
+                                        and thrust_plot_topic("A") in {r.channel["topic"] for r in c.messages},
                                         TIMEOUT_S)
         finally:
             client.close()

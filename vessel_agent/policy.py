@@ -68,6 +68,7 @@ from fleet.brain import (Brain, BrainContext, BrainError, BrainEvent, BrainParam
                          Observation, neighbours_B, neighbours_W, reading_of)
 from fleet.geometry import PAPER_LINE_S, DockingGeometry, Pose, relative
 from fleet.model import allocate, world_to_body
+from fleet.plugins import MISSING, attribute
 from fleet.protocol import Phase
 from fleet.scenario import Scenario
 from fleet.sensor import ObstaclesReading, RangeScanReading
@@ -267,10 +268,9 @@ def load_policy(name: str) -> Callable[[np.ndarray], Any]:
         obj = importlib.import_module(module)
     except Exception as exc:  # whatever the module raises while importing is the policy's fault
         raise BrainError(f"brain 'policy': cannot import {module}: {type(exc).__name__}: {exc}") from None
-    for part in attr.split("."):
-        if not hasattr(obj, part):
-            raise BrainError(f"brain 'policy': module {module} has no {attr}")
-        obj = getattr(obj, part)
+    obj = attribute(obj, attr)
+    if obj is MISSING:
+        raise BrainError(f"brain 'policy': module {module} has no {attr}")
     if not callable(obj):
         raise BrainError(f"brain 'policy': {name} is not a function")
     return obj

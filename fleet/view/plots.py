@@ -37,11 +37,11 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 
-def tracking_topic(vessel: str) -> str:
+def tracking_plot_topic(vessel: str) -> str:
     return f"/viz/usv/{vessel}/tracking"
 
 
-def thrust_topic(vessel: str) -> str:
+def thrust_plot_topic(vessel: str) -> str:
     return f"/viz/usv/{vessel}/thrust"
 
 
@@ -63,14 +63,14 @@ class TrackingPlots:
         if isinstance(msg, Truth):
             self._truth[vessel] = msg
             f1, f2, f3, f4 = msg.thrust
-            out.append(VizMessage(thrust_topic(vessel), THRUST, {
+            out.append(VizMessage(thrust_plot_topic(vessel), THRUST, {
                 "timestamp": stamp(seconds_to_ns(msg.t)), "f1": f1, "f2": f2, "f3": f3, "f4": f4}))
         else:
             self._status[vessel] = msg
         truth, status = self._truth.get(vessel), self._status.get(vessel)
         if truth is not None and status is not None and truth.tick == status.tick:
             e = tracking_error(truth.state, status.ref)
-            out.append(VizMessage(tracking_topic(vessel), TRACKING_ERROR, {
+            out.append(VizMessage(tracking_plot_topic(vessel), TRACKING_ERROR, {
                 "timestamp": stamp(seconds_to_ns(status.tick * self.dt_control_s)), "phase": status.phase,
                 "x": e.x, "y": e.y, "distance": math.hypot(e.x, e.y), "psi_deg": math.degrees(e.psi)}))
         return out

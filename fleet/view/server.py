@@ -44,7 +44,7 @@ def view_topics(scenario: Scenario) -> dict[str, str]:
         topics[viz.OBSTACLES_TOPIC] = viz.SCENE_UPDATE
     for v in scenario.ids:
         topics.update({viz.hull_topic(v): viz.SCENE_UPDATE, viz.plan_topic(v): viz.SCENE_UPDATE,
-                       plots.tracking_topic(v): plots.TRACKING_ERROR, plots.thrust_topic(v): plots.THRUST})
+                       plots.tracking_plot_topic(v): plots.TRACKING_ERROR, plots.thrust_plot_topic(v): plots.THRUST})
         topics.update({viz.scan_topic(v, suffix): viz.LASER_SCAN for suffix in spec.scans.values()})
     return topics
 
