@@ -1,8 +1,8 @@
 """Finding brains by name (docs/design.md, "Brains"): the registry, ``module:Class``, parameters.
 
 A brain is named by a registered name — an entry point of the group ``usv_fleet.brains``, which
-is how the built-ins (``paper``, ``pid``, ``consensus``) and any installed package offer theirs —
-or by ``module:Class``, where the module may also sit beside the scenario file. Every failure
+is how the built-ins (``paper``, ``pid``, ``consensus``, ``policy``) and any installed package
+offer theirs — or by ``module:Class``, where the module may also sit beside the scenario file. Every failure
 (unknown name, import error, not a brain, bad parameters) is a :class:`fleet.brain.BrainError`
 with one line naming the brain and, for a parameter, the field.
 """
