@@ -30,12 +30,12 @@ class ControllerParams(Params):
     Nc: Annotated[int, Field(ge=1, le=100)] = 9  # control horizon; inputs after Nc are held
     Q: tuple[NonNeg, NonNeg, NonNeg] = (50.0, 50.0, 10.0)  # weights on [x, y, ψ] error
     R: tuple[NonNeg, NonNeg, NonNeg, NonNeg] = (0.01, 0.01, 0.01, 0.01)  # weights on thrusts
-    solver: Solver = "sqp"
+    solver: Solver = "sqp"  # sqp: CasADi sqpmethod, qrqp QPs, warm-started; ipopt: the paper's, to convergence
     # sqp: SQP iterations per control step; 1 is a real-time iteration (one warm-started QP),
     # which stays within 0.2 mm of the converged closed loop on the paper's docking cases
     sqp_iterations: Annotated[int, Field(ge=1, le=50)] = 1
     compiled: bool = True  # the NLP's functions as C code compiled once (needs a C compiler)
-    ilc: bool = True
+    ilc: bool = True  # the iterative learning term: each attempt's errors carried to the next (eq. 29)
     predict_substeps: Annotated[int, Field(ge=1, le=20)] = 1  # RK4 steps per T in the prediction
     # Beyond the paper: keep predicted positions formation.safe_distance + separation_margin from
     # the other vessels while forming (a soft constraint in the NMPC).
@@ -53,8 +53,8 @@ class FormationGains(Params):
     """The formation law (eq. 16–18) and the avoidance field (eq. 19–23)."""
 
     k: Pos = 0.07  # PDE gain of eq. 18
-    gain_scaling: Literal["paper", "fleet_size"] = "fleet_size"
-    apf: bool = True
+    gain_scaling: Literal["paper", "fleet_size"] = "fleet_size"  # k/h² as printed, or capped at 4 vessels' gain
+    apf: bool = True  # the artificial potential field: repulsion and rotating field (eq. 19–23)
     Q_star: Pos = 1.5  # m, repulsion range (eq. 19–21)
     delta: Pos = 1.0  # repulsion gain
     beta: NonNeg = 0.08  # velocity gain of the repulsion (eq. 23)
@@ -62,7 +62,7 @@ class FormationGains(Params):
     # Not given by the paper: with k_d = 5 the rotating field (γ·k_d = 0.4 m/s) can turn a vessel
     # that the bounded formation term drives straight at another; θ_d = 30° keeps most of it repulsive.
     k_d: NonNeg = 5.0  # gain of the rotating field (eq. 22)
-    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 30.0
+    theta_d_deg: Annotated[float, Field(gt=0.0, lt=90.0)] = 30.0  # deg, the rotating field's deflection θ_d
     max_speed: Pos = 0.5  # m/s, bound on the formation (PDE) part of the guidance velocity
     vessel_speed: Pos = 1.0  # m/s, bound on the whole guidance velocity, avoidance included
 
@@ -77,7 +77,7 @@ class DockingTimings(Params):
     approach_speed: Pos = 0.3  # m/s, from the formation slot to the line's origin
     hold_min: NonNeg = 2.0  # s settled at the line's origin before an attempt starts
     hold_max: Pos = 30.0  # s at most waiting to settle there; then the attempt starts anyway
-    max_attempts: Annotated[int, Field(ge=1, le=50)] = 3
+    max_attempts: Annotated[int, Field(ge=1, le=50)] = 3  # attempts before it gives the docking up
     repeat_after_capture: bool = False  # fixed dock: release and run every attempt (the paper's Fig. 10–15)
 
 
