@@ -5,13 +5,15 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable, Mapping
 import math
 import re
-from typing import Any, ClassVar
+from types import UnionType
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
 import msgpack
 import msgspec
+from pydantic import BaseModel
 
 from fleet.protocol.base import ID_PATTERN, MAX_ID_LENGTH, ProtocolError, SCHEMA_VERSION
-from fleet.protocol.messages import Obs, Phase, announcement_problem, decode
+from fleet.protocol.messages import InboxEntry, Neighbour, Obs, Phase, announcement_problem, decode
 
 def encode_obs(tick: int, t: float, nav: list[float], neighbours: Iterable[tuple[str, float, float, float]],
                inbox: list[dict[str, Any]], latched_to: str | None,
@@ -42,38 +44,50 @@ def encode_obs(tick: int, t: float, nav: list[float], neighbours: Iterable[tuple
 # :func:`decode`, which gives the error, or the message if the fast path was only stricter.
 
 
-class NeighbourRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True, gc=False):
-    """:class:`Neighbour` as :func:`decode_obs` gives it."""
+def _carried(annotation: Any) -> Any:
+    """The type msgspec decodes a field of a message's model as: what the field carries (its
+    constraints are the rules below), a nested model as its record."""
+    origin, args = get_origin(annotation), get_args(annotation)
+    if origin is Annotated:
+        return _carried(args[0])
+    if origin is Literal:
+        return type(args[0])
+    if origin is list:
+        return list[_carried(args[0])]
+    if origin is dict:
+        return dict[str, Any]
+    if origin in (Union, UnionType):
+        return Union[tuple(_carried(a) for a in args)]
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return _RECORDS[annotation]
+    return annotation
 
-    id: str
-    dx: float
-    dy: float
-    dpsi: float
+
+def record_of(model: type[BaseModel], name: str, gc: bool = False) -> type[msgspec.Struct]:
+    """The frozen struct :func:`decode_obs` gives for ``model``: its fields, in its order, of the types
+    they carry, with its defaults (``v`` without one: a payload must say its version)."""
+    fields: list[tuple] = []
+    for field_name, info in model.model_fields.items():
+        carried = _carried(info.annotation)
+        if info.is_required() or field_name == "v":
+            fields.append((field_name, carried))
+        elif info.default_factory is not None:
+            fields.append((field_name, carried, msgspec.field(default_factory=info.default_factory)))
+        else:
+            fields.append((field_name, carried, info.default))
+    record = msgspec.defstruct(name, fields, frozen=True, forbid_unknown_fields=True, gc=gc,
+                               module=__name__)
+    record.__doc__ = f":class:`{model.__name__}` as :func:`decode_obs` gives it: the same attributes, frozen."
+    _RECORDS[model] = record
+    return record
 
 
-class InboxRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True, gc=False):
-    """:class:`InboxEntry` as :func:`decode_obs` gives it."""
-
-    id: str
-    tick: int
-    phase: str
-    attempt: int
-    docked_to: str | None
-    announce: dict[str, Any] = msgspec.field(default_factory=dict)
-
-
-class ObsRecord(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """:class:`Obs` as :func:`decode_obs` gives it: the same attributes, frozen (``msg_name`` too)."""
-
-    v: int
-    tick: int
-    t: float
-    nav: list[float]
-    neighbours: list[NeighbourRecord]
-    inbox: list[InboxRecord]
-    latched_to: str | None
-    sensors: dict[str, Any] = {}  # a scenario with sensors decodes them into their Readings (obs_decoder)
-    msg_name: ClassVar[str] = "obs"
+_RECORDS: dict[type[BaseModel], type[msgspec.Struct]] = {}
+NeighbourRecord = record_of(Neighbour, "NeighbourRecord")
+InboxRecord = record_of(InboxEntry, "InboxRecord")
+ObsRecord = record_of(Obs, "ObsRecord", gc=True)
+ObsRecord.msg_name = "obs"  # as the message's
+# a scenario with sensors decodes their readings into their structs (obs_decoder), this one into maps
 
 
 _OBS_DECODER = msgspec.msgpack.Decoder(ObsRecord)
