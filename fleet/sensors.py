@@ -105,9 +105,12 @@ def tables_of(scenario: Scenario) -> tuple[SensorTable, ...]:
 
 
 def sensors_of(scenario: Scenario, beside: Path | None = None) -> Suite:
-    """The scenario's sensors, found, their parameters checked, built once, and the observation they
-    add to the observation bounded by the wire's cap (``beside``: the scenario's folder, for a ``module:Class`` kind)."""
+    """The scenario's sensors, found, their parameters checked, built once, and what they add to an
+    observation bounded by the wire's cap (``beside``: the scenario's folder, for a ``module:Class``
+    kind). ``neighbours`` fills the observation's one place for them: a second is refused."""
     s = scenario.sensing
+    if sum(t.kind == NEIGHBOURS for t in scenario.sensor) > 1:
+        raise SensorError("sensor 'neighbours': given twice (the observation has one place for the neighbours)")
     fitted = []
     for k, table in enumerate(tables_of(scenario)):
         found = SENSORS.find(table.kind, beside)

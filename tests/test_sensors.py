@@ -70,6 +70,7 @@ def test_without_sensor_tables_a_vessel_senses_its_neighbours_as_sensing_says_by
     ('kind = "range_scan"\nbeams = 8000', "error: sensor 'range_scan': its readings could reach 72136 bytes an "
                                           "observation, over the wire's cap of 65536 (fewer beams, or a sensor less)"),
     ('kind = "absent:Eye"', "error: sensor 'absent:Eye': cannot import absent: ModuleNotFoundError"),
+    ('kind = "neighbours"\n[[sensor]]\nkind = "neighbours"\nname = "more"', "error: sensor 'neighbours': given twice"),
 ])
 def test_a_bad_sensor_is_one_line_exit_2_before_anything_starts(_fleet, tmp_path, table, message):
     (tmp_path / "eyes.toml").write_text(TWO + f"[[sensor]]\n{table}\n")
