@@ -31,13 +31,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal, Mapping, Sequence
 
+import msgspec
 import numpy as np
 from pydantic import ValidationError
 
 from fleet.geometry import DockingGeometry, Pose, compose_all, port_geometry
 from fleet.model import VesselParams
 from fleet.params import Params, error_of
-from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, ObsRecord, Phase, Status
+from fleet.protocol import AGENT_EVENTS, Cmd, Event, InboxEntry, Obs, ObsRecord, Phase, Status, reading_attribute
+from fleet.sensor import ObstaclesReading
 from fleet.task import Briefing
 
 # What a brain is stepped with: in a fleet, the agent's fast decoding (fleet.protocol.ObsRecord: the
@@ -191,10 +193,6 @@ def inbox(obs: Observation) -> dict[str, InboxEntry]:
 def reading_of(obs: Observation, name: str, reading: type) -> Any:
     """What the vessel's sensor ``name`` gives it now, as its ``Reading`` struct (in a fleet
     ``obs.sensors`` holds them so already; an observation decoded as :class:`Obs`, as a map); None: nothing."""
-    import msgspec
-
-    from fleet.protocol import reading_attribute
-
     got = obs.sensors.get(name) if isinstance(obs.sensors, dict) else getattr(obs.sensors, reading_attribute(name), None)
     return got if got is None or isinstance(got, reading) else msgspec.convert(got, reading)
 
@@ -208,8 +206,6 @@ def readings(obs: Observation, ctx: BrainContext, reading: type) -> list[Any]:
 def obstacle_points_W(obs: Observation, ctx: BrainContext) -> np.ndarray:
     """(K, 2): the nearest point of every obstacle the vessel's ``obstacles`` sensors see, in W (from
     its sensed pose): a circle's boundary towards it, an edge's nearest point."""
-    from fleet.sensor import ObstaclesReading
-
     seen = [o for r in readings(obs, ctx, ObstaclesReading) for o in r.seen]
     if not seen:
         return np.zeros((0, 2))

@@ -14,6 +14,8 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class VesselParams:
@@ -116,6 +118,12 @@ def wrap_angle(angle: float) -> float:
     """Angle (rad) wrapped to [−π, π)."""
     wrapped = (angle + math.pi) % (2 * math.pi) - math.pi
     return wrapped if wrapped < math.pi else -math.pi  # rounding can land exactly on +π
+
+
+def wrap_angles(angle: np.ndarray) -> np.ndarray:
+    """:func:`wrap_angle` elementwise: to [−π, π), the same floats."""
+    wrapped = np.remainder(angle + math.pi, 2 * math.pi) - math.pi
+    return np.where(wrapped < math.pi, wrapped, -math.pi)
 
 
 def world_to_body(dx_W: float, dy_W: float, psi: float) -> tuple[float, float]:

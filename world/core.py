@@ -70,8 +70,7 @@ class World:
         self.sc = sc = scenario
         self.task = task if task is not None else task_of(sc).build(sc)
         self.verdict = Verdict(over=False, ok=False)  # the task's, after the last step
-        self.task_error: str | None = None  # what the task raised, ending the run
-        self.disturbance_error: str | None = None  # what a disturbance raised, ending the run
+        self.failed: set[str] = set()  # the plug-ins whose error ended the run: "task", "disturbance", "sensor"
         self.p = sc.model.params()
         self.dt = sc.sim.dt_control
         # each component of the sea with its own stream; the relative sensing and the radio their own
@@ -82,7 +81,6 @@ class World:
         self._failed: list[Event] = []  # a disturbance's failure while sensing, for the next step's events
         self._shares: dict[str, list[list[float]]] = {}  # the last period's: each acting component's force
         self._reported: dict[str, list[float]] = {}  # and what the components reported of it
-        self.sensor_error: str | None = None  # what a sensor raised, ending the run
         self._neighbours, self._sensors = None, []  # the relative sensing (obs.neighbours), the others
         for fitted, sensor in (sensors if sensors is not None else sensors_of(sc)).build(sc):
             if fitted.fills_neighbours:
@@ -167,23 +165,24 @@ class World:
         """Every sensor's readings but the neighbours', by its name (a failing sensor ends the run, and
         its vessels read nothing from it: every one of its fields at zero would be a lie)."""
         readings = {}
+        obstacles = self.obstacles_at(self.t) if self._sensors else []
         for table, sensor in self._sensors:
-            if self.sensor_error is not None:
+            if "sensor" in self.failed:
                 break
             try:
-                got = sensor.sense(self.t, states.copy(), self.obstacles_at(self.t))
+                got = sensor.sense(self.t, states.copy(), obstacles)
                 if len(got) != len(states):
                     raise ValueError(f"sense returned {len(got)} readings for {len(states)} vessels")
                 readings[table.name] = got
             except Exception as exc:  # the sensor's fault: the run ends, and says why
                 self._failed.append(self.fail_sensor(table, exc))
-        return readings if self.sensor_error is None else {}
+        return readings if "sensor" not in self.failed else {}
 
     def _sensed_navigation(self) -> list[list[float]]:
         """Every vessel's navigation [x, y, ψ, u, v, r] as its sensors give it: the truth, plus what
         each sensing disturbance adds where and when it acts (in the scenario's order)."""
         navs = [list(vt.state) for vt in self.vessels.values()]
-        acting = [(d, x, self._acting(d)) for d, x in self._sensing] if self.disturbance_error is None else []
+        acting = [(d, x, self._acting(d)) for d, x in self._sensing] if "disturbance" not in self.failed else []
         if not any(any(m) for _, _, m in acting):
             return navs
         out = np.array(navs)
@@ -294,7 +293,7 @@ class World:
         ids = list(self.vessels)
         self._shares, self._reported = {}, {}  # the log's: each acting component's force, what it reports
         tau = states = None  # built once the first component acts; the states again after a displacement
-        for k, (d, x, pushes, moves) in enumerate(self._forcing if self.disturbance_error is None else ()):
+        for k, (d, x, pushes, moves) in enumerate(self._forcing if "disturbance" not in self.failed else ()):
             mask = self._acting(d)
             if not any(mask):
                 continue
@@ -341,19 +340,25 @@ class World:
             vt.tau_d = tau[a] if tau is not None else [0.0, 0.0, 0.0]
         return events
 
-    def fail_sensor(self, table: SensorTable, exc: Exception) -> Event:
-        """A sensor failed: the run ends, not met, with a ``sensor_error``."""
-        self.sensor_error = f"{table.name}: {type(exc).__name__}: {exc}"
+    @property
+    def failure(self) -> str | None:
+        """What ended the run from inside the world, as its reason says it: a task's error before a
+        disturbance's before a sensor's; None: no plug-in failed."""
+        return next((f"{what} error" for what in ("task", "disturbance", "sensor") if what in self.failed), None)
+
+    def _fail(self, what: str, detail: dict, exc: Exception) -> Event:
+        """A plug-in failed: the run ends, not met, with a ``<what>_error`` event naming it and the error."""
+        self.failed.add(what)
         self.verdict = Verdict(over=True, ok=False)
-        return self._event("sensor_error", None, {"sensor": table.name, "kind": table.kind,
-                                                   "error": type(exc).__name__, "message": str(exc)[:500]})
+        return self._event(f"{what}_error", None, {**detail, "error": type(exc).__name__, "message": str(exc)[:500]})
+
+    def fail_sensor(self, table: SensorTable, exc: Exception) -> Event:
+        """A sensor failed: its readings stop, and the run ends with a ``sensor_error``."""
+        return self._fail("sensor", {"sensor": table.name, "kind": table.kind}, exc)
 
     def fail_disturbance(self, d: SeaTable, exc: Exception) -> Event:
-        """A disturbance failed: the sea stops, and the run ends, not met, with a ``disturbance_error``."""
-        self.disturbance_error = f"{d.name}: {type(exc).__name__}: {exc}"
-        self.verdict = Verdict(over=True, ok=False)
-        return self._event("disturbance_error", None, {"disturbance": d.name, "kind": d.kind,
-                                                        "error": type(exc).__name__, "message": str(exc)[:500]})
+        """A disturbance failed: the sea stops, and the run ends with a ``disturbance_error``."""
+        return self._fail("disturbance", {"disturbance": d.name, "kind": d.kind}, exc)
 
     @staticmethod
     def _occurrence(d, vt: VesselTruth) -> int:
@@ -384,7 +389,8 @@ class World:
         hosts = {vt.latched_to for vt in self.vessels.values()}
         lone = [i for i, vt in self.vessels.items() if vt.latched_to is None and i not in hosts]
         if lone:
-            X = integrate(self.p, np.array([self.vessels[i].state for i in lone]), np.array([self.vessels[i].thrust for i in lone]),
+            X = integrate(self.p, np.array([self.vessels[i].state for i in lone]),
+                          np.array([self.vessels[i].thrust for i in lone]),
                           np.array([self.vessels[i].tau_d for i in lone]), self.dt, sub)
             for i, x in zip(lone, X.tolist()):
                 self.vessels[i].state = x
@@ -523,8 +529,7 @@ class World:
     def _judge(self, events: list[Event]) -> list[Event]:
         """The task's verdict on the truth after this step, and the events it reports; a task that
         raises (or reports what no event may hold) ends the run with a ``task_error``."""
-        if (self.task_error is not None or self.disturbance_error is not None or self.sensor_error is not None
-                or self.obstacle_hit is not None):
+        if self.failed or self.obstacle_hit is not None:
             return []
         try:
             self.verdict = self.task.judge(Moment(self.tick, self.t, self.vessels, events))
@@ -534,10 +539,7 @@ class World:
 
     def fail_task(self, exc: Exception) -> Event:
         """The task failed: the run ends, not met, with a ``task_error`` event."""
-        self.task_error = f"{type(exc).__name__}: {exc}"
-        self.verdict = Verdict(over=True, ok=False)
-        return self._event("task_error", None, {"task": self.sc.kind, "error": type(exc).__name__,
-                                                 "message": str(exc)[:500]})
+        return self._fail("task", {"task": self.sc.kind}, exc)
 
     def task_result(self) -> Event:
         """The task's figures at the end of the run, as a ``task_result`` event (a task whose figures

@@ -116,8 +116,8 @@ class WorldNode:
                  sink: Sink | None = None, clock: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep,
                  wait: Callable[[threading.Condition, float], object] = threading.Condition.wait,
-                 *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None, sea: Sea | None = None,
-                 sensors: Suite | None = None,
+                 *, scenario_text: str | None = None, log: str | None = None, task: Task | None = None,
+                 sea: Sea | None = None, sensors: Suite | None = None,
                  speaks_for: Callable[[str, str | None], bool] = lambda vessel, source: True) -> None:
         self.bus, self.sc, self.keys, self.presence, self.sink = bus, scenario, Keys(run), presence, sink
         self.world = World(scenario, task, sea, sensors)
@@ -425,10 +425,8 @@ class WorldNode:
                 break
         interrupted = self.stop_requested.is_set() and not done
         self.publish(w.task_result())
-        mission_ok = mission_ok and w.task_error is None and w.disturbance_error is None and w.sensor_error is None
-        reason: EndReason = ("interrupted" if interrupted else "task error" if w.task_error is not None
-                             else "disturbance error" if w.disturbance_error is not None
-                             else "sensor error" if w.sensor_error is not None
+        mission_ok = mission_ok and w.failure is None
+        reason: EndReason = ("interrupted" if interrupted else w.failure if w.failure is not None
                              else "goal met" if mission_ok
                              else "time limit" if w.t >= sc.sim.t_max - 1e-9 else "goal not met")
         if sc.kind == "mission" and mission_ok:

@@ -21,9 +21,7 @@ import math
 
 import numpy as np
 
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + math.pi) % (2 * math.pi) - math.pi
+from fleet.model import wrap_angles
 
 
 def bearings(beams: int, fov: float) -> tuple[float, float]:
@@ -73,7 +71,7 @@ def scan(origins: np.ndarray, headings: np.ndarray, beams: int, fov: float, rang
         near = ~inside & (d - r <= range_max)
         i, c = np.nonzero(near)
         half = np.arcsin(np.clip(r[0, c] / d[i, c], 0.0, 1.0))
-        theta = _wrap(np.arctan2(rel[i, c, 1], rel[i, c, 0]) - psi[i])
+        theta = wrap_angles(np.arctan2(rel[i, c, 1], rel[i, c, 0]) - psi[i])
         pair_vessel.append(i), pair_lo.append(theta - half), pair_hi.append(theta + half)
         pair_item.append(c), pair_kind.append(np.zeros(len(i), dtype=np.int8))
 
@@ -106,8 +104,8 @@ def scan(origins: np.ndarray, headings: np.ndarray, beams: int, fov: float, rang
         p1 = segments[k, :2] - o[i]
         p2 = p1 + segments[k, 2:]
         t1 = np.arctan2(p1[:, 1], p1[:, 0])
-        span = _wrap(np.arctan2(p2[:, 1], p2[:, 0]) - t1)
-        start = _wrap(t1 - psi[i])
+        span = wrap_angles(np.arctan2(p2[:, 1], p2[:, 0]) - t1)
+        start = wrap_angles(t1 - psi[i])
         pair_vessel.append(i), pair_lo.append(np.minimum(start, start + span))
         pair_hi.append(np.maximum(start, start + span)), pair_item.append(k)
         pair_kind.append(np.ones(len(i), dtype=np.int8))

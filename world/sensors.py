@@ -19,6 +19,7 @@ from typing import Annotated, Any, Sequence
 import numpy as np
 from pydantic import Field
 
+from fleet.model import wrap_angles
 from fleet.obstacles import Circle
 from fleet.protocol import MAX_ID_LENGTH
 from fleet.sensor import NoReading, ObstaclesReading, RangeScanReading, Sensor, SensorParams
@@ -28,12 +29,6 @@ MAX_ID_BYTES = MAX_ID_LENGTH * 4 + 5  # an id's string at its longest in UTF-8, 
 
 Range = Annotated[float, Field(gt=0.0, le=1e5)]  # m
 Noise = Annotated[float, Field(ge=0.0, le=1e3)]
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """:func:`fleet.model.wrap_angle` elementwise: to [−π, π), the same floats."""
-    wrapped = np.remainder(angle + math.pi, 2 * math.pi) - math.pi
-    return np.where(wrapped < math.pi, wrapped, -math.pi)
 
 
 class NeighboursParams(SensorParams):
@@ -64,13 +59,13 @@ class Neighbours(Sensor):
         c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
         dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
         rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-        rel_psi = _wrap(psi[None, :] - psi[:, None])
+        rel_psi = wrap_angles(psi[None, :] - psi[:, None])
         seen = np.hypot(rel_x, rel_y) <= self.ctx.params.range
         np.fill_diagonal(seen, False)
         out = []
         if not len(noisy):  # nothing to draw: every vessel's sums (+ 0.0) at once, as lists
             seen_rows = seen.tolist()
-            rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), _wrap(rel_psi + 0.0).tolist())
+            rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), wrap_angles(rel_psi + 0.0).tolist())
             for a in range(n):
                 cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
                 out.append((cols, *([m[a][b] for b in cols] for m in rel)))
@@ -81,7 +76,7 @@ class Neighbours(Sensor):
             if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
                 noise[:, noisy] = self.ctx.rng.normal(0.0, sd[noisy], size=(len(cols), len(noisy)))
             out.append((cols.tolist(), (rel_x[a, cols] + noise[:, 0]).tolist(), (rel_y[a, cols] + noise[:, 1]).tolist(),
-                        _wrap(rel_psi[a, cols] + noise[:, 2]).tolist()))
+                        wrap_angles(rel_psi[a, cols] + noise[:, 2]).tolist()))
         return out
 
 
@@ -136,7 +131,7 @@ class Obstacles(Sensor):
         if p.noise_position > 0:
             dx = dx + self.ctx.rng.normal(0.0, p.noise_position, dx.shape)
             dy = dy + self.ctx.rng.normal(0.0, p.noise_position, dy.shape)
-        edge = np.where(radius[:, None] > 0, 0.0, _wrap(edge_W - psi[None, :]))
+        edge = np.where(radius[:, None] > 0, 0.0, wrap_angles(edge_W - psi[None, :]))
         order = np.argsort(distance, axis=0, kind="stable")[:p.most].T  # (N, most): nearest first
         rows = np.arange(n)[:, None]
         within = (distance.T[rows, order] <= p.range).tolist()
