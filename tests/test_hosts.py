@@ -177,14 +177,18 @@ def test_a_two_second_partition_stalls_the_run_which_then_resumes_with_the_same_
     progress: list[int] = []
 
     def partition(ticks: list[int]) -> None:
+        # The partition lasts 2 s: the test's input, not a wait for a result. What was in flight
+        # when the link went down may still land in its first half second; the clock is read over
+        # the other 1.5 s, in which nothing of B's can arrive.
         hosts.link("B", up=False)
+        time.sleep(0.5)
         at_cut = ticks[-1]
-        time.sleep(2.0)  # the partition lasts 2 s: the test's input, not a wait for a result
+        time.sleep(1.5)
         progress.append(ticks[-1] - at_cut)
         hosts.link("B", up=True)
 
     partitioned = mission(hosts, tmp_path, "partition", during=partition, at_tick=300)
     print(f"\ntruth digests: single host {digest(single)}, 2 s partition of B {digest(partitioned)}; "
-          f"the clock advanced {progress[0]} tick(s) while B was cut off")
-    assert progress[0] <= 1  # the lockstep stalled: it waits for B's command
+          f"the clock advanced {progress[0]} tick(s) over 1.5 s of B's partition")
+    assert progress[0] == 0  # the lockstep stalled: it waits for B's command
     assert partitioned == single
