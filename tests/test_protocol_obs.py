@@ -9,14 +9,17 @@ by anything msgpack can hold, dropped, added, or the bytes cut and flipped).
 from __future__ import annotations
 
 import math
+from typing import Annotated, ClassVar
 
 import msgpack
 import msgspec
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pydantic import AfterValidator, Field, ValidationError
 
-from fleet.protocol import Obs, ObsRecord, ProtocolError, decode, decode_obs, encode
+from fleet.protocol import Message, Obs, ObsRecord, ProtocolError, decode, decode_obs, encode
+from fleet.protocol.observation import _RULES, record_of
 from tests.payloads import REJECTIONS, SAMPLES, anything
 
 
@@ -73,6 +76,9 @@ EDGES = [  # what the two decoders could tell apart
       for a in ({}, {"k": 2**63 - 1}, {"k": 2**63}, {"k": -2**63}, {"k": [2**63]}, {"k": [True]}, {"k": True},
                 {"k": "é" * 64}, {"k": "é" * 65}, {"k\n": 1}, {"k" * 33: 1}, {"k" * 32: 1}, {"_k": 1}, {1: 1},
                 {"k": -0.0}, {"k": [1, 2.5]}, {"k": b"x"}, None, [])),
+    {"sensors": {"scan": {"ranges": [1.0, 2.0]}}}, {"sensors": {"scan\n": {}}}, {"sensors": {"a b": {}}},
+    {"sensors": {"x" * 33: {}}}, {"sensors": {"scan": 1.0}},
+    {"sensors": {}},
 ]
 
 
@@ -127,3 +133,55 @@ def test_finite_rules_hold_on_every_float():
         for bad in (math.nan, math.inf, -math.inf):
             with pytest.raises(ProtocolError, match="finite"):
                 decode_obs(_mutated(path, "replace", bad))
+    # a reading is a map to the wire's model, which takes any value; its numbers are finite all the same
+    unbounded = msgpack.packb({**_raw_obs(), "sensors": {"scan": {"ranges": [1.0, math.inf]}}}, use_bin_type=True)
+    assert decode(unbounded, Obs).sensors["scan"]["ranges"][1] == math.inf
+    with pytest.raises(ProtocolError, match="not finite"):
+        decode_obs(unbounded)
+
+
+def _even(n: int) -> int:
+    if n % 2:
+        raise ValueError("odd")
+    return n
+
+
+class _Made(Message):
+    """A message of rules the observation does not use, to show the fast decoder derives each."""
+
+    msg_name: ClassVar[str] = "made"
+    small: Annotated[int, Field(gt=-1, le=5)]
+    name: Annotated[str, Field(pattern=r"^ab+$", max_length=4)]
+    gains: Annotated[list[float], Field(min_length=1)]
+    even: Annotated[int, AfterValidator(_even)] = 0
+    tags: list[Annotated[str, Field(pattern=r"^t\d$")]] = []
+
+
+@pytest.mark.parametrize("change", [
+    {}, {"small": 5}, {"small": 6}, {"small": -1}, {"name": "abbb"}, {"name": "abbbb"}, {"name": "ab\n"},
+    {"name": "ba"}, {"gains": []}, {"gains": [math.nan]}, {"gains": [1, 2.0]}, {"even": 3}, {"even": 4},
+    {"tags": ["t1", "t2"]}, {"tags": ["t1", "tt"]}, {"tags": ["t1\n"]}])
+def test_the_fast_rules_derive_from_any_model(change):
+    """A record and its rules made from a model decide as the model does: its ranges, lengths,
+    patterns, finite numbers, validators and defaults."""
+    record = record_of(_Made, "MadeRecord")
+    payload = msgpack.packb({"v": 1, "small": 0, "name": "ab", "gains": [1.0]} | change, use_bin_type=True)
+    try:
+        _Made.model_validate(msgpack.unpackb(payload))
+        expected = True
+    except ValidationError:
+        expected = False
+    try:
+        fast = _RULES[_Made](msgspec.msgpack.decode(payload, type=record))
+    except msgspec.ValidationError:
+        fast = False
+    assert fast == expected, change
+
+
+def test_a_rule_the_fast_decoder_cannot_carry_fails_at_its_making():
+    class Odd(Message):
+        msg_name: ClassVar[str] = "odd"
+        step: Annotated[float, Field(multiple_of=0.5)]
+
+    with pytest.raises(TypeError, match="cannot carry the constraint"):
+        record_of(Odd, "OddRecord")
