@@ -495,6 +495,12 @@ class Scenario(_Table):
         base = dict(self.brain_params) if name == self.brain else {}
         return name, {**base, **(v.brain_params or {})}
 
+    def plugin_names(self) -> list[str]:
+        """Every plug-in the scenario names: its vessels' brains, its task, its disturbances' and
+        sensors' kinds (what a host that runs it must find)."""
+        names = [self.brain_of(v)[0] for v in self.ids] + [d.kind for d in (*self.disturbance, *self.sensor)]
+        return names + ([self.task["kind"]] if self.task is not None else [])
+
     def host_of(self, vessel: str) -> str | None:
         """The vessel that ``vessel`` docks onto in a mission (None if it does not dock).
 

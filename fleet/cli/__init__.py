@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Optional
@@ -71,6 +72,9 @@ def run(
     view_host: ViewHost = DEFAULT_HOST,
     view_port: ViewPort = DEFAULT_VIEW_PORT,
     insecure: Annotated[bool, typer.Option("--insecure", help="Run the world's router open, as a plain Zenoh router: any client that reaches it may put on any of the run's keys (a forged command, observation, status or liveliness token changes the run). By default it admits only the run's own users, each to its own keys.")] = False,
+    cluster: Annotated[Optional[str], typer.Option("--cluster", metavar="ADDRESS", help="Place the agents on the workers of the Dask scheduler at ADDRESS (tcp://host:8786); the world, its router and the log stay on this host. Needs pip install 'usv-fleet[cluster]' here and on the workers.")] = None,
+    per_worker: Annotated[Optional[int], typer.Option("--per-worker", min=1, help="With --cluster: agents per worker (default: a worker's own resource 'vessels' (dask worker --resources vessels=N), else as evenly as the workers take them).")] = None,
+    listen: Annotated[Optional[str], typer.Option("--listen", metavar="ENDPOINT", help="Where the world's router listens, tcp/HOST:PORT or tls/HOST:PORT (TLS: every link encrypted, certificates made for HOST). Default: loopback (see --port); with --cluster, this host's address towards the scheduler, port 7447 or a free one.")] = None,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
 
@@ -90,15 +94,19 @@ def run(
     """
     from fleet.net.transport import loopback_endpoint
     from fleet.run import launch
+    from fleet.run.cluster import ClusterOptions
 
     loaded = load(scenario, solver, sets, frozenset(external or ()))
-    _check_run_options(loaded.scenario, port, max_vessels, (view_host, view_port) if view else None)
+    _check_run_options(loaded.scenario, port, None if cluster else max_vessels, (view_host, view_port) if view else None,
+                       cluster, per_worker, listen)
     rid = run_id(run_name) if run_name is not None else mint_run_id(loaded.scenario.name)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
-    endpoint = loopback_endpoint(port) if port is not None else None  # None: the world picks 7447 or a free one
+    # None: the world picks 7447 or a free one (on loopback, or towards the cluster)
+    endpoint = listen if listen is not None else loopback_endpoint(port) if port is not None else None
     spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
-                         (view_host, view_port) if view else None, viz_hz, insecure)
+                         (view_host, view_port) if view else None, viz_hz, insecure,
+                         ClusterOptions(cluster, per_worker) if cluster else None)
     err = _console(stderr=True)
     if insecure:
         err.print("warning: --insecure: the world's router admits any client, and any client may steer the run",
@@ -109,17 +117,31 @@ def run(
 
 
 def _check_run_options(sc: Scenario, port: int | None, max_vessels: int | None,
-                       view: tuple[str, int] | None) -> None:
-    """Exit 2 on a port that is not free, more vessels than may start, or a view port in use."""
+                       view: tuple[str, int] | None, cluster: str | None = None, per_worker: int | None = None,
+                       listen: str | None = None) -> None:
+    """Exit 2 on a port that is not free, more vessels than may start (on this host), a view port
+    in use, or options of a cluster that do not go together."""
+    from fleet.net import security
     from fleet.net.transport import port_is_free
     from fleet.run import launch
 
+    if cluster is not None and not re.fullmatch(r"[a-z][a-z0-9+]*://\S+", cluster):
+        fail(f"--cluster {cluster!r}: expected a Dask scheduler's address like tcp://host:8786")
+    if per_worker is not None and cluster is None:
+        fail("--per-worker places agents on a cluster: give --cluster ADDRESS too")
+    if listen is not None and port is not None:
+        fail("--listen and --port both say where the world listens: give one")
+    if listen is not None:
+        try:
+            security.check_endpoint(listen)
+        except ValueError as exc:
+            fail(f"--listen: {exc}")
     if port is not None and not 0 < port < 65536:
         fail(f"--port {port}: not a TCP port")
     if port is not None and not port_is_free(port):
         fail(f"--port {port}: another process is listening on 127.0.0.1:{port}")
     cap = launch.vessel_cap() if max_vessels is None else max_vessels
-    if len(sc.ids) > cap:
+    if len(sc.ids) > cap and cluster is None:
         limit = (f"the {cap} processes this machine's free memory holds (--max-vessels to change)"
                  if max_vessels is None else f"--max-vessels {cap}")
         fail(f"{sc.name} has {len(sc.ids)} vessels, more than {limit}")
@@ -140,8 +162,12 @@ def _supervise(spec: Launch, progress: bool, err: Console) -> FleetEnding:
         for v in spec.external:
             err.print(launch.external_help(spec, v, endpoint), highlight=False, soft_wrap=True)
 
+    from fleet.run.cluster import PlacementError
+
     try:
         return launch.supervise(spec, progress, lambda line: err.print(line, highlight=False), started=started)
+    except PlacementError as exc:  # the cluster cannot take the agents: nothing was left running
+        fail(str(exc))
     except RuntimeError as exc:  # the live view or the agents did not start: nothing was left running
         fail(str(exc), FAILED)
 

@@ -339,10 +339,11 @@ def secured_run_at(endpoints: tuple[str, ...] | list[str]) -> discovery.RunRecor
     return None
 
 
-def for_run(scenario: Scenario, run: str) -> RunCredentials:
+def for_run(scenario: Scenario, run: str, endpoint: str = DEFAULT_ENDPOINT) -> RunCredentials:
     """Fresh credentials and access control for ``run`` on this host, written into
     :func:`fleet.net.discovery.credentials_dir` (folder 0700, files 0600) and owned by this process;
-    the endpoint in them is the default one (the processes are told where the router really listens).
+    the endpoint in them is ``endpoint`` (the processes are told where the router really listens;
+    a ``tls/HOST:PORT`` one makes the certificates for HOST, so every link of the run is encrypted).
 
     A folder left by a launcher that died is replaced; one of a launcher still running is a
     FileExistsError: that run id is in use.
@@ -353,7 +354,7 @@ def for_run(scenario: Scenario, run: str) -> RunCredentials:
         raise FileExistsError(f"run {run} is going on (its credentials are in {folder}): choose another --run")
     shutil.rmtree(folder, ignore_errors=True)
     discovery.runtime_dir().mkdir(mode=0o700, parents=True, exist_ok=True)
-    write_configs(scenario, run, folder, DEFAULT_ENDPOINT)
+    write_configs(scenario, run, folder, endpoint)
     fd = os.open(folder / discovery.OWNER_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
         f.write(str(os.getpid()))

@@ -58,9 +58,11 @@ class ZenohSettings:
     mode: str = "peer"  # "peer" | "client" | "router"
     config_file: str | None = None  # a full Zenoh JSON5 config (TLS, auth, access control)
     extra: dict[str, str] = field(default_factory=dict)  # JSON5 values by config path
+    config_text: str | None = None  # the same, inline: what a process on another host is handed
 
     def config(self) -> zenoh.Config:
-        conf = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
+        conf = (zenoh.Config.from_file(self.config_file) if self.config_file
+                else zenoh.Config.from_json5(self.config_text) if self.config_text else zenoh.Config())
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
         if self.mode == "router":
@@ -72,7 +74,7 @@ class ZenohSettings:
             conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
-        elif not self.config_file:
+        elif not (self.config_file or self.config_text):
             conf.insert_json5("listen/endpoints", "[]")
         for path, value in self.extra.items():
             conf.insert_json5(path, value)

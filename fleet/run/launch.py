@@ -33,13 +33,15 @@ from fleet.net.shell import STOP_SIGNALS, die_with_parent, safe_path, stop_handl
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
 from fleet.run import forkserver
+from fleet.run.cluster import (LOST, ClusterOptions, DaskPlacement, RemoteAgent, Share, inline, plan,
+                               reaching_address, shipped_files)
 from fleet.run.forkserver import AgentProcess
 from fleet.run.loading import Loaded
 from fleet.scenario import Scenario
 from fleet.view import connection_help
 from vessel_agent.process import AgentSpec
 
-Child = subprocess.Popen | AgentProcess  # the world and the view are started, the agents forked
+Child = subprocess.Popen | AgentProcess | RemoteAgent  # the world and the view are started, the agents forked
 
 STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a stop request
 KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL
@@ -75,6 +77,7 @@ class Launch:
     view: tuple[str, int] | None = None  # (host, port) of a live view started beside the fleet
     viz_hz: float = VIZ_HZ  # how often the log draws each vessel (0: at every message)
     insecure: bool = False  # an open router: any client of it may put on any key
+    cluster: ClusterOptions | None = None  # the agents on a Dask cluster's workers (fleet.run.cluster)
 
     @property
     def scenario(self) -> Scenario:
@@ -143,10 +146,22 @@ class Fleet:
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
         self.credentials = None
+        self.placement: DaskPlacement | None = None
+        self.shares: dict[str, list[str]] = {}  # worker → its vessels, on a cluster
+        if launch.cluster is not None:  # before anything starts: the cluster and its slots
+            self.placement = DaskPlacement(launch.cluster.address, launch.run)
+            try:
+                self.shares = plan(list(launch.loaded.brains), self.placement.workers(), launch.cluster.per_worker)
+                self.files = shipped_files(launch.loaded.beside, launch.scenario.plugin_names())
+            except BaseException:
+                self.placement.close()
+                raise
         if not launch.insecure:
             try:
-                self.credentials = security.for_run(launch.scenario, launch.run)
+                self.credentials = security.for_run(launch.scenario, launch.run, launch.endpoint or DEFAULT_ENDPOINT)
             except OSError as exc:  # FileExistsError included: the run id is another launcher's
+                if self.placement is not None:
+                    self.placement.close()
                 raise RuntimeError(f"cannot make the run's credentials: {exc}") from None
         try:
             self._start()
@@ -160,12 +175,13 @@ class Fleet:
                     *(f"--external={v}" for v in launch.external)]
         recording = ["--compression", launch.compression, f"--viz-hz={launch.viz_hz:g}",
                      *(f"--exclude={p}" for p in launch.exclude)]
-        if launch.loaded.brains:  # every vessel may be left to --external
+        if launch.loaded.brains and self.placement is None:  # every vessel may be left to --external
             try:
                 forkserver.start()  # its imports and the world's side by side
             except OSError as exc:
                 raise RuntimeError(f"cannot start the agent processes: {exc}") from None
-        listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", DEFAULT_ENDPOINT, "--or-free-port"]
+        default = DEFAULT_ENDPOINT if launch.cluster is None else f"tcp/{reaching_address(launch.cluster.address)}:7447"
+        listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", default, "--or-free-port"]
         router = ["--zenoh-config", str(self.credentials.router)] if self.credentials is not None else []
         self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
                                       *router, *recording, "--quiet"), stdout=subprocess.PIPE)
@@ -173,12 +189,28 @@ class Fleet:
         self.endpoint = self._ready_line(self.world, WORLD_READY_S, "the world").split()[0]
         if launch.view is not None:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
-        try:
-            for v in launch.loaded.brains:
-                self.agents[v] = AgentProcess(launch.agent_spec(v, self.endpoint))
-        except (OSError, EOFError) as exc:  # the fork server could not start, or fork failed
-            raise RuntimeError(f"cannot start the agent processes: {exc}") from None
+        if self.placement is not None:
+            self._place()
+        else:
+            try:
+                for v in launch.loaded.brains:
+                    self.agents[v] = AgentProcess(launch.agent_spec(v, self.endpoint))
+            except (OSError, EOFError) as exc:  # the fork server could not start, or fork failed
+                raise RuntimeError(f"cannot start the agent processes: {exc}") from None
         self.started = {v: time.monotonic() for v in self.agents}
+
+    @property
+    def router(self) -> tuple[str, int]:
+        """Where the world's router listens, as (host, port)."""
+        host, _, port = self.endpoint.split("/", 1)[1].rpartition(":")
+        return host.strip("[]"), int(port)
+
+    def _place(self) -> None:
+        """Each worker's share of the agents, every one checked and ready before any starts."""
+        specs = {v: inline(self.launch.agent_spec(v, self.endpoint)) for v in self.launch.loaded.brains}
+        self.placement.start({w: Share(tuple(specs[v] for v in vessels), self.files, self.router)
+                              for w, vessels in self.shares.items()})
+        self.agents = {v: RemoteAgent(self.placement, spec) for v, spec in specs.items()}
 
     def _start_view(self, host: str, port: int) -> None:
         """Start ``fleet view`` and wait for the address it prints once it draws."""
@@ -206,7 +238,12 @@ class Fleet:
                                                       else f" within {timeout_s:g} s"))
 
     def respawn(self, vessel: str) -> None:
-        self.agents[vessel] = AgentProcess(self.launch.agent_spec(vessel, self.endpoint))
+        spec = self.launch.agent_spec(vessel, self.endpoint)
+        if self.placement is not None:
+            self.placement.respawn(inline(spec), self.files, self.router)
+            self.agents[vessel] = RemoteAgent(self.placement, spec)
+        else:
+            self.agents[vessel] = AgentProcess(spec)
         self.started[vessel] = time.monotonic()
 
     @staticmethod
@@ -233,6 +270,8 @@ class Fleet:
             if p.poll() is None:
                 p.kill()
         _wait_all(live, KILL_GRACE_S)
+        if self.placement is not None:
+            self.placement.close()
         if self.credentials is not None:
             self.credentials.remove()
 
@@ -358,6 +397,9 @@ def _follow(fleet: Fleet, launch: Launch, watcher: Watcher, ending: FleetEnding,
 def _look_after_agents(fleet: Fleet, launch: Launch, ending: FleetEnding, say: Callable[[str], None]) -> None:
     """A crashed agent's vessel drifts (the world reports it lost) and the run goes on; with
     ``respawn``, the agent is started again (a bounded number of times, at a bounded rate)."""
+    if fleet.placement is not None:
+        for line in fleet.placement.look():
+            say(line)
     if fleet.world.poll() is not None:
         return  # the agents follow a world that has gone: not a crash of theirs
     for v, proc in fleet.agents.items():
@@ -367,7 +409,8 @@ def _look_after_agents(fleet: Fleet, launch: Launch, ending: FleetEnding, say: C
         if ending.crashed_agents.get(v) is not proc:
             ending.crashed_agents[v] = proc  # seen: reported once
             again = ending.respawned.get(v, 0) < launch.respawn
-            say(f"agent {v} exited with status {code}: its vessel drifts"
+            how = "was lost with its worker" if code == LOST and fleet.placement else f"exited with status {code}"
+            say(f"agent {v} {how}: its vessel drifts"
                 + (", starting it again" if again else ", the run goes on"))
         if ending.respawned.get(v, 0) < launch.respawn and time.monotonic() - fleet.started[v] >= RESPAWN_INTERVAL_S:
             ending.respawned[v] = ending.respawned.get(v, 0) + 1
