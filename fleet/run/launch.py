@@ -349,6 +349,8 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
             signal.signal(sig, handler)
         raise
     started(fleet.endpoint)
+    for worker, vessels in fleet.shares.items():
+        say(f"{fleet.placement.where(worker)}: agents {' '.join(vessels)}")
     if fleet.view_url is not None:
         say(connection_help(fleet.view_url))
     ending = FleetEnding(None, "world finished")

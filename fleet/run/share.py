@@ -76,8 +76,11 @@ def problem(specs: list[AgentSpec], router: tuple[str, int]) -> str | None:
 
 
 def _say(line: str) -> None:
-    sys.stdout.write(line + "\n")
-    sys.stdout.flush()
+    try:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:  # its task has gone (the worker died): nobody left to tell
+        pass
 
 
 def main() -> int:
