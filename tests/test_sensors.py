@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fleet.brain import BrainContext, obstacle_points_W, readings
 from fleet.geometry import Pose, hull_corners
@@ -16,12 +18,14 @@ from fleet.logs.outcome import summarise
 from fleet.protocol import Event, Obs, ProtocolError, decode, encode_obs, obs_decoder
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import builtin_text, parse_scenario
-from fleet.sensor import ObstaclesReading, RangeScanReading
+from fleet.model import VesselParams, wrap_angles
+from fleet.sensor import ObstaclesReading, RangeScanReading, SensorContext
 from fleet.sensors import sensors_of
 from tests.brains import write_module
 from tests.logs import log_messages
 from world import raycast
 from world.core import World
+from world.sensors import GRID_FROM, Neighbours, NeighboursParams, candidate_pairs
 
 HEAD = 'name = "eyes"\nbrain = "pid"\n[sim]\nt_max = 2.0\n'
 TWO = HEAD + '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n[[vessel]]\nid = "B"\npose = [0.0, 4.0, 0.0]\n'
@@ -276,3 +280,58 @@ def test_the_observations_schema_is_the_scenarios_its_readings_typed(_fleet):
         jsonschema.validate(obs, schema)
     plain = json.loads(_fleet("schema", "--scenario", "paper-formation").stdout)["fleet.Obs"]
     assert "sensors" not in plain["properties"]  # the paper's observation has no part of a sensor's
+
+
+def _dense_neighbours(states: np.ndarray, reach: float, sd: np.ndarray, rng) -> list[tuple]:
+    """The neighbours as the sensor gave them before its candidate pairs: every pair, as matrices."""
+    n, noisy = len(states), np.flatnonzero(sd > 0)
+    x, y, psi = states[:, 0], states[:, 1], states[:, 2]
+    c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
+    dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
+    rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
+    rel_psi = wrap_angles(psi[None, :] - psi[:, None])
+    seen = np.hypot(rel_x, rel_y) <= reach
+    np.fill_diagonal(seen, False)
+    out = []
+    for a in range(n):
+        cols = np.flatnonzero(seen[a])
+        noise = np.zeros((len(cols), 3))
+        if len(cols) and len(noisy):
+            noise[:, noisy] = rng.normal(0.0, sd[noisy], size=(len(cols), len(noisy)))
+        out.append((cols.tolist(), (rel_x[a, cols] + noise[:, 0]).tolist(), (rel_y[a, cols] + noise[:, 1]).tolist(),
+                    wrap_angles(rel_psi[a, cols] + noise[:, 2]).tolist()))
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 300), st.integers(0, 2**32 - 1), st.sampled_from([0.0, 0.05]),
+       st.sampled_from(["line", "cloud", "cells", "pairs"]))
+def test_the_neighbours_of_a_grid_are_every_pairs_to_the_bit(n, seed, noise, layout):
+    """Large fleets take their candidate pairs from a grid: the same neighbours, the same floats, the
+    same draws as comparing every pair, on lines, clouds and fleets sat on the cells' edges."""
+    g = np.random.default_rng(seed)
+    reach = 30.0
+    if layout == "line":
+        xy = np.stack([1.5 * np.arange(n), 2.0 + g.normal(0, 0.5, n)], axis=1)
+    elif layout == "cloud":
+        xy = g.uniform(-200, 200, (n, 2))
+    elif layout == "cells":  # on the cell boundaries and exactly reach apart
+        xy = reach * (1 + 1e-6) * g.integers(-4, 4, (n, 2)) + g.choice([0.0, reach, -1e-9, 1e-9], (n, 2))
+    else:  # pairs exactly reach apart, each far from the others, the first near a multiple of reach
+        first = reach * g.integers(-6, 6, n // 2 + 1) + g.uniform(-1e-4, 1e-4, n // 2 + 1)
+        xy = np.stack([np.stack([first, first + reach], 1).ravel()[:n], np.repeat(100.0 * np.arange(n // 2 + 1), 2)[:n]], 1)
+    states = np.column_stack([xy, g.uniform(-4, 4, n), np.zeros((n, 3))])
+    sensor = Neighbours(SensorContext("neighbours", NeighboursParams(range=reach, noise_position=noise,
+                                                                     noise_heading=noise),
+                                      np.random.default_rng(seed), VesselParams(),
+                                      tuple(f"V{i}" for i in range(n)), 0.1))
+    got = sensor.sense(0.0, states, ())
+    assert got == _dense_neighbours(states, reach, sensor._sd, np.random.default_rng(seed))
+
+
+def test_a_large_fleet_compares_only_the_pairs_of_neighbouring_cells():
+    for n in (GRID_FROM, 256, 1024):
+        x = 1.5 * np.arange(n)
+        a, b = candidate_pairs(x, np.full(n, 2.0), 30.0)
+        assert len(a) <= n * 3 * 21  # each vessel against its own cell and the two beside it (≤ 21 each)
+        assert n < 64 or len(a) < n * (n - 1) / 4

@@ -55,29 +55,67 @@ class Neighbours(Sensor):
         if n == 1:  # alone: nobody to see
             return [([], [], [], [])]
         x, y, psi = states[:, 0], states[:, 1], states[:, 2]
-        # every vessel j as seen from every vessel i, in i's body frame B (eq. 1's rotation)
-        c, sn = np.cos(psi)[:, None], np.sin(psi)[:, None]
-        dx_W, dy_W = x[None, :] - x[:, None], y[None, :] - y[:, None]
+        a, b = candidate_pairs(x, y, self.ctx.params.range)
+        # vessel b as seen from vessel a, in a's body frame B (eq. 1's rotation)
+        c, sn = np.cos(psi)[a], np.sin(psi)[a]
+        dx_W, dy_W = x[b] - x[a], y[b] - y[a]
         rel_x, rel_y = c * dx_W + sn * dy_W, -sn * dx_W + c * dy_W
-        rel_psi = wrap_angles(psi[None, :] - psi[:, None])
+        rel_psi = wrap_angles(psi[b] - psi[a])
         seen = np.hypot(rel_x, rel_y) <= self.ctx.params.range
-        np.fill_diagonal(seen, False)
+        a, b, rel_x, rel_y, rel_psi = a[seen], b[seen], rel_x[seen], rel_y[seen], rel_psi[seen]
+        ends = np.searchsorted(a, np.arange(1, n + 1)).tolist()  # vessel k's pairs: [ends[k-1], ends[k])
+        starts = [0, *ends[:-1]]
         out = []
         if not len(noisy):  # nothing to draw: every vessel's sums (+ 0.0) at once, as lists
-            seen_rows = seen.tolist()
+            cols = b.tolist()
             rel = ((rel_x + 0.0).tolist(), (rel_y + 0.0).tolist(), wrap_angles(rel_psi + 0.0).tolist())
-            for a in range(n):
-                cols = [b for b, seen_b in enumerate(seen_rows[a]) if seen_b]
-                out.append((cols, *([m[a][b] for b in cols] for m in rel)))
-            return out
-        for a in range(n):
-            cols = np.flatnonzero(seen[a])
-            noise = np.zeros((len(cols), 3))
-            if len(cols):  # drawn neighbour by neighbour, axis by axis, as scalars would be
-                noise[:, noisy] = self.ctx.rng.normal(0.0, sd[noisy], size=(len(cols), len(noisy)))
-            out.append((cols.tolist(), (rel_x[a, cols] + noise[:, 0]).tolist(), (rel_y[a, cols] + noise[:, 1]).tolist(),
-                        wrap_angles(rel_psi[a, cols] + noise[:, 2]).tolist()))
+            return [(cols[s:e], *(m[s:e] for m in rel)) for s, e in zip(starts, ends)]
+        for s, e in zip(starts, ends):
+            noise = np.zeros((e - s, 3))
+            if e > s:  # drawn neighbour by neighbour, axis by axis, as scalars would be
+                noise[:, noisy] = self.ctx.rng.normal(0.0, sd[noisy], size=(e - s, len(noisy)))
+            out.append((b[s:e].tolist(), (rel_x[s:e] + noise[:, 0]).tolist(), (rel_y[s:e] + noise[:, 1]).tolist(),
+                        wrap_angles(rel_psi[s:e] + noise[:, 2]).tolist()))
         return out
+
+
+GRID_FROM = 48  # vessels: from this many on, the candidate pairs come from a grid, not every pair
+
+
+def candidate_pairs(x: np.ndarray, y: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (a, b) of different vessels that may be within ``reach`` of each other, sorted by a
+    then b: every pair for a small fleet; for a large one, those in the same or adjacent cells of a
+    grid of cells a little wider than ``reach`` (O(N) in a fleet spread out, not O(N²)). A superset:
+    the caller decides who is within reach, by the same arithmetic either way."""
+    n = len(x)
+    if n < GRID_FROM:
+        a, b = np.nonzero(~np.eye(n, dtype=bool))
+        return a, b
+    cell = reach * (1.0 + 1e-6)  # no rounding puts two points within reach two cells apart
+    cx, cy = np.floor(x / cell).astype(np.int64), np.floor(y / cell).astype(np.int64)
+    cy = cy - cy.min() + 1
+    width = int(cy.max()) + 2
+    key = cx * width + cy
+    order = np.argsort(key, kind="stable")
+    keys = key[order]
+    firsts, seconds = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            target = key + (dx * width + dy)
+            lo, hi = np.searchsorted(keys, target, "left"), np.searchsorted(keys, target, "right")
+            counts = hi - lo
+            total = int(counts.sum())
+            if not total:
+                continue
+            first = np.repeat(np.arange(n), counts)
+            offsets = np.arange(total) - np.repeat(np.cumsum(counts) - counts, counts)
+            firsts.append(first)
+            seconds.append(order[np.repeat(lo, counts) + offsets])
+    a, b = np.concatenate(firsts), np.concatenate(seconds)
+    apart = a != b
+    a, b = a[apart], b[apart]
+    by = np.lexsort((b, a))
+    return a[by], b[by]
 
 
 class ObstaclesParams(SensorParams):
