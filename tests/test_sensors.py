@@ -25,7 +25,8 @@ from tests.brains import write_module
 from tests.logs import log_messages
 from world import raycast
 from world.core import World
-from world.sensors import GRID_FROM, Neighbours, NeighboursParams, candidate_pairs
+from world.nearby import GRID_FROM, candidate_pairs
+from world.sensors import Neighbours, NeighboursParams
 
 HEAD = 'name = "eyes"\nbrain = "pid"\n[sim]\nt_max = 2.0\n'
 TWO = HEAD + '[[vessel]]\nid = "A"\npose = [0.0, 0.0, 0.0]\n[[vessel]]\nid = "B"\npose = [0.0, 4.0, 0.0]\n'

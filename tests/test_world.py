@@ -498,3 +498,56 @@ def test_worlds_in_several_threads_integrate_as_one_alone():
     for t in threads:
         t.join()
     assert differ == []
+
+
+# --- large fleets: the grid of world.nearby changes no number ------------------------------------------
+
+class _EveryPair(World):
+    """The world's radio and contacts as they were written before the grid: every pair, one by one."""
+
+    def _in_radio_range(self) -> list[list[str]]:
+        r = self.sc.radio.range
+        return [[j for j, vt in self.vessels.items()
+                 if j != s and math.hypot(vt.state[0] - vs.state[0], vt.state[1] - vs.state[1]) <= r]
+                for s, vs in self.vessels.items()]
+
+    def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
+        ids = sorted(self.vessels)
+        xy = np.array([self.vessels[i].state[:2] for i in ids])
+        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        rows, cols = np.nonzero(d < reach)
+        near = {(ids[a], ids[b]) for a, b in zip(rows.tolist(), cols.tolist()) if a < b}
+        return sorted(near | self.close_pairs | self.touching_pairs)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_large_random_fleet_gives_the_same_observations_and_truths_as_every_pair(seed, monkeypatch):
+    """Fleets of 48–150 vessels, close enough to collide and to be on the radio's edge, with a lossy
+    radio and noisy sensing: the grid's world and the every-pair world, observation by observation."""
+    g = np.random.default_rng(seed)
+    n = int(g.integers(48, 150))
+    radio, sensing = float(g.choice([3.0, 12.0, 1000.0])), float(g.choice([5.0, 30.0]))
+    spread = float(g.choice([20.0, 120.0]))
+    poses = g.uniform(-spread, spread, (n, 2))
+    poses[1] = poses[0] + [radio, 0.0]  # one pair exactly the radio's range apart
+    text = (f'name = "cloud"\nseed = {seed}\n[sim]\nt_max = 10.0\n[radio]\nrange = {radio}\nloss = 0.3\n'
+            f'[sensing]\nrange = {sensing}\nnoise_position = 0.02\n'
+            + "".join(f'[[vessel]]\nid = "V{i:03d}"\npose = [{float(x)!r}, {float(y)!r}, {float(g.uniform(-3, 3))!r}]\n'
+                      for i, (x, y) in enumerate(poses)))
+    sc = parse_scenario(text, "cloud")
+    grid, every = World(sc), _EveryPair(sc)
+    monkeypatch.setattr("world.sensors.candidate_pairs", lambda x, y, reach: np.nonzero(~np.eye(len(x), dtype=bool)))
+    every_obs = every.observation_payloads()
+    monkeypatch.undo()
+    assert grid.observation_payloads() == every_obs
+    for tick in range(6):
+        cmds = {v: Cmd(tick=tick, thrust=[float(f) for f in g.uniform(-2, 2, 4)], phase="forming", attempt=0,
+                       docked_to=None, announce={"k": tick}) for v in sc.ids}
+        a = grid.step(cmds)
+        monkeypatch.setattr("world.sensors.candidate_pairs",
+                            lambda x, y, reach: np.nonzero(~np.eye(len(x), dtype=bool)))
+        b = every.step(cmds)
+        every_obs = every.observation_payloads()
+        monkeypatch.undo()
+        assert a.truths == b.truths and a.events == b.events
+        assert grid.observation_payloads() == every_obs

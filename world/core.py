@@ -30,6 +30,7 @@ from fleet.sensors import Suite, sensors_of
 from fleet.task import Moment, Task, Verdict
 from fleet.tasks import task_of
 from world import windows
+from world.nearby import candidate_pairs
 from world.physics import Member, heading_error, integrate, integrate_unit, member_state, speed_W
 
 THRUST_TOLERANCE = 1e-6  # relative: a command this far beyond the bound is saturated, not rejected
@@ -90,6 +91,7 @@ class World:
         self.rng_radio = stream(sc.seed, "radio")
         self.vessels: dict[str, VesselTruth] = {
             c.id: VesselTruth(state=[c.pose[0], c.pose[1], c.pose[2], 0.0, 0.0, 0.0]) for c in sc.vessel}
+        self._row = {v: k for k, v in enumerate(self.vessels)}  # each vessel's row in the arrays of all
         # radio entries are InboxEntry dumps of the commands the shell decoded strictly, encoded as they are
         self.outbox: list[tuple[int, str, str, dict]] = []  # (deliver tick, from, to, entry)
         self.inbox: dict[str, dict[str, dict]] = {i: {} for i in self.vessels}
@@ -222,6 +224,7 @@ class World:
         """
         events = []
         fmax = self.p.thrust_max
+        hearing: list[list[str]] | None = None  # who hears each vessel's radio: found once a tick, if needed
         for i, cmd in cmds.items():
             vt = self.vessels[i]
             if cmd is None or vt.lost:
@@ -242,7 +245,8 @@ class World:
             entry = {"id": i, "tick": self.tick, "phase": cmd.phase, "attempt": cmd.attempt, "docked_to": cmd.docked_to}
             if cmd.announce:
                 entry["announce"] = cmd.announce
-            self._announce(i, entry)
+            hearing = self._in_radio_range() if hearing is None else hearing
+            self._announce(i, entry, hearing[self._row[i]])
         self._deliver()
         return events
 
@@ -253,16 +257,29 @@ class World:
             return f"cmd.thrust beyond ±{fmax:g} N: {list(cmd.thrust)}"
         return None
 
-    def _announce(self, sender: str, entry: dict) -> None:
-        """Send ``entry`` (an ``InboxEntry`` as a dict) to every vessel within radio range, each copy
-        lost with the radio's probability (one draw per receiver in range, in vessel order)."""
+    def _in_radio_range(self) -> list[list[str]]:
+        """Who is within the radio's range of each vessel now (centre to centre), in the scenario's
+        order; a large fleet's pairs from a grid (world.nearby). Where numpy's distance and
+        ``math.hypot`` could disagree, a hair from the range, ``math.hypot`` decides, as it always has."""
+        reach, ids = self.sc.radio.range, list(self.vessels)
+        xy = np.array([vt.state[:2] for vt in self.vessels.values()])
+        a, b = candidate_pairs(xy[:, 0], xy[:, 1], reach)
+        dx, dy = xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1]
+        d = np.hypot(dx, dy)
+        inside = d <= reach
+        for k in np.flatnonzero(np.abs(d - reach) <= 1e-9 * reach).tolist():
+            inside[k] = math.hypot(dx[k], dy[k]) <= reach
+        hearing: list[list[str]] = [[] for _ in ids]
+        for p, q in zip(a[inside].tolist(), b[inside].tolist()):
+            hearing[p].append(ids[q])
+        return hearing
+
+    def _announce(self, sender: str, entry: dict, hearing: list[str]) -> None:
+        """Send ``entry`` (an ``InboxEntry`` as a dict) to every vessel ``hearing`` it (those within
+        radio range, in vessel order), each copy lost with the radio's probability (one draw per
+        receiver)."""
         r = self.sc.radio
-        ps = self.vessels[sender].state
-        for j, vt in self.vessels.items():
-            if j == sender:
-                continue
-            if math.hypot(vt.state[0] - ps[0], vt.state[1] - ps[1]) > r.range:
-                continue
+        for j in hearing:
             if r.loss > 0 and self.rng_radio.random() < r.loss:
                 continue
             self.outbox.append((self.tick + r.delay_ticks, sender, j, entry))
@@ -453,9 +470,11 @@ class World:
             return sorted(self.close_pairs | self.touching_pairs)
         ids = sorted(self.vessels)
         xy = np.array([self.vessels[i].state[:2] for i in ids])
-        d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
-        rows, cols = np.nonzero(d < reach)
-        near = {(ids[a], ids[b]) for a, b in zip(rows.tolist(), cols.tolist()) if a < b}
+        a, b = candidate_pairs(xy[:, 0], xy[:, 1], reach)
+        ahead = a < b
+        a, b = a[ahead], b[ahead]
+        close = np.hypot(xy[a, 0] - xy[b, 0], xy[a, 1] - xy[b, 1]) < reach
+        near = {(ids[p], ids[q]) for p, q in zip(a[close].tolist(), b[close].tolist())}
         return sorted(near | self.close_pairs | self.touching_pairs)
 
     def _contacts(self) -> list[Event]:
