@@ -86,9 +86,9 @@ class Generator:
         self.session.close()
 
 
-def measure(n: int, ticks: int, workdir: Path, profile: str | None) -> tuple[float, float, float]:
+def measure(n: int, ticks: int, workdir: Path, profile: str | None, radio: float | None) -> tuple[float, float, float]:
     """(world CPU ms per tick, generator CPU ms per tick, real-time factor) for a line of n."""
-    text = line_text(n, 3600.0)
+    text = line_text(n, 3600.0) + (f"[radio]\nrange = {radio}\n" if radio is not None else "")
     scenario = workdir / f"line-{n}.toml"
     scenario.write_text(text)
     endpoint, run = loopback_endpoint(free_port()), f"load-{n}-{time.monotonic_ns()}"
@@ -108,6 +108,7 @@ def measure(n: int, ticks: int, workdir: Path, profile: str | None) -> tuple[flo
             gen.close()
         (w0, c0), (w1, c1) = gen.marks[WARM_UP_TICKS], gen.marks[WARM_UP_TICKS + ticks]
         dt = parse_scenario(text, "line").sim.dt_control
+        print(f"  {n}: {ticks} ticks in {w1 - w0:.2f} s of wall time, the world {c1 - c0:.2f} s of CPU", file=sys.stderr)
         return 1e3 * (c1 - c0) / ticks, 1e3 * me / (WARM_UP_TICKS + ticks), ticks * dt / (w1 - w0)
     finally:
         world.terminate()
@@ -120,12 +121,14 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--profile", help="write the world's cProfile here (one size)")
+    ap.add_argument("--radio-range", type=float, help="m: the radio's range (default the scenario's, 1000 m: "
+                                                      "every vessel hears every other)")
     args = ap.parse_args()
     rows: dict[int, list[tuple[float, float, float]]] = {n: [] for n in args.sizes}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
             for n in args.sizes:
-                rows[n].append(measure(n, args.ticks, Path(tmp), args.profile))
+                rows[n].append(measure(n, args.ticks, Path(tmp), args.profile, args.radio_range))
                 print(f"  {n} vessels: world {rows[n][-1][0]:.1f} ms/tick", file=sys.stderr, flush=True)
     print(f"{'N':>4}  {'world CPU ms/tick':>18}  {'generator CPU ms/tick':>22}  {'real-time factor':>17}")
     for n, r in rows.items():

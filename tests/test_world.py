@@ -511,6 +511,12 @@ class _EveryPair(World):
                  if j != s and math.hypot(vt.state[0] - vs.state[0], vt.state[1] - vs.state[1]) <= r]
                 for s, vs in self.vessels.items()]
 
+    def _announce(self, sender: str, entry: dict, hearing: list[str]) -> None:
+        for j in hearing:  # every copy through the outbox, then delivered
+            if self.sc.radio.loss > 0 and self.rng_radio.random() < self.sc.radio.loss:
+                continue
+            self.outbox.append((self.tick + self.sc.radio.delay_ticks, sender, j, entry))
+
     def _close_candidates(self, reach: float) -> list[tuple[str, str]]:
         ids = sorted(self.vessels)
         xy = np.array([self.vessels[i].state[:2] for i in ids])
@@ -522,15 +528,16 @@ class _EveryPair(World):
 
 @pytest.mark.parametrize("seed", range(4))
 def test_a_large_random_fleet_gives_the_same_observations_and_truths_as_every_pair(seed, monkeypatch):
-    """Fleets of 48–150 vessels, close enough to collide and to be on the radio's edge, with a lossy
-    radio and noisy sensing: the grid's world and the every-pair world, observation by observation."""
+    """Fleets of 48–150 vessels, close enough to collide and to be on the radio's edge, with a perfect
+    or a lossy radio and noisy sensing: the grid's world and the every-pair world, observation by
+    observation."""
     g = np.random.default_rng(seed)
     n = int(g.integers(48, 150))
     radio, sensing = float(g.choice([3.0, 12.0, 1000.0])), float(g.choice([5.0, 30.0]))
     spread = float(g.choice([20.0, 120.0]))
     poses = g.uniform(-spread, spread, (n, 2))
     poses[1] = poses[0] + [radio, 0.0]  # one pair exactly the radio's range apart
-    text = (f'name = "cloud"\nseed = {seed}\n[sim]\nt_max = 10.0\n[radio]\nrange = {radio}\nloss = 0.3\n'
+    text = (f'name = "cloud"\nseed = {seed}\n[sim]\nt_max = 10.0\n[radio]\nrange = {radio}\nloss = {0.3 * (seed % 2)}\n'
             f'[sensing]\nrange = {sensing}\nnoise_position = 0.02\n'
             + "".join(f'[[vessel]]\nid = "V{i:03d}"\npose = [{float(x)!r}, {float(y)!r}, {float(g.uniform(-3, 3))!r}]\n'
                       for i, (x, y) in enumerate(poses)))

@@ -279,6 +279,11 @@ class World:
         radio range, in vessel order), each copy lost with the radio's probability (one draw per
         receiver)."""
         r = self.sc.radio
+        if r.loss == 0 and r.delay_ticks == 0:  # every copy arrives now: into the inboxes, as _deliver would
+            inbox = self.inbox
+            for j in hearing:
+                inbox[j][sender] = entry
+            return
         for j in hearing:
             if r.loss > 0 and self.rng_radio.random() < r.loss:
                 continue
