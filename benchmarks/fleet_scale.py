@@ -8,6 +8,7 @@ log's ``status.solve_ms``); then the in-process runner's speed on the same scena
 measured in one run, interleaved when repeated; figures are medians. Writes JSON and a scaling plot.
 
     python benchmarks/fleet_scale.py --sizes 4 8 16 32 64 --t-max 30 --json runs/scale.json --plot runs/scale.png
+    python benchmarks/fleet_scale.py --sizes 128 --t-max 20 --cluster-workers 2   # and on a LocalCluster, alternated
 """
 
 from __future__ import annotations
@@ -77,9 +78,17 @@ def _pss_kb(pid: int) -> int:
         return 0
 
 
-def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecure: bool = False) -> dict:
+def _of_run(run: str) -> list[int]:
+    """The processes titled with the run (a cluster's agents are not the launcher's descendants)."""
+    ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
+    return [int(p) for p in ps.stdout.split()]
+
+
+def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecure: bool = False,
+            cluster: str | None = None) -> dict:
     """One `fleet run` of a formation line of n vessels, or of the scenario ``text`` (of n vessels);
-    secured (the default: it listens as the run's observer) or ``insecure``."""
+    secured (the default: it listens as the run's observer) or ``insecure``; its agents on the Dask
+    scheduler at ``cluster`` if given."""
     scenario = workdir / f"run-{n}.toml"
     scenario.write_text(text if text is not None else line_text(n, t_max))
     if text is not None:
@@ -87,8 +96,10 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecu
     port = free_port()
     run = f"scale-{n}-{time.monotonic_ns()}"
     t_launch = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), "--port", str(port), "--runs",
-                             str(workdir), "--run", run, "--no-progress", "--json", "--max-vessels", str(n),
+    where = (["--cluster", cluster, "--listen", loopback_endpoint(port)] if cluster
+             else ["--port", str(port), "--max-vessels", str(n)])
+    proc = subprocess.Popen([sys.executable, "-m", "fleet", "run", str(scenario), *where, "--runs",
+                             str(workdir), "--run", run, "--no-progress", "--json",
                              *(["--insecure"] if insecure and SECURED else [])],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     first, ticks = threading.Event(), []
@@ -118,7 +129,7 @@ def measure(n: int, t_max: float, workdir: Path, text: str | None = None, insecu
     total_ticks = round(t_max / 0.2)  # a mission may end sooner: the per-tick figures count the ticks seen
     rss_kb, pss_kb, cpu, cpu_at_start = 0, 0, {}, {}
     while proc.poll() is None:
-        kids = _descendants(proc.pid)
+        kids = sorted(set(_descendants(proc.pid)) | set(_of_run(run)) - {proc.pid})
         stats = {k: s for k in kids if (s := _stat(k)) is not None}
         for k, s in stats.items():
             cpu_at_start.setdefault(k, s)  # at the first tick: start-up is not per-tick work
@@ -175,23 +186,37 @@ def main() -> None:
     ap.add_argument("--scenario", action="append", default=[], metavar="NAME",
                     help="also measure this built-in scenario, to its own t_max (repeatable), e.g. paper-mission")
     ap.add_argument("--insecure", action="store_true", help="run the fleets with an open router (fleet run --insecure)")
+    ap.add_argument("--cluster-workers", type=int, metavar="K",
+                    help="also run each case with its agents on a LocalCluster of K worker processes "
+                         "(fleet run --cluster), alternated with the single-host launcher")
     args = ap.parse_args()
-    cases = {f"line-{n}": (n, None) for n in args.sizes}
+    cluster = None
+    if args.cluster_workers:
+        import distributed
+
+        cluster = distributed.LocalCluster(n_workers=args.cluster_workers, threads_per_worker=2, processes=True,
+                                           dashboard_address=None)
+    cases = {f"line-{n}": (n, None, None) for n in args.sizes}
     for name in args.scenario:
         sc = load_scenario(name)
-        cases[name] = (len(sc.ids), builtin_text(name))
+        cases[name] = (len(sc.ids), builtin_text(name), None)
+    if cluster is not None:
+        cases = {**{f"{k} cluster": (n, text, cluster.scheduler_address) for k, (n, text, _) in cases.items()},
+                 **cases}
+        cases = {k: cases[k] for pair in zip([k for k in cases if not k.endswith(" cluster")],
+                                             [k for k in cases if k.endswith(" cluster")]) for k in pair}
     rows: dict[str, list[dict]] = {label: [] for label in cases}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.repeat):
-            for label, (n, text) in cases.items():
-                rows[label].append({"run": label, **measure(n, args.t_max, Path(tmp), text, args.insecure)})
+            for label, (n, text, address) in cases.items():
+                rows[label].append({"run": label, **measure(n, args.t_max, Path(tmp), text, args.insecure, address)})
                 print(f"  {label}: {rows[label][-1]}", file=sys.stderr, flush=True)
     table = []
-    for label, (n, text) in cases.items():
+    for label, (n, text, address) in cases.items():
         row = {"run": label, **{k: statistics.median(r[k] for r in rows[label])
                                 for k in rows[label][0] if k not in ("run", "ok")},
                "ok": all(r["ok"] for r in rows[label])}
-        if not args.no_inprocess:
+        if not args.no_inprocess and address is None:
             row["inprocess_speed_x"] = inprocess_speed(n, args.t_max, text)
         table.append(row)
     cols = [("run", "run", "s"), ("launch_to_first_tick_s", "start s", ".1f"), ("speed_x", "speed ×", ".1f"),
@@ -202,12 +227,14 @@ def main() -> None:
     cols = [c for c in cols if c[0] in table[0]]
     print("  ".join(f"{h:>13}" for _, h, _ in cols))
     for row in table:
-        print("  ".join(f"{row[k]:>13{f}}" for k, _, f in cols))
+        print("  ".join(f"{row.get(k, float('nan')):>13{f}}" for k, _, f in cols))
+    if cluster is not None:
+        cluster.close()
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"t_max_s": args.t_max, "repeat": args.repeat, "rows": table}, indent=2))
     if args.plot:
-        plot([r for r in table if r["run"].startswith("line-")], args.plot)
+        plot([r for r in table if r["run"].startswith("line-") and not r["run"].endswith(" cluster")], args.plot)
         print(args.plot)
 
 

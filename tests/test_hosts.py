@@ -9,7 +9,9 @@ and with one agent's link down for 2 s in the middle of the run (the lockstep st
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -21,6 +23,10 @@ import pytest
 from fleet.logs import read_log
 from fleet.net.transport import ZenohSettings, open_session
 from fleet.protocol import Clock, Keys, Truth, decode
+from fleet.run.inprocess import MemorySink, run_inprocess
+from fleet.scenario import parse_scenario
+from tests.conftest import short_scenario
+from tests.wire import connect
 
 pytestmark = pytest.mark.slow
 VESSELS = "ABCD"
@@ -192,3 +198,112 @@ def test_a_two_second_partition_stalls_the_run_which_then_resumes_with_the_same_
           f"the clock advanced {progress[0]} tick(s) over 1.5 s of B's partition")
     assert progress[0] == 0  # the lockstep stalled: it waits for B's command
     assert partitioned == single
+
+
+# --- a fleet on a Dask cluster whose workers are hosts of their own -------------------------------
+
+SCHEDULER = f"tcp://{WORLD_IP}:8786"
+DASK = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
+WORKER = [sys.executable, "-m", "distributed.cli.dask_worker"]
+
+
+def _cluster(hosts: Hosts, workers: str = "AB") -> list[subprocess.Popen]:
+    """A Dask scheduler on the world's host and a worker on each of ``workers``' hosts, all joined."""
+    from distributed import Client
+
+    procs = [hosts.run("world", *DASK, "--host", WORLD_IP, "--port", "8786", "--no-dashboard",
+                       stderr=subprocess.DEVNULL)]
+    procs += [hosts.run(h, *WORKER, SCHEDULER, "--nthreads", "2", "--no-dashboard", stderr=subprocess.DEVNULL)
+              for h in workers]
+    with Client(SCHEDULER, timeout="60s") as client:
+        client.wait_for_workers(len(workers), timeout=120)
+    return procs
+
+
+def _fleet_on_cluster(hosts: Hosts, tmp_path: Path, run: str, *args: str, during=None,
+                      at_tick: int = 0) -> tuple[subprocess.CompletedProcess, list[tuple[str, bytes]]]:
+    """`fleet run` on the world's host with its agents on the workers; ``during(ticks)`` once the
+    clock reaches ``at_tick``. Its exit, stdout, stderr and its log's truths."""
+    text = short_scenario("paper-formation", 16.0)
+    (tmp_path / "short.toml").write_text(text)
+    proc = hosts.run("world", sys.executable, "-m", "fleet", "run", str(tmp_path / "short.toml"), "--cluster",
+                     SCHEDULER, "--per-worker", "2", "--runs", str(tmp_path), "--run", run, "--no-progress", "--json",
+                     *args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    if during is not None:
+        ticks: list[int] = []
+        started = threading.Event()
+        session = connect(f"tcp/{WORLD_IP}:{PORT}", proc, 120, observer_of=run)
+
+        def on_clock(sample) -> None:
+            ticks.append(decode(sample.payload.to_bytes(), Clock).tick)
+            if ticks[-1] >= at_tick:
+                started.set()
+
+        sub = session.declare_subscriber(Keys(run).clock, on_clock)
+        try:
+            assert started.wait(300), f"the run did not reach tick {at_tick}"
+            during(ticks)
+        finally:
+            sub.undeclare()
+            session.close()
+    out, err = proc.communicate(timeout=600)
+    log = tmp_path / f"{run}.mcap"
+    truths = truths_of((m.topic, m.data) for m, _, _ in read_log(log).decoded(Truth)) if log.exists() else []
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err), truths
+
+
+def _single_host_truth() -> list[tuple[str, bytes]]:
+    sink = MemorySink()
+    run_inprocess(parse_scenario(short_scenario("paper-formation", 16.0), "short"), sink=sink)
+    return truths_of((k, p) for k, p, _ in sink.messages)
+
+
+def _stop_all(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        try:
+            p.wait(30)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def test_a_worker_partitioned_for_two_seconds_stalls_the_cluster_run_which_resumes_with_the_same_truth(
+        hosts, tmp_path):
+    cluster = _cluster(hosts)
+    progress: list[int] = []
+
+    def partition(ticks: list[int]) -> None:
+        hosts.link("B", up=False)  # the second worker: vessels C and D
+        time.sleep(0.5)  # the partition lasts 2 s (the test's input); what was in flight lands first
+        at_cut = ticks[-1]
+        time.sleep(1.5)
+        progress.append(ticks[-1] - at_cut)
+        hosts.link("B", up=True)
+
+    try:
+        done, truths = _fleet_on_cluster(hosts, tmp_path, "cluster-partition", during=partition, at_tick=30)
+    finally:
+        _stop_all(cluster)
+    single = _single_host_truth()
+    print(f"\ntruth digests: single host {digest(single)}, on workers with a 2 s partition {digest(truths)}; "
+          f"the clock advanced {progress[0]} tick(s) over 1.5 s of the partition")
+    assert done.returncode in (0, 1), done.stderr
+    assert re.search(r"worker tcp://10\.250\.0\.10:\d+ on \S+: agents A B", done.stderr), done.stderr
+    assert re.search(r"worker tcp://10\.250\.0\.11:\d+ on \S+: agents C D", done.stderr), done.stderr
+    assert progress[0] == 0 and truths == single and len(single) > 300
+    assert json.loads(done.stdout)["log_complete"]
+
+
+def test_a_router_the_workers_cannot_reach_is_named_before_anything_starts(hosts, tmp_path):
+    cluster = _cluster(hosts)
+    try:
+        done, _ = _fleet_on_cluster(hosts, tmp_path, "cluster-unreachable", "--listen", f"tcp/127.0.0.1:{PORT}")
+        left = subprocess.run(["pgrep", "-f", "--", "--run cluster-unreachable( |$)"], capture_output=True, text=True)
+    finally:
+        _stop_all(cluster)
+    assert done.returncode == 2, done.stderr
+    (line,) = [x for x in done.stderr.splitlines() if x.startswith("error:")]
+    assert re.fullmatch(rf"error: worker tcp://10\.250\.0\.1[01]:\d+ on \S+: cannot reach the world's router at "
+                        rf"127\.0\.0\.1:{PORT}: Connection refused", line), line
+    assert not left.stdout.split()
