@@ -20,12 +20,11 @@ import pytest
 from fleet.logs import read_log
 from fleet.net.transport import free_port
 from fleet.protocol import Event, Truth
-from fleet.run.cluster import PlacementError, Worker, plan, shipped_files
+from fleet.run.cluster import PlacementError, Worker, plan, shipped_files, world_log
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
 from tests.conftest import short_scenario
-from tests.test_lifecycle import Clocked
-from tests.wire import FLEET, all_gone
+from tests.wire import FLEET, Clocked, all_gone
 
 GONE_S = 5.0  # every remote agent gone within this, however the launcher ends
 
@@ -198,28 +197,61 @@ def test_kill_9_of_the_launcher_leaves_no_agent_and_no_task(cluster, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_worker_lost_mid_run_loses_its_vessels_and_the_run_goes_on(cluster, tmp_path):
+def test_a_worker_lost_mid_run_loses_its_vessels_which_start_again_on_another(cluster, tmp_path):
     c, client = cluster
     port = free_port()
     run = "worker-lost"
     proc = _run(tmp_path, run, "--cluster", c.scheduler_address, "--per-worker", "2", "--listen",
-                f"tcp/127.0.0.1:{port}", "--set", "sim.t_max=12")
+                f"tcp/127.0.0.1:{port}", "--respawn", "1", scenario="paper-mission")
     watch = Clocked(f"tcp/127.0.0.1:{port}", run, 40, proc)
     try:
         assert watch.reached.wait(180)
         second = sorted(client.scheduler_info(n_workers=-1)["workers"])[1]  # C and D: the plan's second block
         os.kill(client.run(os.getpid, workers=[second])[second], signal.SIGKILL)
+        rejoined = watch.wait_for("vessel_rejoined", 2, 120)
+        proc.send_signal(signal.SIGINT)  # the run has shown what it had to: Ctrl-C ends it
         out, err = proc.communicate(timeout=300)
+        assert rejoined, (err, [(e.kind, e.vessel, e.detail) for e in watch.events if e.kind != "late_cmd"][-12:])
     finally:
         watch.close()
         if proc.poll() is None:
             proc.kill()
     summary = json.loads(out)
     assert f"worker {second} on " in err and "lost, and its agents with it: C, D" in err
-    assert "agent C was lost with its worker: its vessel drifts, the run goes on" in err
-    assert [v["vessel"] for v in summary["vessels"] if v["lost"]] == ["C", "D"]
-    assert summary["ended_by"] == "world finished"
-    assert proc.returncode == 1 and summary["ok"] is False  # the formation needs every vessel
-    lost = [e for _, _, e in read_log(Path(summary["log"])).decoded(Event) if e.kind == "vessel_lost"]
-    assert sorted(e.vessel for e in lost) == ["C", "D"]
+    assert "agent C was lost with its worker: its vessel drifts, starting it again" in err
+    assert "agents started again: C ×1, D ×1" in err
+    assert [(v["vessel"], v["losses"], v["lost"]) for v in summary["vessels"]] == \
+        [("A", 0, False), ("B", 0, False), ("C", 1, False), ("D", 1, False)]  # started again elsewhere: back
+    assert summary["ended_by"] == "interrupted" and proc.returncode == 130 and summary["log_complete"]
+    events = [e for _, _, e in read_log(Path(summary["log"])).decoded(Event)]
+    assert sorted(e.vessel for e in events if e.kind == "vessel_lost") == ["C", "D"]
+    assert sorted(e.vessel for e in events if e.kind == "vessel_rejoined") == ["C", "D"]
     assert _nothing_on_the_workers(client) < GONE_S and not _pids_of(run)
+
+
+@pytest.mark.slow
+def test_the_world_on_a_worker_gives_the_same_truth_and_its_log_here_and_there(cluster, tmp_path):
+    c, client = cluster
+    text = short_scenario("paper-formation", 8.0)
+    (tmp_path / "short.toml").write_text(text)
+    first = sorted(client.scheduler_info(n_workers=-1)["workers"])[0]
+    world_log("world-on-worker").unlink(missing_ok=True)  # what an interrupted session of these tests left there
+    proc = _run(tmp_path, "world-on-worker", "--cluster", c.scheduler_address, "--world-on", first,
+                scenario=str(tmp_path / "short.toml"))
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode in (0, 1), err
+    summary = json.loads(out)
+    assert summary["log_complete"] and summary["ended_by"] == "world finished"
+    assert f"worker {first} on " in err and ": the world, its log there in " in err
+    there = world_log("world-on-worker")
+    try:
+        assert there.read_bytes() == Path(summary["log"]).read_bytes()
+    finally:
+        there.unlink(missing_ok=True)
+    sink = MemorySink()
+    run_inprocess(parse_scenario(text, "short"), sink=sink)
+    assert _truths(Path(summary["log"])) == [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
+    assert _nothing_on_the_workers(client) < GONE_S and not _pids_of("world-on-worker")
+    wrong = _run(tmp_path, "world-nowhere", "--cluster", c.scheduler_address, "--world-on", "nowhere")
+    _, err = wrong.communicate(timeout=120)
+    assert wrong.returncode == 2 and err.startswith("error: --world-on nowhere: no such worker; the workers are worker ")

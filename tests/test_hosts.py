@@ -2,8 +2,11 @@
 on one bridge, through the world's Zenoh router (needs root, as CI runs).
 
 The paper's mission must give the same truth as the single-host (in-process) run: plainly, with
-20 ms of added delay on every link (a delaying TCP relay, tests/relay.py: this kernel has no netem),
-and with one agent's link down for 2 s in the middle of the run (the lockstep stalls, then resumes).
+20 ms of added delay on every link (a delaying TCP relay, tests/relay.py: this kernel has no netem;
+the mission's first 200 s, a capture among them), and with one agent's link down for 2 s in the
+middle of the run (the lockstep stalls, then resumes). A fleet on a Dask cluster likewise, the
+scheduler and the launcher on the world's host and a worker on each of two others: a worker's 2 s
+partition, and a router the workers cannot reach.
 """
 
 from __future__ import annotations
@@ -107,12 +110,13 @@ def truths_of(messages) -> list[tuple[str, bytes]]:
 
 
 def mission(hosts: Hosts, tmp_path: Path, run: str, delay_s: float = 0.0, during=None,
-            at_tick: int = 0) -> list[tuple[str, bytes]]:
-    """The paper's mission with the world and each agent on its own host; ``during(clock_ticks)``
-    runs in the test's thread once the world's clock has reached ``at_tick``."""
+            at_tick: int = 0, t_max: float | None = None) -> list[tuple[str, bytes]]:
+    """The paper's mission (to ``t_max``, if given) with the world and each agent on its own host;
+    ``during(clock_ticks)`` runs in the test's thread once the world's clock has reached ``at_tick``."""
     out = tmp_path / f"{run}.mcap"
     fleet = [sys.executable, "-m", "fleet"]
-    procs = [hosts.run("world", *fleet, "world", "paper-mission", "--run", run, "--out", str(out),
+    shorter = [f"--set=sim.t_max={t_max}"] if t_max is not None else []
+    procs = [hosts.run("world", *fleet, "world", "paper-mission", *shorter, "--run", run, "--out", str(out),
                        "--listen", f"tcp/0.0.0.0:{PORT}", "--quiet")]
     world = procs[0]
     ticks: list[int] = []
@@ -127,7 +131,7 @@ def mission(hosts: Hosts, tmp_path: Path, run: str, delay_s: float = 0.0, during
                 procs.append(relay)
                 assert relay.stdout.readline().strip() == "listening"
                 target = f"tcp/127.0.0.1:{PORT}"
-            procs.append(hosts.run(v, *fleet, "agent", "paper-mission", v, "--run", run, "--connect", target))
+            procs.append(hosts.run(v, *fleet, "agent", "paper-mission", v, *shorter, "--run", run, "--connect", target))
         deadline = time.monotonic() + 60
         while session is None:
             assert world.poll() is None and time.monotonic() < deadline, "the world's router never listened"
@@ -168,10 +172,12 @@ def test_the_mission_across_hosts_equals_the_single_host_run(hosts, tmp_path, in
     assert across == single
 
 
-def test_twenty_ms_on_every_link_changes_nothing(hosts, tmp_path, inprocess_run):
-    _, baseline = inprocess_run("paper-mission")
-    single = truths_of((k, p) for k, p, _ in baseline)
-    delayed = mission(hosts, tmp_path, "delayed", delay_s=0.020)
+def test_twenty_ms_on_every_link_changes_nothing(hosts, tmp_path):
+    # the mission's first 200 s (its formation, failed attempts and a capture): each tick waits 20 ms a link
+    sink = MemorySink()
+    run_inprocess(parse_scenario(short_scenario("paper-mission", 200.0), "short"), sink=sink)
+    single = truths_of((k, p) for k, p, _ in sink.messages)
+    delayed = mission(hosts, tmp_path, "delayed", delay_s=0.020, t_max=200.0)
     print(f"\ntruth digests: single host {digest(single)}, 20 ms per link {digest(delayed)}")
     assert delayed == single
 

@@ -22,9 +22,9 @@ import pytest
 
 from fleet.logs import read_log
 from fleet.net.transport import free_port, loopback_endpoint
-from fleet.protocol import Clock, Event, Keys, Truth, decode
+from fleet.protocol import Event, Truth
 from tests.conftest import short_scenario
-from tests.wire import all_gone, connect, descendants
+from tests.wire import Clocked, all_gone, descendants
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
@@ -44,33 +44,6 @@ def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
         assert time.monotonic() - t0 < bound_s, f"processes of {run} still running: {_pids_of(run)}"
         time.sleep(0.02)  # polling other processes' existence: there is no event to wait on
     return time.monotonic() - t0
-
-
-class Clocked:
-    """A client of the run's router that signals when the world's clock reaches ``tick``."""
-
-    def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen, *, secured: bool = True) -> None:
-        self.reached = threading.Event()
-        self.events: list[Event] = []
-        # a `fleet run` is secured: as its observer; a `fleet world` by hand is open
-        self.session = connect(endpoint, alive, 60, observer_of=run if secured else None)
-        keys = Keys(run)
-        self._subs = [self.session.declare_subscriber(keys.clock, self._on_clock(tick)),
-                      self.session.declare_subscriber(keys.events, self._on_event)]
-
-    def _on_clock(self, tick: int):
-        def on(sample) -> None:
-            if decode(sample.payload.to_bytes(), Clock).tick >= tick:
-                self.reached.set()
-        return on
-
-    def _on_event(self, sample) -> None:
-        self.events.append(decode(sample.payload.to_bytes(), Event))
-
-    def close(self) -> None:
-        for s in self._subs:
-            s.undeclare()
-        self.session.close()
 
 
 def _launch(tmp_path: Path, run: str, scenario: str = "paper-mission", *extra: str) -> tuple[subprocess.Popen, str]:

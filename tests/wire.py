@@ -14,7 +14,7 @@ import time
 
 from fleet.net import security
 from fleet.net.transport import ZenohSettings, open_session
-from fleet.protocol import Event, Keys, decode
+from fleet.protocol import Clock, Event, Keys, decode
 
 FLEET = [sys.executable, "-m", "fleet"]
 
@@ -90,3 +90,39 @@ def all_gone(pids: list[int], bound_s: float) -> float:
         assert time.monotonic() - t0 < bound_s, f"still running: {left}"
         time.sleep(0.02)
     return time.monotonic() - t0
+
+
+class Clocked:
+    """A client of the run's router that signals when the world's clock reaches ``tick``, and keeps
+    the world's events as they come."""
+
+    def __init__(self, endpoint: str, run: str, tick: int, alive: subprocess.Popen, *, secured: bool = True) -> None:
+        self.reached = threading.Event()
+        self.events: list[Event] = []
+        self._heard = threading.Condition()
+        # a `fleet run` is secured: as its observer; a `fleet world` by hand is open
+        self.session = connect(endpoint, alive, 60, observer_of=run if secured else None)
+        keys = Keys(run)
+        self._subs = [self.session.declare_subscriber(keys.clock, self._on_clock(tick)),
+                      self.session.declare_subscriber(keys.events, self._on_event)]
+
+    def _on_clock(self, tick: int):
+        def on(sample) -> None:
+            if decode(sample.payload.to_bytes(), Clock).tick >= tick:
+                self.reached.set()
+        return on
+
+    def _on_event(self, sample) -> None:
+        with self._heard:
+            self.events.append(decode(sample.payload.to_bytes(), Event))
+            self._heard.notify_all()
+
+    def wait_for(self, kind: str, count: int, timeout: float) -> bool:
+        """Whether ``count`` events of ``kind`` were heard within ``timeout`` s (woken by each event)."""
+        with self._heard:
+            return self._heard.wait_for(lambda: sum(e.kind == kind for e in self.events) >= count, timeout)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()

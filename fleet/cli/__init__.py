@@ -74,6 +74,7 @@ def run(
     insecure: Annotated[bool, typer.Option("--insecure", help="Run the world's router open, as a plain Zenoh router: any client that reaches it may put on any of the run's keys (a forged command, observation, status or liveliness token changes the run). By default it admits only the run's own users, each to its own keys.")] = False,
     cluster: Annotated[Optional[str], typer.Option("--cluster", metavar="ADDRESS", help="Place the agents on the workers of the Dask scheduler at ADDRESS (tcp://host:8786); the world, its router and the log stay on this host. Needs pip install 'usv-fleet[cluster]' here and on the workers.")] = None,
     per_worker: Annotated[Optional[int], typer.Option("--per-worker", min=1, help="With --cluster: agents per worker (default: a worker's own resource 'vessels' (dask worker --resources vessels=N), else as evenly as the workers take them).")] = None,
+    world_on: Annotated[Optional[str], typer.Option("--world-on", metavar="WORKER", help="With --cluster: run the world and its router on this worker (its address, or its host's name or address) instead of this host; its log stays there too and is copied to --runs when the run ends.")] = None,
     listen: Annotated[Optional[str], typer.Option("--listen", metavar="ENDPOINT", help="Where the world's router listens, tcp/HOST:PORT or tls/HOST:PORT (TLS: every link encrypted, certificates made for HOST). Default: loopback (see --port); with --cluster, this host's address towards the scheduler, port 7447 or a free one.")] = None,
 ) -> None:
     """Run a scenario: the world and one agent process per vessel over Zenoh on loopback.
@@ -98,7 +99,7 @@ def run(
 
     loaded = load(scenario, solver, sets, frozenset(external or ()))
     _check_run_options(loaded.scenario, port, None if cluster else max_vessels, (view_host, view_port) if view else None,
-                       cluster, per_worker, listen)
+                       cluster, per_worker, listen, world_on)
     rid = run_id(run_name) if run_name is not None else mint_run_id(loaded.scenario.name)
     path = runs_dir / f"{rid}.mcap"
     _check_log_folder(runs_dir, path)
@@ -106,7 +107,7 @@ def run(
     endpoint = listen if listen is not None else loopback_endpoint(port) if port is not None else None
     spec = launch.Launch(scenario, loaded, rid, path, endpoint, respawn, tuple(exclude or ()), compression,
                          (view_host, view_port) if view else None, viz_hz, insecure,
-                         ClusterOptions(cluster, per_worker) if cluster else None)
+                         ClusterOptions(cluster, per_worker, world_on) if cluster else None)
     err = _console(stderr=True)
     if insecure:
         err.print("warning: --insecure: the world's router admits any client, and any client may steer the run",
@@ -118,7 +119,7 @@ def run(
 
 def _check_run_options(sc: Scenario, port: int | None, max_vessels: int | None,
                        view: tuple[str, int] | None, cluster: str | None = None, per_worker: int | None = None,
-                       listen: str | None = None) -> None:
+                       listen: str | None = None, world_on: str | None = None) -> None:
     """Exit 2 on a port that is not free, more vessels than may start (on this host), a view port
     in use, or options of a cluster that do not go together."""
     from fleet.net import security
@@ -129,6 +130,10 @@ def _check_run_options(sc: Scenario, port: int | None, max_vessels: int | None,
         fail(f"--cluster {cluster!r}: expected a Dask scheduler's address like tcp://host:8786")
     if per_worker is not None and cluster is None:
         fail("--per-worker places agents on a cluster: give --cluster ADDRESS too")
+    if world_on is not None and cluster is None:
+        fail("--world-on places the world on a cluster's worker: give --cluster ADDRESS too")
+    if world_on is not None and port is not None:
+        fail("--port is a loopback port of this host, and --world-on puts the world elsewhere: give --listen")
     if listen is not None and port is not None:
         fail("--listen and --port both say where the world listens: give one")
     if listen is not None:

@@ -313,6 +313,11 @@ class RunCredentials:
         return self.folder / ROUTER_FILE
 
     @property
+    def users(self) -> Path:
+        """The router's dictionary of users and passwords."""
+        return self.folder / USERS_FILE
+
+    @property
     def observer(self) -> Path:
         return self.folder / client_file(OBSERVER_USER)
 

@@ -22,17 +22,20 @@ engine (Ray's actors, Slurm's job steps) fits beside this one with the same call
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import os
 import pickle
 import queue
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import urlsplit
@@ -53,10 +56,25 @@ SHIP_MAX_BYTES = 16 * 2**20  # the plug-in files shipped with a share, at most
 
 @dataclass(frozen=True)
 class ClusterOptions:
-    """``fleet run --cluster ADDRESS [--per-worker N]``."""
+    """``fleet run --cluster ADDRESS [--per-worker N] [--world-on WORKER]``."""
 
     address: str  # the Dask scheduler's
     per_worker: int | None = None  # agents per worker; None: the workers' own resources, or evenly
+    world_on: str | None = None  # the worker (its address or its host) that runs the world; None: this host
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    """What the world's worker runs: the scenario as run and its plug-in files, the world's own
+    arguments (run, external vessels, recording), where it listens (None: its host's address, port
+    7447 or a free one), and the router's configuration and users file (None: an open router)."""
+
+    run: str
+    scenario_text: str
+    files: dict[str, str]
+    args: tuple[str, ...]
+    listen: str | None
+    router: tuple[str, str] | None
 
 
 class PlacementError(RuntimeError):
@@ -156,16 +174,26 @@ def _let_go(worker: Any, key: Any) -> bool:
     """Whether the scheduler has let this task go: the launcher cancelled it, or its client is gone.
     A running task is not told, so it looks at the worker's own record of it."""
     ts = worker.state.tasks.get(key)
-    return ts is None or ts.state != "executing"
+    return ts is None or ts.state not in ("executing", "long-running")
 
 
-def serve(share: Share, channel: str) -> dict[str, int]:
-    """A worker's task: run ``share`` in a share process until its agents end or the task is let go;
-    each line of it goes to the launcher on the run's queue, with the worker's address."""
-    from distributed import Event, Queue, get_worker
+def _long_running() -> tuple[Any, Any]:
+    """This task's worker and key, the task taken out of the worker's pool of threads (it runs for
+    the whole run: it must not hold a slot that another share, or a respawned agent's, waits for)."""
+    from distributed import get_worker, secede
 
     worker = get_worker()
-    key, here = worker.get_current_task(), worker.address
+    key = worker.get_current_task()
+    secede()
+    return worker, key
+
+
+def serve(share: Share, channel: str, number: int) -> dict[str, int]:
+    """A worker's task: run ``share`` in a share process until its agents end or the task is let go;
+    each line of it goes to the launcher on the run's queue, with the share's ``number``."""
+    from distributed import Event, Queue
+
+    worker, key = _long_running()
     out, go = Queue(channel), Event(f"{channel}-go")
     with safe_path():
         proc = subprocess.Popen([sys.executable, "-m", "fleet.run.share"], stdin=subprocess.PIPE,
@@ -201,11 +229,68 @@ def serve(share: Share, channel: str) -> dict[str, int]:
         elif word == "exit":
             vessel, code = rest.split()
             codes[vessel] = int(code)
-        out.put((word, here, rest))
+        out.put((word, number, rest))
     proc.wait()
     if proc.returncode not in (0, 2):  # 2: it said its problem
-        out.put(("problem", here, f"its share process exited with status {proc.returncode}"))
+        out.put(("problem", number, f"its share process exited with status {proc.returncode}"))
     return codes
+
+
+def _written(folder: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
+        path = folder / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def _private(path: Path, text: str) -> Path:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    return path
+
+
+def world_log(run: str) -> Path:
+    """Where a worker keeps the log of a run whose world it runs: its temporary folder's fleet-runs/."""
+    return Path(tempfile.gettempdir()) / "fleet-runs" / f"{run}.mcap"
+
+
+def serve_world(spec: WorldSpec, channel: str) -> tuple[int, bytes | None]:
+    """A worker's task: run the world (``fleet world``), say where it listens on the run's queue, and
+    end it (SIGINT: it ends the run and closes its log) when the launcher says stop or lets the task
+    go. Its exit status and its log's bytes (the log stays on this host too)."""
+    from distributed import Event, Queue
+
+    worker, key = _long_running()
+    out, stop = Queue(channel), Event(f"{channel}-stop-world")
+    log = world_log(spec.run)
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="fleet-world-") as tmp:
+        folder = Path(tmp)
+        _written(folder, {**spec.files, "scenario.toml": spec.scenario_text})
+        config = []
+        if spec.router is not None:  # its users file where this host has it
+            router = json.loads(spec.router[0])
+            router["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(_private(folder / "users.txt", spec.router[1]))
+            config = ["--zenoh-config", str(_private(folder / "world.json5", json.dumps(router)))]
+        listen = spec.listen or f"tcp/{urlsplit(worker.address).hostname}:7447"
+        with safe_path():
+            proc = subprocess.Popen([sys.executable, "-m", "fleet", "world", str(folder / "scenario.toml"), *spec.args,
+                                     "--out", str(log), "--listen", listen, *([] if spec.listen else ["--or-free-port"]),
+                                     *config, "--quiet"], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                                    preexec_fn=die_with_parent)
+        line = proc.stdout.readline().strip()  # where it listens; nothing: it is exiting
+        out.put(("world", None, line.split()[0] if line else f"exit {proc.wait()}"))
+        asked = False
+        while proc.poll() is None:
+            if not asked and (_let_go(worker, key) or stop.is_set()):
+                asked = True
+                proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(POLL_S)
+            except subprocess.TimeoutExpired:
+                continue
+        return proc.returncode, log.read_bytes() if log.exists() else None
 
 
 def _worker_facts(dask_worker: Any) -> tuple[str, dict[str, float]]:
@@ -217,10 +302,13 @@ def _worker_facts(dask_worker: Any) -> tuple[str, dict[str, float]]:
 
 @dataclass
 class _Running:
+    """A share on its worker, as the launcher knows it: ready, and each of its agents' exit status."""
+
     worker: str
     vessels: tuple[str, ...]
     future: Any
     ready: bool = False
+    codes: dict[str, int] = field(default_factory=dict)
 
 
 class DaskPlacement:
@@ -238,10 +326,14 @@ class DaskPlacement:
         self.run, self.channel = run, f"fleet-{run}"
         self.queue = Queue(self.channel, client=self.client)
         self.go = Event(f"{self.channel}-go", client=self.client)
-        self.codes: dict[str, int] = {}
+        self.stop_world = Event(f"{self.channel}-stop-world", client=self.client)
         self.shares: list[_Running] = []
+        self.current: dict[str, _Running] = {}  # each vessel's latest share (a respawned agent's is new)
         self.problems: list[str] = []
         self.hosts: dict[str, str] = {}
+        self.world_endpoint: str | None = None  # what a world on a worker said: where it listens
+        self.world_future: Any = None
+        self.went = False  # the shares were told to fork their agents
         self._looked = time.monotonic()
 
     def workers(self) -> list[Worker]:
@@ -253,10 +345,38 @@ class DaskPlacement:
     def where(self, worker: str) -> str:
         return f"worker {worker} on {self.hosts.get(worker, '?')}"
 
+    def worker_named(self, name: str, workers: list[Worker]) -> str:
+        """The worker ``name`` says: its address, or its host's name or address (the first of them)."""
+        for w in sorted(workers, key=lambda w: w.address):
+            if name in (w.address, w.host, urlsplit(w.address).hostname):
+                return w.address
+        raise PlacementError(f"--world-on {name}: no such worker; the workers are "
+                             f"{', '.join(self.where(w.address) for w in workers) or 'none'}")
+
+    def start_world(self, worker: str, spec: WorldSpec, out: Path, timeout_s: float) -> tuple["RemoteWorld", str]:
+        """The world on ``worker``, and where its router listens once it does (RuntimeError, one
+        line, if it does not within ``timeout_s``); its log is copied to ``out`` when it ends."""
+        future = self.client.submit(serve_world, spec, self.channel, workers=[worker], allow_other_workers=False,
+                                    pure=False, key=f"fleet-world-{self.run}")
+        self.world_future = future
+        world = RemoteWorld(self, future, out)
+        deadline = time.monotonic() + timeout_s
+        while self.world_endpoint is None:
+            if time.monotonic() >= deadline or (future.done() and not self.queue.qsize()):
+                world.kill()
+                raise RuntimeError(f"the world did not start on {self.where(worker)} within {timeout_s:g} s")
+            self._take(min(POLL_S * 10, max(0.0, deadline - time.monotonic())))
+        if self.world_endpoint.startswith("exit "):
+            raise RuntimeError(f"the world did not start on {self.where(worker)} "
+                               f"(exit status {self.world_endpoint.split()[1]})")
+        return world, self.world_endpoint
+
     def _submit(self, worker: str, share: Share) -> None:
-        future = self.client.submit(serve, share, self.channel, workers=[worker], allow_other_workers=False,
-                                    pure=False, key=f"fleet-share-{self.run}-{len(self.shares)}")
-        self.shares.append(_Running(worker, share.vessels, future))
+        number = len(self.shares)
+        future = self.client.submit(serve, share, self.channel, number, workers=[worker], allow_other_workers=False,
+                                    pure=False, key=f"fleet-share-{self.run}-{number}")
+        self.shares.append(running := _Running(worker, share.vessels, future))
+        self.current |= dict.fromkeys(share.vessels, running)
 
     def start(self, shares: Mapping[str, Share]) -> None:
         for worker, share in shares.items():
@@ -270,34 +390,34 @@ class DaskPlacement:
                 late = [self.where(s.worker) for s in self.shares if not s.ready]
                 raise PlacementError(f"{', '.join(late)}: not ready within {READY_S:g} s")
         self.go.set()
+        self.went = True
 
     def respawn(self, spec: AgentSpec, files: dict[str, str], router: tuple[str, int]) -> str:
-        load = {w.address: 0 for w in self.workers()}
-        for s in self.shares:
-            if s.worker in load:
-                load[s.worker] += sum(1 for v in s.vessels if v not in self.codes)
+        load = dict.fromkeys(self.client.scheduler_info(n_workers=-1)["workers"], 0)
+        for v, s in self.current.items():
+            if s.worker in load and v not in s.codes:
+                load[s.worker] += 1
         if not load:
             raise PlacementError("the cluster has no workers left")
         worker = min(sorted(load), key=load.__getitem__)
-        self.codes.pop(spec.vessel, None)
         self._submit(worker, Share((spec,), files, router))
         return worker
 
     def _take(self, timeout_s: float) -> bool:
         """Take one message of the shares, waiting up to ``timeout_s``; False if none came."""
         try:
-            word, worker, rest = self.queue.get(timeout=timeout_s)
+            word, number, rest = self.queue.get(timeout=timeout_s)
         except TimeoutError:
             return False
         if word == "ready":
-            s = next((s for s in self.shares if s.worker == worker and not s.ready), None)
-            if s is not None:
-                s.ready = True
+            self.shares[number].ready = True
         elif word == "exit":
             vessel, code = rest.split()
-            self.codes[vessel] = int(code)
+            self.shares[number].codes[vessel] = int(code)
         elif word == "problem":
-            self.problems.append(f"{self.where(worker)}: {rest}")
+            self.problems.append(f"{self.where(self.shares[number].worker)}: {rest}")
+        elif word == "world":
+            self.world_endpoint = rest
         return True
 
     def look(self) -> list[str]:
@@ -309,34 +429,35 @@ class DaskPlacement:
         self._looked = time.monotonic()
         live = set(self.client.scheduler_info(n_workers=-1)["workers"])
         for s in self.shares:
-            gone = [v for v in s.vessels if v not in self.codes]
+            gone = [v for v in s.vessels if v not in s.codes]
             if s.worker not in live and gone:
                 said.append(f"{self.where(s.worker)} lost, and its agents with it: {', '.join(gone)}")
-                self.codes |= {v: LOST for v in gone}
+                s.codes |= dict.fromkeys(gone, LOST)
                 s.future.cancel()
         return said
 
     def exit_code(self, vessel: str) -> int | None:
-        return self.codes.get(vessel)
+        return self.current[vessel].codes.get(vessel)
 
     def wait(self, vessel: str, timeout_s: float) -> int | None:
         deadline = time.monotonic() + timeout_s
-        while vessel not in self.codes and time.monotonic() < deadline:
+        while self.exit_code(vessel) is None and time.monotonic() < deadline:
             if not self._take(min(LOOK_WORKERS_S, max(0.0, deadline - time.monotonic()))):
                 self.look()
-        return self.codes.get(vessel)
+        return self.exit_code(vessel)
 
     def stop(self, vessel: str) -> None:
-        for s in self.shares:
-            if vessel in s.vessels:
-                s.future.cancel()
+        self.current[vessel].future.cancel()
 
     def close(self) -> None:
         for s in self.shares:
             s.future.cancel()
+        if self.world_future is not None:
+            self.world_future.cancel()
         deadline = time.monotonic() + STOP_S
-        for v in sorted({v for s in self.shares for v in s.vessels}):
-            self.wait(v, max(0.0, deadline - time.monotonic()))
+        for v, s in sorted(self.current.items()):
+            if s.ready and self.went:  # its agent was forked
+                self.wait(v, max(0.0, deadline - time.monotonic()))
         self.client.close()
 
 
@@ -370,3 +491,46 @@ class RemoteAgent:
 
     def kill(self) -> None:
         self.placement.stop(self.vessel)
+
+
+class RemoteWorld:
+    """The world on a worker, seen through the part of ``subprocess.Popen`` the launcher uses; when
+    it has ended, its log is written to ``out`` (a copy: the worker keeps its own)."""
+
+    args = ["fleet", "world"]
+    pid = None
+
+    def __init__(self, placement: DaskPlacement, future: Any, out: Path) -> None:
+        self.placement, self.future, self.out = placement, future, out
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None and self.future.done():
+            try:
+                code, log = self.future.result()
+            except Exception:  # its worker was lost, or the task cancelled: killed, as far as anyone knows
+                code, log = LOST, None
+            if log is not None:
+                self.out.parent.mkdir(parents=True, exist_ok=True)
+                self.out.write_bytes(log)
+            self.returncode = code
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        try:
+            self.future.result(timeout=STOP_S if timeout is None else timeout)
+        except TimeoutError:
+            raise subprocess.TimeoutExpired(self.args, timeout) from None
+        except Exception:  # lost or cancelled: poll() says so
+            pass
+        return self.poll()
+
+    def send_signal(self, sig: int) -> None:
+        """Any signal asks the world to end its run (SIGINT: it closes its log)."""
+        self.placement.stop_world.set()
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.future.cancel()

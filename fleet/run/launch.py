@@ -33,8 +33,8 @@ from fleet.net.shell import STOP_SIGNALS, die_with_parent, safe_path, stop_handl
 from fleet.net.transport import DEFAULT_ENDPOINT, ZenohSettings, open_session
 from fleet.protocol import VIZ_HZ, Clock, Event, Keys, ProtocolError, decode
 from fleet.run import forkserver
-from fleet.run.cluster import (LOST, ClusterOptions, DaskPlacement, RemoteAgent, Share, inline, plan,
-                               reaching_address, shipped_files)
+from fleet.run.cluster import (LOST, ClusterOptions, DaskPlacement, RemoteAgent, RemoteWorld, Share, WorldSpec,
+                               inline, plan, reaching_address, shipped_files, world_log)
 from fleet.run.forkserver import AgentProcess
 from fleet.run.loading import Loaded
 from fleet.scenario import Scenario
@@ -141,17 +141,21 @@ class Fleet:
 
     def __init__(self, launch: Launch) -> None:
         self.launch = launch
-        self.world: subprocess.Popen | None = None
+        self.world: subprocess.Popen | RemoteWorld | None = None
         self.agents: dict[str, AgentProcess] = {}
         self.view: subprocess.Popen | None = None
         self.view_url: str | None = None
         self.credentials = None
         self.placement: DaskPlacement | None = None
         self.shares: dict[str, list[str]] = {}  # worker → its vessels, on a cluster
+        self.world_on: str | None = None  # the worker that runs the world (None: this host)
         if launch.cluster is not None:  # before anything starts: the cluster and its slots
             self.placement = DaskPlacement(launch.cluster.address, launch.run)
             try:
-                self.shares = plan(list(launch.loaded.brains), self.placement.workers(), launch.cluster.per_worker)
+                workers = self.placement.workers()
+                self.shares = plan(list(launch.loaded.brains), workers, launch.cluster.per_worker)
+                if launch.cluster.world_on is not None:
+                    self.world_on = self.placement.worker_named(launch.cluster.world_on, workers)
                 self.files = shipped_files(launch.loaded.beside, launch.scenario.plugin_names())
             except BaseException:
                 self.placement.close()
@@ -180,13 +184,22 @@ class Fleet:
                 forkserver.start()  # its imports and the world's side by side
             except OSError as exc:
                 raise RuntimeError(f"cannot start the agent processes: {exc}") from None
-        default = DEFAULT_ENDPOINT if launch.cluster is None else f"tcp/{reaching_address(launch.cluster.address)}:7447"
-        listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", default, "--or-free-port"]
-        router = ["--zenoh-config", str(self.credentials.router)] if self.credentials is not None else []
-        self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
-                                      *router, *recording, "--quiet"), stdout=subprocess.PIPE)
-        # where it listens: the first endpoint of the line it prints (it prints no more on the pipe)
-        self.endpoint = self._ready_line(self.world, WORLD_READY_S, "the world").split()[0]
+        if self.world_on is not None:  # on a worker: the scenario as run goes with it, and the router's files
+            creds = self.credentials
+            spec = WorldSpec(launch.run, launch.loaded.text, self.files,
+                             ("--run", launch.run, *(f"--external={v}" for v in launch.external), *recording),
+                             launch.endpoint, None if creds is None else (creds.router.read_text(),
+                                                                          creds.users.read_text()))
+            self.world, self.endpoint = self.placement.start_world(self.world_on, spec, launch.out, WORLD_READY_S)
+        else:
+            default = (DEFAULT_ENDPOINT if launch.cluster is None
+                       else f"tcp/{reaching_address(launch.cluster.address)}:7447")
+            listen = ["--listen", launch.endpoint] if launch.endpoint else ["--listen", default, "--or-free-port"]
+            router = ["--zenoh-config", str(self.credentials.router)] if self.credentials is not None else []
+            self.world = self._spawn(_cli("world", *scenario, "--run", launch.run, "--out", str(launch.out), *listen,
+                                          *router, *recording, "--quiet"), stdout=subprocess.PIPE)
+            # where it listens: the first endpoint of the line it prints (it prints no more on the pipe)
+            self.endpoint = self._ready_line(self.world, WORLD_READY_S, "the world").split()[0]
         if launch.view is not None:
             self._start_view(*launch.view)  # before the agents: the world ticks once they are all in
         if self.placement is not None:
@@ -349,6 +362,9 @@ def supervise(launch: Launch, show_progress: bool, say: Callable[[str], None],
             signal.signal(sig, handler)
         raise
     started(fleet.endpoint)
+    if fleet.world_on is not None:
+        say(f"{fleet.placement.where(fleet.world_on)}: the world, its log there in {world_log(launch.run)}, "
+            f"copied to {launch.out} when the run ends")
     for worker, vessels in fleet.shares.items():
         say(f"{fleet.placement.where(worker)}: agents {' '.join(vessels)}")
     if fleet.view_url is not None:
