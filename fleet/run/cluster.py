@@ -1,6 +1,7 @@
 """A fleet's agents on a Dask cluster's workers (docs/design.md, "On a cluster").
 
-``fleet run --cluster ADDRESS`` keeps the world, its router and the log on the launcher's host and
+``fleet run --cluster ADDRESS`` keeps the world, its router and the log on the launcher's host (or
+runs them on a worker, ``--world-on``: :func:`serve_world`, seen as :class:`RemoteWorld`) and
 places the agents across the workers of the Dask scheduler at ADDRESS: :func:`plan` says which
 vessels each worker runs, and :class:`DaskPlacement` runs each worker's share as one long task.
 The task starts one share process (:mod:`fleet.run.share`), which checks the share (its brains,
@@ -41,7 +42,7 @@ from typing import Any, Protocol
 from urllib.parse import urlsplit
 
 from fleet.net.shell import die_with_parent, safe_path
-from fleet.run.share import Share
+from fleet.run.share import Share, write_files
 from vessel_agent.process import AgentSpec
 
 CONNECT_S = 10.0  # s to reach the scheduler
@@ -236,13 +237,6 @@ def serve(share: Share, channel: str, number: int) -> dict[str, int]:
     return codes
 
 
-def _written(folder: Path, files: dict[str, str]) -> None:
-    for rel, text in files.items():
-        path = folder / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
-
-
 def _private(path: Path, text: str) -> Path:
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     with os.fdopen(fd, "w") as f:
@@ -267,7 +261,7 @@ def serve_world(spec: WorldSpec, channel: str) -> tuple[int, bytes | None]:
     log.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fleet-world-") as tmp:
         folder = Path(tmp)
-        _written(folder, {**spec.files, "scenario.toml": spec.scenario_text})
+        write_files(folder, {**spec.files, "scenario.toml": spec.scenario_text})
         config = []
         if spec.router is not None:  # its users file where this host has it
             router = json.loads(spec.router[0])

@@ -15,6 +15,9 @@ observer's) and removes them when the run is over. The launcher owns its childre
 - a crashed agent's vessel drifts and the run goes on (the world reports it ``vessel_lost``); with
   ``respawn`` the agent is started again, at most that many times per vessel and not more often
   than once per RESPAWN_INTERVAL_S; it rejoins (``vessel_rejoined``) with an empty ILC memory.
+
+With ``cluster``, the agents run on a Dask cluster's workers, and the world on one of them with
+``--world-on`` (:mod:`fleet.run.cluster`); the launcher sees them through the same calls.
 """
 
 from __future__ import annotations
@@ -41,7 +44,9 @@ from fleet.scenario import Scenario
 from fleet.view import connection_help
 from vessel_agent.process import AgentSpec
 
-Child = subprocess.Popen | AgentProcess | RemoteAgent  # the world and the view are started, the agents forked
+# the world and the view are started, the agents forked; on a cluster, the agents (and perhaps the
+# world) are its workers' (fleet.run.cluster)
+Child = subprocess.Popen | AgentProcess | RemoteAgent | RemoteWorld
 
 STOP_GRACE_S = 10.0  # s for the world to end its run and close its log after a stop request
 KILL_GRACE_S = 3.0  # s for a process to exit after SIGTERM before SIGKILL

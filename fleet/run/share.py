@@ -43,14 +43,19 @@ class Share:
         return tuple(s.vessel for s in self.specs)
 
 
+def write_files(folder: Path, files: dict[str, str]) -> None:
+    """Write shipped files (path relative to ``folder`` → text) into ``folder``."""
+    for rel, text in files.items():
+        path = folder / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
 def unpacked(share: Share, folder: Path) -> list[AgentSpec]:
     """The share's specs, their scenario's shipped files written into ``folder`` (then beside them)."""
     if not share.files:
         return list(share.specs)
-    for rel, text in share.files.items():
-        path = folder / rel
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(text)
+    write_files(folder, share.files)
     return [dataclasses.replace(s, beside=str(folder)) for s in share.specs]
 
 
