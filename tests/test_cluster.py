@@ -24,7 +24,7 @@ from fleet.run.cluster import PlacementError, Worker, plan, shipped_files, world
 from fleet.run.inprocess import MemorySink, run_inprocess
 from fleet.scenario import parse_scenario
 from tests.conftest import short_scenario
-from tests.wire import FLEET, Clocked, all_gone
+from tests.wire import FLEET, Clocked, all_gone, pids_of
 
 GONE_S = 5.0  # every remote agent gone within this, however the launcher ends
 
@@ -88,11 +88,6 @@ def cluster():
         yield c, client
 
 
-def _pids_of(run: str) -> list[int]:
-    ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
-    return [int(p) for p in ps.stdout.split()]
-
-
 def _nothing_on_the_workers(client) -> float:
     """Seconds until no task of the run is processing on any worker (the scheduler's answer)."""
     t0 = time.monotonic()
@@ -129,7 +124,7 @@ def test_a_fleet_on_a_cluster_gives_the_single_host_truth(cluster, tmp_path):
     run_inprocess(parse_scenario(text, "short"), sink=sink)
     single = [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
     assert _truths(Path(summary["log"])) == single and len(single) > 100
-    assert _nothing_on_the_workers(client) < GONE_S and not _pids_of("on-cluster")
+    assert _nothing_on_the_workers(client) < GONE_S and not pids_of("on-cluster")
 
 
 @pytest.mark.slow
@@ -147,7 +142,7 @@ def test_a_cluster_without_workers_or_unreachable_is_one_line_and_exit_2(tmp_pat
     print(f"\nan unreachable scheduler: exit {proc.returncode} after {took:.1f} s")
     assert proc.returncode == 2 and err.startswith(f"error: cannot reach the Dask scheduler at {nowhere}: ")
     assert len(err.strip().splitlines()) == 1 and took < 30
-    assert not _pids_of("no-workers") and not _pids_of("unreachable")
+    assert not pids_of("no-workers") and not pids_of("unreachable")
     assert not list(tmp_path.glob("*.mcap"))  # nothing started, so no log
 
 
@@ -168,7 +163,7 @@ def test_a_worker_that_lacks_a_brain_is_named_before_anything_starts(cluster, tm
     assert len(lines) == 1 and "brain 'herebrain:Here': cannot import herebrain: ModuleNotFoundError" in lines[0]
     assert lines[0].startswith("error: worker tcp://") and " on " in lines[0]
     assert not [line for line in err.splitlines() if "agents" in line and "placed" in line]
-    assert _nothing_on_the_workers(client) < GONE_S and not _pids_of("lacks-brain")
+    assert _nothing_on_the_workers(client) < GONE_S and not pids_of("lacks-brain")
 
 
 @pytest.mark.slow
@@ -180,7 +175,7 @@ def test_kill_9_of_the_launcher_leaves_no_agent_and_no_task(cluster, tmp_path):
     watch = Clocked(f"tcp/127.0.0.1:{port}", "kill-launcher-cluster", 50, proc)
     try:
         assert watch.reached.wait(180)
-        pids = _pids_of("kill-launcher-cluster")
+        pids = pids_of("kill-launcher-cluster")
         assert len(pids) == 6  # the launcher, the world and the 4 agents (on the workers)
         t0 = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
@@ -226,7 +221,7 @@ def test_a_worker_lost_mid_run_loses_its_vessels_which_start_again_on_another(cl
     events = [e for _, _, e in read_log(Path(summary["log"])).decoded(Event)]
     assert sorted(e.vessel for e in events if e.kind == "vessel_lost") == ["C", "D"]
     assert sorted(e.vessel for e in events if e.kind == "vessel_rejoined") == ["C", "D"]
-    assert _nothing_on_the_workers(client) < GONE_S and not _pids_of(run)
+    assert _nothing_on_the_workers(client) < GONE_S and not pids_of(run)
 
 
 @pytest.mark.slow
@@ -251,7 +246,7 @@ def test_the_world_on_a_worker_gives_the_same_truth_and_its_log_here_and_there(c
     sink = MemorySink()
     run_inprocess(parse_scenario(text, "short"), sink=sink)
     assert _truths(Path(summary["log"])) == [(k.split("/", 2)[2], p) for k, p, _ in sink.messages if k.endswith("/truth")]
-    assert _nothing_on_the_workers(client) < GONE_S and not _pids_of("world-on-worker")
+    assert _nothing_on_the_workers(client) < GONE_S and not pids_of("world-on-worker")
     wrong = _run(tmp_path, "world-nowhere", "--cluster", c.scheduler_address, "--world-on", "nowhere")
     _, err = wrong.communicate(timeout=120)
     assert wrong.returncode == 2 and err.startswith("error: --world-on nowhere: no such worker; the workers are worker ")

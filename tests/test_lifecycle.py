@@ -24,24 +24,18 @@ from fleet.logs import read_log
 from fleet.net.transport import free_port, loopback_endpoint
 from fleet.protocol import Event, Truth
 from tests.conftest import short_scenario
-from tests.wire import Clocked, all_gone, descendants
+from tests.wire import Clocked, all_gone, descendants, pids_of
 
 pytestmark = pytest.mark.slow
 FLEET = [sys.executable, "-m", "fleet"]
 EXIT_BOUND_S = 10.0  # a test fails if a process has not exited by then (the target is 3 s)
 
 
-def _pids_of(run: str) -> list[int]:
-    """Processes whose command line names the run (world and agents are started with --run <run>)."""
-    ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
-    return [int(p) for p in ps.stdout.split()]
-
-
 def _gone(run: str, bound_s: float = EXIT_BOUND_S) -> float:
     """Seconds until no process of the run is left (waits on each one's exit, polling /proc)."""
     t0 = time.monotonic()
-    while _pids_of(run):
-        assert time.monotonic() - t0 < bound_s, f"processes of {run} still running: {_pids_of(run)}"
+    while pids_of(run):
+        assert time.monotonic() - t0 < bound_s, f"processes of {run} still running: {pids_of(run)}"
         time.sleep(0.02)  # polling other processes' existence: there is no event to wait on
     return time.monotonic() - t0
 
@@ -100,7 +94,7 @@ def test_kill_9_of_the_launcher_takes_every_child_with_it(tmp_path):
     watch = Clocked(endpoint, run, 50, proc)
     try:
         assert watch.reached.wait(120)
-        assert len(_pids_of(run)) == 6  # the launcher, the world and 4 agents
+        assert len(pids_of(run)) == 6  # the launcher, the world and 4 agents
         family = descendants(proc.pid)
         assert len(family) == 7  # the world, the fork server, its resource tracker and 4 agents
         proc.kill()

@@ -66,6 +66,13 @@ class Tap:
         self._sub.undeclare()
 
 
+def pids_of(run: str) -> list[int]:
+    """Processes whose command line names the run (the world and the agents are started, or titled,
+    with --run <run>; a cluster's agents are not the launcher's descendants)."""
+    ps = subprocess.run(["pgrep", "-f", "--", f"--run {run}( |$)"], capture_output=True, text=True)
+    return [int(p) for p in ps.stdout.split()]
+
+
 def descendants(pid: int) -> list[int]:
     """Every process below ``pid`` now (a launcher's world, fork server and agents; a sweep's pool)."""
     children = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()

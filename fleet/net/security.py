@@ -277,6 +277,20 @@ def config_files(scenario: Scenario, run: str, endpoint: str, passwords: dict[st
     return files
 
 
+def write_private(path: Path, text: str) -> Path:
+    """Write a new file readable by its owner alone (mode 0600); FileExistsError if it is there."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    return path
+
+
+def router_address(endpoint: str) -> tuple[str, int]:
+    """(host, port) of a ``tcp/HOST:PORT`` or ``tls/HOST:PORT`` endpoint (an IPv6 host without its brackets)."""
+    m = ENDPOINT.match(check_endpoint(endpoint))
+    return m["host"].strip("[]"), int(m["port"])
+
+
 def write_configs(scenario: Scenario, run: str, out: Path, endpoint: str) -> dict[str, Path]:
     """Write every file into ``out`` (mode 0600, folder 0700) with fresh passwords; never overwrite.
 
@@ -290,11 +304,7 @@ def write_configs(scenario: Scenario, run: str, out: Path, endpoint: str) -> dic
         if (out / name).exists():
             raise FileExistsError(f"{out / name} exists: choose another --out or remove the old files")
     out.mkdir(mode=0o700, parents=True, exist_ok=True)
-    for name, text in files.items():
-        fd = os.open(out / name, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-    return {name: out / name for name in files}
+    return {name: write_private(out / name, text) for name, text in files.items()}
 
 
 @dataclass(frozen=True)
@@ -360,9 +370,7 @@ def for_run(scenario: Scenario, run: str, endpoint: str = DEFAULT_ENDPOINT) -> R
     shutil.rmtree(folder, ignore_errors=True)
     discovery.runtime_dir().mkdir(mode=0o700, parents=True, exist_ok=True)
     write_configs(scenario, run, folder, endpoint)
-    fd = os.open(folder / discovery.OWNER_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(str(os.getpid()))
+    write_private(folder / discovery.OWNER_FILE, str(os.getpid()))
     return RunCredentials(folder)
 
 

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import pickle
 import queue
 import signal
@@ -41,6 +40,7 @@ from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import urlsplit
 
+from fleet.net.security import write_private
 from fleet.net.shell import die_with_parent, safe_path
 from fleet.run.share import Share, write_files
 from vessel_agent.process import AgentSpec
@@ -237,13 +237,6 @@ def serve(share: Share, channel: str, number: int) -> dict[str, int]:
     return codes
 
 
-def _private(path: Path, text: str) -> Path:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    return path
-
-
 def world_log(run: str) -> Path:
     """Where a worker keeps the log of a run whose world it runs: its temporary folder's fleet-runs/."""
     return Path(tempfile.gettempdir()) / "fleet-runs" / f"{run}.mcap"
@@ -265,8 +258,8 @@ def serve_world(spec: WorldSpec, channel: str) -> tuple[int, bytes | None]:
         config = []
         if spec.router is not None:  # its users file where this host has it
             router = json.loads(spec.router[0])
-            router["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(_private(folder / "users.txt", spec.router[1]))
-            config = ["--zenoh-config", str(_private(folder / "world.json5", json.dumps(router)))]
+            router["transport"]["auth"]["usrpwd"]["dictionary_file"] = str(write_private(folder / "users.txt", spec.router[1]))
+            config = ["--zenoh-config", str(write_private(folder / "world.json5", json.dumps(router)))]
         listen = spec.listen or f"tcp/{urlsplit(worker.address).hostname}:7447"
         with safe_path():
             proc = subprocess.Popen([sys.executable, "-m", "fleet", "world", str(folder / "scenario.toml"), *spec.args,

@@ -220,8 +220,7 @@ class Fleet:
     @property
     def router(self) -> tuple[str, int]:
         """Where the world's router listens, as (host, port)."""
-        host, _, port = self.endpoint.split("/", 1)[1].rpartition(":")
-        return host.strip("[]"), int(port)
+        return security.router_address(self.endpoint)
 
     def _place(self) -> None:
         """Each worker's share of the agents, every one checked and ready before any starts."""
